@@ -1,0 +1,1 @@
+"""Controllers: the paper's pole-placement law (eq. 8/12)."""

@@ -1,0 +1,185 @@
+"""Kinematics of eq. 1: the unicycle robot with its tilt joint, and the target's motions.
+
+Robot: dz/dt = v cos theta, dx/dt = v sin theta, dtheta/dt = w, dphi/dt = w_t; w > 0 turns left
+(counter-clockwise seen from above), from +z toward +x. A differential drive with wheel speeds
+(v_r, v_l) and wheel base D has v = (v_r + v_l) / 2 and w = (v_r - v_l) / D.
+
+Target motions are closed-form functions of time, so the plant is integrated exactly.
+"""
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from tiltrack._jit import Real, kernel_math
+
+__all__ = [
+    "MOTION_CODES",
+    "target_state",
+    "target_states",
+    "unicycle_arc",
+    "unicycle_from_wheels",
+    "wheels_from_unicycle",
+]
+
+MOTION_CODES = {"static": 0, "constant_velocity": 1, "diff_drive": 2, "waypoints": 3}
+"""Integer codes of the target motions used inside compiled kernels."""
+
+
+@kernel_math
+def unicycle_arc(z: Real, x: Real, heading: Real, v: Real, w: Real, dt: Real) -> tuple[Real, Real, Real]:
+    """Exact pose after `dt` at constant (v, w): a circular arc, or a segment when w = 0 (eq. 1).
+
+    Parameters
+    ----------
+    z, x : float or ndarray
+        Position on the ground plane [m].
+    heading : float or ndarray
+        theta [rad].
+    v, w : float or ndarray
+        Linear [m/s] and angular [rad/s] velocity, held over `dt`.
+    dt : float or ndarray
+        Duration [s].
+
+    Returns
+    -------
+    z, x, heading : float or ndarray
+        The new pose.
+    """
+    half_turn = 0.5 * w * dt
+    # Chord of the arc: length v dt sinc(w dt / 2), along the mid-arc heading; exact for w -> 0 too.
+    chord = v * dt * np.sinc(half_turn / np.pi)
+    mid = heading + half_turn
+    return z + chord * np.cos(mid), x + chord * np.sin(mid), heading + w * dt
+
+
+
+
+def unicycle_from_wheels(v_right: Real, v_left: Real, wheel_base: Real) -> tuple[Real, Real]:
+    """(v, w) = ((v_r + v_l) / 2, (v_r - v_l) / D) for a differential drive.
+
+    Parameters
+    ----------
+    v_right, v_left : float or ndarray
+        Wheel rim speeds [m/s].
+    wheel_base : float or ndarray
+        Distance D between the drive wheels [m].
+
+    Returns
+    -------
+    v, w : float or ndarray
+        Linear [m/s] and angular [rad/s] velocity.
+    """
+    return 0.5 * (v_right + v_left), (v_right - v_left) / wheel_base
+
+
+def wheels_from_unicycle(v: Real, w: Real, wheel_base: Real) -> tuple[Real, Real]:
+    """Wheel speeds (v_r, v_l) = (v + w D / 2, v - w D / 2), the inverse of `unicycle_from_wheels`.
+
+    Parameters
+    ----------
+    v, w : float or ndarray
+        Linear [m/s] and angular [rad/s] velocity.
+    wheel_base : float or ndarray
+        Distance D between the drive wheels [m].
+
+    Returns
+    -------
+    v_right, v_left : float or ndarray
+        Wheel rim speeds [m/s].
+    """
+    return v + 0.5 * w * wheel_base, v - 0.5 * w * wheel_base
+
+
+@njit(cache=True, nogil=True)
+def target_state(
+    t: float,
+    motion: int,
+    start: NDArray[np.float64],
+    motion_params: NDArray[np.float64],
+    waypoints: NDArray[np.float64],
+) -> tuple[float, float, float, float, float, float]:
+    """Target position and velocity at time t (eq. 1, holonomic target), in closed form.
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    motion : int
+        A value of `MOTION_CODES`.
+    start : ndarray, shape (4,)
+        Initial (x, y, z, heading) [m, m, m, rad].
+    motion_params : ndarray, shape (5,)
+        constant_velocity: (v_x, v_y, v_z, -, -); diff_drive: (v, w, -, -, -) from the wheel
+        speeds; waypoints: (speed, loop, -, -, -). Unused for static.
+    waypoints : ndarray, shape (m, 3)
+        Rows (z, x, cumulative path length) of the path, its first row at the start; a looping
+        path ends with the start again.
+
+    Returns
+    -------
+    x, y, z, v_x, v_y, v_z : float
+        Position [m] and velocity [m/s] in the world frame.
+    """
+    x0, y0, z0, heading0 = start[0], start[1], start[2], start[3]
+    if motion == 1:
+        vx, vy, vz = motion_params[0], motion_params[1], motion_params[2]
+        return x0 + vx * t, y0 + vy * t, z0 + vz * t, vx, vy, vz
+    if motion == 2:
+        v, w = motion_params[0], motion_params[1]
+        z, x, heading = unicycle_arc(z0, x0, heading0, v, w, t)
+        return x, y0, z, v * np.sin(heading), 0.0, v * np.cos(heading)
+    if motion == 3:
+        speed, loop = motion_params[0], motion_params[1]
+        m = waypoints.shape[0]
+        total = waypoints[m - 1, 2]
+        s = speed * t
+        if loop > 0.5 and total > 0.0:
+            s = s % total
+        if m < 2 or s >= total:
+            return waypoints[m - 1, 1], y0, waypoints[m - 1, 0], 0.0, 0.0, 0.0
+        j = 0
+        while waypoints[j + 1, 2] <= s:
+            j += 1
+        length = waypoints[j + 1, 2] - waypoints[j, 2]
+        dz = (waypoints[j + 1, 0] - waypoints[j, 0]) / length
+        dx = (waypoints[j + 1, 1] - waypoints[j, 1]) / length
+        along = s - waypoints[j, 2]
+        return (waypoints[j, 1] + along * dx, y0, waypoints[j, 0] + along * dz,
+                speed * dx, 0.0, speed * dz)
+    return x0, y0, z0, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, nogil=True)
+def _target_states_loop(times: NDArray[np.float64], motion: int, start: NDArray[np.float64],
+                        motion_params: NDArray[np.float64],
+                        waypoints: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = np.empty((times.shape[0], 6))
+    for k in range(times.shape[0]):
+        out[k, :] = target_state(times[k], motion, start, motion_params, waypoints)
+    return out
+
+
+def target_states(
+    times: NDArray[np.float64],
+    motion: int,
+    start: NDArray[np.float64],
+    motion_params: NDArray[np.float64],
+    waypoints: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """`target_state` at many times.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        Times [s].
+    motion, start, motion_params, waypoints
+        As for `target_state`.
+
+    Returns
+    -------
+    ndarray, shape (n, 6)
+        Rows (x, y, z, v_x, v_y, v_z).
+    """
+    return _target_states_loop(np.ascontiguousarray(times, float), motion, start, motion_params,
+                               waypoints)

@@ -1,0 +1,170 @@
+"""The closed-loop kernel and its Python entry points.
+
+Per trial and control step k (t = k / control_rate): the target's state (closed form), the
+features measured from the exact projection (eq. 2), the command of eq. 12 (or a safe stop), the
+trace row, then the plant over one control period. Under the zero-order hold the command is
+constant over the period, so the robot's arc and the tilt are integrated exactly; in 'continuous'
+mode the law is evaluated at every RK4 stage instead. Trials run in parallel (numba prange).
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import NDArray
+
+from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
+from tiltrack.model.kinematics import target_state, unicycle_arc
+from tiltrack.model.projection import camera_coordinates, features_from_camera
+from tiltrack.params import Scenario
+from tiltrack.sim import layout as L
+from tiltrack.sim.result import BatchResult, SimulationResult
+
+__all__ = ["STATUS_BEHIND", "simulate", "simulate_batch"]
+
+STATUS_BEHIND = 2
+"""The target was not in front of the camera (z_c <= 0): no features, the robot was stopped."""
+
+_MIN_DEPTH = 1e-6  # [m]: below this depth there is no image of the target
+
+
+@njit(cache=True, nogil=True)
+def _measure_and_command(p: NDArray[np.float64], waypoints: NDArray[np.float64], t: float,
+                         rz: float, rx: float, th: float, phi: float,
+                         out: NDArray[np.float64]) -> None:
+    """Fill `out` (one trace row) at time t for robot state (rz, rx, th, phi)."""
+    tx, ty, tz, tvx, tvy, tvz = target_state(
+        t, int(p[L.MOTION]), p[L.TARGET_START:L.TARGET_START + 4],
+        p[L.TARGET_MOTION:L.TARGET_MOTION + 5], waypoints)
+    x_c, y_c, z_c = camera_coordinates(rz, rx, th, phi, tx, ty, tz, p[L.DY])
+    x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c, p[L.FX], p[L.FY], p[L.WIDTH])
+    v, w, w_t, det, si = tsai_song_law(
+        x_i, y_i, d_x, phi, th, tvx, tvy, tvz,
+        p[L.DES_X], p[L.DES_Y], p[L.DES_D], p[L.RATE_X], p[L.RATE_Y], p[L.RATE_D],
+        p[L.CTL_FX], p[L.CTL_FY], p[L.CTL_WIDTH], p[L.CTL_DY])
+    status = STATUS_OK
+    if z_c <= _MIN_DEPTH:
+        status = STATUS_BEHIND
+    elif not (np.isfinite(v) and np.isfinite(w) and np.isfinite(w_t) and si >= p[L.MIN_SI]):
+        status = STATUS_STOPPED
+    if status != STATUS_OK:
+        v, w, w_t = 0.0, 0.0, 0.0
+    out[0], out[1], out[2], out[3], out[4] = t, rz, rx, th, phi
+    out[5], out[6], out[7], out[8], out[9], out[10] = tx, ty, tz, tvx, tvy, tvz
+    out[11], out[12], out[13] = x_i, y_i, d_x
+    out[14], out[15], out[16] = v, w, w_t
+    out[17], out[18], out[19] = si, det, status
+
+
+@njit(cache=True, nogil=True)
+def _rk4_period(p: NDArray[np.float64], waypoints: NDArray[np.float64], t0: float, dt: float,
+                substeps: int, rz: float, rx: float, th: float, phi: float,
+                row: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """Integrate the closed loop over one period with the law evaluated continuously (RK4)."""
+    h = dt / substeps
+    for j in range(substeps):
+        t = t0 + j * h
+        _measure_and_command(p, waypoints, t, rz, rx, th, phi, row)
+        k1 = (row[14] * np.cos(th), row[14] * np.sin(th), row[15], row[16])
+        _measure_and_command(p, waypoints, t + 0.5 * h, rz + 0.5 * h * k1[0],
+                             rx + 0.5 * h * k1[1], th + 0.5 * h * k1[2], phi + 0.5 * h * k1[3], row)
+        th2 = th + 0.5 * h * k1[2]
+        k2 = (row[14] * np.cos(th2), row[14] * np.sin(th2), row[15], row[16])
+        _measure_and_command(p, waypoints, t + 0.5 * h, rz + 0.5 * h * k2[0],
+                             rx + 0.5 * h * k2[1], th + 0.5 * h * k2[2], phi + 0.5 * h * k2[3], row)
+        th3 = th + 0.5 * h * k2[2]
+        k3 = (row[14] * np.cos(th3), row[14] * np.sin(th3), row[15], row[16])
+        _measure_and_command(p, waypoints, t + h, rz + h * k3[0], rx + h * k3[1],
+                             th + h * k3[2], phi + h * k3[3], row)
+        th4 = th + h * k3[2]
+        k4 = (row[14] * np.cos(th4), row[14] * np.sin(th4), row[15], row[16])
+        rz += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        rx += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        th += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        phi += h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    return rz, rx, th, phi
+
+
+@njit(cache=True, nogil=True)
+def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: int, dt: float,
+               substeps: int, continuous: bool, stride: int, trace: NDArray[np.float64],
+               summary: NDArray[np.float64]) -> None:
+    """One trial: n_steps control periods; every `stride`-th row goes to `trace`."""
+    rz, rx, th, phi = p[L.ROBOT_Z], p[L.ROBOT_X], p[L.ROBOT_THETA], p[L.TILT]
+    row = np.empty(len(L.TRACE_COLUMNS))
+    scratch = np.empty(len(L.TRACE_COLUMNS))
+    min_si = np.inf
+    stopped = 0
+    n_rec = trace.shape[0]
+    for k in range(n_steps):
+        t = k * dt
+        _measure_and_command(p, waypoints, t, rz, rx, th, phi, row)
+        min_si = min(min_si, row[17])
+        if row[19] != STATUS_OK:
+            stopped += 1
+        if k % stride == 0 and k // stride < n_rec:
+            trace[k // stride, :] = row
+        if continuous:
+            rz, rx, th, phi = _rk4_period(p, waypoints, t, dt, substeps, rz, rx, th, phi, scratch)
+        else:
+            rz, rx, th = unicycle_arc(rz, rx, th, row[14], row[15], dt)
+            phi += row[16] * dt
+    summary[0] = p[L.DES_X] - row[11]
+    summary[1] = p[L.DES_Y] - row[12]
+    summary[2] = p[L.DES_D] - row[13]
+    summary[3] = min_si
+    summary[4] = stopped
+    summary[5], summary[6], summary[7] = row[14], row[15], row[16]
+
+
+@njit(cache=True, parallel=True)
+def _run_batch(params: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: int,
+               dt: float, substeps: int, continuous: bool, stride: int,
+               traces: NDArray[np.float64], summary: NDArray[np.float64]) -> None:
+    for i in prange(params.shape[0]):
+        _run_trial(params[i], waypoints, n_steps, dt, substeps, continuous, stride, traces[i],
+                   summary[i])
+
+
+def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1) -> BatchResult:
+    """Simulate many trials of the same simulation settings in parallel.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        One per trial; they share `simulation` and (for waypoints) the target's path.
+    record_stride : int or None
+        Keep every `record_stride`-th trace row; None keeps no trace (summaries only).
+
+    Returns
+    -------
+    BatchResult
+    """
+    params, waypoints = L.pack_batch(scenarios)
+    sim = scenarios[0].simulation
+    n = params.shape[0]
+    stride = 1 if record_stride is None else int(record_stride)
+    if stride < 1:
+        raise ValueError(f"record_stride: must be >= 1 or None (got {record_stride!r})")
+    n_rec = 0 if record_stride is None else -(-sim.n_steps // stride)
+    traces = np.zeros((n, n_rec, len(L.TRACE_COLUMNS)))
+    summary = np.zeros((n, len(L.SUMMARY_COLUMNS)))
+    _run_batch(params, waypoints, sim.n_steps, sim.dt, sim.substeps, sim.hold == "continuous",
+               stride, traces, summary)
+    return BatchResult(tuple(scenarios), traces, summary, stride)
+
+
+def simulate(scenario: Scenario) -> SimulationResult:
+    """Simulate one scenario; the same kernel as `simulate_batch`, with one trial.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The experiment.
+
+    Returns
+    -------
+    SimulationResult
+        The full trace (one row per control step).
+    """
+    return simulate_batch([scenario]).trial(0)

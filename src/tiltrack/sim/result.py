@@ -1,0 +1,87 @@
+"""Result objects of the simulator: traces with named columns, no plotting or I/O here."""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.params import Scenario
+from tiltrack.sim.layout import COL, SUMMARY_COLUMNS, TRACE_COLUMNS
+
+__all__ = ["BatchResult", "SimulationResult"]
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """The trace of one run: one row per control step.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        What was simulated.
+    trace : ndarray, shape (n_steps, len(TRACE_COLUMNS))
+        Rows of the state at the step, the features measured there and the command held after it.
+    """
+
+    scenario: Scenario
+    trace: NDArray[np.float64]
+
+    columns = TRACE_COLUMNS
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        """One column by name (see `TRACE_COLUMNS`)."""
+        return self.trace[:, COL[name]]
+
+    @property
+    def features(self) -> NDArray[np.float64]:
+        """(x_i, y_i, d_x) at each step [px], shape (n, 3)."""
+        return self.trace[:, COL["x_i"]:COL["d_x"] + 1]
+
+    @property
+    def errors(self) -> NDArray[np.float64]:
+        """Image errors X_e = X_f - X_i (eq. 6) at each step [px], shape (n, 3)."""
+        return np.asarray(self.scenario.controller.desired) - self.features
+
+    @property
+    def commands(self) -> NDArray[np.float64]:
+        """(v, w, w_t) at each step, shape (n, 3)."""
+        return self.trace[:, COL["v"]:COL["w_t"] + 1]
+
+    def as_dict(self) -> dict[str, NDArray[np.float64]]:
+        """The trace as a dict of columns."""
+        return {name: self.trace[:, i] for i, name in enumerate(TRACE_COLUMNS)}
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Traces and summaries of a batch of trials.
+
+    Attributes
+    ----------
+    scenarios : tuple of Scenario
+        The trials.
+    traces : ndarray, shape (n_trials, n_rows, len(TRACE_COLUMNS))
+        Every `stride`-th row of each trial (n_rows = 0 when no trace was kept).
+    summary : ndarray, shape (n_trials, len(SUMMARY_COLUMNS))
+        Final image errors, minimum SI, stopped steps and final command of each trial.
+    stride : int
+        Rows kept: every `stride`-th control step.
+    """
+
+    scenarios: tuple[Scenario, ...]
+    traces: NDArray[np.float64]
+    summary: NDArray[np.float64]
+    stride: int
+
+    def __len__(self) -> int:
+        return len(self.scenarios)
+
+    def trial(self, i: int) -> SimulationResult:
+        """The result of trial i (needs a trace kept with stride 1)."""
+        if self.stride != 1 or self.traces.shape[1] == 0:
+            raise ValueError("trial: the batch kept no full trace (record_stride must be 1)")
+        return SimulationResult(self.scenarios[i], self.traces[i])
+
+    def summary_column(self, name: str) -> NDArray[np.float64]:
+        """One summary column over the trials (see `SUMMARY_COLUMNS`)."""
+        return self.summary[:, SUMMARY_COLUMNS.index(name)]
