@@ -167,9 +167,9 @@ def image_model_matrices(
     """
     f = np.asarray(features, float)
     vel = np.asarray(target_velocity, float)
-    e = image_model_entries(f[..., 0], f[..., 1], f[..., 2], tilt, heading,
-                            vel[..., 0], vel[..., 1], vel[..., 2], fx, fy, width, dy)
-    e = np.broadcast_arrays(*[np.asarray(v, float) for v in e])
+    entries = image_model_entries(f[..., 0], f[..., 1], f[..., 2], tilt, heading,
+                                  vel[..., 0], vel[..., 1], vel[..., 2], fx, fy, width, dy)
+    e = np.broadcast_arrays(*[np.asarray(v, float) for v in entries])
     a = np.stack([e[0], e[1], e[0]], axis=-1)
     b = np.stack(e[2:11], axis=-1).reshape(*e[2].shape, 3, 3)
     c = np.stack(e[11:14], axis=-1)

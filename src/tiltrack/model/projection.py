@@ -6,6 +6,7 @@ The robot's head centre is the world's height origin (y_f^m = 0, eq. 1).
 """
 
 import numpy as np
+
 from tiltrack._jit import Real, kernel_math
 
 __all__ = [

@@ -17,7 +17,7 @@ from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
 from tiltrack.model.kinematics import target_state, unicycle_arc
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import Scenario
-from tiltrack.sim import layout as L
+from tiltrack.sim import layout as L  # noqa: N812 (a short name for the column indices)
 from tiltrack.sim.result import BatchResult, SimulationResult
 
 __all__ = ["STATUS_BEHIND", "simulate", "simulate_batch"]

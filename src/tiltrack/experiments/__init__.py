@@ -1,0 +1,1 @@
+"""One module per paper figure: run(...) -> data, and the metrics of the data."""

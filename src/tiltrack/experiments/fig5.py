@@ -1,0 +1,33 @@
+"""The experiment of Table I and Fig. 5: run(...) -> data, plot(data) -> Figure."""
+
+from dataclasses import dataclass
+from typing import Any
+
+from matplotlib.figure import Figure
+
+from tiltrack.experiments.metrics import summarize
+from tiltrack.params import Scenario
+from tiltrack.plotting import fig5
+from tiltrack.sim.engine import simulate
+from tiltrack.sim.result import SimulationResult
+
+__all__ = ["Fig5Data", "plot", "run"]
+
+
+@dataclass(frozen=True)
+class Fig5Data:
+    """A run and its metrics."""
+
+    result: SimulationResult
+    metrics: dict[str, Any]
+
+
+def run(scenario: Scenario) -> Fig5Data:
+    """Simulate a scenario and compute its metrics (the paper's: `load_builtin('paper')`)."""
+    result = simulate(scenario)
+    return Fig5Data(result, summarize(result))
+
+
+def plot(data: Fig5Data) -> Figure:
+    """Fig. 5's four panels."""
+    return fig5(data.result)

@@ -1,0 +1,95 @@
+"""Writing results: trace CSV, summary JSON and figures, all atomically.
+
+Everything goes to a temporary folder beside the output folder first, and each finished file is
+then moved into place with `os.replace`, so a failure leaves nothing half-written behind.
+"""
+
+import io
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tiltrack.scenario import scenario_to_dict
+from tiltrack.sim.layout import TRACE_COLUMNS
+from tiltrack.sim.result import SimulationResult
+
+__all__ = ["summary_dict", "trace_csv", "write_atomically"]
+
+Writer = Callable[[Path], None]
+
+
+def trace_csv(result: SimulationResult) -> str:
+    """The trace as CSV text: a header of `TRACE_COLUMNS`, one row per control step (SI units)."""
+    buffer = io.StringIO()
+    fmt = ["%.12g"] * (len(TRACE_COLUMNS) - 1) + ["%d"]
+    np.savetxt(buffer, result.trace, delimiter=",", header=",".join(TRACE_COLUMNS), comments="",
+               fmt=fmt)
+    return buffer.getvalue()
+
+
+def summary_dict(result: SimulationResult, metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The summary: the resolved parameters (flat keys and the whole scenario) and the metrics."""
+    s = result.scenario
+    cam, ctl = s.camera, s.controller
+    return {
+        "scenario_name": s.name,
+        "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
+        "image_width": cam.image_width, "image_height": cam.image_height, "dy": cam.dy,
+        "target_width": s.target.width, "wheel_base": s.robot.wheel_base,
+        "rho": list(ctl.rho), "beta": list(ctl.beta), "desired": list(ctl.desired),
+        "control_rate": s.simulation.control_rate,
+        "scenario": scenario_to_dict(s),
+        "metrics": dict(metrics),
+    }
+
+
+def write_atomically(out_dir: str | Path, writers: Mapping[str, Writer]) -> list[Path]:
+    """Write files into `out_dir` so that none is ever seen half-written.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder, created if missing; files of other names in it are left alone.
+    writers : mapping of file name to callable
+        Each callable writes its file at the path it is given.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    out = Path(out_dir)
+    parent = out.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+    try:
+        for name, write in writers.items():
+            write(staging / name)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        for name in writers:
+            os.replace(staging / name, out / name)
+            written.append(out / name)
+        return written
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def text_writer(text: str) -> Writer:
+    """A writer of UTF-8 text."""
+
+    def write(path: Path) -> None:
+        path.write_text(text, encoding="utf-8")
+
+    return write
+
+
+def json_writer(data: Any) -> Writer:
+    """A writer of indented JSON (NaN and inf are refused)."""
+    return text_writer(json.dumps(data, indent=2, allow_nan=False) + "\n")

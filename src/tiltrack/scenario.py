@@ -1,0 +1,177 @@
+"""Scenario files (TOML) to parameters, with one-line errors that name the field.
+
+A scenario file has the optional top-level keys ``name`` and ``description`` and the sections
+``[camera]``, ``[robot]``, ``[target]``, ``[controller]`` and ``[simulation]``, whose keys are the
+fields of the dataclasses in `tiltrack.params`. A missing key takes its default; an unknown key,
+a wrong type or an out-of-range value raises `ParameterError`.
+"""
+
+import dataclasses
+import tomllib
+import typing
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from tiltrack.params import (
+    Camera,
+    Controller,
+    ParameterError,
+    Robot,
+    Scenario,
+    Simulation,
+    Target,
+)
+
+__all__ = [
+    "builtin_names",
+    "load_builtin",
+    "load_scenario",
+    "scenario_from_dict",
+    "scenario_to_dict",
+    "scenario_to_toml",
+]
+
+SECTIONS: dict[str, type] = {
+    "camera": Camera,
+    "robot": Robot,
+    "target": Target,
+    "controller": Controller,
+    "simulation": Simulation,
+}
+TOP_LEVEL = ("name", "description")
+
+
+def _type_name(hint: Any) -> str:
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return "a list of [z, x] pairs"
+        return f"a list of {len(args)} numbers"
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[hint]
+
+
+def _convert(name: str, value: Any, hint: Any) -> Any:
+    """Check a TOML value against a dataclass field's type and convert it."""
+    wrong = ParameterError(f"{name}: expected {_type_name(hint)} (got {value!r})")
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list):
+            raise wrong
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise wrong
+        return tuple(_convert(f"{name}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args,
+                                                                                    strict=True)))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise wrong
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise wrong
+        return value
+    if not isinstance(value, hint):
+        raise wrong
+    return value
+
+
+def _section(name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ParameterError(f"{name}: expected a table [{name}] (got {table!r})")
+    hints = typing.get_type_hints(cls)
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    for key in table:
+        if key not in allowed:
+            raise ParameterError(f"{name}.{key}: unknown key (allowed: {', '.join(allowed)})")
+    return cls(**{k: _convert(f"{name}.{k}", v, hints[k]) for k, v in table.items()})
+
+
+def scenario_from_dict(data: dict[str, Any], default_name: str = "custom") -> Scenario:
+    """Build a validated `Scenario` from the parsed TOML of a scenario file.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed file.
+    default_name : str
+        Name used when the file has no ``name`` key.
+
+    Returns
+    -------
+    Scenario
+    """
+    for key in data:
+        if key not in SECTIONS and key not in TOP_LEVEL:
+            allowed = ", ".join([*TOP_LEVEL, *(f"[{s}]" for s in SECTIONS)])
+            raise ParameterError(f"{key}: unknown key (allowed: {allowed})")
+    for key in TOP_LEVEL:
+        if key in data and not isinstance(data[key], str):
+            raise ParameterError(f"{key}: expected a string (got {data[key]!r})")
+    parts = {name: _section(name, cls, data.get(name, {})) for name, cls in SECTIONS.items()}
+    return Scenario(name=data.get("name", default_name), description=data.get("description", ""),
+                    **parts)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A TOML file.
+
+    Returns
+    -------
+    Scenario
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ParameterError(f"scenario file: cannot read {str(path)!r} ({exc.strerror})") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"scenario file: {str(path)!r} is not valid TOML ({exc})") from exc
+    return scenario_from_dict(data, default_name=path.stem)
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    folder = resources.files("tiltrack") / "scenarios"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_builtin(name: str) -> Scenario:
+    """A built-in scenario by name (see `builtin_names`)."""
+    names = builtin_names()
+    if name not in names:
+        raise ParameterError(f"scenario: unknown built-in {name!r} (allowed: {', '.join(names)})")
+    text = (resources.files("tiltrack") / "scenarios" / f"{name}.toml").read_text("utf-8")
+    return scenario_from_dict(tomllib.loads(text), default_name=name)
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """Every resolved parameter of a scenario, as the nested dict of a scenario file."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return value
+
+    out: dict[str, Any] = {"name": scenario.name, "description": scenario.description}
+    for name in SECTIONS:
+        part = getattr(scenario, name)
+        out[name] = {f.name: plain(getattr(part, f.name)) for f in dataclasses.fields(part)}
+    return out
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The resolved scenario as TOML: `load` of this text gives the same scenario."""
+    return str(tomli_w.dumps(scenario_to_dict(scenario)))
