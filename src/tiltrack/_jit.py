@@ -6,9 +6,15 @@ leading batch axes); called from a numba kernel they are compiled into it (the f
 hold the two equal.
 """
 
-from collections.abc import Callable
+import hashlib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from types import ModuleType
 from typing import Any, TypeVar
 
+import numba
+from numba import njit
 from numba.extending import register_jitable
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -22,3 +28,40 @@ def kernel_math(function: F) -> F:
     """Mark a pure math function as callable from compiled kernels; it stays plain Python."""
     register_jitable(function)
     return function
+
+
+
+@contextmanager
+def _numba_cache_dir(folder: Path) -> Iterator[None]:
+    previous = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(folder)  # read once, when a kernel is decorated
+    try:
+        yield
+    finally:
+        numba.config.CACHE_DIR = previous
+
+
+def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F], F]:
+    """A decorator that compiles a kernel (numba, cached on disk) that uses `sources`' math.
+
+    numba's on-disk cache checks only the file that defines a kernel, not the files of the
+    math it compiles in; keying the cache folder on every source involved means an edit to any
+    of them compiles the kernel afresh instead of loading stale machine code.
+
+    Parameters
+    ----------
+    *sources : module
+        Every module whose functions the kernel calls, its own included.
+    parallel : bool
+        Compile `numba.prange` loops as parallel loops.
+    """
+    digest = hashlib.sha256()
+    for module in sources:
+        digest.update(Path(str(module.__file__)).read_bytes())
+    folder = Path(__file__).parent / "__pycache__" / f"kernels-{digest.hexdigest()[:16]}"
+
+    def decorate(function: F) -> F:
+        with _numba_cache_dir(folder):
+            return njit(cache=True, nogil=True, parallel=parallel)(function)  # type: ignore[no-any-return]
+
+    return decorate

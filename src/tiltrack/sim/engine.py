@@ -7,13 +7,17 @@ constant over the period, so the robot's arc and the tilt are integrated exactly
 mode the law is evaluated at every RK4 stage instead. Trials run in parallel (numba prange).
 """
 
+import sys
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 from numpy.typing import NDArray
 
+from tiltrack._jit import compiled_kernel
+from tiltrack.control import tsai_song
 from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
+from tiltrack.model import image_model, kinematics, projection
 from tiltrack.model.kinematics import target_state, unicycle_arc
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import Scenario
@@ -27,8 +31,12 @@ STATUS_BEHIND = 2
 
 _MIN_DEPTH = 1e-6  # [m]: below this depth there is no image of the target
 
+_kernel = compiled_kernel(projection, image_model, kinematics, tsai_song, L, sys.modules[__name__])
+_parallel_kernel = compiled_kernel(projection, image_model, kinematics, tsai_song, L,
+                                   sys.modules[__name__], parallel=True)
 
-@njit(cache=True, nogil=True)
+
+@_kernel
 def _measure_and_command(p: NDArray[np.float64], waypoints: NDArray[np.float64], t: float,
                          rz: float, rx: float, th: float, phi: float,
                          out: NDArray[np.float64]) -> None:
@@ -56,7 +64,7 @@ def _measure_and_command(p: NDArray[np.float64], waypoints: NDArray[np.float64],
     out[17], out[18], out[19] = si, det, status
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _rk4_period(p: NDArray[np.float64], waypoints: NDArray[np.float64], t0: float, dt: float,
                 substeps: int, rz: float, rx: float, th: float, phi: float,
                 row: NDArray[np.float64]) -> tuple[float, float, float, float]:
@@ -85,7 +93,7 @@ def _rk4_period(p: NDArray[np.float64], waypoints: NDArray[np.float64], t0: floa
     return rz, rx, th, phi
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: int, dt: float,
                substeps: int, continuous: bool, stride: int, trace: NDArray[np.float64],
                summary: NDArray[np.float64]) -> None:
@@ -117,7 +125,7 @@ def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: 
     summary[5], summary[6], summary[7] = row[14], row[15], row[16]
 
 
-@njit(cache=True, parallel=True)
+@_parallel_kernel
 def _run_batch(params: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: int,
                dt: float, substeps: int, continuous: bool, stride: int,
                traces: NDArray[np.float64], summary: NDArray[np.float64]) -> None:
