@@ -25,8 +25,12 @@ Real = Any
 
 
 def kernel_math(function: F) -> F:
-    """Mark a pure math function as callable from compiled kernels; it stays plain Python."""
-    register_jitable(function)
+    """Mark a pure math function as callable from compiled kernels; it stays plain Python.
+
+    Inside a kernel it is inlined (numba IR), so the compiler sees the whole control step at
+    once and computes each sine and cosine that several equations share only once.
+    """
+    register_jitable(inline="always")(function)
     return function
 
 
@@ -55,7 +59,7 @@ def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F
     parallel : bool
         Compile `numba.prange` loops as parallel loops.
     """
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(Path(__file__).read_bytes())  # how the math is compiled counts too
     for module in sources:
         digest.update(Path(str(module.__file__)).read_bytes())
     folder = Path(__file__).parent / "__pycache__" / f"kernels-{digest.hexdigest()[:16]}"

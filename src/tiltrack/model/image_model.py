@@ -130,7 +130,8 @@ def singularity_index(y_i: Real, d_x: Real, tilt: Real, fx: Real, fy: Real, widt
         SI [px].
     """
     s = fy * dy / (fx * width)
-    return np.abs(fy - (y_i + s * d_x) * np.tan(tilt))
+    # tan phi as sin / cos: the kernels already hold both, so no third trigonometric call.
+    return np.abs(fy - (y_i + s * d_x) * np.sin(tilt) / np.cos(tilt))
 
 
 def image_model_matrices(

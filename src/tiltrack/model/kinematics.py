@@ -91,7 +91,7 @@ def wheels_from_unicycle(v: Real, w: Real, wheel_base: Real) -> tuple[Real, Real
     return v + 0.5 * w * wheel_base, v - 0.5 * w * wheel_base
 
 
-@njit(cache=True, nogil=True)
+@kernel_math
 def target_state(
     t: float,
     motion: int,
@@ -127,8 +127,17 @@ def target_state(
         return x0 + vx * t, y0 + vy * t, z0 + vz * t, vx, vy, vz
     if motion == 2:
         v, w = motion_params[0], motion_params[1]
-        z, x, heading = unicycle_arc(z0, x0, heading0, v, w, t)
-        return x, y0, z, v * np.sin(heading), 0.0, v * np.cos(heading)
+        heading = heading0 + w * t
+        sh, ch = np.sin(heading), np.cos(heading)
+        if abs(w) * t < 1e-3 or abs(v) > 1e6 * abs(w):
+            # Short arcs and near-straight paths: the chord form, exact for w -> 0.
+            z, x, _ = unicycle_arc(z0, x0, heading0, v, w, t)
+        else:
+            # The circle about its centre, 'radius' to the left of the start: one sin/cos pair.
+            radius = v / w
+            z = z0 + radius * (sh - np.sin(heading0))
+            x = x0 - radius * (ch - np.cos(heading0))
+        return x, y0, z, v * sh, 0.0, v * ch
     if motion == 3:
         speed, loop = motion_params[0], motion_params[1]
         m = waypoints.shape[0]

@@ -37,13 +37,17 @@ _parallel_kernel = compiled_kernel(projection, image_model, kinematics, tsai_son
 
 
 @_kernel
-def _measure_and_command(p: NDArray[np.float64], waypoints: NDArray[np.float64], t: float,
-                         rz: float, rx: float, th: float, phi: float,
-                         out: NDArray[np.float64]) -> None:
-    """Fill `out` (one trace row) at time t for robot state (rz, rx, th, phi)."""
-    tx, ty, tz, tvx, tvy, tvz = target_state(
-        t, int(p[L.MOTION]), p[L.TARGET_START:L.TARGET_START + 4],
-        p[L.TARGET_MOTION:L.TARGET_MOTION + 5], waypoints)
+def _step_row(p: NDArray[np.float64], target_start: NDArray[np.float64],
+              target_motion: NDArray[np.float64], waypoints: NDArray[np.float64], t: float,
+              rz: float, rx: float, th: float, phi: float) -> tuple[float, ...]:
+    """One trace row (see `layout.TRACE_COLUMNS`) at time t for robot state (rz, rx, th, phi).
+
+    The target's state, the features from the exact projection (eq. 2), the law of eq. 12, and
+    the safe stop where the law's command is not finite, SI is below its threshold or the target
+    is not in front of the camera.
+    """
+    tx, ty, tz, tvx, tvy, tvz = target_state(t, int(p[L.MOTION]), target_start, target_motion,
+                                             waypoints)
     x_c, y_c, z_c = camera_coordinates(rz, rx, th, phi, tx, ty, tz, p[L.DY])
     x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c, p[L.FX], p[L.FY], p[L.WIDTH])
     v, w, w_t, det, si = tsai_song_law(
@@ -57,39 +61,34 @@ def _measure_and_command(p: NDArray[np.float64], waypoints: NDArray[np.float64],
         status = STATUS_STOPPED
     if status != STATUS_OK:
         v, w, w_t = 0.0, 0.0, 0.0
-    out[0], out[1], out[2], out[3], out[4] = t, rz, rx, th, phi
-    out[5], out[6], out[7], out[8], out[9], out[10] = tx, ty, tz, tvx, tvy, tvz
-    out[11], out[12], out[13] = x_i, y_i, d_x
-    out[14], out[15], out[16] = v, w, w_t
-    out[17], out[18], out[19] = si, det, status
+    return (t, rz, rx, th, phi, tx, ty, tz, tvx, tvy, tvz, x_i, y_i, d_x, v, w, w_t, si, det,
+            float(status))
 
 
 @_kernel
-def _rk4_period(p: NDArray[np.float64], waypoints: NDArray[np.float64], t0: float, dt: float,
-                substeps: int, rz: float, rx: float, th: float, phi: float,
-                row: NDArray[np.float64]) -> tuple[float, float, float, float]:
+def _rk4_period(p: NDArray[np.float64], target_start: NDArray[np.float64],
+                target_motion: NDArray[np.float64], waypoints: NDArray[np.float64], t0: float,
+                dt: float, substeps: int, rz: float, rx: float, th: float,
+                phi: float) -> tuple[float, float, float, float]:
     """Integrate the closed loop over one period with the law evaluated continuously (RK4)."""
     h = dt / substeps
     for j in range(substeps):
         t = t0 + j * h
-        _measure_and_command(p, waypoints, t, rz, rx, th, phi, row)
-        k1 = (row[14] * np.cos(th), row[14] * np.sin(th), row[15], row[16])
-        _measure_and_command(p, waypoints, t + 0.5 * h, rz + 0.5 * h * k1[0],
-                             rx + 0.5 * h * k1[1], th + 0.5 * h * k1[2], phi + 0.5 * h * k1[3], row)
-        th2 = th + 0.5 * h * k1[2]
-        k2 = (row[14] * np.cos(th2), row[14] * np.sin(th2), row[15], row[16])
-        _measure_and_command(p, waypoints, t + 0.5 * h, rz + 0.5 * h * k2[0],
-                             rx + 0.5 * h * k2[1], th + 0.5 * h * k2[2], phi + 0.5 * h * k2[3], row)
-        th3 = th + 0.5 * h * k2[2]
-        k3 = (row[14] * np.cos(th3), row[14] * np.sin(th3), row[15], row[16])
-        _measure_and_command(p, waypoints, t + h, rz + h * k3[0], rx + h * k3[1],
-                             th + h * k3[2], phi + h * k3[3], row)
-        th4 = th + h * k3[2]
-        k4 = (row[14] * np.cos(th4), row[14] * np.sin(th4), row[15], row[16])
-        rz += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        rx += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        th += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        phi += h / 6.0 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+        k = np.zeros((4, 4))  # rates (dz, dx, dtheta, dphi) at the four RK4 stages
+        for stage in range(4):
+            step = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
+            prev = 0 if stage == 0 else stage - 1
+            s_z, s_x = rz + step * k[prev, 0], rx + step * k[prev, 1]
+            s_th, s_phi = th + step * k[prev, 2], phi + step * k[prev, 3]
+            row = _step_row(p, target_start, target_motion, waypoints, t + step, s_z, s_x, s_th,
+                            s_phi)
+            v, w, w_t = row[14], row[15], row[16]
+            k[stage, 0], k[stage, 1] = v * np.cos(s_th), v * np.sin(s_th)
+            k[stage, 2], k[stage, 3] = w, w_t
+        rz += h / 6.0 * (k[0, 0] + 2.0 * k[1, 0] + 2.0 * k[2, 0] + k[3, 0])
+        rx += h / 6.0 * (k[0, 1] + 2.0 * k[1, 1] + 2.0 * k[2, 1] + k[3, 1])
+        th += h / 6.0 * (k[0, 2] + 2.0 * k[1, 2] + 2.0 * k[2, 2] + k[3, 2])
+        phi += h / 6.0 * (k[0, 3] + 2.0 * k[1, 3] + 2.0 * k[2, 3] + k[3, 3])
     return rz, rx, th, phi
 
 
@@ -98,22 +97,25 @@ def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: 
                substeps: int, continuous: bool, stride: int, trace: NDArray[np.float64],
                summary: NDArray[np.float64]) -> None:
     """One trial: n_steps control periods; every `stride`-th row goes to `trace`."""
+    target_start = p[L.TARGET_START:L.TARGET_START + 4]
+    target_motion = p[L.TARGET_MOTION:L.TARGET_MOTION + 5]
     rz, rx, th, phi = p[L.ROBOT_Z], p[L.ROBOT_X], p[L.ROBOT_THETA], p[L.TILT]
-    row = np.empty(len(L.TRACE_COLUMNS))
-    scratch = np.empty(len(L.TRACE_COLUMNS))
     min_si = np.inf
     stopped = 0
     n_rec = trace.shape[0]
+    row = _step_row(p, target_start, target_motion, waypoints, 0.0, rz, rx, th, phi)
     for k in range(n_steps):
         t = k * dt
-        _measure_and_command(p, waypoints, t, rz, rx, th, phi, row)
+        row = _step_row(p, target_start, target_motion, waypoints, t, rz, rx, th, phi)
         min_si = min(min_si, row[17])
         if row[19] != STATUS_OK:
             stopped += 1
         if k % stride == 0 and k // stride < n_rec:
-            trace[k // stride, :] = row
+            for j in range(len(row)):
+                trace[k // stride, j] = row[j]
         if continuous:
-            rz, rx, th, phi = _rk4_period(p, waypoints, t, dt, substeps, rz, rx, th, phi, scratch)
+            rz, rx, th, phi = _rk4_period(p, target_start, target_motion, waypoints, t, dt,
+                                          substeps, rz, rx, th, phi)
         else:
             rz, rx, th = unicycle_arc(rz, rx, th, row[14], row[15], dt)
             phi += row[16] * dt
