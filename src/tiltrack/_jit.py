@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numba
 from numba import njit
@@ -37,12 +37,12 @@ def kernel_math(function: F) -> F:
 
 @contextmanager
 def _numba_cache_dir(folder: Path) -> Iterator[None]:
-    previous = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(folder)  # read once, when a kernel is decorated
+    previous = getattr(numba.config, "CACHE_DIR")  # noqa: B009 (not in numba's type stubs)
+    setattr(numba.config, "CACHE_DIR", str(folder))  # noqa: B010 (read when a kernel is decorated)
     try:
         yield
     finally:
-        numba.config.CACHE_DIR = previous
+        setattr(numba.config, "CACHE_DIR", previous)  # noqa: B010
 
 
 def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F], F]:
@@ -66,6 +66,6 @@ def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F
 
     def decorate(function: F) -> F:
         with _numba_cache_dir(folder):
-            return njit(cache=True, nogil=True, parallel=parallel)(function)  # type: ignore[no-any-return]
+            return cast(F, njit(cache=True, nogil=True, parallel=parallel)(function))
 
     return decorate

@@ -38,7 +38,7 @@ def steady_state(scenario: Scenario) -> dict[str, float] | None:
     """
     cam, tgt, ctl = scenario.camera, scenario.target, scenario.controller
     x_c, y_c, z_c = camera_from_features(*ctl.desired, cam.fx, cam.fy, tgt.width)
-    p_x, p_y, p_z = float(x_c), float(y_c) + cam.dy, float(z_c)
+    p_x, p_y, p_z = float(x_c) + 0.0, float(y_c) + cam.dy, float(z_c)  # + 0.0: no -0.0
     h2 = p_y**2 + p_z**2 - tgt.y**2
     if h2 <= 0:
         return None  # the target is too high to be seen at the desired features
