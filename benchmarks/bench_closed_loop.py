@@ -13,23 +13,23 @@ import os
 # The kernels use no BLAS; idle OpenBLAS threads would only compete with numba's on 2 cores.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
-from collections.abc import Callable  # noqa: E402
+import argparse
+import dataclasses
+import json
+import time
+from collections.abc import Callable
 
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
+import numba
+import numpy as np
 
-from tiltrack.control.tsai_song import tsai_song_command  # noqa: E402
-from tiltrack.model.kinematics import MOTION_CODES, unicycle_arc  # noqa: E402
-from tiltrack.model.projection import camera_coordinates, features_from_camera  # noqa: E402
-from tiltrack.params import Scenario, Simulation  # noqa: E402
-from tiltrack.scenario import load_builtin  # noqa: E402
-from tiltrack.sim import simulate, simulate_batch  # noqa: E402
-from tiltrack.sim.batch import random_trials  # noqa: E402
-from tiltrack.sim.layout import pack_scenario  # noqa: E402
+from tiltrack.control.tsai_song import tsai_song_command
+from tiltrack.model.kinematics import MOTION_CODES, unicycle_arc
+from tiltrack.model.projection import camera_coordinates, features_from_camera
+from tiltrack.params import Scenario, Simulation
+from tiltrack.scenario import load_builtin
+from tiltrack.sim import simulate, simulate_batch
+from tiltrack.sim.batch import random_trials
+from tiltrack.sim.layout import pack_scenario
 
 REPEATS = 3
 
