@@ -182,7 +182,7 @@ def target_states(
     ----------
     times : ndarray, shape (n,)
         Times [s].
-    motion, start, motion_params, waypoints
+    motion, start, motion_params, waypoints : int, ndarray, ndarray, ndarray
         As for `target_state`.
 
     Returns
