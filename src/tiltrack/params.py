@@ -8,6 +8,8 @@ range. Defaults for what the paper leaves open are those of the design notes, se
 import math
 from dataclasses import dataclass, field
 
+from tiltrack.model.projection import camera_coordinates, features_from_camera, pixel_from_features
+
 __all__ = [
     "Camera",
     "Controller",
@@ -279,9 +281,7 @@ class Scenario:
     simulation: Simulation = field(default_factory=Simulation)
 
     def __post_init__(self) -> None:
-        from tiltrack.scenario_checks import check_initial_view
-
-        check_initial_view(self)
+        self._check_initial_view()
         cam, ctl = self.camera, self.controller
         lo, hi = cam.x_range()
         _require(lo <= ctl.desired[0] <= hi, "controller.desired[0]",
@@ -289,3 +289,20 @@ class Scenario:
         lo, hi = cam.y_range()
         _require(lo <= ctl.desired[1] <= hi, "controller.desired[1]",
                  f"in [{lo:g}, {hi:g}] px (inside the image)", ctl.desired[1])
+
+    def _check_initial_view(self) -> None:
+        """The target must start in front of the camera (eq. 2) and inside the image."""
+        cam, rob, tgt = self.camera, self.robot, self.target
+        x_c, y_c, z_c = camera_coordinates(rob.z, rob.x, rob.theta, rob.tilt, tgt.x, tgt.y, tgt.z,
+                                           cam.dy)
+        if not z_c > 0.05:
+            raise ParameterError(
+                f"target: starts behind or at the camera (depth z_c = {float(z_c):.3g} m; must be "
+                "> 0.05 m): check target.z, target.x and robot.z, robot.x, robot.theta")
+        x_i, y_i, _ = features_from_camera(x_c, y_c, z_c, cam.fx, cam.fy, tgt.width)
+        u, v = pixel_from_features(x_i, y_i, cam.cx, cam.cy)
+        if not (0 <= u <= cam.image_width and 0 <= v <= cam.image_height):
+            raise ParameterError(
+                f"target: starts outside the image (pixel ({float(u):.1f}, {float(v):.1f}); must "
+                f"be in [0, {cam.image_width}] x [0, {cam.image_height}]): check target.z, "
+                "target.x, target.y and the robot's initial pose and tilt")

@@ -72,9 +72,9 @@ def _rk4_period(p: NDArray[np.float64], target_start: NDArray[np.float64],
                 phi: float) -> tuple[float, float, float, float]:
     """Integrate the closed loop over one period with the law evaluated continuously (RK4)."""
     h = dt / substeps
+    k = np.zeros((4, 4))  # rates (dz, dx, dtheta, dphi) at the four RK4 stages
     for j in range(substeps):
         t = t0 + j * h
-        k = np.zeros((4, 4))  # rates (dz, dx, dtheta, dphi) at the four RK4 stages
         for stage in range(4):
             step = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
             prev = 0 if stage == 0 else stage - 1
@@ -82,7 +82,7 @@ def _rk4_period(p: NDArray[np.float64], target_start: NDArray[np.float64],
             s_th, s_phi = th + step * k[prev, 2], phi + step * k[prev, 3]
             row = _step_row(p, target_start, target_motion, waypoints, t + step, s_z, s_x, s_th,
                             s_phi)
-            v, w, w_t = row[14], row[15], row[16]
+            v, w, w_t = row[L.COL_V], row[L.COL_W], row[L.COL_W_T]
             k[stage, 0], k[stage, 1] = v * np.cos(s_th), v * np.sin(s_th)
             k[stage, 2], k[stage, 3] = w, w_t
         rz += h / 6.0 * (k[0, 0] + 2.0 * k[1, 0] + 2.0 * k[2, 0] + k[3, 0])
@@ -103,12 +103,12 @@ def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: 
     min_si = np.inf
     stopped = 0
     n_rec = trace.shape[0]
-    row = _step_row(p, target_start, target_motion, waypoints, 0.0, rz, rx, th, phi)
+    row = _step_row(p, target_start, target_motion, waypoints, 0.0, rz, rx, th, phi)  # types `row`
     for k in range(n_steps):
         t = k * dt
         row = _step_row(p, target_start, target_motion, waypoints, t, rz, rx, th, phi)
-        min_si = min(min_si, row[17])
-        if row[19] != STATUS_OK:
+        min_si = min(min_si, row[L.COL_SI])
+        if row[L.COL_STATUS] != STATUS_OK:
             stopped += 1
         if k % stride == 0 and k // stride < n_rec:
             for j in range(len(row)):
@@ -117,14 +117,14 @@ def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: 
             rz, rx, th, phi = _rk4_period(p, target_start, target_motion, waypoints, t, dt,
                                           substeps, rz, rx, th, phi)
         else:
-            rz, rx, th = unicycle_arc(rz, rx, th, row[14], row[15], dt)
-            phi += row[16] * dt
-    summary[0] = p[L.DES_X] - row[11]
-    summary[1] = p[L.DES_Y] - row[12]
-    summary[2] = p[L.DES_D] - row[13]
+            rz, rx, th = unicycle_arc(rz, rx, th, row[L.COL_V], row[L.COL_W], dt)
+            phi += row[L.COL_W_T] * dt
+    summary[0] = p[L.DES_X] - row[L.COL_X_I]
+    summary[1] = p[L.DES_Y] - row[L.COL_Y_I]
+    summary[2] = p[L.DES_D] - row[L.COL_D_X]
     summary[3] = min_si
     summary[4] = stopped
-    summary[5], summary[6], summary[7] = row[14], row[15], row[16]
+    summary[5], summary[6], summary[7] = row[L.COL_V], row[L.COL_W], row[L.COL_W_T]
 
 
 @_parallel_kernel

@@ -35,6 +35,10 @@ TRACE_COLUMNS = (
 """Columns of a trace row: the state at the control step, the features measured there, and the
 command computed from them (held until the next step)."""
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
+# Column indices the kernel reads (plain ints: numba freezes them as constants).
+COL_X_I, COL_Y_I, COL_D_X = (TRACE_COLUMNS.index(n) for n in ("x_i", "y_i", "d_x"))
+COL_V, COL_W, COL_W_T = (TRACE_COLUMNS.index(n) for n in ("v", "w", "w_t"))
+COL_SI, COL_STATUS = TRACE_COLUMNS.index("si"), TRACE_COLUMNS.index("status")
 
 SUMMARY_COLUMNS = ("e_x", "e_y", "e_d", "min_si", "stopped_steps", "v", "w", "w_t")
 """Per-trial summary kept by the kernel even without a trace: final image errors, minimum SI,
