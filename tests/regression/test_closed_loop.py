@@ -141,3 +141,34 @@ def test_trace_columns_of_the_issue_exist(paper_zoh_40s: SimulationResult) -> No
     assert set(wanted) <= set(paper_zoh_40s.columns)
     assert np.all(np.isfinite(paper_zoh_40s.trace))
     np.testing.assert_allclose(np.diff(paper_zoh_40s["t"]), 1 / 30, rtol=1e-9)
+
+
+def test_kernel_stops_safely_at_the_singularity() -> None:
+    # A target that rises at 5 cm/s soon cannot be kept at the desired width without the robot
+    # going under it, where det B_i = 0 (eq. 10): the tilt nears pi/2 and SI drops below min_si.
+    from tiltrack.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({
+        "target": {"motion": "constant_velocity", "z": 1.5, "y": 0.2, "velocity": [0, 0.05, 0]},
+        "controller": {"min_si": 5.0}, "simulation": {"duration": 30.0}})
+    r = simulate(scenario)
+    assert np.all(np.isfinite(r.trace))
+    stopped = r["status"] == 1
+    assert stopped.any() and not stopped[:300].any()
+    np.testing.assert_array_equal(stopped, r["si"] < 5.0)
+    np.testing.assert_array_equal(r.commands[stopped], 0.0)
+    first = int(np.argmax(stopped))
+    # From the first stop on the robot stands still.
+    np.testing.assert_array_equal(r["robot_z"][first + 1:], r["robot_z"][first])
+    np.testing.assert_array_equal(r["tilt"][first + 1:], r["tilt"][first])
+
+
+def test_kernel_stops_when_the_threshold_forbids_every_step(paper: Scenario) -> None:
+    import dataclasses
+
+    strict = dataclasses.replace(paper, controller=dataclasses.replace(paper.controller,
+                                                                       min_si=1000.0))
+    r = simulate(with_simulation(strict, duration=2.0))
+    np.testing.assert_array_equal(r["status"], 1)
+    np.testing.assert_array_equal(r.commands, 0.0)
+    np.testing.assert_array_equal(r["robot_z"], 0.0)
