@@ -19,7 +19,7 @@ from tiltrack.scenario import scenario_to_dict
 from tiltrack.sim.layout import TRACE_COLUMNS
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["summary_dict", "trace_csv", "write_atomically"]
+__all__ = ["json_writer", "summary_dict", "text_writer", "trace_csv", "write_atomically"]
 
 Writer = Callable[[Path], None]
 

@@ -7,11 +7,12 @@ Robot: dz/dt = v cos theta, dx/dt = v sin theta, dtheta/dt = w, dphi/dt = w_t; w
 Target motions are closed-form functions of time, so the plant is integrated exactly.
 """
 
+import sys
+
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
-from tiltrack._jit import Real, kernel_math
+from tiltrack._jit import Real, compiled_kernel, kernel_math
 
 __all__ = [
     "MOTION_CODES",
@@ -159,7 +160,7 @@ def target_state(
     return x0, y0, z0, 0.0, 0.0, 0.0
 
 
-@njit(cache=True, nogil=True)
+@compiled_kernel(sys.modules[__name__])
 def _target_states_loop(times: NDArray[np.float64], motion: int, start: NDArray[np.float64],
                         motion_params: NDArray[np.float64],
                         waypoints: NDArray[np.float64]) -> NDArray[np.float64]:
