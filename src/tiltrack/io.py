@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from tiltrack.scenario import scenario_to_dict
-from tiltrack.sim.layout import TRACE_COLUMNS
+from tiltrack.sim.layout import INTEGER_COLUMNS, TRACE_COLUMNS
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["json_writer", "summary_dict", "text_writer", "trace_csv", "write_atomically"]
@@ -27,7 +27,7 @@ Writer = Callable[[Path], None]
 def trace_csv(result: SimulationResult) -> str:
     """The trace as CSV text: a header of `TRACE_COLUMNS`, one row per control step (SI units)."""
     buffer = io.StringIO()
-    fmt = ["%.12g"] * (len(TRACE_COLUMNS) - 1) + ["%d"]
+    fmt = ["%d" if name in INTEGER_COLUMNS else "%.12g" for name in TRACE_COLUMNS]
     np.savetxt(buffer, result.trace, delimiter=",", header=",".join(TRACE_COLUMNS), comments="",
                fmt=fmt)
     return buffer.getvalue()

@@ -11,17 +11,26 @@ from dataclasses import dataclass, field
 from tiltrack.model.projection import camera_coordinates, features_from_camera, pixel_from_features
 
 __all__ = [
+    "Actuators",
     "Camera",
     "Controller",
+    "Estimator",
+    "Loss",
+    "Nominal",
     "ParameterError",
     "Robot",
     "Scenario",
+    "Sensing",
     "Simulation",
+    "Supervisor",
     "Target",
 ]
 
 MOTIONS = ("static", "constant_velocity", "diff_drive", "waypoints")
 HOLDS = ("zoh", "continuous")
+ESTIMATORS = ("kalman", "true", "none")
+NOISE_MODELS = ("features", "corners")
+QUANTIZERS = ("error_feedback", "plain")
 MAX_STEPS = 20_000_000
 
 
@@ -42,6 +51,22 @@ def _finite(name: str, value: float) -> None:
 def _positive(name: str, value: float) -> None:
     _finite(name, value)
     _require(value > 0, name, "> 0", value)
+
+
+def _in_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
+    _finite(name, value)
+    _require(lo <= value <= hi, name, f"in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}", value)
+
+
+def _count(name: str, value: int, lo: int, hi: int) -> None:
+    _require(isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi, name,
+             f"an integer in [{lo}, {hi}]", value)
+
+
+def _limit(name: str, value: float, unit: str) -> None:
+    """A limit: > 0, and inf means none."""
+    _require(isinstance(value, int | float) and not math.isnan(value) and value > 0, name,
+             f"> 0 {unit} (inf: no limit)", value)
 
 
 @dataclass(frozen=True)
@@ -140,8 +165,8 @@ class Target:
         Wheel speeds [m/s] and wheel base [m] (diff_drive).
     velocity : tuple of 3 float
         (v_x, v_y, v_z) [m/s] (constant_velocity).
-    waypoints : tuple of (z, x) pairs
-        Points visited after the start (waypoints).
+    waypoints : tuple of (z, x) or (z, x, y)
+        Points visited after the start (waypoints); a point without y keeps the start's height.
     speed : float
         Path speed [m/s] (waypoints).
     loop : bool
@@ -158,7 +183,7 @@ class Target:
     wheel_left: float = 0.0
     wheel_base: float = 0.40
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    waypoints: tuple[tuple[float, float], ...] = ()
+    waypoints: tuple[tuple[float, ...], ...] = ()
     speed: float = 0.1
     loop: bool = False
 
@@ -174,7 +199,7 @@ class Target:
         for i, v in enumerate(self.velocity):
             _finite(f"target.velocity[{i}]", v)
         for i, point in enumerate(self.waypoints):
-            _require(len(point) == 2, f"target.waypoints[{i}]", "a pair [z, x]", point)
+            _require(len(point) in (2, 3), f"target.waypoints[{i}]", "[z, x] or [z, x, y]", point)
             for v in point:
                 _finite(f"target.waypoints[{i}]", v)
         if self.motion == "waypoints":
@@ -194,13 +219,21 @@ class Controller:
     desired : tuple of 3 float
         Desired features X_f = (x_i, y_i, d_x) [px]; inside the image, d_x > 0.
     min_si : float
-        SI [px] below which the law is not trusted and the robot stops (eq. 11).
+        SI [px] below which the law is never applied and the robot stops (eq. 11); the
+        supervisor's switch to the PID fallback happens well above it.
+    integral : bool
+        Add integral action: a set-point shift that cancels a constant model mismatch and is
+        exactly zero when the model is exact (see `control.integral`).
+    integral_rate : float
+        Rate k_I [1/s] at which the integral action's estimate of the mismatch converges.
     """
 
     rho: tuple[float, float, float] = (1 / 16, 1 / 8, 1 / 16)
     beta: tuple[float, float, float] = (5.0, 6.0, 4.0)
     desired: tuple[float, float, float] = (0.0, 0.0, 35.0)
     min_si: float = 1.0
+    integral: bool = False
+    integral_rate: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("rho", "beta", "desired"):
@@ -214,6 +247,7 @@ class Controller:
                  self.desired[2])
         _finite("controller.min_si", self.min_si)
         _require(self.min_si >= 0, "controller.min_si", ">= 0 px", self.min_si)
+        _in_range("controller.integral_rate", self.integral_rate, 1e-3, 100.0, "1/s")
 
     @property
     def rates(self) -> tuple[float, float, float]:
@@ -236,12 +270,16 @@ class Simulation:
         evaluated at every RK4 stage (eq. 9's idealisation).
     substeps : int
         RK4 steps per control period in 'continuous' mode (the 'zoh' plant is integrated exactly).
+    seed : int
+        Seed of every random draw of the run (sensing faults); trial i of a batch draws from
+        (seed, i).
     """
 
     control_rate: float = 30.0
     duration: float = 120.0
     hold: str = "zoh"
     substeps: int = 10
+    seed: int = 0
 
     def __post_init__(self) -> None:
         _positive("simulation.control_rate", self.control_rate)
@@ -251,6 +289,7 @@ class Simulation:
         _require(self.hold in HOLDS, "simulation.hold", f"one of {', '.join(HOLDS)}", self.hold)
         _require(isinstance(self.substeps, int) and 1 <= self.substeps <= 10_000,
                  "simulation.substeps", "an integer in [1, 10000]", self.substeps)
+        _count("simulation.seed", self.seed, 0, 2**63 - 1)
         _require(self.n_steps <= MAX_STEPS, "simulation.duration",
                  f"<= {MAX_STEPS} control periods (duration * control_rate)", self.duration)
 
@@ -266,10 +305,311 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class Nominal:
+    """The controller's belief about the parameters, apart from the plant's truth.
+
+    Each parameter is the truth unless given here, either as an absolute value or as a relative
+    error (nominal = truth * (1 + error)); giving both for one parameter is an error.
+
+    Attributes
+    ----------
+    fx, fy, cx, cy : float or None
+        Focal lengths and principal point the controller uses [px].
+    width : float or None
+        Target width W [m].
+    dy : float or None
+        Head-centre-to-camera distance [m].
+    wheel_base : float or None
+        Wheel base D [m] used to turn (v, w) into wheel speeds and for odometry.
+    fx_error, fy_error, width_error, dy_error, wheel_base_error : float
+        Relative errors, in [-0.9, 2].
+    """
+
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    width: float | None = None
+    dy: float | None = None
+    wheel_base: float | None = None
+    fx_error: float = 0.0
+    fy_error: float = 0.0
+    width_error: float = 0.0
+    dy_error: float = 0.0
+    wheel_base_error: float = 0.0
+
+    RELATIVE = ("fx", "fy", "width", "dy", "wheel_base")
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy", "width", "wheel_base"):
+            value = getattr(self, name)
+            if value is not None:
+                _positive(f"nominal.{name}", value)
+        for name in ("cx", "cy", "dy"):
+            value = getattr(self, name)
+            if value is not None:
+                _finite(f"nominal.{name}", value)
+        for name in self.RELATIVE:
+            error = getattr(self, f"{name}_error")
+            _in_range(f"nominal.{name}_error", error, -0.9, 2.0)
+            _require(error == 0.0 or getattr(self, name) is None, f"nominal.{name}_error",
+                     f"0 when nominal.{name} is given (one or the other)", error)
+
+    def resolve(self, camera: Camera, robot: Robot, target: Target) -> dict[str, float]:
+        """The nominal values: fx, fy, cx, cy, width, dy, wheel_base."""
+        truth = {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy,
+                 "width": target.width, "dy": camera.dy, "wheel_base": robot.wheel_base}
+        out = {}
+        for name, true_value in truth.items():
+            given = getattr(self, name)
+            error = getattr(self, f"{name}_error", 0.0)
+            out[name] = float(given) if given is not None else true_value * (1.0 + error)
+        return out
+
+    @property
+    def is_exact(self) -> bool:
+        """True when every parameter is the truth."""
+        return all(getattr(self, f) is None for f in ("fx", "fy", "cx", "cy", "width", "dy",
+                                                       "wheel_base")) and \
+            all(getattr(self, f"{n}_error") == 0.0 for n in self.RELATIVE)
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """Faults of the measured features, all drawn from the run's seed (`simulation.seed`).
+
+    Attributes
+    ----------
+    noise_px : float
+        Standard deviation of Gaussian pixel noise [px], in [0, 50].
+    noise_model : str
+        'features': on x_i, y_i and d_x each; 'corners': on the box's left, right, top and
+        bottom edges, so d_x gets sqrt(2) times and the centre 1/sqrt(2) times the noise.
+    drop_probability : float
+        Long-run fraction of frames with no detection, in [0, 0.95].
+    drop_burst : float
+        Mean length of a run of dropped frames [frames], >= 1 (1: independent drops).
+    latency_frames : int
+        Frames between capture and delivery of a measurement, in [0, 30].
+    outlier_probability : float
+        Fraction of frames whose detection is a wrong box, in [0, 0.5].
+    outlier_px : float
+        Offset of an outlier's centre from the true one [px]; its width is off by up to 50 %.
+    occlusions : tuple of (start, end)
+        Time intervals [s] in which the target is hidden.
+    """
+
+    noise_px: float = 0.0
+    noise_model: str = "features"
+    drop_probability: float = 0.0
+    drop_burst: float = 1.0
+    latency_frames: int = 0
+    outlier_probability: float = 0.0
+    outlier_px: float = 40.0
+    occlusions: tuple[tuple[float, ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        _in_range("sensing.noise_px", self.noise_px, 0.0, 50.0, "px")
+        _require(self.noise_model in NOISE_MODELS, "sensing.noise_model",
+                 f"one of {', '.join(NOISE_MODELS)}", self.noise_model)
+        _in_range("sensing.drop_probability", self.drop_probability, 0.0, 0.95)
+        _in_range("sensing.drop_burst", self.drop_burst, 1.0, 1000.0, "frames")
+        _count("sensing.latency_frames", self.latency_frames, 0, 30)
+        _in_range("sensing.outlier_probability", self.outlier_probability, 0.0, 0.5)
+        _in_range("sensing.outlier_px", self.outlier_px, 0.0, 10_000.0, "px")
+        for i, interval in enumerate(self.occlusions):
+            _require(len(interval) == 2 and all(isinstance(v, int | float) and math.isfinite(v)
+                                                for v in interval) and
+                     0 <= interval[0] <= interval[1], f"sensing.occlusions[{i}]",
+                     "[start, end] with 0 <= start <= end (s)", interval)
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when the features are exact and always delivered at once."""
+        return (self.noise_px == 0 and self.drop_probability == 0 and self.latency_frames == 0
+                and self.outlier_probability == 0 and not self.occlusions)
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """Where the law's target-velocity feed-forward comes from (the paper does not say).
+
+    Attributes
+    ----------
+    kind : str
+        'kalman': a constant-velocity Kalman filter on the target position reconstructed from
+        the features and the odometry; 'true': the simulator's true velocity (the paper's
+        assumption); 'none': zero (the static-target law).
+    velocity_scale : float
+        Factor on the true velocity ('true' only): a wrong feed-forward, for robustness studies.
+    process_noise : float
+        Standard deviation of the target's acceleration the filter allows [m/s^2].
+    measurement_noise_px : float
+        Pixel noise the filter assumes on each feature [px].
+    initial_velocity_std : float
+        Prior standard deviation of the target's velocity [m/s].
+    gate : float
+        Innovation gate: a measurement whose squared Mahalanobis distance exceeds it is
+        rejected as an outlier (16.27: chi-square, 3 degrees of freedom, 99.9 %).
+    """
+
+    kind: str = "kalman"
+    velocity_scale: float = 1.0
+    process_noise: float = 0.05
+    measurement_noise_px: float = 1.0
+    initial_velocity_std: float = 0.3
+    gate: float = 16.27
+
+    def __post_init__(self) -> None:
+        _require(self.kind in ESTIMATORS, "estimator.kind", f"one of {', '.join(ESTIMATORS)}",
+                 self.kind)
+        _in_range("estimator.velocity_scale", self.velocity_scale, -10.0, 10.0)
+        _in_range("estimator.process_noise", self.process_noise, 1e-6, 100.0, "m/s^2")
+        _in_range("estimator.measurement_noise_px", self.measurement_noise_px, 1e-3, 100.0, "px")
+        _in_range("estimator.initial_velocity_std", self.initial_velocity_std, 1e-6, 100.0,
+                  "m/s")
+        _in_range("estimator.gate", self.gate, 1.0, 1e6)
+
+
+@dataclass(frozen=True)
+class Actuators:
+    """The differential drive and the tilt joint between the command and the plant.
+
+    Attributes
+    ----------
+    max_wheel_speed : float
+        Wheel rim speed limit [m/s]; both wheels are scaled together, keeping the curvature.
+    max_wheel_accel : float
+        Wheel acceleration limit [m/s^2].
+    wheel_quantum : float
+        Wheel-speed resolution [m/s]; 0 means none.
+    quantizer : str
+        'error_feedback': the rounding error is carried into the next period (our robust
+        design, see the README); 'plain': each command is rounded on its own.
+    tilt_min, tilt_max : float
+        Tilt joint limits [rad], inside (-pi/2, pi/2).
+    max_tilt_rate : float
+        Tilt rate limit [rad/s].
+    """
+
+    max_wheel_speed: float = math.inf
+    max_wheel_accel: float = math.inf
+    wheel_quantum: float = 0.0
+    quantizer: str = "error_feedback"
+    tilt_min: float = -1.5
+    tilt_max: float = 1.5
+    max_tilt_rate: float = math.inf
+
+    def __post_init__(self) -> None:
+        _limit("actuators.max_wheel_speed", self.max_wheel_speed, "m/s")
+        _limit("actuators.max_wheel_accel", self.max_wheel_accel, "m/s^2")
+        _in_range("actuators.wheel_quantum", self.wheel_quantum, 0.0, 1.0, "m/s")
+        _require(self.quantizer in QUANTIZERS, "actuators.quantizer",
+                 f"one of {', '.join(QUANTIZERS)}", self.quantizer)
+        _in_range("actuators.tilt_min", self.tilt_min, -1.55, 1.55, "rad")
+        _in_range("actuators.tilt_max", self.tilt_max, -1.55, 1.55, "rad")
+        _require(self.tilt_min < self.tilt_max, "actuators.tilt_max",
+                 f"> actuators.tilt_min ({self.tilt_min:g})", self.tilt_max)
+        _limit("actuators.max_tilt_rate", self.max_tilt_rate, "rad/s")
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when the command reaches the plant unchanged (the tilt limits aside)."""
+        return (math.isinf(self.max_wheel_speed) and math.isinf(self.max_wheel_accel)
+                and self.wheel_quantum == 0 and math.isinf(self.max_tilt_rate))
+
+
+@dataclass(frozen=True)
+class Supervisor:
+    """The singularity switch (eq. 10-11) between the law and a PID fallback.
+
+    Attributes
+    ----------
+    enabled : bool
+        Watch SI and switch; without it the law runs until SI < `controller.min_si`.
+    si_threshold : float
+        SI [px] below which the PID fallback takes over.
+    hysteresis : float
+        The law takes over again once SI > si_threshold + hysteresis [px].
+    kp, ki : tuple of 3 float
+        Proportional [1/s] and integral [1/s^2] gains of the fallback on (x_e, y_e, d_e): each
+        error decays at about kp where the channel is well conditioned.
+    max_speed, max_turn_rate, max_tilt_rate : float
+        Output limits of the fallback [m/s, rad/s, rad/s].
+    blend_time : float
+        Time constant [s] of the bumpless hand-back from the fallback to the law.
+    """
+
+    enabled: bool = True
+    si_threshold: float = 60.0
+    hysteresis: float = 40.0
+    kp: tuple[float, float, float] = (0.6, 0.8, 0.4)
+    ki: tuple[float, float, float] = (0.05, 0.05, 0.02)
+    max_speed: float = 0.3
+    max_turn_rate: float = 1.0
+    max_tilt_rate: float = 1.0
+    blend_time: float = 0.5
+
+    def __post_init__(self) -> None:
+        _in_range("supervisor.si_threshold", self.si_threshold, 0.0, 10_000.0, "px")
+        _in_range("supervisor.hysteresis", self.hysteresis, 0.0, 10_000.0, "px")
+        for name in ("kp", "ki"):
+            value = getattr(self, name)
+            _require(len(value) == 3, f"supervisor.{name}", "3 numbers", value)
+            for i in range(3):
+                _in_range(f"supervisor.{name}[{i}]", value[i], 0.0, 100.0)
+        for i in range(3):
+            _require(self.kp[i] > 0, f"supervisor.kp[{i}]", "> 0", self.kp[i])
+        _in_range("supervisor.max_speed", self.max_speed, 1e-3, 10.0, "m/s")
+        _in_range("supervisor.max_turn_rate", self.max_turn_rate, 1e-3, 20.0, "rad/s")
+        _in_range("supervisor.max_tilt_rate", self.max_tilt_rate, 1e-3, 20.0, "rad/s")
+        _in_range("supervisor.blend_time", self.blend_time, 0.0, 10.0, "s")
+
+
+@dataclass(frozen=True)
+class Loss:
+    """What the robot does when it loses the target.
+
+    Attributes
+    ----------
+    timeout : float
+        Time without an accepted detection after which the target counts as lost [s].
+    reject_limit : int
+        Consecutive rejections by the estimator after which it counts as lost.
+    stop_time : float
+        Time in which the commands ramp down to zero once lost [s].
+    search_turn_rate : float
+        Turn rate of the search, toward the side where the target was last seen [rad/s].
+    search_tilt_rate : float
+        Tilt rate of the search, toward the elevation where it was last seen [rad/s].
+    confirm_frames : int
+        Consecutive detections needed to resume tracking.
+    """
+
+    timeout: float = 0.5
+    reject_limit: int = 5
+    stop_time: float = 1.0
+    search_turn_rate: float = 0.5
+    search_tilt_rate: float = 0.3
+    confirm_frames: int = 2
+
+    def __post_init__(self) -> None:
+        _in_range("loss.timeout", self.timeout, 0.0, 3600.0, "s")
+        _count("loss.reject_limit", self.reject_limit, 1, 1_000_000)
+        _in_range("loss.stop_time", self.stop_time, 0.0, 60.0, "s")
+        _in_range("loss.search_turn_rate", self.search_turn_rate, 0.0, 10.0, "rad/s")
+        _in_range("loss.search_tilt_rate", self.search_tilt_rate, 0.0, 10.0, "rad/s")
+        _count("loss.confirm_frames", self.confirm_frames, 1, 1000)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole experiment: camera, robot, target, controller and simulation settings.
 
     Construction checks that the target starts in front of the camera and inside the image.
+    The sections after `simulation` describe the real robot (issue: robustness); their defaults
+    are a careful robot's: a Kalman estimate of the target's velocity, the singularity
+    supervisor and the loss handling, with exact parameters, sensing and actuators.
     """
 
     name: str = "custom"
@@ -279,9 +619,33 @@ class Scenario:
     target: Target = field(default_factory=Target)
     controller: Controller = field(default_factory=Controller)
     simulation: Simulation = field(default_factory=Simulation)
+    nominal: Nominal = field(default_factory=Nominal)
+    sensing: Sensing = field(default_factory=Sensing)
+    estimator: Estimator = field(default_factory=Estimator)
+    actuators: Actuators = field(default_factory=Actuators)
+    supervisor: Supervisor = field(default_factory=Supervisor)
+    loss: Loss = field(default_factory=Loss)
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when the paper's ideal loop describes the run exactly.
+
+        Exact parameters, features and actuators (within the tilt limits), the true target
+        velocity, no integral action and no supervisor. Such a run goes through the compiled
+        ideal kernel; any other goes through the full loop (`tiltrack.sim.loop`).
+        """
+        return (self.nominal.is_exact and self.sensing.is_ideal and self.actuators.is_ideal
+                and self.estimator.kind == "true" and self.estimator.velocity_scale == 1.0
+                and not self.supervisor.enabled and not self.controller.integral)
 
     def __post_init__(self) -> None:
         self._check_initial_view()
+        _require(self.simulation.hold == "zoh" or self.is_ideal, "simulation.hold",
+                 "'zoh' unless the loop is ideal ([estimator] kind = 'true', [supervisor] "
+                 "enabled = false, no faults or errors)", self.simulation.hold)
+        rob, act = self.robot, self.actuators
+        _require(act.tilt_min <= rob.tilt <= act.tilt_max, "robot.tilt",
+                 f"within the tilt limits [{act.tilt_min:g}, {act.tilt_max:g}] rad", rob.tilt)
         cam, ctl = self.camera, self.controller
         lo, hi = cam.x_range()
         _require(lo <= ctl.desired[0] <= hi, "controller.desired[0]",

@@ -1,13 +1,15 @@
 """Scenario files (TOML) to parameters, with one-line errors that name the field.
 
 A scenario file has the optional top-level keys ``name`` and ``description`` and the sections
-``[camera]``, ``[robot]``, ``[target]``, ``[controller]`` and ``[simulation]``, whose keys are the
-fields of the dataclasses in `tiltrack.params`. A missing key takes its default; an unknown key,
-a wrong type or an out-of-range value raises `ParameterError`.
+``[camera]``, ``[robot]``, ``[target]``, ``[controller]``, ``[simulation]`` (the paper's world)
+and ``[nominal]``, ``[sensing]``, ``[estimator]``, ``[actuators]``, ``[supervisor]``, ``[loss]``
+(the real robot), whose keys are the fields of the dataclasses in `tiltrack.params`. A missing key
+takes its default; an unknown key, a wrong type or an out-of-range value raises `ParameterError`.
 """
 
 import dataclasses
 import tomllib
+import types
 import typing
 from importlib import resources
 from pathlib import Path
@@ -16,17 +18,24 @@ from typing import Any
 import tomli_w
 
 from tiltrack.params import (
+    Actuators,
     Camera,
     Controller,
+    Estimator,
+    Loss,
+    Nominal,
     ParameterError,
     Robot,
     Scenario,
+    Sensing,
     Simulation,
+    Supervisor,
     Target,
 )
 
 __all__ = [
     "builtin_names",
+    "idealized",
     "load_builtin",
     "load_scenario",
     "scenario_from_dict",
@@ -40,22 +49,43 @@ SECTIONS: dict[str, type] = {
     "target": Target,
     "controller": Controller,
     "simulation": Simulation,
+    "nominal": Nominal,
+    "sensing": Sensing,
+    "estimator": Estimator,
+    "actuators": Actuators,
+    "supervisor": Supervisor,
+    "loss": Loss,
 }
 TOP_LEVEL = ("name", "description")
 
 
+def _optional_of(hint: Any) -> Any:
+    """T for a hint `T | None`, else None."""
+    if isinstance(hint, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return None
+
+
 def _type_name(hint: Any) -> str:
+    if _optional_of(hint) is not None:
+        return _type_name(_optional_of(hint))
     origin = typing.get_origin(hint)
     if origin is tuple:
         args = typing.get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
-            return "a list of [z, x] pairs"
+            if typing.get_origin(args[0]) is tuple:
+                return "a list of lists of numbers"
+            return "a list of numbers"
         return f"a list of {len(args)} numbers"
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[hint]
 
 
 def _convert(name: str, value: Any, hint: Any) -> Any:
     """Check a TOML value against a dataclass field's type and convert it."""
+    if _optional_of(hint) is not None:
+        return _convert(name, value, _optional_of(hint))  # None is never written: absent key
     wrong = ParameterError(f"{name}: expected {_type_name(hint)} (got {value!r})")
     origin = typing.get_origin(hint)
     if origin is tuple:
@@ -168,10 +198,39 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     out: dict[str, Any] = {"name": scenario.name, "description": scenario.description}
     for name in SECTIONS:
         part = getattr(scenario, name)
-        out[name] = {f.name: plain(getattr(part, f.name)) for f in dataclasses.fields(part)}
+        out[name] = {f.name: plain(getattr(part, f.name)) for f in dataclasses.fields(part)
+                     if getattr(part, f.name) is not None}  # TOML has no null: absent is None
     return out
 
 
 def scenario_to_toml(scenario: Scenario) -> str:
     """The resolved scenario as TOML: `load` of this text gives the same scenario."""
     return str(tomli_w.dumps(scenario_to_dict(scenario)))
+
+
+def idealized(scenario: Scenario) -> Scenario:
+    """A copy with the paper's ideal loop: true parameters, features, actuators and velocity.
+
+    Keeps the world ([camera], [robot], [target], [controller] gains and set point,
+    [simulation]); the real-robot sections go back to exact values, the estimator to the true
+    velocity, and the supervisor and the integral action off, so `Scenario.is_ideal` holds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario.
+
+    Returns
+    -------
+    Scenario
+    """
+    act = scenario.actuators
+    return dataclasses.replace(
+        scenario,
+        nominal=Nominal(),
+        sensing=Sensing(),
+        estimator=Estimator(kind="true"),
+        actuators=Actuators(tilt_min=act.tilt_min, tilt_max=act.tilt_max),
+        supervisor=dataclasses.replace(scenario.supervisor, enabled=False),
+        controller=dataclasses.replace(scenario.controller, integral=False),
+    )

@@ -8,7 +8,7 @@ from tiltrack.control.tsai_song import tsai_song_command
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.model.steady_state import steady_state
 from tiltrack.params import Scenario
-from tiltrack.scenario import load_builtin
+from tiltrack.scenario import idealized, load_builtin
 from tiltrack.sim import SimulationResult, simulate
 from tiltrack.sim.engine import simulate_batch
 
@@ -22,7 +22,7 @@ def eq9_deviation(result: SimulationResult) -> np.ndarray:
 
 @pytest.mark.parametrize("name", ["paper", "static"])
 def test_continuous_law_follows_eq9_exactly(name: str) -> None:
-    result = simulate(with_simulation(load_builtin(name), duration=40.0, hold="continuous",
+    result = simulate(with_simulation(idealized(load_builtin(name)), duration=40.0, hold="continuous",
                                       substeps=10))
     t, e = result["t"], result.errors
     theory = e[0] * np.exp(-np.array(result.scenario.controller.rates) * t[:, None])
@@ -36,7 +36,7 @@ def test_zero_order_hold_deviation_is_first_order_in_the_period(name: str) -> No
     # period adds an error of O(dt^2) (the linear part alone: (rho beta dt)^2 / 2 of the error);
     # summed over the decay this is O(dt): at most rho_i beta_i dt / 2 of |X_e(0)| at 30 Hz, and
     # halving the period halves it.
-    scenario = load_builtin(name)
+    scenario = idealized(load_builtin(name))
     dev30 = eq9_deviation(simulate(with_simulation(scenario, duration=40.0, control_rate=30.0)))
     dev60 = eq9_deviation(simulate(with_simulation(scenario, duration=40.0, control_rate=60.0)))
     rates = np.array(scenario.controller.rates)
@@ -53,7 +53,7 @@ def test_zero_order_hold_fitted_rates_match_eq9(paper: Scenario) -> None:
 
 
 def test_static_target_converges_to_the_analytic_rest_pose() -> None:
-    scenario = load_builtin("static")
+    scenario = idealized(load_builtin("static"))
     result = simulate(scenario)
     ss = steady_state(scenario)
     assert ss is not None

@@ -56,6 +56,7 @@ def unicycle_arc(z: Real, x: Real, heading: Real, v: Real, w: Real, dt: Real) ->
 
 
 
+@kernel_math
 def unicycle_from_wheels(v_right: Real, v_left: Real, wheel_base: Real) -> tuple[Real, Real]:
     """(v, w) = ((v_r + v_l) / 2, (v_r - v_l) / D) for a differential drive.
 
@@ -74,6 +75,7 @@ def unicycle_from_wheels(v_right: Real, v_left: Real, wheel_base: Real) -> tuple
     return 0.5 * (v_right + v_left), (v_right - v_left) / wheel_base
 
 
+@kernel_math
 def wheels_from_unicycle(v: Real, w: Real, wheel_base: Real) -> tuple[Real, Real]:
     """Wheel speeds (v_r, v_l) = (v + w D / 2, v - w D / 2), the inverse of `unicycle_from_wheels`.
 
@@ -113,9 +115,9 @@ def target_state(
     motion_params : ndarray, shape (5,)
         constant_velocity: (v_x, v_y, v_z, -, -); diff_drive: (v, w, -, -, -) from the wheel
         speeds; waypoints: (speed, loop, -, -, -). Unused for static.
-    waypoints : ndarray, shape (m, 3)
-        Rows (z, x, cumulative path length) of the path, its first row at the start; a looping
-        path ends with the start again.
+    waypoints : ndarray, shape (m, 4)
+        Rows (z, x, y, cumulative path length) of the path, its first row at the start; a
+        looping path ends with the start again.
 
     Returns
     -------
@@ -142,21 +144,22 @@ def target_state(
     if motion == 3:
         speed, loop = motion_params[0], motion_params[1]
         m = waypoints.shape[0]
-        total = waypoints[m - 1, 2]
+        total = waypoints[m - 1, 3]
         s = speed * t
         if loop > 0.5 and total > 0.0:
             s = s % total
         if m < 2 or s >= total:
-            return waypoints[m - 1, 1], y0, waypoints[m - 1, 0], 0.0, 0.0, 0.0
+            return waypoints[m - 1, 1], waypoints[m - 1, 2], waypoints[m - 1, 0], 0.0, 0.0, 0.0
         j = 0
-        while waypoints[j + 1, 2] <= s:
+        while waypoints[j + 1, 3] <= s:
             j += 1
-        length = waypoints[j + 1, 2] - waypoints[j, 2]
+        length = waypoints[j + 1, 3] - waypoints[j, 3]
         dz = (waypoints[j + 1, 0] - waypoints[j, 0]) / length
         dx = (waypoints[j + 1, 1] - waypoints[j, 1]) / length
-        along = s - waypoints[j, 2]
-        return (waypoints[j, 1] + along * dx, y0, waypoints[j, 0] + along * dz,
-                speed * dx, 0.0, speed * dz)
+        dh = (waypoints[j + 1, 2] - waypoints[j, 2]) / length
+        along = s - waypoints[j, 3]
+        return (waypoints[j, 1] + along * dx, waypoints[j, 2] + along * dh,
+                waypoints[j, 0] + along * dz, speed * dx, speed * dh, speed * dz)
     return x0, y0, z0, 0.0, 0.0, 0.0
 
 

@@ -18,10 +18,12 @@ from tiltrack._jit import compiled_kernel
 from tiltrack.control import tsai_song
 from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
 from tiltrack.model import image_model, kinematics, projection
-from tiltrack.model.kinematics import target_state, unicycle_arc
+from tiltrack.model.kinematics import target_state, unicycle_arc, wheels_from_unicycle
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import Scenario
-from tiltrack.sim import layout as L  # noqa: N812 (a short name for the column indices)
+from tiltrack.sim import layout as L
+from tiltrack.sim import modes
+from tiltrack.sim.modes import MODE_TRACKING
 from tiltrack.sim.result import BatchResult, SimulationResult
 
 __all__ = ["STATUS_BEHIND", "simulate", "simulate_batch"]
@@ -31,9 +33,9 @@ STATUS_BEHIND = 2
 
 _MIN_DEPTH = 1e-6  # [m]: below this depth there is no image of the target
 
-_kernel = compiled_kernel(projection, image_model, kinematics, tsai_song, L, sys.modules[__name__])
-_parallel_kernel = compiled_kernel(projection, image_model, kinematics, tsai_song, L,
-                                   sys.modules[__name__], parallel=True)
+_SOURCES = (projection, image_model, kinematics, tsai_song, L, modes, sys.modules[__name__])
+_kernel = compiled_kernel(*_SOURCES)
+_parallel_kernel = compiled_kernel(*_SOURCES, parallel=True)
 
 
 @_kernel
@@ -61,8 +63,10 @@ def _step_row(p: NDArray[np.float64], target_start: NDArray[np.float64],
         status = STATUS_STOPPED
     if status != STATUS_OK:
         v, w, w_t = 0.0, 0.0, 0.0
+    wheel_r, wheel_l = wheels_from_unicycle(v, w, p[L.WHEEL_BASE])
+    # The ideal loop sees the true velocity and the exact features, and always tracks.
     return (t, rz, rx, th, phi, tx, ty, tz, tvx, tvy, tvz, x_i, y_i, d_x, v, w, w_t, si, det,
-            float(status))
+            tvx, tvy, tvz, x_i, y_i, d_x, wheel_r, wheel_l, float(status), float(MODE_TRACKING))
 
 
 @_kernel
@@ -118,7 +122,7 @@ def _run_trial(p: NDArray[np.float64], waypoints: NDArray[np.float64], n_steps: 
                                           substeps, rz, rx, th, phi)
         else:
             rz, rx, th = unicycle_arc(rz, rx, th, row[L.COL_V], row[L.COL_W], dt)
-            phi += row[L.COL_W_T] * dt
+            phi = min(max(phi + row[L.COL_W_T] * dt, p[L.TILT_MIN]), p[L.TILT_MAX])
     summary[0] = p[L.DES_X] - row[L.COL_X_I]
     summary[1] = p[L.DES_Y] - row[L.COL_Y_I]
     summary[2] = p[L.DES_D] - row[L.COL_D_X]

@@ -25,15 +25,22 @@ ROBOT_Z, ROBOT_X, ROBOT_THETA, TILT = 15, 16, 17, 18
 MOTION = 19
 TARGET_START = 20  # 4 entries
 TARGET_MOTION = 24  # 5 entries
-N_PARAMS = 29
+WHEEL_BASE = 29
+TILT_MIN, TILT_MAX = 30, 31
+N_PARAMS = 32
 
 TRACE_COLUMNS = (
     "t", "robot_z", "robot_x", "robot_theta", "tilt",
     "target_x", "target_y", "target_z", "target_vx", "target_vy", "target_vz",
-    "x_i", "y_i", "d_x", "v", "w", "w_t", "si", "det_b", "status",
+    "x_i", "y_i", "d_x", "v", "w", "w_t", "si", "det_b",
+    "target_vx_est", "target_vy_est", "target_vz_est", "x_i_meas", "y_i_meas", "d_x_meas",
+    "wheel_r", "wheel_l", "status", "mode",
 )
-"""Columns of a trace row: the state at the control step, the features measured there, and the
-command computed from them (held until the next step)."""
+"""Columns of a trace row: the true state at the control step and the exact features there; the
+command (v, w, w_t) the controller computed, held until the next step, with the SI and det B_i
+it saw; the target velocity it used as feed-forward; the features as it measured them (NaN when
+no detection arrived); the wheel speeds actually applied; the status and the mode."""
+INTEGER_COLUMNS = ("status", "mode")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
 # Column indices the kernel reads (plain ints: numba freezes them as constants).
 COL_X_I, COL_Y_I, COL_D_X = (TRACE_COLUMNS.index(n) for n in ("x_i", "y_i", "d_x"))
@@ -46,13 +53,14 @@ count of steps with a stopped robot, and the final command."""
 
 
 def waypoint_table(target: Target) -> NDArray[np.float64]:
-    """Rows (z, x, cumulative length) of a target's path, from its start (for `target_state`)."""
-    points = [(target.z, target.x), *target.waypoints]
+    """Rows (z, x, y, cumulative length) of a target's path, from its start (`target_state`)."""
+    start = (target.z, target.x, target.y)
+    points = [start, *(p if len(p) == 3 else (p[0], p[1], target.y) for p in target.waypoints)]
     if target.motion == "waypoints" and target.loop:
-        points.append((target.z, target.x))
-    table = np.zeros((len(points), 3))
-    table[:, :2] = points
-    table[1:, 2] = np.cumsum(np.hypot(np.diff(table[:, 0]), np.diff(table[:, 1])))
+        points.append(start)
+    table = np.zeros((len(points), 4))
+    table[:, :3] = points
+    table[1:, 3] = np.cumsum(np.linalg.norm(np.diff(table[:, :3], axis=0), axis=1))
     return table
 
 
@@ -65,6 +73,8 @@ def pack_scenario(scenario: Scenario) -> NDArray[np.float64]:
     row[[RATE_X, RATE_Y, RATE_D]] = ctl.rates
     row[[DES_X, DES_Y, DES_D]] = ctl.desired
     row[MIN_SI] = ctl.min_si
+    row[WHEEL_BASE] = rob.wheel_base
+    row[TILT_MIN], row[TILT_MAX] = scenario.actuators.tilt_min, scenario.actuators.tilt_max
     row[[ROBOT_Z, ROBOT_X, ROBOT_THETA, TILT]] = rob.z, rob.x, rob.theta, rob.tilt
     row[MOTION] = MOTION_CODES[tgt.motion]
     row[TARGET_START:TARGET_START + 4] = tgt.x, tgt.y, tgt.z, tgt.heading

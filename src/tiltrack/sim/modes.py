@@ -1,0 +1,13 @@
+"""The controller's modes, as recorded in the trace's `mode` column."""
+
+__all__ = ["MODE_FALLBACK", "MODE_LOST", "MODE_NAMES", "MODE_SEARCHING", "MODE_TRACKING"]
+
+MODE_TRACKING = 0
+"""The law of eq. 12 (with the blend out of the fallback) drives the robot."""
+MODE_FALLBACK = 1
+"""SI fell below the supervisor's threshold: the PID fallback drives the robot."""
+MODE_LOST = 2
+"""The target is lost: the commands ramp down to a stop."""
+MODE_SEARCHING = 3
+"""Stopped after a loss: turning and tilting toward where the target was last seen."""
+MODE_NAMES = ("tracking", "fallback", "lost", "searching")
