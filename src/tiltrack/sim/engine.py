@@ -21,8 +21,9 @@ from tiltrack.model import image_model, kinematics, projection
 from tiltrack.model.kinematics import target_state, unicycle_arc, wheels_from_unicycle
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import Scenario
-from tiltrack.sim import layout as L
+from tiltrack.sim import layout as L  # noqa: N812 (a short name for the column indices)
 from tiltrack.sim import modes
+from tiltrack.sim.loop import run_loop
 from tiltrack.sim.modes import MODE_TRACKING
 from tiltrack.sim.result import BatchResult, SimulationResult
 
@@ -141,7 +142,10 @@ def _run_batch(params: NDArray[np.float64], waypoints: NDArray[np.float64], n_st
 
 
 def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1) -> BatchResult:
-    """Simulate many trials of the same simulation settings in parallel.
+    """Simulate many trials of the same simulation settings.
+
+    Ideal trials (`Scenario.is_ideal`: the paper's assumptions) run in the compiled kernel, in
+    parallel; a batch with any other trial runs through the full loop (`tiltrack.sim.loop`).
 
     Parameters
     ----------
@@ -154,12 +158,15 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1)
     -------
     BatchResult
     """
-    params, waypoints = L.pack_batch(scenarios)
-    sim = scenarios[0].simulation
-    n = params.shape[0]
     stride = 1 if record_stride is None else int(record_stride)
     if stride < 1:
         raise ValueError(f"record_stride: must be >= 1 or None (got {record_stride!r})")
+    if not all(s.is_ideal for s in scenarios):
+        traces, summary = run_loop(scenarios, record_stride)
+        return BatchResult(tuple(scenarios), traces, summary, stride)
+    params, waypoints = L.pack_batch(scenarios)
+    sim = scenarios[0].simulation
+    n = params.shape[0]
     n_rec = 0 if record_stride is None else -(-sim.n_steps // stride)
     traces = np.zeros((n, n_rec, len(L.TRACE_COLUMNS)))
     summary = np.zeros((n, len(L.SUMMARY_COLUMNS)))

@@ -1,0 +1,118 @@
+"""Sensing faults: pixel noise, dropped frames in bursts, outliers and occlusions, all seeded.
+
+Everything random is drawn up front from one `numpy.random.Generator` per trial, so a run is a
+pure function of its scenario and seed. Latency is applied by the loop (it delays delivery).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.params import Sensing
+
+__all__ = ["SensingDraws", "draw_sensing", "drop_chain", "occluded"]
+
+
+@dataclass(frozen=True)
+class SensingDraws:
+    """The random part of one trial's sensing, one row per control step.
+
+    Attributes
+    ----------
+    dropped : ndarray of bool, shape (n,)
+        No detection in this frame.
+    noise : ndarray, shape (n, 3)
+        Noise added to (x_i, y_i, d_x) [px].
+    outlier : ndarray of bool, shape (n,)
+        The detection is a wrong box.
+    outlier_offset : ndarray, shape (n, 3)
+        The wrong box: centre offset (x, y) [px] and width factor.
+    """
+
+    dropped: NDArray[np.bool_]
+    noise: NDArray[np.float64]
+    outlier: NDArray[np.bool_]
+    outlier_offset: NDArray[np.float64]
+
+
+def drop_chain(drop_probability: float, mean_burst: float) -> tuple[float, float]:
+    """Transition probabilities of the two-state drop chain (Gilbert model).
+
+    A burst of drops starts with probability p_start after a received frame and goes on with
+    probability p_stay, so bursts last 1 / (1 - p_stay) frames on average and the long-run
+    fraction of drops is p_start / (p_start + 1 - p_stay).
+
+    Parameters
+    ----------
+    drop_probability : float
+        Long-run fraction of dropped frames, in [0, 1).
+    mean_burst : float
+        Mean burst length [frames], >= 1.
+
+    Returns
+    -------
+    p_start, p_stay : float
+    """
+    p_stay = 1.0 - 1.0 / mean_burst
+    leave = 1.0 - p_stay
+    p_start = drop_probability * leave / (1.0 - drop_probability)
+    return min(p_start, 1.0), p_stay
+
+
+def draw_sensing(sensing: Sensing, n_steps: int, rng: np.random.Generator) -> SensingDraws:
+    """Draw one trial's sensing faults.
+
+    Parameters
+    ----------
+    sensing : Sensing
+        The fault settings.
+    n_steps : int
+        Control steps.
+    rng : numpy.random.Generator
+        The trial's generator.
+
+    Returns
+    -------
+    SensingDraws
+    """
+    p_start, p_stay = drop_chain(sensing.drop_probability, sensing.drop_burst)
+    u = rng.random(n_steps)
+    dropped = np.zeros(n_steps, bool)
+    state = False
+    for k in range(n_steps):  # a Markov chain: each frame depends on the previous one
+        state = bool(u[k] < (p_stay if state else p_start))
+        dropped[k] = state
+    edges = rng.standard_normal((n_steps, 4)) * sensing.noise_px
+    if sensing.noise_model == "corners":
+        # Left, right, top, bottom edges: the centre is their mean, the width their difference.
+        noise = np.stack([0.5 * (edges[:, 0] + edges[:, 1]), 0.5 * (edges[:, 2] + edges[:, 3]),
+                          edges[:, 1] - edges[:, 0]], axis=1)
+    else:
+        noise = edges[:, :3]
+    outlier = rng.random(n_steps) < sensing.outlier_probability
+    angle = rng.uniform(0.0, 2.0 * np.pi, n_steps)
+    factor = rng.uniform(0.5, 1.5, n_steps)
+    offset = np.stack([sensing.outlier_px * np.cos(angle), sensing.outlier_px * np.sin(angle),
+                       factor], axis=1)
+    return SensingDraws(dropped, noise, outlier, offset)
+
+
+def occluded(sensing: Sensing, times: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether the target is hidden at each time (the scenario's occlusion intervals).
+
+    Parameters
+    ----------
+    sensing : Sensing
+        Holds the intervals [start, end] [s].
+    times : ndarray
+        Times [s].
+
+    Returns
+    -------
+    ndarray of bool
+    """
+    hidden = np.zeros(np.shape(times), bool)
+    for start, end in sensing.occlusions:
+        hidden |= (times >= start) & (times <= end)
+    return hidden
