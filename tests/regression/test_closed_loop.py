@@ -107,7 +107,7 @@ def test_kernel_equals_numpy_reference_path(paper_zoh_40s: SimulationResult) -> 
 
 
 def test_batch_equals_one_by_one() -> None:
-    scenarios = [with_simulation(load_builtin(n), duration=20.0) for n in
+    scenarios = [with_simulation(idealized(load_builtin(n)), duration=20.0) for n in
                  ("paper", "static", "straight")]
     batch = simulate_batch(scenarios)
     for i, s in enumerate(scenarios):
@@ -148,9 +148,9 @@ def test_kernel_stops_safely_at_the_singularity() -> None:
     # going under it, where det B_i = 0 (eq. 10): the tilt nears pi/2 and SI drops below min_si.
     from tiltrack.scenario import scenario_from_dict
 
-    scenario = scenario_from_dict({
+    scenario = idealized(scenario_from_dict({
         "target": {"motion": "constant_velocity", "z": 1.5, "y": 0.2, "velocity": [0, 0.05, 0]},
-        "controller": {"min_si": 5.0}, "simulation": {"duration": 30.0}})
+        "controller": {"min_si": 5.0}, "simulation": {"duration": 30.0}}))
     r = simulate(scenario)
     assert np.all(np.isfinite(r.trace))
     stopped = r["status"] == 1
