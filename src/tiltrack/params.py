@@ -532,8 +532,9 @@ class Supervisor:
     hysteresis : float
         The law takes over again once SI > si_threshold + hysteresis [px].
     kp, ki : tuple of 3 float
-        Proportional [1/s] and integral [1/s^2] gains of the fallback on (x_e, y_e, d_e): each
-        error decays at about kp where the channel is well conditioned.
+        Proportional [1/s] and integral [1/s^2] gains of the fallback's channels: the forward
+        distance to the target (driven by v), x_e (by w) and y_e (by w_t); see
+        `tiltrack.control.pid`.
     max_speed, max_turn_rate, max_tilt_rate : float
         Output limits of the fallback [m/s, rad/s, rad/s].
     blend_time : float
@@ -541,10 +542,10 @@ class Supervisor:
     """
 
     enabled: bool = True
-    si_threshold: float = 60.0
-    hysteresis: float = 40.0
-    kp: tuple[float, float, float] = (0.6, 0.8, 0.4)
-    ki: tuple[float, float, float] = (0.05, 0.05, 0.02)
+    si_threshold: float = 150.0
+    hysteresis: float = 50.0
+    kp: tuple[float, float, float] = (0.5, 0.6, 0.8)
+    ki: tuple[float, float, float] = (0.0, 0.05, 0.05)
     max_speed: float = 0.3
     max_turn_rate: float = 1.0
     max_tilt_rate: float = 1.0

@@ -1,42 +1,71 @@
-"""The PID fallback used near the singular set (eq. 10), where B_i is ill-conditioned.
+"""The PID fallback used near the singular set (eq. 10), where B_i loses rank.
 
-Each image error drives the one input that moves it most where eq. 12 cannot be trusted:
-x_e the turn rate w (B_i[0,1] ~ f_x), y_e the tilt rate w_t (B_i[1,2] ~ -f_y) and d_e the
-speed v (B_i[2,0] = d_x^2 cos(phi) / (f_x W)). The outputs are normalised by those entries
-(without the cos(phi) that vanishes at the singularity), so each error decays at about kp
-where its channel is well conditioned. Integrators are reset for a bumpless entry, and
-clamped (anti-windup) while an output saturates. All functions take a leading batch axis.
+det B_i = 0 where the target is level with the head centre along the heading (design notes,
+sec. 1): directly above it, the range and the bearing no longer respond to v and w, and only
+the tilt still moves the target in the image. So near the singular set the fallback gives up the
+range and regulates, instead, the target's forward distance from the head centre,
+
+    l = z_c cos(phi) - (y_c + dy) sin(phi),   SI = f_y l / (z_c cos(phi)) (eq. 11),
+
+toward the value l* where SI equals the supervisor's hand-back threshold: v = kp (l - l*) backs
+the robot away from under the target until the law can take over again. The bearing and the
+height stay on PI loops, x_e on the turn rate w (B_i[0,1] ~ f_x) and y_e on the tilt rate w_t
+(B_i[1,2] ~ -f_y), normalised by those entries so each error decays at about kp where its
+channel is well conditioned. Integrators are set for a bumpless entry and clamped (anti-windup)
+while an output saturates. All functions take a leading batch axis; channels are in the order
+of the inputs they drive: (l, x_e, y_e) -> (v, w, w_t).
 """
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["channel_scale", "pid_bumpless_integrator", "pid_command"]
+from tiltrack.model.projection import camera_from_features
+
+__all__ = ["fallback_errors", "pid_bumpless_integrator", "pid_command"]
 
 
-def channel_scale(features: NDArray[np.float64], fx: NDArray[np.float64],
-                  fy: NDArray[np.float64], width: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Input per unit of (kp * error) on each channel: (v/d_e, w/x_e, w_t/y_e) order (v, w, w_t).
+def fallback_errors(
+    features: NDArray[np.float64],
+    tilt: NDArray[np.float64],
+    desired: NDArray[np.float64],
+    si_goal: NDArray[np.float64],
+    fx: NDArray[np.float64],
+    fy: NDArray[np.float64],
+    width: NDArray[np.float64],
+    dy: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The fallback's channel errors and the factors that turn them into inputs.
 
     Parameters
     ----------
     features : ndarray, shape (..., 3)
         (x_i, y_i, d_x) [px].
-    fx, fy, width : ndarray
+    tilt : ndarray, shape (...)
+        phi [rad].
+    desired : ndarray, shape (..., 3)
+        X_f [px].
+    si_goal : ndarray, shape (...)
+        SI [px] whose forward distance the v channel regulates to.
+    fx, fy, width, dy : ndarray, shape (...)
         Nominal camera and target parameters.
 
     Returns
     -------
-    ndarray, shape (..., 3)
-        Factors for (v from d_e, w from x_e, w_t from y_e).
+    errors : ndarray, shape (..., 3)
+        (l - l* [m], x_e [px], y_e [px]).
+    scale : ndarray, shape (..., 3)
+        Input per unit of kp * error: (1, 1 / f_x, -1 / f_y).
     """
-    d = np.asarray(features, float)[..., 2]
-    return np.stack(np.broadcast_arrays(fx * width / d**2, 1.0 / fx, -1.0 / fy), axis=-1)
-
-
-def _channel_errors(errors: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(d_e, x_e, y_e): the errors in the order of the inputs (v, w, w_t) they drive."""
-    return np.asarray(errors, float)[..., [2, 0, 1]]
+    f = np.asarray(features, float)
+    x_c, y_c, z_c = camera_from_features(f[..., 0], f[..., 1], f[..., 2], fx, fy, width)
+    cp, sp = np.cos(tilt), np.sin(tilt)
+    forward = z_c * cp - (y_c + dy) * sp
+    goal = si_goal * z_c * cp / fy
+    e = np.asarray(desired, float) - f
+    errors = np.stack(np.broadcast_arrays(forward - goal, e[..., 0], e[..., 1]), axis=-1)
+    one = np.ones_like(np.asarray(forward))
+    scale = np.stack(np.broadcast_arrays(one, 1.0 / fx * one, -1.0 / fy * one), axis=-1)
+    return errors, scale
 
 
 def pid_command(
@@ -53,13 +82,13 @@ def pid_command(
     Parameters
     ----------
     errors : ndarray, shape (..., 3)
-        X_e = (x_e, y_e, d_e) [px].
+        Channel errors from `fallback_errors`.
     integrator : ndarray, shape (..., 3)
-        Integral of the channel errors (d_e, x_e, y_e) [px s].
+        Their integrals.
     scale : ndarray, shape (..., 3)
-        From `channel_scale`.
+        From `fallback_errors`.
     kp, ki : ndarray, shape (..., 3)
-        Gains on (x_e, y_e, d_e) [1/s, 1/s^2].
+        Gains per channel [1/s, 1/s^2].
     limits : ndarray, shape (..., 3)
         |v|, |w|, |w_t| limits.
     dt : float
@@ -72,12 +101,10 @@ def pid_command(
     integrator : ndarray, shape (..., 3)
         Updated; held where the output saturates in the direction of the error.
     """
-    e = _channel_errors(errors)
-    p, i = _channel_errors(kp), _channel_errors(ki)
-    raw = scale * (p * e + i * integrator)
+    raw = scale * (kp * errors + ki * integrator)
     command = np.clip(raw, -limits, limits)
-    saturated = (np.abs(raw) > limits) & (np.sign(scale * e) == np.sign(raw))
-    integrator = np.where(saturated, integrator, integrator + e * dt)
+    saturated = (np.abs(raw) > limits) & (np.sign(scale * errors) == np.sign(raw))
+    integrator = np.where(saturated, integrator, integrator + errors * dt)
     return command, integrator
 
 
@@ -98,17 +125,15 @@ def pid_bumpless_integrator(
     ----------
     command : ndarray, shape (..., 3)
         The command applied just before the switch (v, w, w_t).
-    errors : ndarray, shape (..., 3)
-        X_e at the switch [px].
-    scale, kp, ki, limits : ndarray, shape (..., 3)
+    errors, scale : ndarray, shape (..., 3)
+        From `fallback_errors`.
+    kp, ki, limits : ndarray, shape (..., 3)
         As for `pid_command`.
 
     Returns
     -------
     ndarray, shape (..., 3)
     """
-    e = _channel_errors(errors)
-    p, i = _channel_errors(kp), _channel_errors(ki)
     target = np.clip(command, -limits, limits) / scale
-    safe_i = np.where(i > 0, i, 1.0)
-    return np.where(i > 0, (target - p * e) / safe_i, 0.0)
+    safe_i = np.where(ki > 0, ki, 1.0)
+    return np.asarray(np.where(ki > 0, (target - kp * errors) / safe_i, 0.0), dtype=np.float64)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tiltrack.control.integral import integral_correction
-from tiltrack.control.pid import channel_scale, pid_bumpless_integrator, pid_command
+from tiltrack.control.pid import fallback_errors, pid_bumpless_integrator, pid_command
 from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
 from tiltrack.estimation.kalman import (
     kalman_predict,
@@ -49,6 +49,7 @@ __all__ = ["run_loop"]
 
 _MIN_DEPTH = 0.05  # [m]: a target closer to the camera than this gives no detection
 _SEARCH_TILT_GAIN = 2.0  # [1/s]: the search's tilt servo toward the last-seen elevation
+_SEARCH_LOOKAHEAD = 0.5  # [s]: how far ahead the filter's prediction picks the search's side
 
 
 @dataclass(frozen=True)
@@ -208,6 +209,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
     seen = np.zeros((n, 3))
     seen[:, 2] = 1.0
     seen_tilt = phi.copy()
+    side = np.ones(n)
     sigma0 = np.zeros((n, 3))
     sigma = np.zeros((n, 3))
     e_ref = np.zeros((n, 3))
@@ -299,6 +301,11 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         predicted = np.stack(features_from_camera(px_c, py_c, pz_safe, nom["fx"], nom["fy"],
                                                   nom["width"]), axis=1)
         can_predict = kalman & kf_on & (pz_c > _MIN_DEPTH)
+        # Where the target is heading in the image: the side a search turns to if it is lost.
+        ahead = now_pos + kf_x[:, 3:6] * _SEARCH_LOOKAHEAD
+        ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ahead[:, 0], ahead[:, 1],
+                                           ahead[:, 2], nom["dy"])
+        drift = -nom["fx"] * ax_c / np.where(az_c > _MIN_DEPTH, az_c, 1.0) - predicted[:, 0]
         stale = accepted & ~fresh & ~kalman  # delayed measurement and no filter: use it as is
         feats = _where3(fresh | stale, z_meas, _where3(can_predict, predicted, nan3))
         have = fresh | stale | can_predict
@@ -311,6 +318,10 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                                 | (rejections >= val["reject_limit"])
                                 | (~accepted & have & ~nom_in))
         lost_u = _where3(lose, u_prev, lost_u)
+        # Seen moving right in the image (x_i growing), or last seen on the right: turn right.
+        moving = can_predict & (az_c > _MIN_DEPTH) & (np.abs(drift) > 1.0)
+        side = np.where(lose, np.where(moving, -np.sign(drift),
+                                       np.where(seen[:, 0] > 0, -1.0, 1.0)), side)
         t_mode = np.where(lose, t, t_mode)
         mode = np.where(lose, MODE_LOST, mode)
         kf_on = kf_on & ~lose
@@ -341,8 +352,9 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         to_fallback = supervised & have & (mode == MODE_TRACKING) & (si < val["si_enter"])
         to_law = have & (mode == MODE_FALLBACK) & (si > val["si_leave"])
         errors = val["desired"] - safe_feats
-        scale = channel_scale(safe_feats, nom["fx"], nom["fy"], nom["width"])
-        pid_i = _where3(to_fallback, pid_bumpless_integrator(u_prev, errors, scale, val["kp"],
+        pid_e, scale = fallback_errors(safe_feats, phi, val["desired"], val["si_leave"], nom["fx"],
+                                       nom["fy"], nom["width"], nom["dy"])
+        pid_i = _where3(to_fallback, pid_bumpless_integrator(u_prev, pid_e, scale, val["kp"],
                                                              val["ki"], val["pid_limits"]), pid_i)
         mode = np.where(to_fallback, MODE_FALLBACK, np.where(to_law, MODE_TRACKING, mode))
 
@@ -371,7 +383,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         tau = val["blend_time"]
         fade = np.where(tau > 0, np.exp(-(t - t_blend) / np.where(tau > 0, tau, 1.0)), 0.0)
         u_track = u_law + blend * fade[:, None]
-        pid_u, pid_next = pid_command(errors, pid_i, scale, val["kp"], val["ki"],
+        pid_u, pid_next = pid_command(pid_e, pid_i, scale, val["kp"], val["ki"],
                                       val["pid_limits"], dt)
         in_fallback = (mode == MODE_FALLBACK) & have
         pid_i = _where3(in_fallback, pid_next, pid_i)
@@ -381,7 +393,6 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         ramp = np.where(val["stop_time"] > 0, ramp, 0.0)
         to_search = (mode == MODE_LOST) & (ramp <= 0.0)
         mode = np.where(to_search, MODE_SEARCHING, mode)
-        side = np.where(seen[:, 0] > 0, -1.0, 1.0)  # seen on the right (x_i > 0): turn right
         goal_tilt = np.clip(seen_tilt + np.arctan2(seen[:, 1], nom["fy"]), val["tilt_min"],
                             val["tilt_max"])
         search_u = np.stack([np.zeros(n), side * val["search_turn"],
