@@ -580,9 +580,14 @@ class Loss:
     stop_time : float
         Time in which the commands ramp down to zero once lost [s].
     search_turn_rate : float
-        Turn rate of the search, toward the side where the target was last seen [rad/s].
+        Largest turn rate of the search [rad/s]. The search turns and tilts toward where the
+        target was last seen, as the estimator predicts it for `predict_horizon` seconds after
+        the loss; then, facing that point without a detection, it sweeps toward the side the
+        target was going.
     search_tilt_rate : float
-        Tilt rate of the search, toward the elevation where it was last seen [rad/s].
+        Largest tilt rate of the search [rad/s].
+    predict_horizon : float
+        How long after the loss the search follows the estimator's prediction [s].
     confirm_frames : int
         Consecutive detections needed to resume tracking.
     """
@@ -592,6 +597,7 @@ class Loss:
     stop_time: float = 1.0
     search_turn_rate: float = 0.5
     search_tilt_rate: float = 0.3
+    predict_horizon: float = 2.0
     confirm_frames: int = 2
 
     def __post_init__(self) -> None:
@@ -600,6 +606,7 @@ class Loss:
         _in_range("loss.stop_time", self.stop_time, 0.0, 60.0, "s")
         _in_range("loss.search_turn_rate", self.search_turn_rate, 0.0, 10.0, "rad/s")
         _in_range("loss.search_tilt_rate", self.search_tilt_rate, 0.0, 10.0, "rad/s")
+        _in_range("loss.predict_horizon", self.predict_horizon, 0.0, 60.0, "s")
         _count("loss.confirm_frames", self.confirm_frames, 1, 1000)
 
 

@@ -5,10 +5,11 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from tiltrack.experiments.metrics import ERROR_NAMES
+from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_NAMES, MODE_SEARCHING
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["PANELS", "fig5", "panel_commands", "panel_errors", "panel_paths", "panel_si",
-           "single_panel"]
+           "shade_modes", "single_panel"]
 
 
 def panel_paths(ax: Axes, result: SimulationResult) -> None:
@@ -40,7 +41,9 @@ def panel_errors(ax: Axes, result: SimulationResult) -> None:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("error [px]")
     ax.set_title("(b) image errors")
-    ax.set_xlim(0, min(t[-1], 30.0))
+    # The ideal loop: the first 30 s, where eq. 9 is seen; a real robot's run: all of it.
+    ax.set_xlim(0, min(t[-1], 30.0) if result.scenario.is_ideal else t[-1])
+    shade_modes(ax, result)
     ax.legend(loc="best", fontsize="small")
     ax.grid(alpha=0.3)
 
@@ -53,19 +56,43 @@ def panel_commands(ax: Axes, result: SimulationResult) -> None:
     ax.plot(t, result["w_t"], label="w_t [rad/s]")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("command")
+    shade_modes(ax, result)
     ax.set_title("(c) velocity commands")
     ax.legend(loc="best", fontsize="small")
     ax.grid(alpha=0.3)
 
 
+MODE_COLORS = {MODE_FALLBACK: "tab:orange", MODE_LOST: "tab:red", MODE_SEARCHING: "tab:gray"}
+
+
+def shade_modes(ax: Axes, result: SimulationResult) -> None:
+    """Shade the intervals spent in the fallback, lost and searching modes."""
+    t, mode = result["t"], result["mode"].astype(int)
+    for code, color in MODE_COLORS.items():
+        inside = np.concatenate([[False], mode == code, [False]])
+        starts = np.flatnonzero(inside[1:] & ~inside[:-1])
+        ends = np.flatnonzero(~inside[1:] & inside[:-1])
+        for k, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            ax.axvspan(t[a], t[min(b, len(t) - 1)], color=color, alpha=0.15, lw=0,
+                       label=MODE_NAMES[code] if k == 0 else None)
+
+
 def panel_si(ax: Axes, result: SimulationResult) -> None:
-    """Fig. 5(d): the singularity index of eq. 11."""
-    ax.plot(result["t"], result["si"], color="tab:purple", label="SI")
-    threshold = result.scenario.controller.min_si
-    ax.axhline(threshold, color="k", ls="--", lw=1, label=f"stop threshold ({threshold:g} px)")
+    """Fig. 5(d): the singularity index of eq. 11, with the supervisor's thresholds."""
+    si = result["si"]
+    ax.plot(result["t"], si, color="tab:purple", label="SI")
+    sup = result.scenario.supervisor
+    lines = [(result.scenario.controller.min_si, "k", "--", "stop")]
+    if sup.enabled:
+        lines += [(sup.si_threshold, "tab:orange", "--", "to fallback"),
+                  (sup.si_threshold + sup.hysteresis, "tab:green", ":", "back to the law")]
+    for value, color, style, label in lines:
+        ax.axhline(value, color=color, ls=style, lw=1, label=f"{label} ({value:g} px)")
+    shade_modes(ax, result)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("SI [px]")
-    ax.set_ylim(0, 1.1 * max(float(np.max(result["si"])), threshold))
+    peak = float(np.nanmax(si)) if np.any(np.isfinite(si)) else 1.0
+    ax.set_ylim(0, 1.1 * max(min(peak, 4.0 * result.scenario.camera.fy), lines[-1][0]))
     ax.legend(loc="lower right", fontsize="small")
     ax.set_title("(d) singularity index (eq. 11)")
     ax.grid(alpha=0.3)

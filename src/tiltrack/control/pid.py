@@ -3,12 +3,14 @@
 det B_i = 0 where the target is level with the head centre along the heading (design notes,
 sec. 1): directly above it, the range and the bearing no longer respond to v and w, and only
 the tilt still moves the target in the image. So near the singular set the fallback gives up the
-range and regulates, instead, the target's forward distance from the head centre,
+range and regulates, instead, the singularity margin. Eq. 11 before its absolute value is
 
-    l = z_c cos(phi) - (y_c + dy) sin(phi),   SI = f_y l / (z_c cos(phi)) (eq. 11),
+    f_y - (y_i + S d_x) tan(phi) = f_y l / (z_c cos(phi)),
 
-toward the value l* where SI equals the supervisor's hand-back threshold: v = kp (l - l*) backs
-the robot away from under the target until the law can take over again. The bearing and the
+l the target's forward distance from the head centre along the heading. The v channel drives
+this signed SI toward the supervisor's hand-back threshold SI*, through the error
+(SI - SI*) z_c / f_y [m] (the margin as a distance at the target's range): v = kp (SI - SI*)
+z_c / f_y backs the robot away from under the target until the law can take over again. The bearing and the
 height stay on PI loops, x_e on the turn rate w (B_i[0,1] ~ f_x) and y_e on the tilt rate w_t
 (B_i[1,2] ~ -f_y), normalised by those entries so each error decays at about kp where its
 channel is well conditioned. Integrators are set for a bumpless entry and clamped (anti-windup)
@@ -19,7 +21,7 @@ of the inputs they drive: (l, x_e, y_e) -> (v, w, w_t).
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.model.projection import camera_from_features
+from tiltrack.model.image_model import signed_singularity_index
 
 __all__ = ["fallback_errors", "pid_bumpless_integrator", "pid_command"]
 
@@ -52,18 +54,17 @@ def fallback_errors(
     Returns
     -------
     errors : ndarray, shape (..., 3)
-        (l - l* [m], x_e [px], y_e [px]).
+        ((SI - SI*) z_c / f_y [m], x_e [px], y_e [px]).
     scale : ndarray, shape (..., 3)
         Input per unit of kp * error: (1, 1 / f_x, -1 / f_y).
     """
     f = np.asarray(features, float)
-    x_c, y_c, z_c = camera_from_features(f[..., 0], f[..., 1], f[..., 2], fx, fy, width)
-    cp, sp = np.cos(tilt), np.sin(tilt)
-    forward = z_c * cp - (y_c + dy) * sp
-    goal = si_goal * z_c * cp / fy
+    z_c = fx * width / f[..., 2]
+    signed_si = signed_singularity_index(f[..., 1], f[..., 2], tilt, fx, fy, width, dy)
+    margin = (signed_si - si_goal) * z_c / fy
     e = np.asarray(desired, float) - f
-    errors = np.stack(np.broadcast_arrays(forward - goal, e[..., 0], e[..., 1]), axis=-1)
-    one = np.ones_like(np.asarray(forward))
+    errors = np.stack(np.broadcast_arrays(margin, e[..., 0], e[..., 1]), axis=-1)
+    one = np.ones_like(np.asarray(margin))
     scale = np.stack(np.broadcast_arrays(one, 1.0 / fx * one, -1.0 / fy * one), axis=-1)
     return errors, scale
 
@@ -76,6 +77,7 @@ def pid_command(
     ki: NDArray[np.float64],
     limits: NDArray[np.float64],
     dt: float,
+    blocked: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One step of the fallback: u = scale (kp e + ki I), saturated, with anti-windup.
 
@@ -93,6 +95,9 @@ def pid_command(
         |v|, |w|, |w_t| limits.
     dt : float
         Period [s].
+    blocked : ndarray, shape (..., 3), optional
+        +1 where an input cannot go further up (a joint at its upper end stop), -1 where it
+        cannot go further down, 0 elsewhere: an output pushing into a stop holds its integrator.
 
     Returns
     -------
@@ -104,6 +109,8 @@ def pid_command(
     raw = scale * (kp * errors + ki * integrator)
     command = np.clip(raw, -limits, limits)
     saturated = (np.abs(raw) > limits) & (np.sign(scale * errors) == np.sign(raw))
+    if blocked is not None:
+        saturated = saturated | ((blocked != 0) & (np.sign(raw) == blocked))
     integrator = np.where(saturated, integrator, integrator + errors * dt)
     return command, integrator
 

@@ -8,13 +8,92 @@ from numpy.typing import NDArray
 from tiltrack.model.steady_state import steady_state
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["ERROR_NAMES", "fitted_decay_rate", "summarize"]
+__all__ = ["ERROR_NAMES", "fitted_decay_rate", "robustness_metrics", "settling_time", "summarize"]
 
 ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
 # Fit ln|e| while |e| stays above 2 % of |e(0)| (about four time constants): below that, the
 # zero-order hold's small residual (of order 0.1 % of |e(0)|) would bend the fit.
 FIT_FLOOR = 0.02
+# Settled: |e| stays within max(SETTLE_FRACTION |e(0)|, SETTLE_FLOOR_PX) for the rest of the run.
+SETTLE_FRACTION = 0.02
+SETTLE_FLOOR_PX = 0.5
+
+
+def settling_time(t: NDArray[np.float64], error: NDArray[np.float64]) -> float | None:
+    """The time after which |e| stays within max(2 % |e(0)|, 0.5 px) to the end of the run.
+
+    Parameters
+    ----------
+    t : ndarray
+        Times [s].
+    error : ndarray
+        One image error [px]; NaN where the target was not seen (counts as outside the band).
+
+    Returns
+    -------
+    float or None
+        [s]; None when the error is outside the band at the end.
+    """
+    e0 = float(error[0]) if np.isfinite(error[0]) else 0.0
+    band = max(SETTLE_FRACTION * abs(e0), SETTLE_FLOOR_PX)
+    outside = np.flatnonzero(~(np.abs(error) <= band))
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == len(error) - 1:
+        return None
+    return float(t[outside[-1] + 1])
+
+
+def _rms(values: NDArray[np.float64]) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(finite**2))) if finite.size else None
+
+
+def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
+    """Metrics of a real-robot run: RMS error, settling, peak command, loss, switches, estimate.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    dict
+        rms_image_error_px (whole run and its second half, NaN samples left out),
+        settling_time_s, max_abs_command (v, w, w_t), time_lost_s (lost or searching),
+        mode_switches and fallback_entries, and the estimate's RMS error [m/s] (whole run
+        and second half, where a velocity was used).
+    """
+    from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
+
+    t, errors = result["t"], result.errors
+    half = t >= t[-1] / 2
+    mode = result["mode"].astype(int)
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    v_est = np.stack([result["target_vx_est"], result["target_vy_est"],
+                      result["target_vz_est"]], axis=1)
+    v_true = np.stack([result["target_vx"], result["target_vy"], result["target_vz"]], axis=1)
+    speed_error = np.linalg.norm(v_est - v_true, axis=1)
+    return {
+        "rms_image_error_px": {
+            name: {"all": _rms(errors[:, i]), "second_half": _rms(errors[half, i])}
+            for i, name in enumerate(ERROR_NAMES)},
+        "settling_time_s": {name: settling_time(t, errors[:, i])
+                            for i, name in enumerate(ERROR_NAMES)},
+        "max_abs_command": {name: float(np.max(np.abs(result[name])))
+                            for name in ("v", "w", "w_t")},
+        "max_abs_wheel_speed": float(np.max(np.abs(np.concatenate([result["wheel_r"],
+                                                                    result["wheel_l"]])))),
+        "time_lost_s": float(np.count_nonzero((mode == MODE_LOST) | (mode == MODE_SEARCHING))
+                             * dt),
+        "mode_switches": int(np.count_nonzero(np.diff(mode) != 0)),
+        "fallback_entries": int(np.count_nonzero((mode[1:] == MODE_FALLBACK)
+                                                 & (mode[:-1] != MODE_FALLBACK))),
+        "velocity_estimate_rms_error": {"all": _rms(speed_error),
+                                        "second_half": _rms(speed_error[half])},
+    }
 
 
 def fitted_decay_rate(t: NDArray[np.float64], error: NDArray[np.float64]) -> float | None:
@@ -35,9 +114,9 @@ def fitted_decay_rate(t: NDArray[np.float64], error: NDArray[np.float64]) -> flo
         The rate [1/s], or None when the error starts at zero or too few samples remain.
     """
     e0 = abs(float(error[0]))
-    if e0 < 1e-9:
+    if not e0 >= 1e-9:  # also NaN: no image of the target at the start
         return None
-    below = np.flatnonzero(np.abs(error) < FIT_FLOOR * e0)
+    below = np.flatnonzero(~(np.abs(error) >= FIT_FLOOR * e0))  # NaN (target unseen) ends it too
     end = int(below[0]) if below.size else len(error)
     if end < 3:
         return None
@@ -70,7 +149,7 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
             "fitted_rate": fitted,
             "eq9_rate": rates[i],
             "relative_difference": None if fitted is None else (fitted - rates[i]) / rates[i],
-            "max_deviation_from_eq9_px": float(np.max(np.abs(
+            "max_deviation_from_eq9_px": float(np.nanmax(np.abs(
                 errors[:, i] - errors[0, i] * np.exp(-rates[i] * t)))),
         }
     tail = t >= t[-1] - STEADY_WINDOW_S
@@ -80,8 +159,10 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
         "decay": decay,
         "final_errors_px": {name: float(errors[-1, i]) for i, name in enumerate(ERROR_NAMES)},
         "max_abs_error_last_10s_px": {
-            name: float(np.max(np.abs(errors[tail, i]))) for i, name in enumerate(ERROR_NAMES)},
-        "min_si_px": float(np.min(result["si"])),
+            name: float(np.nanmax(np.abs(errors[tail, i]))) if np.any(np.isfinite(errors[tail, i]))
+            else None for i, name in enumerate(ERROR_NAMES)},
+        "min_si_px": float(np.nanmin(result["si"])) if np.any(np.isfinite(result["si"]))
+        else None,
         "stopped_steps": int(np.count_nonzero(result["status"] != 0)),
         "steady_state": {
             "window_s": STEADY_WINDOW_S,
@@ -89,4 +170,5 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
             "measured_std": spread,
             "analytic": steady_state(scenario),
         },
+        **robustness_metrics(result),
     }

@@ -17,6 +17,7 @@ __all__ = [
     "error_rate",
     "image_model_entries",
     "image_model_matrices",
+    "signed_singularity_index",
     "singularity_index",
 ]
 
@@ -110,6 +111,35 @@ def det_b(x_i: Real, y_i: Real, d_x: Real, tilt: Real, fx: Real, fy: Real, width
 
 
 @kernel_math
+def signed_singularity_index(y_i: Real, d_x: Real, tilt: Real, fx: Real, fy: Real, width: Real,
+                             dy: Real) -> Real:
+    """f_y - (y_i + S d_x) tan phi: eq. 11 before its absolute value [px].
+
+    It equals f_y l / (z_c cos phi), l the target's forward distance from the head centre
+    along the heading, so it is negative once the robot has passed under the target: the
+    supervisor uses it to tell "near the singular set" from "beyond it" (where eq. 11's SI is
+    large again).
+
+    Parameters
+    ----------
+    y_i, d_x : float or ndarray
+        Features [px].
+    tilt : float or ndarray
+        phi [rad].
+    fx, fy, width, dy : float or ndarray
+        Camera and target parameters.
+
+    Returns
+    -------
+    float or ndarray
+        [px].
+    """
+    s = fy * dy / (fx * width)
+    # tan phi as sin / cos: the kernels already hold both, so no third trigonometric call.
+    return fy - (y_i + s * d_x) * np.sin(tilt) / np.cos(tilt)
+
+
+@kernel_math
 def singularity_index(y_i: Real, d_x: Real, tilt: Real, fx: Real, fy: Real, width: Real, dy: Real) -> Real:
     """Singularity index SI = |f_y - (y_i + S d_x) tan phi| of eq. 11 [px].
 
@@ -129,9 +159,7 @@ def singularity_index(y_i: Real, d_x: Real, tilt: Real, fx: Real, fy: Real, widt
     float or ndarray
         SI [px].
     """
-    s = fy * dy / (fx * width)
-    # tan phi as sin / cos: the kernels already hold both, so no third trigonometric call.
-    return np.abs(fy - (y_i + s * d_x) * np.sin(tilt) / np.cos(tilt))
+    return np.abs(signed_singularity_index(y_i, d_x, tilt, fx, fy, width, dy))
 
 
 def image_model_matrices(

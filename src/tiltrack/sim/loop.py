@@ -31,7 +31,7 @@ from tiltrack.estimation.kalman import (
     position_covariance,
     target_position_from_features,
 )
-from tiltrack.model.image_model import singularity_index
+from tiltrack.model.image_model import signed_singularity_index
 from tiltrack.model.kinematics import (
     MOTION_CODES,
     target_states,
@@ -48,7 +48,8 @@ from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TR
 __all__ = ["run_loop"]
 
 _MIN_DEPTH = 0.05  # [m]: a target closer to the camera than this gives no detection
-_SEARCH_TILT_GAIN = 2.0  # [1/s]: the search's tilt servo toward the last-seen elevation
+_SEARCH_GAIN = 2.0  # [1/s]: the search's turn and tilt servo toward the aim
+_AIMED = 0.05  # [rad]: facing the aim this closely, a search that has not found it sweeps
 _SEARCH_LOOKAHEAD = 0.5  # [s]: how far ahead the filter's prediction picks the search's side
 
 
@@ -103,6 +104,7 @@ def _collect(scenarios: Sequence[Scenario]) -> _Params:
         "stop_time": lambda s: s.loss.stop_time,
         "search_turn": lambda s: s.loss.search_turn_rate,
         "search_tilt": lambda s: s.loss.search_tilt_rate,
+        "horizon": lambda s: s.loss.predict_horizon,
         "confirm": lambda s: s.loss.confirm_frames,
     }
     values = {k: _per_trial(scenarios, f) for k, f in g.items()}
@@ -208,7 +210,9 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
     confirm = np.zeros(n)
     seen = np.zeros((n, 3))
     seen[:, 2] = 1.0
-    seen_tilt = phi.copy()
+    seen_pos = np.zeros((n, 3))  # world position of the last accepted detection
+    aim_kf = np.zeros(n, bool)  # the filter was running when the target was lost
+    sweeping = np.zeros(n, bool)
     side = np.ones(n)
     sigma0 = np.zeros((n, 3))
     sigma = np.zeros((n, 3))
@@ -286,7 +290,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         rejections = np.where(rejected, rejections + 1, np.where(accepted, 0, rejections))
         last_accept = np.where(accepted, t_cap, last_accept)
         seen = _where3(accepted, z_meas, seen)
-        seen_tilt = np.where(accepted, cap_pose[:, 3], seen_tilt)
+        seen_pos = _where3(accepted, pos, seen_pos)
 
         # Feed-forward velocity.
         v_true = target[:, 3:6] * val["velocity_scale"][:, None]
@@ -324,6 +328,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                                        np.where(seen[:, 0] > 0, -1.0, 1.0)), side)
         t_mode = np.where(lose, t, t_mode)
         mode = np.where(lose, MODE_LOST, mode)
+        aim_kf = np.where(lose, kf_on, aim_kf)
+        sweeping = sweeping & ~lose
         kf_on = kf_on & ~lose
         integ_on = integ_on & ~lose
         # Reacquisition: consecutive detections while lost or searching.
@@ -344,13 +350,17 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             mode = np.where(found, MODE_TRACKING, mode)
             confirm = np.where(found, 0, confirm)
 
-        # Supervisor: SI of eq. 11 from the features and the nominal parameters.
+        # Supervisor: SI of eq. 11 from the features and the nominal parameters. It switches on
+        # the signed index, so that a robot that has overshot under the target (SI large again,
+        # on the far side of the singular set) counts as near it too.
         safe_feats = np.where(np.isfinite(feats), feats, 1.0)
-        si = np.where(have, singularity_index(safe_feats[:, 1], safe_feats[:, 2], phi, nom["fx"],
-                                              nom["fy"], nom["width"], nom["dy"]), np.nan)
+        signed_si = np.where(have, signed_singularity_index(
+            safe_feats[:, 1], safe_feats[:, 2], phi, nom["fx"], nom["fy"], nom["width"],
+            nom["dy"]), np.nan)
+        si = np.abs(signed_si)
         supervised = val["supervised"] > 0
-        to_fallback = supervised & have & (mode == MODE_TRACKING) & (si < val["si_enter"])
-        to_law = have & (mode == MODE_FALLBACK) & (si > val["si_leave"])
+        to_fallback = supervised & have & (mode == MODE_TRACKING) & (signed_si < val["si_enter"])
+        to_law = have & (mode == MODE_FALLBACK) & (signed_si > val["si_leave"])
         errors = val["desired"] - safe_feats
         pid_e, scale = fallback_errors(safe_feats, phi, val["desired"], val["si_leave"], nom["fx"],
                                        nom["fy"], nom["width"], nom["dy"])
@@ -383,8 +393,11 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         tau = val["blend_time"]
         fade = np.where(tau > 0, np.exp(-(t - t_blend) / np.where(tau > 0, tau, 1.0)), 0.0)
         u_track = u_law + blend * fade[:, None]
+        at_stop = np.zeros((n, 3))  # the tilt joint at an end stop cannot go further
+        at_stop[:, 2] = np.where(phi >= val["tilt_max"], 1.0,
+                                 np.where(phi <= val["tilt_min"], -1.0, 0.0))
         pid_u, pid_next = pid_command(pid_e, pid_i, scale, val["kp"], val["ki"],
-                                      val["pid_limits"], dt)
+                                      val["pid_limits"], dt, at_stop)
         in_fallback = (mode == MODE_FALLBACK) & have
         pid_i = _where3(in_fallback, pid_next, pid_i)
         # Lost: ramp down; then search toward where the target was last seen.
@@ -393,10 +406,22 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         ramp = np.where(val["stop_time"] > 0, ramp, 0.0)
         to_search = (mode == MODE_LOST) & (ramp <= 0.0)
         mode = np.where(to_search, MODE_SEARCHING, mode)
-        goal_tilt = np.clip(seen_tilt + np.arctan2(seen[:, 1], nom["fy"]), val["tilt_min"],
-                            val["tilt_max"])
-        search_u = np.stack([np.zeros(n), side * val["search_turn"],
-                             np.clip(_SEARCH_TILT_GAIN * (goal_tilt - phi), -val["search_tilt"],
+        # The aim: the filter's prediction up to the horizon after the loss (it follows a target
+        # that went on moving, or hides), else the last detection's position. Once facing the
+        # aim after the horizon without a detection, sweep toward the side the target went.
+        t_aim = np.minimum(t, t_mode + val["horizon"]) if np.any(aim_kf) else t
+        aim = _where3(aim_kf, kf_x[:, :3] + kf_x[:, 3:6] * (t_aim - kf_t)[:, None], seen_pos)
+        bearing = np.arctan2(aim[:, 0] - ox, aim[:, 2] - oz)
+        turn_error = np.angle(np.exp(1j * (bearing - oth)))
+        elevation = np.arctan2(aim[:, 1], np.hypot(aim[:, 0] - ox, aim[:, 2] - oz))
+        searching = mode == MODE_SEARCHING
+        sweeping = sweeping | (searching & (t - t_mode >= val["horizon"])
+                               & (np.abs(turn_error) < _AIMED))
+        turn = np.where(sweeping, side * val["search_turn"],
+                        np.clip(_SEARCH_GAIN * turn_error, -val["search_turn"], val["search_turn"]))
+        goal_tilt = np.clip(elevation, val["tilt_min"], val["tilt_max"])
+        search_u = np.stack([np.zeros(n), turn,
+                             np.clip(_SEARCH_GAIN * (goal_tilt - phi), -val["search_tilt"],
                                      val["search_tilt"])], axis=1)
 
         status = np.full(n, STATUS_OK)
