@@ -73,7 +73,7 @@ def shade_modes(ax: Axes, result: SimulationResult) -> None:
         starts = np.flatnonzero(inside[1:] & ~inside[:-1])
         ends = np.flatnonzero(~inside[1:] & inside[:-1])
         for k, (a, b) in enumerate(zip(starts, ends, strict=True)):
-            ax.axvspan(t[a], t[min(b, len(t) - 1)], color=color, alpha=0.15, lw=0,
+            ax.axvspan(float(t[a]), float(t[min(int(b), len(t) - 1)]), color=color, alpha=0.15, lw=0,
                        label=MODE_NAMES[code] if k == 0 else None)
 
 
