@@ -1,15 +1,19 @@
 """Figures (matplotlib only): they take results and return figures; no simulation, no files."""
 
+from typing import Any
+
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from numpy.typing import NDArray
 
 from tiltrack.experiments.metrics import ERROR_NAMES
 from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_NAMES, MODE_SEARCHING
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["PANELS", "fig5", "panel_commands", "panel_errors", "panel_paths", "panel_si",
-           "shade_modes", "single_panel"]
+__all__ = ["PANELS", "estimator_figure", "fig5", "integral_figure", "loss_figure",
+           "panel_commands", "panel_errors", "panel_paths", "panel_si", "quantization_figure",
+           "shade_modes", "single_panel", "singularity_figure", "theorem2_figure"]
 
 
 def panel_paths(ax: Axes, result: SimulationResult) -> None:
@@ -116,4 +120,178 @@ def single_panel(name: str, result: SimulationResult) -> Figure:
     """One panel of Fig. 5 as its own figure (name: a key of `PANELS`)."""
     fig = Figure(figsize=(5.5, 4.2), layout="constrained")
     PANELS[name](fig.subplots(), result)
+    return fig
+
+
+# Figures of the robustness studies (`tiltrack.experiments.robustness`).
+
+
+def _time_axes(ax: Axes, title: str, ylabel: str) -> None:
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+
+
+def estimator_figure(study: Any) -> Figure:
+    """Kalman estimate of the target's velocity and the tracking error it gives."""
+    k, tv = study.kalman, study.true_velocity
+    fig = Figure(figsize=(12, 3.8), layout="constrained")
+    a, b, c = fig.subplots(1, 3)
+    t = k["t"]
+    for comp, color in (("x", "tab:blue"), ("z", "tab:green")):
+        a.plot(t, k[f"target_v{comp}_est"], color=color, lw=0.8, label=f"v_{comp} estimated")
+        a.plot(t, k[f"target_v{comp}"], color="k", ls=":", lw=1.2)
+    a.plot([], [], color="k", ls=":", label="true")
+    _time_axes(a, "(a) target velocity", "[m/s]")
+    err = np.linalg.norm(np.stack([k[f"target_v{c}_est"] - k[f"target_v{c}"] for c in "xyz"],
+                                  axis=1), axis=1)
+    b.semilogy(t, np.maximum(err, 1e-6), lw=0.8, label="|V_est - V|")
+    shade_modes(b, k)
+    _time_axes(b, "(b) estimate error", "[m/s]")
+    c.plot(t, tv.errors[:, 0], lw=0.8, color="k", label="x_e, true velocity")
+    c.plot(t, k.errors[:, 0], lw=0.8, color="tab:red", alpha=0.8, label="x_e, Kalman")
+    c.set_ylim(-8, 8)
+    _time_axes(c, "(c) tracking error", "[px]")
+    fig.suptitle("Kalman target-velocity estimate, 'noisy' scenario (noise, bursts of drops, "
+                 "latency, outliers)")
+    return fig
+
+
+def quantization_figure(study: Any) -> Figure:
+    """Steady-state image errors and wheel speeds with and without error feedback."""
+    fig = Figure(figsize=(12, 3.8), layout="constrained")
+    axes = fig.subplots(1, 3)
+    runs = (("plain rounding", study.plain, "tab:red"),
+            ("error feedback", study.error_feedback, "tab:blue"))
+    for label, r, color in runs:
+        t = r["t"]
+        tail = t >= t[-1] - 30.0
+        axes[0].plot(t[tail], r.errors[tail, 0], color=color, lw=0.9, label=label)
+        axes[1].plot(t[tail], r.errors[tail, 2], color=color, lw=0.9, label=label)
+        window = (t >= t[-1] - 5.0)
+        axes[2].step(t[window], r["wheel_r"][window], where="post", color=color, lw=0.9,
+                     label=f"right wheel, {label}")
+    _time_axes(axes[0], "(a) x_e, last 30 s", "[px]")
+    _time_axes(axes[1], "(b) d_e, last 30 s", "[px]")
+    _time_axes(axes[2], "(c) applied wheel speed, last 5 s", "[m/s]")
+    q = study.metrics["wheel_quantum_m_s"]
+    fig.suptitle(f"Wheel speeds quantized to {q * 100:g} cm/s on the paper's circle")
+    return fig
+
+
+def singularity_figure(study: Any) -> Figure:
+    """The supervisor's switch near the singular set, and the same run without it."""
+    fig = Figure(figsize=(11, 8), layout="constrained")
+    axes = fig.subplots(2, 2)
+    sup, uns = study.supervised, study.unsupervised
+    panel_si(axes[0, 0], sup)
+    axes[0, 0].set_title("(a) SI with the supervisor (shaded: fallback)")
+    panel_commands(axes[0, 1], sup)
+    axes[0, 1].set_title("(b) commands with the supervisor")
+    t = sup["t"]
+    for i, name in enumerate(ERROR_NAMES):
+        axes[1, 0].plot(t, sup.errors[:, i], lw=0.9, label=name)
+    shade_modes(axes[1, 0], sup)
+    _time_axes(axes[1, 0], "(c) image errors with the supervisor", "[px]")
+    for i, name in enumerate(ERROR_NAMES):
+        axes[1, 1].plot(uns["t"], uns.errors[:, i], lw=0.9, label=name)
+    shade_modes(axes[1, 1], uns)
+    axes[1, 1].set_ylim(-300, 300)
+    _time_axes(axes[1, 1], "(d) image errors without it (clipped)", "[px]")
+    fig.suptitle("'singular': a target climbing above the head; PID fallback below SI = "
+                 f"{sup.scenario.supervisor.si_threshold:g} px")
+    return fig
+
+
+def loss_figure(study: Any) -> Figure:
+    """Loss, stop, search and reacquisition in the 'lost' and 'occluded' scenarios."""
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    axes = fig.subplots(2, 2)
+    for row, (name, r) in enumerate((("lost", study.lost), ("occluded", study.occluded))):
+        t = r["t"]
+        axes[row, 0].plot(t, r["x_i"], color="k", lw=0.9, label="x_i (true)")
+        axes[row, 0].plot(t, r["x_i_meas"], color="tab:blue", lw=0.9, ls="--",
+                          label="x_i measured")
+        half = r.scenario.camera.image_width / 2
+        axes[row, 0].set_ylim(-2.5 * half, 2.5 * half)
+        axes[row, 0].axhline(r.scenario.camera.image_width - r.scenario.camera.cx, color="gray",
+                             lw=0.8)
+        axes[row, 0].axhline(-r.scenario.camera.cx, color="gray", lw=0.8)
+        shade_modes(axes[row, 0], r)
+        _time_axes(axes[row, 0], f"({'ac'[row]}) '{name}': x_i and the image edges", "[px]")
+        v, w = (r["wheel_r"] + r["wheel_l"]) / 2, (r["wheel_r"] - r["wheel_l"]) / \
+            r.scenario.robot.wheel_base
+        axes[row, 1].plot(t, v, label="v applied [m/s]")
+        axes[row, 1].plot(t, w, label="w applied [rad/s]")
+        shade_modes(axes[row, 1], r)
+        _time_axes(axes[row, 1], f"({'bd'[row]}) '{name}': applied motion", "")
+    fig.suptitle("Target loss: ramp to a stop, search, reacquire")
+    return fig
+
+
+def _outcome_image(data: Any) -> NDArray[np.float64]:
+    """RGB per cell: green converged, orange bounded offset, red lost, mixed by fraction."""
+    colors = np.array([[0.2, 0.65, 0.3], [0.95, 0.6, 0.1], [0.85, 0.15, 0.15]])
+    return np.asarray(np.einsum("guk,kc->guc", data.fractions, colors), dtype=np.float64)
+
+
+def _map_panel(ax: Axes, data: Any, title: str) -> None:
+    ax.imshow(_outcome_image(data), origin="lower", aspect="auto")
+    ax.set_xticks(range(len(data.levels)), [f"{v:g}" for v in data.levels])
+    ax.set_yticks(range(len(data.gain_scales)), [f"{v:g}" for v in data.gain_scales])
+    for gi in range(len(data.gain_scales)):
+        for li in range(len(data.levels)):
+            off = data.median_offset_px[gi, li]
+            ax.text(li, gi, "lost" if not np.isfinite(off) or off > 100 else f"{off:.2g}",
+                    ha="center", va="center", fontsize=7)
+    ax.set_xlabel("uncertainty level (f_x, W, feed-forward within +-)")
+    ax.set_ylabel("gain scale (x rho)")
+    ax.set_title(title)
+
+
+def theorem2_figure(study: Any) -> Figure:
+    """eq. 16 checked, eq. 17's bounds measured, the robustness maps with and without integral."""
+    fig = Figure(figsize=(12, 9), layout="constrained")
+    axes = fig.subplots(2, 2)
+    m = study.moving_rates
+    v = 0.5 * np.sum(m.errors**2, axis=1)
+    axes[0, 0].plot(m.t, np.gradient(v, m.t), color="k", lw=1.5, label="dV/dt (trace)")
+    axes[0, 0].plot(m.t, m.lyapunov_rate, color="tab:orange", lw=1.0, ls="--",
+                    label="-(f + delta f) (eq. 16)")
+    axes[0, 0].set_xlim(0, 30)
+    _time_axes(axes[0, 0], "(a) eq. 16 on the circle, f_x and W +20 %", "[px^2/s]")
+    ax = axes[0, 1]
+    rates = study.moving.scenario.controller.rates
+    for i, (name, color) in enumerate(zip(ERROR_NAMES, ("tab:blue", "tab:orange", "tab:green"),
+                                          strict=True)):
+        ax.loglog(study.floors, study.moving_bounds[:, i], color=color, marker="o", ms=3,
+                  label=f"{name}: circle")
+        ax.loglog(study.floors, study.static_bounds[:, i], color=color, ls=":", marker="x",
+                  ms=3, label=f"{name}: static")
+        ax.axhline(rates[i], color=color, lw=0.8, alpha=0.6)
+    ax.set_xlabel("|x_e,i| >= [px]")
+    ax.set_ylabel("smallest delta~_i of eq. 17 [1/s]")
+    ax.set_title("(b) eq. 17's bound: grows as 1/|e| on the circle (lines: rho_i beta_i)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="x-small", ncol=2)
+    _map_panel(axes[1, 0], study.plain_map, "(c) plain law: outcome (text: median max|e| px)")
+    _map_panel(axes[1, 1], study.integral_map, "(d) with integral action")
+    fig.suptitle("Theorem 2 measured (green: converged < 1 px, orange: bounded offset, "
+                 "red: lost)")
+    return fig
+
+
+def integral_figure(study: Any) -> Figure:
+    """The steady offset of the plain law under 20 % errors, and integral action removing it."""
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for r, label, color in ((study.moving, "plain law", "tab:red"),
+                            (study.moving_integral, "integral action", "tab:blue")):
+        axes[0].plot(r["t"], r.errors[:, 0], color=color, label=f"x_e, {label}")
+        axes[1].plot(r["t"], r.errors[:, 2], color=color, label=f"d_e, {label}")
+    _time_axes(axes[0], "(a) x_e", "[px]")
+    _time_axes(axes[1], "(b) d_e", "[px]")
+    fig.suptitle("The paper's circle with f_x and W 20 % too large")
     return fig

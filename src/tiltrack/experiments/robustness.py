@@ -1,0 +1,303 @@
+"""The robustness studies: each effect of a real robot in numbers and data for its figure.
+
+    estimator_study     Kalman velocity estimate against the true velocity, under faults
+    quantization_study  quantized wheel speeds: the plain rounding against error feedback
+    singularity_study   the supervisor's switch to the PID fallback and back
+    loss_study          target loss: stop, search, reacquisition
+    theorem2_study      delta f of eq. 16, the bounds of eq. 17, the robustness maps and
+                        integral action
+
+Every study runs built-in scenarios (seeded) and returns plain data; `tiltrack.plotting`
+draws it and `tiltrack robustness` writes both.
+"""
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.experiments.theorem2 import (
+    MapData,
+    MismatchRates,
+    goal_mismatch,
+    mismatch_rates,
+    required_bounds,
+    robustness_map,
+)
+from tiltrack.params import Scenario
+from tiltrack.scenario import load_builtin
+from tiltrack.sim.engine import simulate
+from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
+from tiltrack.sim.result import SimulationResult
+
+__all__ = ["EstimatorStudy", "LossStudy", "QuantizationStudy", "SingularityStudy",
+           "Theorem2Study", "estimator_study", "loss_events", "loss_study",
+           "quantization_metrics", "quantization_study", "singularity_study", "steady_errors",
+           "theorem2_study", "velocity_error"]
+
+STEADY_S = 30.0  # [s]: the steady state is the last 30 s of a run
+
+
+def _with(scenario: Scenario, section: str, **changes: Any) -> Scenario:
+    return dataclasses.replace(scenario, **{section: dataclasses.replace(
+        getattr(scenario, section), **changes)})
+
+
+def velocity_error(result: SimulationResult) -> NDArray[np.float64]:
+    """|V_est - V_true| at each step [m/s]."""
+    est = np.stack([result[f"target_v{c}_est"] for c in "xyz"], axis=1)
+    true = np.stack([result[f"target_v{c}"] for c in "xyz"], axis=1)
+    return np.asarray(np.linalg.norm(est - true, axis=1), dtype=np.float64)
+
+
+def steady_errors(result: SimulationResult, window_s: float = STEADY_S) -> NDArray[np.float64]:
+    """Image errors over the last `window_s` seconds [px], shape (m, 3)."""
+    t = result["t"]
+    return np.asarray(result.errors[t >= t[-1] - window_s], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class EstimatorStudy:
+    """The `noisy` scenario with the Kalman estimate and with the true velocity."""
+
+    kalman: SimulationResult
+    true_velocity: SimulationResult
+    metrics: dict[str, Any]
+
+
+def estimator_study() -> EstimatorStudy:
+    """Velocity estimate error and tracking error, Kalman against the true velocity."""
+    noisy = load_builtin("noisy")
+    kalman = simulate(noisy)
+    true = simulate(_with(noisy, "estimator", kind="true"))
+    t = kalman["t"]
+    late = t >= t[-1] - 60.0
+    err = velocity_error(kalman)
+
+    def rms(r: SimulationResult) -> list[float]:
+        e = steady_errors(r, 60.0)
+        return [float(np.sqrt(np.nanmean(e[:, i] ** 2))) for i in range(3)]
+
+    metrics = {
+        "scenario": "noisy",
+        "velocity_error_rms_last_60s_m_s": float(np.sqrt(np.mean(err[late] ** 2))),
+        "velocity_error_max_last_60s_m_s": float(np.max(err[late])),
+        "mean_velocity_error_vector_last_60s_m_s": np.mean(
+            np.stack([kalman[f"target_v{c}_est"] - kalman[f"target_v{c}"] for c in "xyz"],
+                     axis=1)[late], axis=0).tolist(),
+        "target_speed_m_s": float(np.mean(np.hypot(kalman["target_vx"], kalman["target_vz"]))),
+        "image_error_rms_last_60s_px": {"kalman": rms(kalman), "true_velocity": rms(true)},
+        "time_lost_s": float(np.count_nonzero(kalman["mode"] != MODE_TRACKING)
+                             * noisy.simulation.dt),
+        "detections_delivered": float(np.mean(np.isfinite(kalman["x_i_meas"]))),
+    }
+    return EstimatorStudy(kalman, true, metrics)
+
+
+def quantization_metrics(result: SimulationResult) -> dict[str, Any]:
+    """Steady-state error and chattering: max |e|, peak-to-peak e, wheel level changes per s."""
+    t = result["t"]
+    tail = t >= t[-1] - STEADY_S
+    e = result.errors[tail]
+    changes = (np.count_nonzero(np.diff(result["wheel_r"][tail]))
+               + np.count_nonzero(np.diff(result["wheel_l"][tail])))
+    return {"max_abs_error_px": np.max(np.abs(e), axis=0).tolist(),
+            "peak_to_peak_px": np.ptp(e, axis=0).tolist(),
+            "wheel_level_changes_per_s": float(changes / STEADY_S / 2.0)}
+
+
+@dataclass(frozen=True)
+class QuantizationStudy:
+    """The `quantized` scenario with each quantizer."""
+
+    plain: SimulationResult
+    error_feedback: SimulationResult
+    metrics: dict[str, Any]
+
+
+def quantization_study() -> QuantizationStudy:
+    """Plain rounding against error feedback, wheel speeds in steps of 1 cm/s."""
+    base = load_builtin("quantized")
+    plain = simulate(_with(base, "actuators", quantizer="plain"))
+    robust = simulate(_with(base, "actuators", quantizer="error_feedback"))
+    metrics = {"wheel_quantum_m_s": base.actuators.wheel_quantum,
+               "window_s": STEADY_S,
+               "plain": quantization_metrics(plain),
+               "error_feedback": quantization_metrics(robust)}
+    return QuantizationStudy(plain, robust, metrics)
+
+
+@dataclass(frozen=True)
+class SingularityStudy:
+    """The `singular` scenario with the supervisor and without it."""
+
+    supervised: SimulationResult
+    unsupervised: SimulationResult
+    metrics: dict[str, Any]
+
+
+def _switches(result: SimulationResult) -> list[dict[str, Any]]:
+    mode = result["mode"].astype(int)
+    k = np.flatnonzero(np.diff(mode) != 0) + 1
+    return [{"t": float(result["t"][j]), "to": int(mode[j]),
+             "si_px": None if not np.isfinite(result["si"][j]) else float(result["si"][j])}
+            for j in k]
+
+
+def singularity_study() -> SingularityStudy:
+    """The switch to the fallback and back, and what happens without it."""
+    base = load_builtin("singular")
+    supervised = simulate(base)
+    unsupervised = simulate(_with(base, "supervisor", enabled=False))
+
+    def summary(r: SimulationResult) -> dict[str, Any]:
+        mode = r["mode"].astype(int)
+        final = r.errors[-1]
+        return {"min_si_px": float(np.nanmin(r["si"])),
+                "fallback_entries": int(np.count_nonzero((mode[1:] == MODE_FALLBACK)
+                                                         & (mode[:-1] != MODE_FALLBACK))),
+                "time_in_fallback_s": float(np.count_nonzero(mode == MODE_FALLBACK)
+                                            * base.simulation.dt),
+                "time_lost_s": float(np.count_nonzero(mode >= MODE_LOST) * base.simulation.dt),
+                "max_abs_command": np.max(np.abs(r.commands), axis=0).tolist(),
+                "commands_finite": bool(np.all(np.isfinite(r.commands))),
+                "final_errors_px": [float(v) if np.isfinite(v) else None for v in final]}
+
+    metrics = {"supervised": {**summary(supervised), "switches": _switches(supervised)},
+               "unsupervised": summary(unsupervised),
+               "si_threshold_px": base.supervisor.si_threshold,
+               "si_hand_back_px": base.supervisor.si_threshold + base.supervisor.hysteresis}
+    return SingularityStudy(supervised, unsupervised, metrics)
+
+
+def loss_events(result: SimulationResult) -> list[dict[str, float | None]]:
+    """Each loss: when it was declared, when the wheels stood still, when tracking resumed.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    list of dict
+        t_lost, t_stopped (None if never) and t_found (None if never) [s].
+    """
+    t, mode = result["t"], result["mode"].astype(int)
+    still = (np.abs(result["wheel_r"]) < 1e-12) & (np.abs(result["wheel_l"]) < 1e-12)
+    events: list[dict[str, float | None]] = []
+    for k in np.flatnonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST)) + 1:
+        stopped = np.flatnonzero(still[k:])
+        found = np.flatnonzero(mode[k:] == MODE_TRACKING)
+        events.append({"t_lost": float(t[k]),
+                       "t_stopped": float(t[k + stopped[0]]) if stopped.size else None,
+                       "t_found": float(t[k + found[0]]) if found.size else None})
+    return events
+
+
+@dataclass(frozen=True)
+class LossStudy:
+    """The `lost` (dash out of view) and `occluded` scenarios."""
+
+    lost: SimulationResult
+    occluded: SimulationResult
+    metrics: dict[str, Any]
+
+
+def loss_study() -> LossStudy:
+    """Loss, stop and reacquisition in both scenarios."""
+    lost = simulate(load_builtin("lost"))
+    occluded = simulate(load_builtin("occluded"))
+    metrics = {}
+    for name, r in (("lost", lost), ("occluded", occluded)):
+        loss = r.scenario.loss
+        metrics[name] = {"events": loss_events(r), "stop_time_s": loss.stop_time,
+                         "timeout_s": loss.timeout,
+                         "final_errors_px": [float(v) for v in r.errors[-1]]}
+    return LossStudy(lost, occluded, metrics)
+
+
+@dataclass(frozen=True)
+class Theorem2Study:
+    """eq. 16-17 measured on a moving and a static target, the maps and integral action."""
+
+    moving: SimulationResult
+    moving_integral: SimulationResult
+    static: SimulationResult
+    moving_rates: MismatchRates
+    static_rates: MismatchRates
+    floors: NDArray[np.float64]
+    moving_bounds: NDArray[np.float64]
+    static_bounds: NDArray[np.float64]
+    plain_map: MapData
+    integral_map: MapData
+    metrics: dict[str, Any]
+
+
+def theorem2_study(trials: int = 8, seed: int = 2) -> Theorem2Study:
+    """Measure Theorem 2 on the paper's circle (20 % errors in f_x and W) and a static target.
+
+    Parameters
+    ----------
+    trials : int
+        Trials per cell of the robustness maps.
+    seed : int
+        Seed of the maps' draws.
+
+    Returns
+    -------
+    Theorem2Study
+    """
+    moving = simulate(load_builtin("mismatch"))
+    moving_integral = simulate(load_builtin("mismatch_integral"))
+    static_base = load_builtin("static")
+    static = simulate(dataclasses.replace(
+        static_base, nominal=load_builtin("mismatch").nominal,
+        estimator=dataclasses.replace(static_base.estimator, kind="true")))
+    moving_rates, static_rates = mismatch_rates(moving), mismatch_rates(static)
+    floors = np.geomspace(0.01, 30.0, 25)
+    moving_bounds = required_bounds(moving_rates, floors)
+    static_bounds = required_bounds(static_rates, floors)
+    exact = simulate(load_builtin("paper"))
+    g = goal_mismatch(load_builtin("mismatch"), exact)
+    late = exact["t"] >= exact["t"][-1] - STEADY_S
+    rates = np.asarray(moving.scenario.controller.rates)
+    g_late = g[late].mean(axis=0)
+    circle = dataclasses.replace(load_builtin("paper"), simulation=dataclasses.replace(
+        load_builtin("paper").simulation, duration=60.0))
+    circle = dataclasses.replace(circle, supervisor=load_builtin("noisy").supervisor)
+    scales = np.array([0.25, 0.5, 1.0, 2.0, 4.0])
+    levels = np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.4])
+    plain_map = robustness_map(circle, scales, levels, trials, seed)
+    integral_map = robustness_map(circle, scales, levels, trials, seed, integral=True)
+    metrics = {
+        "moving": {
+            "steady_offset_px": np.mean(steady_errors(moving), axis=0).tolist(),
+            "steady_offset_with_integral_px": np.max(np.abs(steady_errors(moving_integral)),
+                                                     axis=0).tolist(),
+            "goal_mismatch_g_px_s": g_late.tolist(),
+            "predicted_offset_minus_g_over_rate_px": (-g_late / rates).tolist(),
+            "required_bound_at_floor": {f"{fl:.3g}px": moving_bounds[j].tolist()
+                                        for j, fl in enumerate(floors) if j % 6 == 0},
+        },
+        "static": {
+            "final_errors_px": static.errors[-1].tolist(),
+            "required_bound_at_floor": {f"{fl:.3g}px": static_bounds[j].tolist()
+                                        for j, fl in enumerate(floors) if j % 6 == 0},
+            "rates": list(static.scenario.controller.rates),
+        },
+        "lyapunov_check_max_relative_gap": _lyapunov_gap(moving_rates),
+        "maps": {"plain": plain_map.as_dict(), "integral": integral_map.as_dict()},
+    }
+    return Theorem2Study(moving, moving_integral, static, moving_rates, static_rates, floors,
+                         moving_bounds, static_bounds, plain_map, integral_map, metrics)
+
+
+def _lyapunov_gap(rates: MismatchRates) -> float:
+    """max |dV/dt (central differences) - (-(f + delta f))| / max |dV/dt| over the run."""
+    v = 0.5 * np.sum(rates.errors**2, axis=1)
+    measured = np.gradient(v, rates.t)
+    return float(np.max(np.abs(measured - rates.lyapunov_rate)[1:-1])
+                 / np.max(np.abs(measured)))
