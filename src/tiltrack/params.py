@@ -28,7 +28,7 @@ __all__ = [
 
 MOTIONS = ("static", "constant_velocity", "diff_drive", "waypoints")
 HOLDS = ("zoh", "continuous")
-ESTIMATORS = ("kalman", "true", "none")
+ESTIMATORS = ("kalman", "turn_rate", "true", "none")
 NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
 MAX_STEPS = 20_000_000
@@ -438,8 +438,10 @@ class Estimator:
     ----------
     kind : str
         'kalman': a constant-velocity Kalman filter on the target position reconstructed from
-        the features and the odometry; 'true': the simulator's true velocity (the paper's
-        assumption); 'none': zero (the static-target law).
+        the features and the odometry; 'turn_rate': a turn-rate extended Kalman filter for
+        targets that drive like robots (started from the constant-velocity one); 'true': the
+        simulator's true velocity (the paper's assumption); 'none': zero (the static-target
+        law).
     velocity_scale : float
         Factor on the true velocity ('true' only): a wrong feed-forward, for robustness studies.
     process_noise : float
@@ -451,6 +453,14 @@ class Estimator:
     gate : float
         Innovation gate: a measurement whose squared Mahalanobis distance exceeds it is
         rejected as an outlier (16.27: chi-square, 3 degrees of freedom, 99.9 %).
+    turn_process_noise : float
+        Standard deviation of the turn rate's rate of change ('turn_rate') [rad/s^2].
+    initial_turn_rate_std : float
+        Prior standard deviation of the turn rate [rad/s].
+    turn_warmup : float
+        Time the constant-velocity filter runs before the turn-rate one starts from it [s].
+    turn_min_speed : float
+        Speed the target must show before the turn-rate filter starts [m/s].
     """
 
     kind: str = "kalman"
@@ -459,6 +469,10 @@ class Estimator:
     measurement_noise_px: float = 1.0
     initial_velocity_std: float = 0.3
     gate: float = 16.27
+    turn_process_noise: float = 0.02
+    initial_turn_rate_std: float = 0.3
+    turn_warmup: float = 2.0
+    turn_min_speed: float = 0.03
 
     def __post_init__(self) -> None:
         _require(self.kind in ESTIMATORS, "estimator.kind", f"one of {', '.join(ESTIMATORS)}",
@@ -469,6 +483,12 @@ class Estimator:
         _in_range("estimator.initial_velocity_std", self.initial_velocity_std, 1e-6, 100.0,
                   "m/s")
         _in_range("estimator.gate", self.gate, 1.0, 1e6)
+        _in_range("estimator.turn_process_noise", self.turn_process_noise, 1e-6, 100.0,
+                  "rad/s^2")
+        _in_range("estimator.initial_turn_rate_std", self.initial_turn_rate_std, 1e-6, 100.0,
+                  "rad/s")
+        _in_range("estimator.turn_warmup", self.turn_warmup, 0.0, 600.0, "s")
+        _in_range("estimator.turn_min_speed", self.turn_min_speed, 0.0, 100.0, "m/s")
 
 
 @dataclass(frozen=True)

@@ -148,10 +148,13 @@ def kalman_update(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Update with a measured position, unless its innovation fails the gate.
 
+    The first three state entries are the position (x, y, z); the state may hold anything
+    after them (this serves the constant-velocity and the turn-rate filters).
+
     Parameters
     ----------
-    state : ndarray, shape (..., 6)
-    covariance : ndarray, shape (..., 6, 6)
+    state : ndarray, shape (..., m)
+    covariance : ndarray, shape (..., m, m)
     position : ndarray, shape (..., 3)
         Reconstructed position [m].
     measurement_cov : ndarray, shape (..., 3, 3)
@@ -167,6 +170,7 @@ def kalman_update(
     distance2 : ndarray, shape (...)
         Squared Mahalanobis distance of the innovation.
     """
+    m = state.shape[-1]
     innovation = position - state[..., :3]
     s = covariance[..., :3, :3] + measurement_cov
     s_inv = np.linalg.inv(s)
@@ -175,9 +179,9 @@ def kalman_update(
     gain = np.einsum("...ij,...jk->...ik", covariance[..., :, :3], s_inv)  # P H^T S^-1
     new_state = state + np.einsum("...ij,...j->...i", gain, innovation)
     # Joseph form keeps P symmetric and positive definite in floating point.
-    h = np.zeros((3, 6))
+    h = np.zeros((3, m))
     h[:, :3] = np.eye(3)
-    i_kh = np.eye(6) - gain @ h
+    i_kh = np.eye(m) - gain @ h
     new_cov = (np.einsum("...ij,...jk,...lk->...il", i_kh, covariance, i_kh)
                + np.einsum("...ij,...jk,...lk->...il", gain, measurement_cov, gain))
     keep = ~accepted

@@ -31,6 +31,12 @@ from tiltrack.estimation.kalman import (
     position_covariance,
     target_position_from_features,
 )
+from tiltrack.estimation.turn_rate import (
+    turn_rate_from_constant_velocity,
+    turn_rate_predict,
+    turn_rate_propagate,
+    turn_rate_velocity,
+)
 from tiltrack.model.image_model import signed_singularity_index
 from tiltrack.model.kinematics import (
     MOTION_CODES,
@@ -83,7 +89,12 @@ def _collect(scenarios: Sequence[Scenario]) -> _Params:
         "min_si": lambda s: s.controller.min_si, "integral": lambda s: s.controller.integral,
         "k_i": lambda s: s.controller.integral_rate,
         "latency": lambda s: s.sensing.latency_frames,
-        "kalman": lambda s: s.estimator.kind == "kalman",
+        "kalman": lambda s: s.estimator.kind in ("kalman", "turn_rate"),
+        "turn": lambda s: s.estimator.kind == "turn_rate",
+        "turn_accel_std": lambda s: s.estimator.turn_process_noise,
+        "turn_rate_std": lambda s: s.estimator.initial_turn_rate_std,
+        "turn_warmup": lambda s: s.estimator.turn_warmup,
+        "turn_min_speed": lambda s: s.estimator.turn_min_speed,
         "use_true": lambda s: s.estimator.kind == "true",
         "velocity_scale": lambda s: s.estimator.velocity_scale,
         "accel_std": lambda s: s.estimator.process_noise,
@@ -197,6 +208,12 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
     kf_p = np.tile(np.eye(6), (n, 1, 1))
     kf_on = np.zeros(n, bool)
     kf_t = np.zeros(n)
+    kf_since = np.zeros(n)
+    ct_x = np.zeros((n, 7))
+    ct_p = np.tile(np.eye(7), (n, 1, 1))
+    ct_on = np.zeros(n, bool)
+    ct_t = np.zeros(n)
+    aim_ct = np.zeros(n, bool)
     rejections = np.zeros(n)
     last_accept = np.zeros(n)
     # Supervisor, fallback, loss, integral action, actuators.
@@ -263,7 +280,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
 
         tracking_like = (mode == MODE_TRACKING) | (mode == MODE_FALLBACK)
         # Estimator: reconstruct, gate, update (only while tracking; a reacquisition restarts it).
-        kalman = val["kalman"] > 0
+        kalman = val["kalman"] > 0  # a constant-velocity filter runs for both filter kinds
+        turn = val["turn"] > 0
         pos = target_position_from_features(z_meas, cap_pose[:, 0], cap_pose[:, 1],
                                             cap_pose[:, 2], cap_pose[:, 3], nom["fx"], nom["fy"],
                                             nom["width"], nom["dy"])
@@ -271,21 +289,55 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                                     nom["width"], val["meas_px"])
         use_kf = kalman & valid & tracking_like
         start_kf = use_kf & ~kf_on
+        step_kf = use_kf & kf_on
         pred_x, pred_p = kalman_predict(kf_x, kf_p, np.maximum(t_cap - kf_t, 0.0),
                                         val["accel_std"])
         upd_x, upd_p, ok, _ = kalman_update(pred_x, pred_p, pos, r_cov, val["gate"])
-        step_kf = use_kf & kf_on
+        ct_active = turn & ct_on
+        if np.any(turn):
+            # The turn-rate filter, once started, decides on outliers for both.
+            ct_pred_x, ct_pred_p = turn_rate_predict(ct_x, ct_p, np.maximum(t_cap - ct_t, 0.0),
+                                                     val["accel_std"], val["turn_accel_std"])
+            ct_upd_x, ct_upd_p, ct_ok, _ = kalman_update(ct_pred_x, ct_pred_p, pos, r_cov,
+                                                         val["gate"])
+            ok = np.where(ct_active, ct_ok, ok)
+            ct_step = step_kf & ct_active
+            ct_x = np.where(ct_step[:, None], np.where(ok[:, None], ct_upd_x, ct_pred_x), ct_x)
+            ct_p = np.where(ct_step[:, None, None],
+                            np.where(ok[:, None, None], ct_upd_p, ct_pred_p), ct_p)
+            ct_t = np.where(ct_step, t_cap, ct_t)
         accepted = np.where(kalman, step_kf & ok | start_kf, valid & tracking_like)
         init_x = np.concatenate([pos, np.zeros((n, 3))], axis=1)
         init_p = np.zeros((n, 6, 6))
         init_p[:, :3, :3] = r_cov
         init_p[:, 3:, 3:] = np.eye(3) * (val["vel_std"] ** 2)[:, None, None]
-        kf_x = np.where(step_kf[:, None], upd_x, kf_x)
-        kf_p = np.where(step_kf[:, None, None], upd_p, kf_p)
+        kf_x = np.where(step_kf[:, None], np.where(ok[:, None], upd_x, pred_x), kf_x)
+        kf_p = np.where(step_kf[:, None, None], np.where(ok[:, None, None], upd_p, pred_p), kf_p)
         kf_x = np.where(start_kf[:, None], init_x, kf_x)
         kf_p = np.where(start_kf[:, None, None], init_p, kf_p)
         kf_t = np.where(use_kf, t_cap, kf_t)
+        kf_since = np.where(start_kf, t_cap, kf_since)
         kf_on = kf_on | start_kf
+        if np.any(turn):
+            # Start the turn-rate filter from the constant-velocity one once that has seen the
+            # target move for a while (its heading is undefined before).
+            start_ct = (turn & step_kf & ~ct_on & (t_cap - kf_since >= val["turn_warmup"])
+                        & (np.hypot(kf_x[:, 3], kf_x[:, 5]) > val["turn_min_speed"]))
+            new_ct_x, new_ct_p = turn_rate_from_constant_velocity(kf_x, kf_p,
+                                                                  val["turn_rate_std"])
+            ct_x = np.where(start_ct[:, None], new_ct_x, ct_x)
+            ct_p = np.where(start_ct[:, None, None], new_ct_p, ct_p)
+            ct_t = np.where(start_ct, kf_t, ct_t)
+            ct_on = ct_on | start_ct
+        ct_active = turn & ct_on
+
+        def filter_position(at: NDArray[np.float64]) -> NDArray[np.float64]:
+            """The active filter's predicted target position at times `at`."""
+            cv = kf_x[:, :3] + kf_x[:, 3:6] * (at - kf_t)[:, None]
+            if not np.any(ct_active):
+                return cv
+            return _where3(ct_active, turn_rate_propagate(ct_x, at - ct_t)[:, :3], cv)
+
         rejected = step_kf & ~ok
         rejections = np.where(rejected, rejections + 1, np.where(accepted, 0, rejections))
         last_accept = np.where(accepted, t_cap, last_accept)
@@ -294,11 +346,15 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
 
         # Feed-forward velocity.
         v_true = target[:, 3:6] * val["velocity_scale"][:, None]
+        v_filter = kf_x[:, 3:6]
+        if np.any(ct_active):
+            v_filter = _where3(ct_active, turn_rate_velocity(turn_rate_propagate(ct_x, t - ct_t)),
+                               v_filter)
         v_ff = np.where(val["use_true"][:, None] > 0, v_true,
-                        np.where((kalman & kf_on)[:, None], kf_x[:, 3:6], 0.0))
+                        np.where((kalman & kf_on)[:, None], v_filter, 0.0))
         # Features for the law: a fresh measurement, else the filter's prediction re-projected.
         fresh = accepted & (latency == 0)
-        now_pos = kf_x[:, :3] + kf_x[:, 3:6] * (t - kf_t)[:, None]
+        now_pos = filter_position(np.full(n, t))
         px_c, py_c, pz_c = camera_coordinates(oz, ox, oth, phi, now_pos[:, 0], now_pos[:, 1],
                                               now_pos[:, 2], nom["dy"])
         pz_safe = np.where(pz_c > _MIN_DEPTH, pz_c, 1.0)
@@ -306,7 +362,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                                                   nom["width"]), axis=1)
         can_predict = kalman & kf_on & (pz_c > _MIN_DEPTH)
         # Where the target is heading in the image: the side a search turns to if it is lost.
-        ahead = now_pos + kf_x[:, 3:6] * _SEARCH_LOOKAHEAD
+        ahead = filter_position(np.full(n, t + _SEARCH_LOOKAHEAD))
         ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ahead[:, 0], ahead[:, 1],
                                            ahead[:, 2], nom["dy"])
         drift = -nom["fx"] * ax_c / np.where(az_c > _MIN_DEPTH, az_c, 1.0) - predicted[:, 0]
@@ -331,6 +387,9 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         aim_kf = np.where(lose, kf_on, aim_kf)
         sweeping = sweeping & ~lose
         kf_on = kf_on & ~lose
+        # The turn-rate filter keeps its state for the search's aim, flagged inactive for use.
+        aim_ct = np.where(lose, ct_active, aim_ct)
+        ct_on = ct_on & ~lose
         integ_on = integ_on & ~lose
         # Reacquisition: consecutive detections while lost or searching.
         hunting = (mode == MODE_LOST) | (mode == MODE_SEARCHING)
@@ -342,6 +401,9 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             kf_p = np.where(found[:, None, None], init_p, kf_p)
             kf_t = np.where(found, t_cap, kf_t)
             kf_on = kf_on | (found & kalman)
+            kf_since = np.where(found, t_cap, kf_since)
+            ct_on = ct_on & ~found
+            aim_ct = aim_ct & ~found
             last_accept = np.where(found, t_cap, last_accept)
             rejections = np.where(found, 0, rejections)
             seen = _where3(found, z_meas, seen)
@@ -410,7 +472,10 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         # that went on moving, or hides), else the last detection's position. Once facing the
         # aim after the horizon without a detection, sweep toward the side the target went.
         t_aim = np.minimum(t, t_mode + val["horizon"]) if np.any(aim_kf) else t
-        aim = _where3(aim_kf, kf_x[:, :3] + kf_x[:, 3:6] * (t_aim - kf_t)[:, None], seen_pos)
+        aim_cv = kf_x[:, :3] + kf_x[:, 3:6] * (t_aim - kf_t)[:, None]
+        if np.any(aim_ct):
+            aim_cv = _where3(aim_ct, turn_rate_propagate(ct_x, t_aim - ct_t)[:, :3], aim_cv)
+        aim = _where3(aim_kf, aim_cv, seen_pos)
         bearing = np.arctan2(aim[:, 0] - ox, aim[:, 2] - oz)
         turn_error = np.angle(np.exp(1j * (bearing - oth)))
         elevation = np.arctan2(aim[:, 1], np.hypot(aim[:, 0] - ox, aim[:, 2] - oz))
