@@ -152,6 +152,17 @@ def _where3(mask: NDArray[np.bool_], a: NDArray[np.float64], b: NDArray[np.float
     return np.where(mask[:, None], a, b)
 
 
+def _filter_position(at: NDArray[np.float64], cv_state: NDArray[np.float64],
+                     cv_time: NDArray[np.float64], ct_state: NDArray[np.float64],
+                     ct_time: NDArray[np.float64], ct_active: NDArray[np.bool_]
+                     ) -> NDArray[np.float64]:
+    """The active filter's predicted target position at times `at` (shape (n, 3))."""
+    cv = cv_state[:, :3] + cv_state[:, 3:6] * (at - cv_time)[:, None]
+    if not np.any(ct_active):
+        return cv
+    return _where3(ct_active, turn_rate_propagate(ct_state, at - ct_time)[:, :3], cv)
+
+
 def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Simulate trials of the full loop; returns their traces.
@@ -331,13 +342,6 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             ct_on = ct_on | start_ct
         ct_active = turn & ct_on
 
-        def filter_position(at: NDArray[np.float64]) -> NDArray[np.float64]:
-            """The active filter's predicted target position at times `at`."""
-            cv = kf_x[:, :3] + kf_x[:, 3:6] * (at - kf_t)[:, None]
-            if not np.any(ct_active):
-                return cv
-            return _where3(ct_active, turn_rate_propagate(ct_x, at - ct_t)[:, :3], cv)
-
         rejected = step_kf & ~ok
         rejections = np.where(rejected, rejections + 1, np.where(accepted, 0, rejections))
         last_accept = np.where(accepted, t_cap, last_accept)
@@ -354,7 +358,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                         np.where((kalman & kf_on)[:, None], v_filter, 0.0))
         # Features for the law: a fresh measurement, else the filter's prediction re-projected.
         fresh = accepted & (latency == 0)
-        now_pos = filter_position(np.full(n, t))
+        now_pos = _filter_position(np.full(n, t), kf_x, kf_t, ct_x, ct_t, ct_active)
         px_c, py_c, pz_c = camera_coordinates(oz, ox, oth, phi, now_pos[:, 0], now_pos[:, 1],
                                               now_pos[:, 2], nom["dy"])
         pz_safe = np.where(pz_c > _MIN_DEPTH, pz_c, 1.0)
@@ -362,7 +366,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                                                   nom["width"]), axis=1)
         can_predict = kalman & kf_on & (pz_c > _MIN_DEPTH)
         # Where the target is heading in the image: the side a search turns to if it is lost.
-        ahead = filter_position(np.full(n, t + _SEARCH_LOOKAHEAD))
+        ahead = _filter_position(np.full(n, t + _SEARCH_LOOKAHEAD), kf_x, kf_t, ct_x, ct_t,
+                                 ct_active)
         ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ahead[:, 0], ahead[:, 1],
                                            ahead[:, 2], nom["dy"])
         drift = -nom["fx"] * ax_c / np.where(az_c > _MIN_DEPTH, az_c, 1.0) - predicted[:, 0]
