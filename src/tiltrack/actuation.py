@@ -48,7 +48,8 @@ def limit_wheel_speeds(
         [m/s].
     """
     peak = np.maximum(np.abs(right), np.abs(left))
-    scale = np.where(peak > max_speed, max_speed / np.where(peak > 0, peak, 1.0), 1.0)
+    over = peak > max_speed
+    scale = np.where(over, max_speed / np.where(over, peak, 1.0), 1.0)  # divide only where over
     right, left = right * scale, left * scale
     step = max_accel * dt
     right = previous_right + np.clip(right - previous_right, -step, step)

@@ -2,6 +2,7 @@
 
     tiltrack paper --out DIR            the paper's experiment (Table I, Fig. 5)
     tiltrack run FILE.toml --out DIR    any scenario file (or a built-in name)
+    tiltrack robustness --out DIR       the robustness studies: figures and numbers
     tiltrack scenarios                  the built-in scenarios
     tiltrack show NAME                  a built-in scenario's resolved TOML
 
@@ -73,7 +74,51 @@ def _run_and_write(scenario: Scenario, out: Path) -> None:
     if ss["analytic"] is not None:
         line += f" (analytic: v {ss['analytic']['v']:.4f}, w {ss['analytic']['w']:.4f})"
     print(line)
-    print(f"  min SI {m['min_si_px']:.1f} px")
+    if m["min_si_px"] is not None:
+        print(f"  min SI {m['min_si_px']:.1f} px")
+    if not scenario.is_ideal:
+        rms = ", ".join(f"{k} {v['second_half']:.3g}" for k, v in m["rms_image_error_px"].items()
+                        if v["second_half"] is not None)
+        print(f"  RMS image error, second half [px]: {rms}")
+        est = m["velocity_estimate_rms_error"]["second_half"]
+        print(f"  target velocity estimate: RMS error {est:.3g} m/s (second half)")
+        print(f"  time lost {m['time_lost_s']:.2f} s, mode switches {m['mode_switches']}, "
+              f"fallback entries {m['fallback_entries']}")
+    print(f"wrote {len(written)} files to {out}")
+
+
+def _robustness(out: Path, trials: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from tiltrack import plotting
+    from tiltrack.experiments import robustness as studies
+    from tiltrack.io import json_writer, write_atomically
+
+    writers: dict[str, Any] = {}
+    numbers: dict[str, Any] = {}
+    for name in ("estimator", "quantization", "singularity", "loss", "theorem2"):
+        run = getattr(studies, f"{name}_study")
+        study = run(trials=trials) if name == "theorem2" else run()
+        numbers[name] = study.metrics
+        figures = {name: getattr(plotting, f"{name}_figure")(study)}
+        if name == "theorem2":
+            figures["integral"] = plotting.integral_figure(study)
+        for fig_name, fig in figures.items():
+            writers[f"{fig_name}.png"] = (lambda f: lambda path: f.savefig(path, format="png",
+                                                                           dpi=100))(fig)
+        print(f"  {name}: done")
+    writers["robustness.json"] = json_writer(_json_safe(numbers))
+    written = write_atomically(out, writers)
+    q = numbers["quantization"]
+    print(f"quantization: steady max |x_e| {q['plain']['max_abs_error_px'][0]:.3g} px plain, "
+          f"{q['error_feedback']['max_abs_error_px'][0]:.3g} px with error feedback")
+    e = numbers["estimator"]
+    print(f"estimator: velocity RMS error {e['velocity_error_rms_last_60s_m_s']:.3g} m/s "
+          f"(target speed {e['target_speed_m_s']:.3g} m/s)")
+    t2 = numbers["theorem2"]["moving"]
+    print(f"theorem 2: steady x_e offset {t2['steady_offset_px'][0]:.3g} px plain, "
+          f"{t2['steady_offset_with_integral_px'][0]:.3g} px with integral action")
     print(f"wrote {len(written)} files to {out}")
 
 
@@ -85,6 +130,10 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario file")
     run.add_argument("scenario", help="a scenario TOML file, or a built-in name")
     run.add_argument("--out", required=True, type=Path, help="output folder")
+    rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
+    rob.add_argument("--out", required=True, type=Path, help="output folder")
+    rob.add_argument("--trials", type=int, default=8,
+                     help="seeded trials per cell of the Theorem 2 maps (default 8)")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved TOML")
     show.add_argument("name", help="a built-in name or a scenario file")
@@ -101,11 +150,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             _run_and_write(load_builtin("paper"), args.out)
         elif args.command == "run":
             _run_and_write(_resolve(args.scenario), args.out)
+        elif args.command == "robustness":
+            if not 1 <= args.trials <= 1000:
+                raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")
+            _robustness(args.out, args.trials)
         elif args.command == "scenarios":
             from tiltrack.scenario import builtin_names, load_builtin
 
             for name in builtin_names():
-                print(f"{name:10s} {load_builtin(name).description}")
+                print(f"{name:18s} {load_builtin(name).description}")
         elif args.command == "show":
             from tiltrack.scenario import scenario_to_toml
 

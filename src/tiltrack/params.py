@@ -558,14 +558,15 @@ class Supervisor:
     max_speed, max_turn_rate, max_tilt_rate : float
         Output limits of the fallback [m/s, rad/s, rad/s].
     blend_time : float
-        Time constant [s] of the bumpless hand-back from the fallback to the law.
+        Time constant [s] of the bumpless transfer between the law and the fallback, both ways:
+        the gap from the last command to the new controller's fades out exponentially.
     """
 
     enabled: bool = True
     si_threshold: float = 150.0
     hysteresis: float = 50.0
     kp: tuple[float, float, float] = (0.5, 0.6, 0.8)
-    ki: tuple[float, float, float] = (0.0, 0.05, 0.05)
+    ki: tuple[float, float, float] = (0.05, 0.05, 0.05)
     max_speed: float = 0.3
     max_turn_rate: float = 1.0
     max_tilt_rate: float = 1.0

@@ -18,7 +18,7 @@ from tiltrack.scenario import (
 )
 
 
-@pytest.mark.parametrize("name", ["paper", "static", "straight", "square"])
+@pytest.mark.parametrize("name", builtin_names())
 def test_show_round_trips(name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["show", name]) == 0
     text = capsys.readouterr().out

@@ -13,8 +13,9 @@ this signed SI toward the supervisor's hand-back threshold SI*, through the erro
 z_c / f_y backs the robot away from under the target until the law can take over again. The bearing and the
 height stay on PI loops, x_e on the turn rate w (B_i[0,1] ~ f_x) and y_e on the tilt rate w_t
 (B_i[1,2] ~ -f_y), normalised by those entries so each error decays at about kp where its
-channel is well conditioned. Integrators are set for a bumpless entry and clamped (anti-windup)
-while an output saturates. All functions take a leading batch axis; channels are in the order
+channel is well conditioned. Integrators start at zero (the loop blends the commands for a
+bumpless switch) and are held (anti-windup) while an output saturates or pushes a joint into
+its end stop. All functions take a leading batch axis; channels are in the order
 of the inputs they drive: (l, x_e, y_e) -> (v, w, w_t).
 """
 
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 
 from tiltrack.model.image_model import signed_singularity_index
 
-__all__ = ["fallback_errors", "pid_bumpless_integrator", "pid_command"]
+__all__ = ["fallback_errors", "pid_command"]
 
 
 def fallback_errors(
@@ -114,33 +115,3 @@ def pid_command(
     integrator = np.where(saturated, integrator, integrator + errors * dt)
     return command, integrator
 
-
-def pid_bumpless_integrator(
-    command: NDArray[np.float64],
-    errors: NDArray[np.float64],
-    scale: NDArray[np.float64],
-    kp: NDArray[np.float64],
-    ki: NDArray[np.float64],
-    limits: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """The integrator that makes the fallback's first output equal `command` (bumpless entry).
-
-    Solves scale (kp e + ki I) = clip(command, limits) for I; channels without integral
-    action start at zero.
-
-    Parameters
-    ----------
-    command : ndarray, shape (..., 3)
-        The command applied just before the switch (v, w, w_t).
-    errors, scale : ndarray, shape (..., 3)
-        From `fallback_errors`.
-    kp, ki, limits : ndarray, shape (..., 3)
-        As for `pid_command`.
-
-    Returns
-    -------
-    ndarray, shape (..., 3)
-    """
-    target = np.clip(command, -limits, limits) / scale
-    safe_i = np.where(ki > 0, ki, 1.0)
-    return np.asarray(np.where(ki > 0, (target - kp * errors) / safe_i, 0.0), dtype=np.float64)

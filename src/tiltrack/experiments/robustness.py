@@ -173,7 +173,10 @@ def singularity_study() -> SingularityStudy:
 
 
 def loss_events(result: SimulationResult) -> list[dict[str, float | None]]:
-    """Each loss: when it was declared, when the wheels stood still, when tracking resumed.
+    """Each loss: when it was declared, when the robot stopped, when tracking resumed.
+
+    Stopped means no forward motion (the two wheels' mean speed is zero): the search that
+    follows turns on the spot.
 
     Parameters
     ----------
@@ -186,7 +189,7 @@ def loss_events(result: SimulationResult) -> list[dict[str, float | None]]:
         t_lost, t_stopped (None if never) and t_found (None if never) [s].
     """
     t, mode = result["t"], result["mode"].astype(int)
-    still = (np.abs(result["wheel_r"]) < 1e-12) & (np.abs(result["wheel_l"]) < 1e-12)
+    still = np.abs(result["wheel_r"] + result["wheel_l"]) < 1e-12
     events: list[dict[str, float | None]] = []
     for k in np.flatnonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST)) + 1:
         stopped = np.flatnonzero(still[k:])
@@ -265,9 +268,8 @@ def theorem2_study(trials: int = 8, seed: int = 2) -> Theorem2Study:
     late = exact["t"] >= exact["t"][-1] - STEADY_S
     rates = np.asarray(moving.scenario.controller.rates)
     g_late = g[late].mean(axis=0)
-    circle = dataclasses.replace(load_builtin("paper"), simulation=dataclasses.replace(
-        load_builtin("paper").simulation, duration=60.0))
-    circle = dataclasses.replace(circle, supervisor=load_builtin("noisy").supervisor)
+    # The paper's circle with the supervisor and loss handling of a real robot.
+    circle = dataclasses.replace(load_builtin("paper"), supervisor=load_builtin("noisy").supervisor)
     scales = np.array([0.25, 0.5, 1.0, 2.0, 4.0])
     levels = np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.4])
     plain_map = robustness_map(circle, scales, levels, trials, seed)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tiltrack.control.integral import integral_correction
-from tiltrack.control.pid import fallback_errors, pid_bumpless_integrator, pid_command
+from tiltrack.control.pid import fallback_errors, pid_command
 from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
 from tiltrack.estimation.kalman import (
     kalman_predict,
@@ -431,8 +431,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         errors = val["desired"] - safe_feats
         pid_e, scale = fallback_errors(safe_feats, phi, val["desired"], val["si_leave"], nom["fx"],
                                        nom["fy"], nom["width"], nom["dy"])
-        pid_i = _where3(to_fallback, pid_bumpless_integrator(u_prev, pid_e, scale, val["kp"],
-                                                             val["ki"], val["pid_limits"]), pid_i)
+        pid_i = _where3(to_fallback, np.zeros((n, 3)), pid_i)
         mode = np.where(to_fallback, MODE_FALLBACK, np.where(to_law, MODE_TRACKING, mode))
 
         # The law (eq. 12), with the integral action's set-point shift.
@@ -454,18 +453,25 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                 nom["dy"])
         u_law = np.stack([v, w, w_t], axis=1)
         law_ok = np.all(np.isfinite(u_law), axis=1) & (si >= val["min_si"])
-        # Bumpless hand-back: the gap to the last command decays with the blend time.
-        blend = _where3(to_law | found, u_prev - np.where(np.isfinite(u_law), u_law, 0.0), blend)
-        t_blend = np.where(to_law | found, t, t_blend)
-        tau = val["blend_time"]
-        fade = np.where(tau > 0, np.exp(-(t - t_blend) / np.where(tau > 0, tau, 1.0)), 0.0)
-        u_track = u_law + blend * fade[:, None]
         at_stop = np.zeros((n, 3))  # the tilt joint at an end stop cannot go further
         at_stop[:, 2] = np.where(phi >= val["tilt_max"], 1.0,
                                  np.where(phi <= val["tilt_min"], -1.0, 0.0))
         pid_u, pid_next = pid_command(pid_e, pid_i, scale, val["kp"], val["ki"],
                                       val["pid_limits"], dt, at_stop)
         in_fallback = (mode == MODE_FALLBACK) & have
+        # Bumpless transfer both ways: the gap between the last command and the new
+        # controller's first one decays with the blend time. Into the fallback the last
+        # command counts only up to the fallback's limits (near the singular set the law's
+        # commands grow large, and carrying them on would push the robot further in).
+        finite_law = np.where(np.isfinite(u_law), u_law, 0.0)
+        limits = val["pid_limits"]
+        blend = _where3(to_law | found, u_prev - finite_law, blend)
+        blend = _where3(to_fallback, np.clip(u_prev, -limits, limits) - pid_u, blend)
+        t_blend = np.where(to_law | found | to_fallback, t, t_blend)
+        tau = val["blend_time"]
+        fade = np.where(tau > 0, np.exp(-(t - t_blend) / np.where(tau > 0, tau, 1.0)), 0.0)
+        u_track = u_law + blend * fade[:, None]
+        u_fallback = pid_u + blend * fade[:, None]
         pid_i = _where3(in_fallback, pid_next, pid_i)
         # Lost: ramp down; then search toward where the target was last seen.
         ramp = np.clip(1.0 - (t - t_mode) / np.where(val["stop_time"] > 0, val["stop_time"],
@@ -500,7 +506,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         u = _where3(track_now & law_ok, u_track, u)
         stop = track_now & ~law_ok
         u = _where3(stop, np.zeros((n, 3)), u)
-        u = _where3(in_fallback, pid_u, u)
+        u = _where3(in_fallback, u_fallback, u)
         u = _where3(mode == MODE_LOST, lost_u * ramp[:, None], u)
         u = _where3(mode == MODE_SEARCHING, search_u, u)
         bad = ~np.all(np.isfinite(u), axis=1)

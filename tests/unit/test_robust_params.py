@@ -1,0 +1,111 @@
+"""The real-robot settings: every one validated with a one-line error, exit status 2 from the
+CLI, the nominal parameters resolved, and the CLI's robustness command."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tiltrack.cli import main
+from tiltrack.params import Actuators, Nominal, ParameterError
+from tiltrack.scenario import load_builtin, scenario_from_dict
+
+BAD = [
+    ({"sensing": {"noise_px": -1.0}}, "sensing.noise_px: must be in [0, 50] px"),
+    ({"sensing": {"noise_model": "pixels"}}, "sensing.noise_model: must be one of"),
+    ({"sensing": {"drop_probability": 1.5}}, "sensing.drop_probability: must be in [0, 0.95]"),
+    ({"sensing": {"drop_burst": 0.5}}, "sensing.drop_burst: must be in [1, 1000] frames"),
+    ({"sensing": {"latency_frames": 2.5}}, "sensing.latency_frames: expected an integer"),
+    ({"sensing": {"latency_frames": 31}}, "sensing.latency_frames: must be an integer in [0, 30]"),
+    ({"sensing": {"outlier_probability": 0.9}}, "sensing.outlier_probability: must be in"),
+    ({"sensing": {"occlusions": [[5.0, 2.0]]}}, "sensing.occlusions[0]: must be [start, end]"),
+    ({"sensing": {"occlusions": [5.0]}}, "sensing.occlusions[0]: expected"),
+    ({"estimator": {"kind": "magic"}}, "estimator.kind: must be one of kalman, turn_rate"),
+    ({"estimator": {"process_noise": 0.0}}, "estimator.process_noise: must be in"),
+    ({"estimator": {"gate": 0.5}}, "estimator.gate: must be in [1, 1e+06]"),
+    ({"actuators": {"max_wheel_speed": 0.0}}, "actuators.max_wheel_speed: must be > 0 m/s"),
+    ({"actuators": {"wheel_quantum": -0.01}}, "actuators.wheel_quantum: must be in [0, 1] m/s"),
+    ({"actuators": {"quantizer": "dither"}}, "actuators.quantizer: must be one of"),
+    ({"actuators": {"tilt_min": 0.5, "tilt_max": 0.2}}, "actuators.tilt_max: must be >"),
+    ({"actuators": {"tilt_max": 1.6}}, "actuators.tilt_max: must be in [-1.55, 1.55] rad"),
+    ({"actuators": {"tilt_max": 0.1}, "robot": {"tilt": 0.2}}, "robot.tilt: must be within"),
+    ({"supervisor": {"si_threshold": -5.0}}, "supervisor.si_threshold: must be in"),
+    ({"supervisor": {"kp": [1.0, 0.0, 1.0]}}, "supervisor.kp[1]: must be > 0"),
+    ({"supervisor": {"max_speed": 0.0}}, "supervisor.max_speed: must be in"),
+    ({"loss": {"timeout": -1.0}}, "loss.timeout: must be in [0, 3600] s"),
+    ({"loss": {"confirm_frames": 0}}, "loss.confirm_frames: must be an integer in [1, 1000]"),
+    ({"nominal": {"fx_error": 5.0}}, "nominal.fx_error: must be in [-0.9, 2]"),
+    ({"nominal": {"fx": -3.0}}, "nominal.fx: must be > 0"),
+    ({"nominal": {"fx": 300.0, "fx_error": 0.1}}, "nominal.fx_error: must be 0 when nominal.fx"),
+    ({"nominal": {"zoom": 1.0}}, "nominal.zoom: unknown key"),
+    ({"controller": {"integral_rate": 0.0}}, "controller.integral_rate: must be in"),
+    ({"simulation": {"seed": -1}}, "simulation.seed: must be an integer"),
+    ({"simulation": {"hold": "continuous"}}, "simulation.hold: must be 'zoh' unless"),
+    ({"target": {"motion": "waypoints", "waypoints": [[1.0, 0.0, 0.5, 1.0]]}},
+     "target.waypoints[0]: must be [z, x] or [z, x, y]"),
+]
+
+
+@pytest.mark.parametrize(("data", "message"), BAD)
+def test_bad_settings_are_refused_in_one_line(data: dict, message: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        scenario_from_dict(data)
+    text = str(info.value)
+    assert message in text and "\n" not in text
+
+
+@pytest.mark.parametrize(("data", "message"), BAD[:6])
+def test_cli_exits_2_on_bad_settings(data: dict, message: str, tmp_path: Path,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    import tomli_w
+
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(data))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_nominal_parameters_resolve_absolute_or_relative() -> None:
+    s = load_builtin("paper")
+    nominal = Nominal(fx=300.0, width_error=0.2, cy=118.0)
+    values = nominal.resolve(s.camera, s.robot, s.target)
+    assert values["fx"] == 300.0 and values["fy"] == 312.0 and values["cy"] == 118.0
+    assert values["width"] == pytest.approx(0.144) and values["wheel_base"] == 0.4
+    assert not nominal.is_exact and Nominal().is_exact
+
+
+def test_infinite_limits_are_allowed_and_mean_none() -> None:
+    assert Actuators(max_wheel_speed=float("inf")).is_ideal
+    assert not Actuators(max_wheel_speed=0.5).is_ideal
+    with pytest.raises(ParameterError, match=r"actuators\.max_wheel_accel"):
+        Actuators(max_wheel_accel=float("nan"))
+
+
+def test_run_of_a_real_robot_scenario_prints_its_robustness(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]
+                                                            ) -> None:
+    assert main(["run", "occluded", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "time lost" in text and "target velocity estimate" in text
+    metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
+    for key in ("rms_image_error_px", "settling_time_s", "max_abs_command", "time_lost_s",
+                "mode_switches", "velocity_estimate_rms_error"):
+        assert key in metrics
+    assert 2.0 < metrics["time_lost_s"] < 4.0  # 3 s occlusion: lost after 0.5 s, found at the end
+    header = (tmp_path / "trace.csv").read_text().splitlines()[0].split(",")
+    for column in ("mode", "target_vx_est", "target_vy_est", "target_vz_est", "x_i_meas",
+                   "y_i_meas", "d_x_meas", "wheel_r", "wheel_l"):
+        assert column in header
+
+
+def test_robustness_command_writes_its_figures_and_numbers(tmp_path: Path) -> None:
+    assert main(["robustness", "--out", str(tmp_path), "--trials", "1"]) == 0
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"estimator.png", "quantization.png", "singularity.png", "loss.png", "theorem2.png",
+            "integral.png", "robustness.json"} <= names
+    numbers = json.loads((tmp_path / "robustness.json").read_text())
+    assert set(numbers) == {"estimator", "quantization", "singularity", "loss", "theorem2"}
+    assert main(["robustness", "--out", str(tmp_path / "x"), "--trials", "0"]) == 2
