@@ -179,7 +179,17 @@ def builtin_names() -> list[str]:
 
 
 def load_builtin(name: str) -> Scenario:
-    """A built-in scenario by name (see `builtin_names`)."""
+    """A built-in scenario by name.
+
+    Parameters
+    ----------
+    name : str
+        One of `builtin_names()`.
+
+    Returns
+    -------
+    Scenario
+    """
     names = builtin_names()
     if name not in names:
         raise ParameterError(f"scenario: unknown built-in {name!r} (allowed: {', '.join(names)})")
@@ -188,7 +198,18 @@ def load_builtin(name: str) -> Scenario:
 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
-    """Every resolved parameter of a scenario, as the nested dict of a scenario file."""
+    """Every resolved parameter of a scenario, as the nested dict of a scenario file.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario.
+
+    Returns
+    -------
+    dict
+        Sections of keys; parameters that are None (absent) are left out.
+    """
 
     def plain(value: Any) -> Any:
         if isinstance(value, tuple):
@@ -204,7 +225,17 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
 
 
 def scenario_to_toml(scenario: Scenario) -> str:
-    """The resolved scenario as TOML: `load` of this text gives the same scenario."""
+    """The resolved scenario as TOML: `load` of this text gives the same scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario.
+
+    Returns
+    -------
+    str
+    """
     return str(tomli_w.dumps(scenario_to_dict(scenario)))
 
 

@@ -17,6 +17,16 @@ MODULES = [
     "tiltrack.sim.engine",
     "tiltrack.sim.batch",
     "tiltrack.experiments.metrics",
+    "tiltrack.sensing",
+    "tiltrack.estimation.kalman",
+    "tiltrack.estimation.turn_rate",
+    "tiltrack.actuation",
+    "tiltrack.control.pid",
+    "tiltrack.control.integral",
+    "tiltrack.sim.loop",
+    "tiltrack.experiments.theorem2",
+    "tiltrack.experiments.robustness",
+    "tiltrack.scenario",
 ]
 
 

@@ -21,7 +21,20 @@ __all__ = ["integral_correction", "sampled_rates"]
 
 
 def sampled_rates(rates: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
-    """(1 - exp(-rho_i beta_i dt)) / dt: the per-second decay of eq. 9 sampled every dt."""
+    """(1 - exp(-rho_i beta_i dt)) / dt: the per-second decay of eq. 9 sampled every dt.
+
+    Parameters
+    ----------
+    rates : ndarray, shape (..., 3)
+        rho_i beta_i [1/s].
+    dt : float
+        Control period [s].
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        [1/s]; tends to rho_i beta_i as dt -> 0.
+    """
     return np.asarray(-np.expm1(-np.asarray(rates, float) * dt) / dt, dtype=np.float64)
 
 

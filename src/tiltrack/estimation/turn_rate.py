@@ -45,7 +45,17 @@ def turn_rate_propagate(state: NDArray[np.float64], dt: NDArray[np.float64]
 
 
 def turn_rate_velocity(state: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(v_x, v_y, v_z) [m/s] of a turn-rate state, shape (..., 3)."""
+    """(v_x, v_y, v_z) [m/s] of a turn-rate state.
+
+    Parameters
+    ----------
+    state : ndarray, shape (..., 7)
+        (x, y, z, v_y, psi, s, omega).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
     psi, s = state[..., 4], state[..., 5]
     return np.stack([s * np.sin(psi), state[..., 3], s * np.cos(psi)], axis=-1)
 

@@ -46,14 +46,36 @@ def _with(scenario: Scenario, section: str, **changes: Any) -> Scenario:
 
 
 def velocity_error(result: SimulationResult) -> NDArray[np.float64]:
-    """|V_est - V_true| at each step [m/s]."""
+    """|V_est - V_true| at each step [m/s].
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
     est = np.stack([result[f"target_v{c}_est"] for c in "xyz"], axis=1)
     true = np.stack([result[f"target_v{c}"] for c in "xyz"], axis=1)
     return np.asarray(np.linalg.norm(est - true, axis=1), dtype=np.float64)
 
 
 def steady_errors(result: SimulationResult, window_s: float = STEADY_S) -> NDArray[np.float64]:
-    """Image errors over the last `window_s` seconds [px], shape (m, 3)."""
+    """Image errors over the last `window_s` seconds [px].
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+    window_s : float
+        Window length [s].
+
+    Returns
+    -------
+    ndarray, shape (m, 3)
+    """
     t = result["t"]
     return np.asarray(result.errors[t >= t[-1] - window_s], dtype=np.float64)
 
@@ -97,7 +119,17 @@ def estimator_study() -> EstimatorStudy:
 
 
 def quantization_metrics(result: SimulationResult) -> dict[str, Any]:
-    """Steady-state error and chattering: max |e|, peak-to-peak e, wheel level changes per s."""
+    """Steady-state error and chattering: max |e|, peak-to-peak e, wheel level changes per s.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run; its last `STEADY_S` seconds are measured.
+
+    Returns
+    -------
+    dict
+    """
     t = result["t"]
     tail = t >= t[-1] - STEADY_S
     e = result.errors[tail]
