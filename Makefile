@@ -1,11 +1,12 @@
 # The two commands of the README: `make demo` (set up, run the paper's experiment)
-# and `make test` (set up, lint, type-check, run the tests).
+# and `make test` (set up, lint, type-check, run the tests). `make robustness` runs the
+# robustness studies, `make bench` the benchmarks.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/paper
 
-.PHONY: demo test bench clean
+.PHONY: demo robustness test bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +23,9 @@ $(VENV)/.installed-test: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(BIN)/tiltrack paper --out $(OUT)
 
+robustness: $(VENV)/.installed
+	$(BIN)/tiltrack robustness --out out/robustness
+
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src/tiltrack
@@ -29,6 +33,7 @@ test: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py
+	$(BIN)/python benchmarks/bench_full_loop.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

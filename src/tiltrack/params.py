@@ -563,8 +563,8 @@ class Supervisor:
     """
 
     enabled: bool = True
-    si_threshold: float = 150.0
-    hysteresis: float = 50.0
+    si_threshold: float = 220.0
+    hysteresis: float = 60.0
     kp: tuple[float, float, float] = (0.5, 0.6, 0.8)
     ki: tuple[float, float, float] = (0.05, 0.05, 0.05)
     max_speed: float = 0.3
@@ -636,7 +636,7 @@ class Scenario:
     """A whole experiment: camera, robot, target, controller and simulation settings.
 
     Construction checks that the target starts in front of the camera and inside the image.
-    The sections after `simulation` describe the real robot (issue: robustness); their defaults
+    The sections after `simulation` describe the real robot (README: robustness); their defaults
     are a careful robot's: a Kalman estimate of the target's velocity, the singularity
     supervisor and the loss handling, with exact parameters, sensing and actuators.
     """
