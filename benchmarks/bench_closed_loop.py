@@ -16,12 +16,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import dataclasses
 import json
-import time
 from collections.abc import Callable
 
 import numba
 import numpy as np
 
+import _timing as timing
 from tiltrack.control.tsai_song import tsai_song_command
 from tiltrack.model.kinematics import MOTION_CODES, unicycle_arc
 from tiltrack.model.projection import camera_coordinates, features_from_camera
@@ -35,13 +35,8 @@ REPEATS = 3
 
 
 def best_of(run: Callable[[], int], repeats: int = REPEATS) -> tuple[int, float]:
-    """(work items, best wall time [s]) of `run`, which returns its work items."""
-    best, items = np.inf, 0
-    for _ in range(repeats):
-        start = time.perf_counter()
-        items = run()
-        best = min(best, time.perf_counter() - start)
-    return items, best
+    """(work items, best wall time [s]) of `run`, best of `repeats`."""
+    return timing.best_of(run, repeats)
 
 
 def numpy_loop(scenarios: list[Scenario], n_steps: int) -> np.ndarray:

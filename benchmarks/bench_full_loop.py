@@ -15,11 +15,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import dataclasses
 import json
-import time
 from collections.abc import Callable
 
-import numpy as np
-
+import _timing as timing
 from tiltrack.params import Scenario
 from tiltrack.scenario import idealized, load_builtin
 from tiltrack.sim import simulate, simulate_batch
@@ -28,13 +26,8 @@ REPEATS = 2
 
 
 def best_of(run: Callable[[], int], repeats: int = REPEATS) -> tuple[int, float]:
-    """(work items, best wall time [s]) of `run`, which returns its work items."""
-    best, items = np.inf, 0
-    for _ in range(repeats):
-        start = time.perf_counter()
-        items = run()
-        best = min(best, time.perf_counter() - start)
-    return items, best
+    """(work items, best wall time [s]) of `run`, best of `repeats`."""
+    return timing.best_of(run, repeats)
 
 
 def _short(scenario: Scenario, duration: float) -> Scenario:

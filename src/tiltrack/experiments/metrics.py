@@ -8,7 +8,8 @@ from numpy.typing import NDArray
 from tiltrack.model.steady_state import steady_state
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["ERROR_NAMES", "fitted_decay_rate", "robustness_metrics", "settling_time", "summarize"]
+__all__ = ["ERROR_NAMES", "fitted_decay_rate", "robustness_metrics", "settling_time", "summarize",
+           "velocity_error"]
 
 ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
@@ -45,6 +46,23 @@ def settling_time(t: NDArray[np.float64], error: NDArray[np.float64]) -> float |
     return float(t[outside[-1] + 1])
 
 
+def velocity_error(result: SimulationResult) -> NDArray[np.float64]:
+    """|V_est - V_true| at each step [m/s].
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    est = np.stack([result[f"target_v{c}_est"] for c in "xyz"], axis=1)
+    true = np.stack([result[f"target_v{c}"] for c in "xyz"], axis=1)
+    return np.asarray(np.linalg.norm(est - true, axis=1), dtype=np.float64)
+
+
 def _rms(values: NDArray[np.float64]) -> float | None:
     finite = values[np.isfinite(values)]
     return float(np.sqrt(np.mean(finite**2))) if finite.size else None
@@ -72,10 +90,7 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
     half = t >= t[-1] / 2
     mode = result["mode"].astype(int)
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    v_est = np.stack([result["target_vx_est"], result["target_vy_est"],
-                      result["target_vz_est"]], axis=1)
-    v_true = np.stack([result["target_vx"], result["target_vy"], result["target_vz"]], axis=1)
-    speed_error = np.linalg.norm(v_est - v_true, axis=1)
+    speed_error = velocity_error(result)
     return {
         "rms_image_error_px": {
             name: {"all": _rms(errors[:, i]), "second_half": _rms(errors[half, i])}

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.experiments.metrics import velocity_error
 from tiltrack.experiments.theorem2 import (
     MapData,
     MismatchRates,
@@ -43,23 +44,6 @@ STEADY_S = 30.0  # [s]: the steady state is the last 30 s of a run
 def _with(scenario: Scenario, section: str, **changes: Any) -> Scenario:
     return dataclasses.replace(scenario, **{section: dataclasses.replace(
         getattr(scenario, section), **changes)})
-
-
-def velocity_error(result: SimulationResult) -> NDArray[np.float64]:
-    """|V_est - V_true| at each step [m/s].
-
-    Parameters
-    ----------
-    result : SimulationResult
-        A run.
-
-    Returns
-    -------
-    ndarray, shape (n,)
-    """
-    est = np.stack([result[f"target_v{c}_est"] for c in "xyz"], axis=1)
-    true = np.stack([result[f"target_v{c}"] for c in "xyz"], axis=1)
-    return np.asarray(np.linalg.norm(est - true, axis=1), dtype=np.float64)
 
 
 def steady_errors(result: SimulationResult, window_s: float = STEADY_S) -> NDArray[np.float64]:
