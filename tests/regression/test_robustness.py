@@ -61,6 +61,15 @@ def test_velocity_estimate_converges_on_the_circle_under_faults() -> None:
         assert np.max(err) < max_bound, kind
         assert np.all(r["mode"] == MODE_TRACKING)
     assert 0.85 < np.mean(np.isfinite(r["x_i_meas"])) < 0.91  # the drops were on (0.88)
+    # The filter's gate keeps the 2 % outliers from the law: with the true velocity and raw
+    # detections the image error is larger (measured RMS x_e 0.13 against 0.43 px).
+    filtered = simulate(noisy)
+    raw = simulate(dataclasses.replace(noisy, estimator=dataclasses.replace(noisy.estimator,
+                                                                            kind="true")))
+    late = filtered["t"] >= 60.0
+    assert np.sqrt(np.mean(filtered.errors[late, 0] ** 2)) < 0.25
+    assert np.sqrt(np.mean(raw.errors[late, 0] ** 2)) > 2 * np.sqrt(
+        np.mean(filtered.errors[late, 0] ** 2))
 
 
 def test_quantization_robust_design_bounds_the_error_and_plain_rounding_does_not(

@@ -192,8 +192,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
                              "(got 'continuous')")
     n, n_steps, dt = len(scenarios), sim.n_steps, sim.dt
     times = np.arange(n_steps, dtype=np.float64) * dt
-    P = _collect(scenarios)
-    tr, nom, val = P.true, P.nominal, P.values
+    params = _collect(scenarios)
+    tr, nom, val = params.true, params.nominal, params.values
     traj = _target_trajectories(scenarios, times)
     draws = [draw_sensing(s.sensing, n_steps, np.random.default_rng(np.random.SeedSequence(
         [sim.seed, i]))) for i, s in enumerate(scenarios)]
