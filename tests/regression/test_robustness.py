@@ -269,3 +269,30 @@ def test_idealized_copy_is_ideal() -> None:
     for name in ("noisy", "quantized", "singular", "lost", "mismatch_integral"):
         assert idealized(load_builtin(name)).is_ideal
         assert not load_builtin(name).is_ideal
+
+
+def test_repeated_rejections_count_as_a_loss(paper: Scenario) -> None:
+    # Half the detections are 200 px off and the timeout is long: the target stays in the image
+    # and detections keep arriving, so a loss can only come from `reject_limit` rejections.
+    s = dataclasses.replace(
+        paper,
+        sensing=dataclasses.replace(paper.sensing, outlier_probability=0.5, outlier_px=200.0),
+        estimator=dataclasses.replace(paper.estimator, kind="kalman"),
+        loss=dataclasses.replace(paper.loss, reject_limit=3, timeout=10.0))
+    r = simulate(with_simulation(s, duration=20.0))
+    mode = r["mode"].astype(int)
+    entries = np.flatnonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST)) + 1
+    assert entries.size >= 1
+    cam = s.camera
+    assert np.all(np.abs(r["x_i"]) < cam.cx) and np.all(np.abs(r["y_i"]) < cam.cy)
+    off = np.abs(r["x_i_meas"] - r["x_i"])
+    for k in entries:
+        delivered = np.flatnonzero(np.isfinite(off[:k + 1]))[-3:]
+        assert delivered.size == 3 and np.any(off[delivered] > 100.0)
+        assert np.any(mode[k:] == MODE_TRACKING)  # and it is found again
+    # With the default limit of 5, losses are rarer.
+    relaxed = simulate(with_simulation(dataclasses.replace(
+        s, loss=dataclasses.replace(s.loss, reject_limit=5)), duration=20.0))
+    fewer = np.count_nonzero(np.diff((relaxed["mode"] == MODE_LOST).astype(int)) == 1)
+    assert fewer < entries.size
+    assert np.all(np.isfinite(r.commands))

@@ -220,6 +220,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
     kf_on = np.zeros(n, bool)
     kf_t = np.zeros(n)
     kf_since = np.zeros(n)
+    kf_count = np.zeros(n)  # updates since the filter (re)started
     ct_x = np.zeros((n, 7))
     ct_p = np.tile(np.eye(7), (n, 1, 1))
     ct_on = np.zeros(n, bool)
@@ -317,18 +318,24 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             ct_p = np.where(ct_step[:, None, None],
                             np.where(ok[:, None, None], ct_upd_p, ct_pred_p), ct_p)
             ct_t = np.where(ct_step, t_cap, ct_t)
-        accepted = np.where(kalman, step_kf & ok | start_kf, valid & tracking_like)
+        # A track is tentative for its first `confirm_frames` updates: a detection it would
+        # reject then restarts it there (the first detection may have been the outlier).
+        restart = step_kf & ~ok & (kf_count < val["confirm"])
+        begin = start_kf | restart
+        accepted = np.where(kalman, step_kf & ok | begin, valid & tracking_like)
         init_x = np.concatenate([pos, np.zeros((n, 3))], axis=1)
         init_p = np.zeros((n, 6, 6))
         init_p[:, :3, :3] = r_cov
         init_p[:, 3:, 3:] = np.eye(3) * (val["vel_std"] ** 2)[:, None, None]
         kf_x = np.where(step_kf[:, None], np.where(ok[:, None], upd_x, pred_x), kf_x)
         kf_p = np.where(step_kf[:, None, None], np.where(ok[:, None, None], upd_p, pred_p), kf_p)
-        kf_x = np.where(start_kf[:, None], init_x, kf_x)
-        kf_p = np.where(start_kf[:, None, None], init_p, kf_p)
+        kf_x = np.where(begin[:, None], init_x, kf_x)
+        kf_p = np.where(begin[:, None, None], init_p, kf_p)
         kf_t = np.where(use_kf, t_cap, kf_t)
-        kf_since = np.where(start_kf, t_cap, kf_since)
+        kf_since = np.where(begin, t_cap, kf_since)
+        kf_count = np.where(begin, 1, np.where(step_kf & ok, kf_count + 1, kf_count))
         kf_on = kf_on | start_kf
+        ct_on = ct_on & ~restart
         if np.any(turn):
             # Start the turn-rate filter from the constant-velocity one once that has seen the
             # target move for a while (its heading is undefined before).
@@ -342,7 +349,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             ct_on = ct_on | start_ct
         ct_active = turn & ct_on
 
-        rejected = step_kf & ~ok
+        rejected = step_kf & ~ok & ~restart
         rejections = np.where(rejected, rejections + 1, np.where(accepted, 0, rejections))
         last_accept = np.where(accepted, t_cap, last_accept)
         seen = _where3(accepted, z_meas, seen)
@@ -407,6 +414,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             kf_t = np.where(found, t_cap, kf_t)
             kf_on = kf_on | (found & kalman)
             kf_since = np.where(found, t_cap, kf_since)
+            kf_count = np.where(found, 1, kf_count)
             ct_on = ct_on & ~found
             aim_ct = aim_ct & ~found
             last_accept = np.where(found, t_cap, last_accept)
