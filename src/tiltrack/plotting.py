@@ -7,8 +7,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_NAMES, MODE_SEARCHING
 from tiltrack.experiments.metrics import ERROR_NAMES
-from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_NAMES, MODE_SEARCHING
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["PANELS", "estimator_figure", "fig5", "integral_figure", "loss_figure",

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from tests.conftest import with_simulation
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
 from tiltrack.experiments import robustness as studies
 from tiltrack.model.image_model import signed_singularity_index
 from tiltrack.params import Scenario
 from tiltrack.scenario import idealized, load_builtin
 from tiltrack.sim.engine import simulate, simulate_batch
 from tiltrack.sim.loop import run_loop
-from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
 
 
 @pytest.fixture(scope="module")

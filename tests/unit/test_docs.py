@@ -23,6 +23,7 @@ MODULES = [
     "tiltrack.actuation",
     "tiltrack.control.pid",
     "tiltrack.control.integral",
+    "tiltrack.control.supervisor",
     "tiltrack.sim.loop",
     "tiltrack.experiments.theorem2",
     "tiltrack.experiments.robustness",

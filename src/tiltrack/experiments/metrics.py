@@ -84,7 +84,7 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
         mode_switches and fallback_entries, and the estimate's RMS error [m/s] (whole run
         and second half, where a velocity was used).
     """
-    from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
+    from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
 
     t, errors = result["t"], result.errors
     half = t >= t[-1] / 2

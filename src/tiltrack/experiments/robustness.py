@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
 from tiltrack.experiments.metrics import velocity_error
 from tiltrack.experiments.theorem2 import (
     MapData,
@@ -30,7 +31,6 @@ from tiltrack.experiments.theorem2 import (
 from tiltrack.params import Scenario
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.engine import simulate
-from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["EstimatorStudy", "LossStudy", "QuantizationStudy", "SingularityStudy",

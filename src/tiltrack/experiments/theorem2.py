@@ -21,12 +21,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.control.modes import MODE_TRACKING
 from tiltrack.control.tsai_song import tsai_song_command
 from tiltrack.model.image_model import image_model_matrices
 from tiltrack.model.kinematics import unicycle_from_wheels
 from tiltrack.params import Scenario
 from tiltrack.sim.engine import simulate_batch
-from tiltrack.sim.modes import MODE_TRACKING
 from tiltrack.sim.result import SimulationResult
 
 __all__ = [

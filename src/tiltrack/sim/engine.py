@@ -15,16 +15,15 @@ from numba import prange
 from numpy.typing import NDArray
 
 from tiltrack._jit import compiled_kernel
-from tiltrack.control import tsai_song
+from tiltrack.control import modes, tsai_song
+from tiltrack.control.modes import MODE_TRACKING
 from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
 from tiltrack.model import image_model, kinematics, projection
 from tiltrack.model.kinematics import target_state, unicycle_arc, wheels_from_unicycle
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import Scenario
 from tiltrack.sim import layout as L  # noqa: N812 (a short name for the column indices)
-from tiltrack.sim import modes
 from tiltrack.sim.loop import run_loop
-from tiltrack.sim.modes import MODE_TRACKING
 from tiltrack.sim.result import BatchResult, SimulationResult
 
 __all__ = ["STATUS_BEHIND", "simulate", "simulate_batch"]

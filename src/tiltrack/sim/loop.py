@@ -23,7 +23,14 @@ from numpy.typing import NDArray
 
 from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tiltrack.control.integral import integral_correction
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
 from tiltrack.control.pid import fallback_errors, pid_command
+from tiltrack.control.supervisor import (
+    loss_detected,
+    search_command,
+    singularity_switch,
+    stop_ramp,
+)
 from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
 from tiltrack.estimation.kalman import (
     kalman_predict,
@@ -49,12 +56,10 @@ from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.sensing import draw_sensing, occluded
 from tiltrack.sim import layout as L  # noqa: N812
-from tiltrack.sim.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
 
 __all__ = ["run_loop"]
 
 _MIN_DEPTH = 0.05  # [m]: a target closer to the camera than this gives no detection
-_SEARCH_GAIN = 2.0  # [1/s]: the search's turn and tilt servo toward the aim
 _AIMED = 0.05  # [rad]: facing the aim this closely, a search that has not found it sweeps
 _SEARCH_LOOKAHEAD = 0.5  # [s]: how far ahead the filter's prediction picks the search's side
 
@@ -386,9 +391,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         # box outside the image.
         nom_in = _in_image(np.nan_to_num(feats, nan=-1e9), nom["cx"], nom["cy"], val["image_w"],
                            val["image_h"])
-        lose = tracking_like & ((t - last_accept > val["timeout"])
-                                | (rejections >= val["reject_limit"])
-                                | (~accepted & have & ~nom_in))
+        lose = loss_detected(tracking_like, t, last_accept, val["timeout"], rejections,
+                             val["reject_limit"], ~accepted & have & ~nom_in)
         lost_u = _where3(lose, u_prev, lost_u)
         # Seen moving right in the image (x_i growing), or last seen on the right: turn right.
         moving = can_predict & (az_c > _MIN_DEPTH) & (np.abs(drift) > 1.0)
@@ -434,13 +438,12 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
             nom["dy"]), np.nan)
         si = np.abs(signed_si)
         supervised = val["supervised"] > 0
-        to_fallback = supervised & have & (mode == MODE_TRACKING) & (signed_si < val["si_enter"])
-        to_law = have & (mode == MODE_FALLBACK) & (signed_si > val["si_leave"])
+        mode, to_fallback, to_law = singularity_switch(mode, signed_si, have, supervised,
+                                                       val["si_enter"], val["si_leave"])
         errors = val["desired"] - safe_feats
         pid_e, scale = fallback_errors(safe_feats, phi, val["desired"], val["si_leave"], nom["fx"],
                                        nom["fy"], nom["width"], nom["dy"])
         pid_i = _where3(to_fallback, np.zeros((n, 3)), pid_i)
-        mode = np.where(to_fallback, MODE_FALLBACK, np.where(to_law, MODE_TRACKING, mode))
 
         # The law (eq. 12), with the integral action's set-point shift.
         rates = val["rates"]
@@ -482,9 +485,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         u_fallback = pid_u + blend * fade[:, None]
         pid_i = _where3(in_fallback, pid_next, pid_i)
         # Lost: ramp down; then search toward where the target was last seen.
-        ramp = np.clip(1.0 - (t - t_mode) / np.where(val["stop_time"] > 0, val["stop_time"],
-                                                     1.0), 0.0, 1.0)
-        ramp = np.where(val["stop_time"] > 0, ramp, 0.0)
+        ramp = stop_ramp(t, t_mode, val["stop_time"])
         to_search = (mode == MODE_LOST) & (ramp <= 0.0)
         mode = np.where(to_search, MODE_SEARCHING, mode)
         # The aim: the filter's prediction up to the horizon after the loss (it follows a target
@@ -495,18 +496,16 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         if np.any(aim_ct):
             aim_cv = _where3(aim_ct, turn_rate_propagate(ct_x, t_aim - ct_t)[:, :3], aim_cv)
         aim = _where3(aim_kf, aim_cv, seen_pos)
-        bearing = np.arctan2(aim[:, 0] - ox, aim[:, 2] - oz)
-        turn_error = np.angle(np.exp(1j * (bearing - oth)))
-        elevation = np.arctan2(aim[:, 1], np.hypot(aim[:, 0] - ox, aim[:, 2] - oz))
-        searching = mode == MODE_SEARCHING
-        sweeping = sweeping | (searching & (t - t_mode >= val["horizon"])
-                               & (np.abs(turn_error) < _AIMED))
-        turn = np.where(sweeping, side * val["search_turn"],
-                        np.clip(_SEARCH_GAIN * turn_error, -val["search_turn"], val["search_turn"]))
-        goal_tilt = np.clip(elevation, val["tilt_min"], val["tilt_max"])
-        search_u = np.stack([np.zeros(n), turn,
-                             np.clip(_SEARCH_GAIN * (goal_tilt - phi), -val["search_tilt"],
-                                     val["search_tilt"])], axis=1)
+        search_u, turn_error = search_command(aim, oz, ox, oth, phi, sweeping, side,
+                                              val["search_turn"], val["search_tilt"],
+                                              val["tilt_min"], val["tilt_max"])
+        past_horizon = (mode == MODE_SEARCHING) & (t - t_mode >= val["horizon"])
+        start_sweep = past_horizon & ~sweeping & (np.abs(turn_error) < _AIMED)
+        if np.any(start_sweep):  # from now on sweep; this step too
+            sweeping = sweeping | start_sweep
+            search_u, _ = search_command(aim, oz, ox, oth, phi, sweeping, side,
+                                         val["search_turn"], val["search_tilt"],
+                                         val["tilt_min"], val["tilt_max"])
 
         status = np.full(n, STATUS_OK)
         track_now = (mode == MODE_TRACKING) & have
