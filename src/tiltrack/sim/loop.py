@@ -448,10 +448,10 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         # The law (eq. 12), with the integral action's set-point shift.
         rates = val["rates"]
         integ = (val["integral"] > 0) & (mode == MODE_TRACKING) & have
-        restart = integ & ~integ_on
-        sigma0 = _where3(restart, sigma, sigma0)
-        e_ref = _where3(restart, errors, e_ref)
-        e_sum = _where3(restart, np.zeros((n, 3)), e_sum)
+        integ_start = integ & ~integ_on  # (re)start: keep sigma, measure from here
+        sigma0 = _where3(integ_start, sigma, sigma0)
+        e_ref = _where3(integ_start, errors, e_ref)
+        e_sum = _where3(integ_start, np.zeros((n, 3)), e_sum)
         sigma = _where3(integ, integral_correction(errors, e_ref, e_sum, sigma0, rates, val["k_i"],
                                                    dt), sigma)
         integ_on = integ
