@@ -29,6 +29,20 @@ def _resolve(spec: str) -> Scenario:
     return load_scenario(spec)
 
 
+def _with_vision(scenario: Scenario, detector: str) -> Scenario:
+    import dataclasses
+
+    if detector != "none":
+        try:
+            import cv2  # noqa: F401
+        except ImportError as exc:
+            raise ParameterError("--vision: needs the vision extra (pip install "
+                                 "'tiltrack[vision]')") from exc
+    # Through Scenario's own checks (an ideal scenario's 'continuous' hold, say).
+    return dataclasses.replace(scenario, vision=dataclasses.replace(scenario.vision,
+                                                                    detector=detector))
+
+
 def _json_safe(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _json_safe(v) for k, v in value.items()}
@@ -84,6 +98,11 @@ def _run_and_write(scenario: Scenario, out: Path) -> None:
         print(f"  target velocity estimate: RMS error {est:.3g} m/s (second half)")
         print(f"  time lost {m['time_lost_s']:.2f} s, mode switches {m['mode_switches']}, "
               f"fallback entries {m['fallback_entries']}")
+        if scenario.vision.detector != "none" and m["detection_rate"] is not None:
+            fe = m["feature_error_px"]
+            errs = ", ".join(f"{k} {v['rms']:.2f}" for k, v in fe.items() if v is not None)
+            print(f"  {scenario.vision.detector} detector: detection rate "
+                  f"{m['detection_rate']:.3f}; RMS feature error [px]: {errs}")
     print(f"wrote {len(written)} files to {out}")
 
 
@@ -130,6 +149,8 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario file")
     run.add_argument("scenario", help="a scenario TOML file, or a built-in name")
     run.add_argument("--out", required=True, type=Path, help="output folder")
+    run.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
+                     help="see through rendered frames and this detector (overrides [vision])")
     rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
     rob.add_argument("--out", required=True, type=Path, help="output folder")
     rob.add_argument("--trials", type=int, default=8,
@@ -149,7 +170,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             _run_and_write(load_builtin("paper"), args.out)
         elif args.command == "run":
-            _run_and_write(_resolve(args.scenario), args.out)
+            scenario = _resolve(args.scenario)
+            if args.vision is not None:
+                scenario = _with_vision(scenario, args.vision)
+            _run_and_write(scenario, args.out)
         elif args.command == "robustness":
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")

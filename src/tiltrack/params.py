@@ -24,6 +24,7 @@ __all__ = [
     "Simulation",
     "Supervisor",
     "Target",
+    "Vision",
 ]
 
 MOTIONS = ("static", "constant_velocity", "diff_drive", "waypoints")
@@ -31,6 +32,7 @@ HOLDS = ("zoh", "continuous")
 ESTIMATORS = ("kalman", "turn_rate", "true", "none")
 NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
+VISION_DETECTORS = ("none", "blob", "aruco", "face")
 MAX_STEPS = 20_000_000
 
 
@@ -632,6 +634,48 @@ class Loss:
 
 
 @dataclass(frozen=True)
+class Vision:
+    """The loop through pixels: render the camera's frame, detect the target, take its box.
+
+    With a detector the exact features are replaced by render -> detect -> features; a missed
+    detection is a dropped frame (the `[sensing]` faults still apply on top). The target is
+    drawn to suit the detector: a ball for 'blob', an ArUco marker for 'aruco', a face for
+    'face'. Needs the `vision` extra (OpenCV, scikit-image).
+
+    Attributes
+    ----------
+    detector : str
+        'none' (exact features), 'blob', 'aruco' or 'face'.
+    noise_std : float
+        Sensor noise [grey levels], in [0, 50].
+    brightness : float
+        Relative amplitude of a slow brightness drift, in [0, 0.5].
+    brightness_period : float
+        Its period [s].
+    clutter : int
+        Clutter shapes in the background per image-sized window, in [0, 200].
+    marker_id : int
+        ArUco id ('aruco'), in [0, 49].
+    """
+
+    detector: str = "none"
+    noise_std: float = 2.0
+    brightness: float = 0.1
+    brightness_period: float = 10.0
+    clutter: int = 12
+    marker_id: int = 7
+
+    def __post_init__(self) -> None:
+        _require(self.detector in VISION_DETECTORS, "vision.detector",
+                 f"one of {', '.join(VISION_DETECTORS)}", self.detector)
+        _in_range("vision.noise_std", self.noise_std, 0.0, 50.0, "grey levels")
+        _in_range("vision.brightness", self.brightness, 0.0, 0.5)
+        _in_range("vision.brightness_period", self.brightness_period, 0.1, 3600.0, "s")
+        _count("vision.clutter", self.clutter, 0, 200)
+        _count("vision.marker_id", self.marker_id, 0, 49)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole experiment: camera, robot, target, controller and simulation settings.
 
@@ -654,6 +698,7 @@ class Scenario:
     actuators: Actuators = field(default_factory=Actuators)
     supervisor: Supervisor = field(default_factory=Supervisor)
     loss: Loss = field(default_factory=Loss)
+    vision: Vision = field(default_factory=Vision)
 
     @property
     def is_ideal(self) -> bool:
@@ -665,7 +710,8 @@ class Scenario:
         """
         return (self.nominal.is_exact and self.sensing.is_ideal and self.actuators.is_ideal
                 and self.estimator.kind == "true" and self.estimator.velocity_scale == 1.0
-                and not self.supervisor.enabled and not self.controller.integral)
+                and not self.supervisor.enabled and not self.controller.integral
+                and self.vision.detector == "none")
 
     def __post_init__(self) -> None:
         self._check_initial_view()

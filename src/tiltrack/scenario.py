@@ -3,8 +3,9 @@
 A scenario file has the optional top-level keys ``name`` and ``description`` and the sections
 ``[camera]``, ``[robot]``, ``[target]``, ``[controller]``, ``[simulation]`` (the paper's world)
 and ``[nominal]``, ``[sensing]``, ``[estimator]``, ``[actuators]``, ``[supervisor]``, ``[loss]``
-(the real robot), whose keys are the fields of the dataclasses in `tiltrack.params`. A missing key
-takes its default; an unknown key, a wrong type or an out-of-range value raises `ParameterError`.
+(the real robot) and ``[vision]`` (the loop through pixels), whose keys are the fields of the
+dataclasses in `tiltrack.params`. A missing key takes its default; an unknown key, a wrong type
+or an out-of-range value raises `ParameterError`.
 """
 
 import dataclasses
@@ -31,6 +32,7 @@ from tiltrack.params import (
     Simulation,
     Supervisor,
     Target,
+    Vision,
 )
 
 __all__ = [
@@ -55,6 +57,7 @@ SECTIONS: dict[str, type] = {
     "actuators": Actuators,
     "supervisor": Supervisor,
     "loss": Loss,
+    "vision": Vision,
 }
 TOP_LEVEL = ("name", "description")
 
@@ -264,4 +267,5 @@ def idealized(scenario: Scenario) -> Scenario:
         actuators=Actuators(tilt_min=act.tilt_min, tilt_max=act.tilt_max),
         supervisor=dataclasses.replace(scenario.supervisor, enabled=False),
         controller=dataclasses.replace(scenario.controller, integral=False),
+        vision=Vision(),
     )

@@ -8,8 +8,8 @@ from numpy.typing import NDArray
 from tiltrack.model.steady_state import steady_state
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["ERROR_NAMES", "fitted_decay_rate", "robustness_metrics", "settling_time", "summarize",
-           "velocity_error"]
+__all__ = ["ERROR_NAMES", "feature_statistics", "fitted_decay_rate", "robustness_metrics",
+           "settling_time", "summarize", "velocity_error"]
 
 ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
@@ -108,7 +108,42 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
                                                  & (mode[:-1] != MODE_FALLBACK))),
         "velocity_estimate_rms_error": {"all": _rms(speed_error),
                                         "second_half": _rms(speed_error[half])},
+        **feature_statistics(result),
     }
+
+
+def feature_statistics(result: SimulationResult) -> dict[str, Any]:
+    """How the measured features compare with the exact ones, and how often a detection came.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    dict
+        detection_rate: delivered detections over the steps with the target in the image;
+        feature_error_px: mean, RMS and largest |error| of x_i, y_i, d_x as measured minus
+        exact, over the steps with both (in the controller's pixel convention: a wrong
+        nominal principal point shows up here as a mean error).
+    """
+    cam = result.scenario.camera
+    exact = result.features
+    measured = np.stack([result["x_i_meas"], result["y_i_meas"], result["d_x_meas"]], axis=1)
+    u, v = cam.cx + exact[:, 0], cam.cy - exact[:, 1]
+    in_view = np.isfinite(u) & (u >= 0) & (u <= cam.image_width) & (v >= 0) & \
+        (v <= cam.image_height)
+    delivered = np.isfinite(measured[:, 0])
+    both = in_view & delivered
+    error = measured[both] - exact[both]
+    stats = {}
+    for i, name in enumerate(("x_i", "y_i", "d_x")):
+        e = error[:, i]
+        stats[name] = ({"mean": float(np.mean(e)), "rms": float(np.sqrt(np.mean(e**2))),
+                        "max_abs": float(np.max(np.abs(e)))} if e.size else None)
+    rate = float(np.count_nonzero(both) / np.count_nonzero(in_view)) if np.any(in_view) else None
+    return {"detection_rate": rate, "feature_error_px": stats}
 
 
 def fitted_decay_rate(t: NDArray[np.float64], error: NDArray[np.float64]) -> float | None:

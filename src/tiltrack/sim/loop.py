@@ -157,6 +157,42 @@ def _where3(mask: NDArray[np.bool_], a: NDArray[np.float64], b: NDArray[np.float
     return np.where(mask[:, None], a, b)
 
 
+class _Camera:
+    """One trial's camera and detector for the loop through pixels (`[vision]`)."""
+
+    def __init__(self, scenario: Scenario, seed: int) -> None:
+        from tiltrack.vision.detect import features_from_detection, make_detector
+        from tiltrack.vision.render import make_scene, render_frame
+
+        vis, cam = scenario.vision, scenario.camera
+        kind = {"blob": "ball", "aruco": "marker", "face": "face"}[vis.detector]
+        self.scene = make_scene(kind, cam.image_width, cam.image_height, seed, vis.marker_id,
+                                vis.clutter, vis.noise_std, vis.brightness,
+                                vis.brightness_period)
+        self.detector = make_detector(vis.detector, cam.fx / cam.fy, vis.marker_id)
+        self.render, self.features = render_frame, features_from_detection
+        self.camera, self.width = cam, scenario.target.width
+        self.heading = scenario.target.heading
+
+    def see(self, t: float, k: int, rz: float, rx: float, th: float, phi: float,
+            target: NDArray[np.float64]) -> tuple[float, float, float] | None:
+        """The detected features (true principal point) at step k, or None."""
+        vx, vz = target[3], target[5]
+        if vx * vx + vz * vz > 1e-12:  # the target faces where it goes
+            self.heading = float(np.arctan2(vx, vz))
+        c = self.camera
+        frame = self.render(self.scene, c.fx, c.fy, c.cx, c.cy, c.dy, rz, rx, th, phi,
+                            target[:3], self.heading, self.width, t, k)
+        found = self.detector.detect(frame)
+        return None if found is None else self.features(found, c.cx, c.cy)
+
+
+def _cameras(scenarios: Sequence[Scenario]) -> dict[int, _Camera]:
+    """The trials that see through pixels, with their cameras (seeded from (seed, i))."""
+    return {i: _Camera(s, s.simulation.seed * 1_000_003 + i) for i, s in enumerate(scenarios)
+            if s.vision.detector != "none"}
+
+
 def _filter_position(at: NDArray[np.float64], cv_state: NDArray[np.float64],
                      cv_time: NDArray[np.float64], ct_state: NDArray[np.float64],
                      ct_time: NDArray[np.float64], ct_active: NDArray[np.bool_]
@@ -209,6 +245,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
     hidden = np.stack([occluded(s.sensing, times) for s in scenarios], axis=1)
     latency = val["latency"].astype(int)
     trial = np.arange(n)
+    eyes = _cameras(scenarios)
+    s_outliers = [s.sensing.outlier_probability > 0 for s in scenarios]
 
     # Plant, odometry and the histories the delayed measurements need.
     rz = _per_trial(scenarios, lambda s: s.robot.z)
@@ -283,8 +321,20 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         wrong[:, 2] = np.nan_to_num(true_f[:, 2]) * outlier_offset[k, :, 2]
         captured = _where3(outlier[k], wrong, captured)
         captured[:, 2] = np.maximum(captured[:, 2], 1.0)  # a box is at least a pixel wide
+        detected = visible
+        if eyes:
+            # Through pixels: render the true scene, detect, take the box's features in the
+            # controller's pixel convention; a miss is a dropped frame.
+            for i, eye in eyes.items():
+                box = eye.see(t, k, rz[i], rx[i], th[i], phi[i], target[i])
+                detected[i] = box is not None
+                if box is not None:
+                    captured[i] = (box[0] + tr["cx"][i] - nom["cx"][i],
+                                   box[1] + nom["cy"][i] - tr["cy"][i], box[2])
+                    captured[i] = np.where(outlier[k, i], wrong[i], captured[i]) \
+                        if s_outliers[i] else captured[i]
         meas_hist[k] = captured
-        valid_hist[k] = visible & ~dropped[k] & ~hidden[k]
+        valid_hist[k] = detected & ~dropped[k] & ~hidden[k]
         pose_hist[k] = np.stack([oz, ox, oth, phi], axis=1)
         # Delivery after the latency.
         src = k - latency

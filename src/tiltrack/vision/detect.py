@@ -1,0 +1,289 @@
+"""Detectors that turn a camera frame into a box and a confidence, or nothing.
+
+    BlobDetector    a colour ball: HSV threshold, the largest connected component, moments
+    MarkerDetector  an ArUco marker (`cv2.aruco.ArucoDetector`); its vertical sides give d_x
+    FaceDetector    OpenCV's Haar frontal-face cascade, searched near the last box
+
+Each detector searches a window around its last detection first (three times the box) and the
+whole frame when that fails, which keeps the per-frame cost low while tracking.
+`features_from_detection` turns a detection into the paper's features (x_i, y_i, d_x) (design
+notes, sec. 3): x_i = u - c_x, y_i = c_y - v, d_x the target's apparent width.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.vision.render import ARUCO_DICTIONARY, face_texture
+
+__all__ = ["DETECTORS", "BlobDetector", "Detection", "FaceDetector", "MarkerDetector",
+           "features_from_detection", "make_detector"]
+
+DETECTORS = ("blob", "aruco", "face")
+_WINDOW = 3.0  # the local search window, in box sizes
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detected target.
+
+    Attributes
+    ----------
+    u, v : float
+        Centre in pixel coordinates (column, row) [px].
+    width : float
+        Apparent width of the target, the paper's d_x [px].
+    box : tuple of 4 float
+        Bounding box (x, y, w, h) [px].
+    confidence : float
+        In [0, 1].
+    """
+
+    u: float
+    v: float
+    width: float
+    box: tuple[float, float, float, float]
+    confidence: float
+
+
+def features_from_detection(detection: Detection, cx: float, cy: float
+                            ) -> tuple[float, float, float]:
+    """(x_i, y_i, d_x) of a detection in the paper's convention: x_i = u - c_x, y_i = c_y - v.
+
+    Parameters
+    ----------
+    detection : Detection
+        A detection.
+    cx, cy : float
+        The principal point the controller uses [px].
+
+    Returns
+    -------
+    x_i, y_i, d_x : float
+        [px].
+    """
+    return detection.u - cx, cy - detection.v, detection.width
+
+
+def _window(last: Detection | None, shape: tuple[int, ...]) -> tuple[int, int, int, int] | None:
+    """The local search window (x0, y0, x1, y1) around the last detection, or None."""
+    if last is None:
+        return None
+    w, h = last.box[2], last.box[3]
+    half = 0.5 * _WINDOW * max(w, h, 8.0)
+    x0, y0 = int(max(0, last.u - half)), int(max(0, last.v - half))
+    x1, y1 = int(min(shape[1], last.u + half)), int(min(shape[0], last.v + half))
+    return (x0, y0, x1, y1) if x1 - x0 >= 8 and y1 - y0 >= 8 else None
+
+
+class BlobDetector:
+    """The largest blob of the ball's colour: HSV threshold, connected components, moments.
+
+    The centre is the blob's centroid; d_x is the width of the ellipse with the same second
+    moments, 4 sqrt(mu20 / m00), which does not depend on the threshold's edge pixels as a
+    bounding box would.
+
+    Parameters
+    ----------
+    hue : tuple of 2 int
+        Hue range (OpenCV's 0-180 scale).
+    min_saturation, min_value : int
+        Lower bounds of saturation and value (0-255).
+    min_area : int
+        Smallest blob [px].
+    """
+
+    def __init__(self, hue: tuple[int, int] = (3, 22), min_saturation: int = 120,
+                 min_value: int = 80, min_area: int = 6) -> None:
+        self.lower = np.array([hue[0], min_saturation, min_value], np.uint8)
+        self.upper = np.array([hue[1], 255, 255], np.uint8)
+        self.min_area = min_area
+        self.last: Detection | None = None
+
+    def _search(self, image: NDArray[np.uint8], x0: int, y0: int) -> Detection | None:
+        mask = cv2.inRange(cv2.cvtColor(image, cv2.COLOR_BGR2HSV), self.lower, self.upper)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if n < 2:
+            return None
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[best, cv2.CC_STAT_AREA] < self.min_area:
+            return None
+        m = cv2.moments((labels == best).astype(np.uint8), binaryImage=True)
+        a = 2.0 * np.sqrt(m["mu20"] / m["m00"])  # semi-axes of the equal-moment ellipse
+        b = 2.0 * np.sqrt(m["mu02"] / m["m00"])
+        fill = float(m["m00"] / (np.pi * a * b)) if a * b > 0 else 0.0
+        x, y, w, h = (float(v) for v in stats[best, :4])
+        return Detection(m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0, 2.0 * a,
+                         (x + x0, y + y0, w, h), min(1.0, fill))
+
+    def detect(self, image: NDArray[np.uint8]) -> Detection | None:
+        """The ball in a BGR frame, or None."""
+        window = _window(self.last, image.shape)
+        found = None
+        if window is not None:
+            x0, y0, x1, y1 = window
+            found = self._search(image[y0:y1, x0:x1], x0, y0)
+        if found is None:
+            found = self._search(image, 0, 0)
+        self.last = found
+        return found
+
+
+class MarkerDetector:
+    """An ArUco marker of a given id (dictionary 4x4_50); d_x from its vertical sides.
+
+    The centre is the intersection of the diagonals (the projection of the marker's centre);
+    the width is the mean length of the two vertical sides times f_x / f_y: a vertical side
+    keeps its length when the marker turns about the vertical, so d_x stays f_x W / z_c while
+    the marker foreshortens.
+
+    Parameters
+    ----------
+    marker_id : int
+        The id to track.
+    fx_over_fy : float
+        f_x / f_y of the camera.
+    """
+
+    def __init__(self, marker_id: int = 7, fx_over_fy: float = 1.0) -> None:
+        dictionary = cv2.aruco.getPredefinedDictionary(ARUCO_DICTIONARY)
+        parameters = cv2.aruco.DetectorParameters()
+        parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        self.detector = cv2.aruco.ArucoDetector(dictionary, parameters)
+        self.marker_id = marker_id
+        self.ratio = fx_over_fy
+        self.last: Detection | None = None
+
+    def _search(self, gray: NDArray[np.uint8], x0: int, y0: int) -> Detection | None:
+        corners, ids, _ = self.detector.detectMarkers(gray)
+        if ids is None:
+            return None
+        for quad, marker in zip(corners, ids.ravel(), strict=True):
+            if int(marker) != self.marker_id:
+                continue
+            p = quad.reshape(4, 2).astype(float) + np.array([x0, y0])  # TL, TR, BR, BL
+            # Diagonals p0-p2 and p1-p3 meet at the projected centre.
+            d1, d2 = p[2] - p[0], p[3] - p[1]
+            denom = d1[0] * d2[1] - d1[1] * d2[0]
+            if abs(denom) < 1e-9:
+                return None
+            s = ((p[1][0] - p[0][0]) * d2[1] - (p[1][1] - p[0][1]) * d2[0]) / denom
+            centre = p[0] + s * d1
+            side = 0.5 * (np.linalg.norm(p[3] - p[0]) + np.linalg.norm(p[2] - p[1]))
+            x, y = p.min(axis=0)
+            w, h = p.max(axis=0) - p.min(axis=0)
+            return Detection(float(centre[0]), float(centre[1]), float(side * self.ratio),
+                             (float(x), float(y), float(w), float(h)), 1.0)
+        return None
+
+    def detect(self, image: NDArray[np.uint8]) -> Detection | None:
+        """The marker in a BGR frame, or None."""
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        window = _window(self.last, gray.shape)
+        found = None
+        if window is not None:
+            x0, y0, x1, y1 = window
+            found = self._search(np.ascontiguousarray(gray[y0:y1, x0:x1]), x0, y0)
+        if found is None:
+            found = self._search(gray, 0, 0)
+        self.last = found
+        return found
+
+
+class FaceDetector:
+    """OpenCV's Haar frontal-face cascade, near the last face at its scale, else everywhere.
+
+    The cascade's box covers part of the face image; the detector calibrates how, once, on the
+    face texture alone (the box's width and centre as fractions of the face's width), so that
+    d_x is the face plane's width as for the other targets.
+
+    Parameters
+    ----------
+    min_size : int
+        Smallest face searched in a full-frame search [px].
+    """
+
+    def __init__(self, min_size: int = 20) -> None:
+        path = str(cv2.data.haarcascades) + "haarcascade_frontalface_default.xml"  # type: ignore[attr-defined]
+        self.cascade = cv2.CascadeClassifier(path)
+        if self.cascade.empty():
+            raise RuntimeError(f"face detector: cannot load the cascade {path!r}")
+        self.min_size = min_size
+        self.last: Detection | None = None
+        self.width_ratio, self.offset = 1.0, (0.0, 0.0)
+        self._calibrate()
+
+    def _calibrate(self) -> None:
+        side = 160
+        canvas = np.full((side * 2, side * 2, 3), 127, np.uint8)
+        canvas[side // 2:side // 2 + side, side // 2:side // 2 + side] = face_texture(side)
+        boxes = self._boxes(cv2.cvtColor(canvas, cv2.COLOR_BGR2GRAY), 40, 0)
+        if len(boxes) == 0:
+            raise RuntimeError("face detector: the cascade finds no face in the face texture")
+        x, y, w, h = boxes[0]
+        self.width_ratio = w / side
+        self.offset = ((x + w / 2 - side) / side, (y + h / 2 - side) / side)
+
+    def _boxes(self, gray: NDArray[np.uint8], min_size: int, max_size: int
+               ) -> NDArray[np.float64]:
+        found, counts = self.cascade.detectMultiScale2(
+            gray, scaleFactor=1.08, minNeighbors=3, minSize=(min_size, min_size),
+            maxSize=(max_size, max_size) if max_size else (0, 0))
+        if len(found) == 0:
+            return np.zeros((0, 4))
+        order = np.argsort(-np.asarray(counts).ravel())
+        return np.asarray(found, float)[order]
+
+    def _search(self, gray: NDArray[np.uint8], x0: int, y0: int, min_size: int,
+                max_size: int) -> Detection | None:
+        boxes = self._boxes(gray, min_size, max_size)
+        if len(boxes) == 0:
+            return None
+        x, y, w, h = boxes[0]
+        width = w / self.width_ratio
+        u = x0 + x + w / 2 - self.offset[0] * width
+        v = y0 + y + h / 2 - self.offset[1] * width
+        return Detection(float(u), float(v), float(width), (x0 + x, y0 + y, w, h), 1.0)
+
+    def detect(self, image: NDArray[np.uint8]) -> Detection | None:
+        """The face in a BGR frame, or None."""
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        window = _window(self.last, gray.shape)
+        found = None
+        if window is not None and self.last is not None:
+            x0, y0, x1, y1 = window
+            w = self.last.box[2]
+            found = self._search(np.ascontiguousarray(gray[y0:y1, x0:x1]), x0, y0,
+                                 max(12, int(0.7 * w)), int(1.5 * w) + 2)
+        if found is None:
+            found = self._search(gray, 0, 0, self.min_size, 0)
+        self.last = found
+        return found
+
+
+def make_detector(kind: str, fx_over_fy: float = 1.0, marker_id: int = 7
+                  ) -> BlobDetector | MarkerDetector | FaceDetector:
+    """A fresh detector of a kind.
+
+    Parameters
+    ----------
+    kind : str
+        'blob', 'aruco' or 'face'.
+    fx_over_fy : float
+        f_x / f_y (the marker's d_x).
+    marker_id : int
+        ArUco id.
+
+    Returns
+    -------
+    BlobDetector, MarkerDetector or FaceDetector
+    """
+    if kind == "blob":
+        return BlobDetector()
+    if kind == "aruco":
+        return MarkerDetector(marker_id, fx_over_fy)
+    if kind == "face":
+        return FaceDetector()
+    raise ValueError(f"detector: must be one of {', '.join(DETECTORS)} (got {kind!r})")
