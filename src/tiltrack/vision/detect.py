@@ -135,9 +135,9 @@ class MarkerDetector:
     """An ArUco marker of a given id (dictionary 4x4_50); d_x from its vertical sides.
 
     The centre is the intersection of the diagonals (the projection of the marker's centre);
-    the width is the mean length of the two vertical sides times f_x / f_y: a vertical side
-    keeps its length when the marker turns about the vertical, so d_x stays f_x W / z_c while
-    the marker foreshortens.
+    the width is the harmonic mean of the two vertical sides' lengths times f_x / f_y: a vertical
+    side keeps its length when the marker turns about the vertical, so d_x stays f_x W / z_c
+    while the marker foreshortens.
 
     Parameters
     ----------
@@ -171,7 +171,10 @@ class MarkerDetector:
                 return None
             s = ((p[1][0] - p[0][0]) * d2[1] - (p[1][1] - p[0][1]) * d2[0]) / denom
             centre = p[0] + s * d1
-            side = 0.5 * (np.linalg.norm(p[3] - p[0]) + np.linalg.norm(p[2] - p[1]))
+            # The harmonic mean of the two sides, f_y W 2 / (z_1 + z_2), is exact for the
+            # centre's depth when the marker turns (the plain mean is not).
+            left, right = np.linalg.norm(p[3] - p[0]), np.linalg.norm(p[2] - p[1])
+            side = 2.0 * left * right / (left + right)
             x, y = p.min(axis=0)
             w, h = p.max(axis=0) - p.min(axis=0)
             return Detection(float(centre[0]), float(centre[1]), float(side * self.ratio),
@@ -216,15 +219,23 @@ class FaceDetector:
         self._calibrate()
 
     def _calibrate(self) -> None:
-        side = 160
-        canvas = np.full((side * 2, side * 2, 3), 127, np.uint8)
-        canvas[side // 2:side // 2 + side, side // 2:side // 2 + side] = face_texture(side)
-        boxes = self._boxes(cv2.cvtColor(canvas, cv2.COLOR_BGR2GRAY), 40, 0)
-        if len(boxes) == 0:
+        # Over the sizes the loop sees: the cascade's box is not the same fraction of the face
+        # at every scale, so take the median over several.
+        ratios, offsets = [], []
+        for side in (48, 64, 80, 112, 160):
+            canvas = np.full((side * 3, side * 3, 3), 127, np.uint8)
+            canvas[side:2 * side, side:2 * side] = face_texture(side)
+            boxes = self._boxes(cv2.cvtColor(canvas, cv2.COLOR_BGR2GRAY), 20, 0)
+            if len(boxes) == 0:
+                continue
+            x, y, w, h = boxes[0]
+            ratios.append(w / side)
+            offsets.append(((x + w / 2 - 1.5 * side) / side, (y + h / 2 - 1.5 * side) / side))
+        if not ratios:
             raise RuntimeError("face detector: the cascade finds no face in the face texture")
-        x, y, w, h = boxes[0]
-        self.width_ratio = w / side
-        self.offset = ((x + w / 2 - side) / side, (y + h / 2 - side) / side)
+        self.width_ratio = float(np.median(ratios))
+        self.offset = (float(np.median([o[0] for o in offsets])),
+                       float(np.median([o[1] for o in offsets])))
 
     def _boxes(self, gray: NDArray[np.uint8], min_size: int, max_size: int
                ) -> NDArray[np.float64]:

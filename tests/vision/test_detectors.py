@@ -1,0 +1,115 @@
+"""Render, then detect: each detector's features against the exact projection (eq. 2), over
+distances from 0.5 m to 3 m and off-centre positions, and its detection rate."""
+
+import numpy as np
+import pytest
+
+cv2 = pytest.importorskip("cv2")  # the vision extra; installed by `make test`
+
+from tiltrack.model.projection import camera_coordinates, features_from_camera  # noqa: E402
+from tiltrack.vision.detect import (  # noqa: E402
+    Detection,
+    features_from_detection,
+    make_detector,
+)
+from tiltrack.vision.render import make_scene, render_frame  # noqa: E402
+
+FX, FY, CX, CY, DY = 588.0, 624.0, 320.0, 240.0, 0.05  # a 640 x 480 camera
+
+
+def _poses(n: int, seed: int, turn: float) -> list[tuple[np.ndarray, float]]:
+    rng = np.random.default_rng(seed)
+    poses = []
+    for _ in range(n):
+        dist = rng.uniform(0.5, 3.0)
+        target = np.array([rng.uniform(-0.35, 0.35) * dist, rng.uniform(-0.2, 0.25) * dist, dist])
+        poses.append((target, np.pi + rng.uniform(-turn, turn)))
+    return poses
+
+
+def _run(kind: str, detector: str, width: float, turn: float, n: int = 200
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact d_x, detected-minus-exact features (NaN when missed), over random poses with the
+    whole target in view (its box and a margin of a quarter of its width inside the frame)."""
+    scene = make_scene(kind, 640, 480, seed=3)
+    det = make_detector(detector, FX / FY)
+    exact_d, errors, tilts = [], [], []
+    for k, (target, heading) in enumerate(_poses(n, 11, turn)):
+        tilt = 0.1 * np.sin(k)
+        frame = render_frame(scene, FX, FY, CX, CY, DY, 0.0, 0.0, 0.0, tilt, target, heading,
+                             width, k / 30, k)
+        det.last = None  # every frame a fresh search: no help from the previous one
+        found = det.detect(frame)
+        x_c, y_c, z_c = camera_coordinates(0.0, 0.0, 0.0, tilt, *target, DY)
+        exact = np.array(features_from_camera(x_c, y_c, z_c, FX, FY, width))
+        reach = 0.75 * exact[2]
+        u, v = CX + exact[0], CY - exact[1]
+        if not (reach <= u <= 640 - reach and reach * FY / FX <= v <= 480 - reach * FY / FX):
+            continue
+        exact_d.append(exact[2])
+        tilts.append(tilt)
+        errors.append(np.full(3, np.nan) if found is None
+                      else np.array(features_from_detection(found, CX, CY)) - exact)
+    return np.array(exact_d), np.array(errors), np.array(tilts)
+
+
+def test_ball_features_within_half_a_pixel_and_always_found() -> None:
+    d, e, _ = _run("ball", "blob", 0.12, 0.0)
+    assert len(d) > 150
+    assert np.all(np.isfinite(e))  # all found (the issue asks 99 %)
+    assert np.max(np.abs(e)) < 0.75  # measured: 0.18 px (x_i, y_i), 0.50 px (d_x)
+
+
+def test_marker_features_within_a_pixel_or_two_while_it_turns() -> None:
+    d, e, _ = _run("marker", "aruco", 0.12, 0.6)  # turned up to 34 degrees: foreshortened
+    assert len(d) > 150
+    found = np.isfinite(e[:, 0])
+    assert found.mean() >= 0.99  # measured: all
+    # Measured: 0.75 px on the centre, 1.8 px on d_x; the vertical sides that give d_x
+    # foreshorten by cos(elevation) when the marker sits high or low in the view.
+    assert np.max(np.abs(e[found, :2])) < 1.0
+    assert np.max(np.abs(e[found, 2])) < 2.5
+
+
+def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
+    d, e, _ = _run("face", "face", 0.16, 0.0)
+    big = d >= 40.0
+    assert big.sum() > 100
+    found = np.isfinite(e[:, 0])
+    assert found[big].mean() >= 0.95  # measured: all
+    centre = np.abs(e[big & found, :2])
+    assert np.max(centre) < 4.0  # measured: 2.9 px
+    # The cascade's box is a coarse measure of size (scale steps of 8 %, and it wanders over the
+    # face): d_x within 8 % RMS and 25 % at worst (measured 5.8 % and 19 %).
+    relative = e[big & found, 2] / d[big & found]
+    assert np.sqrt(np.mean(relative**2)) < 0.08
+    assert np.max(np.abs(relative)) < 0.25
+
+
+def test_features_from_a_detection_follow_the_papers_convention() -> None:
+    det = Detection(u=200.0, v=100.0, width=30.0, box=(185.0, 85.0, 30.0, 30.0),
+                    confidence=1.0)
+    # x_i = u - c_x (right positive), y_i = c_y - v (up positive).
+    assert features_from_detection(det, 160.0, 120.0) == (40.0, 20.0, 30.0)
+
+
+def test_blob_ignores_the_clutter_and_tracks_from_its_last_box() -> None:
+    scene = make_scene("ball", 320, 240, seed=5, clutter=60)
+    det = make_detector("blob")
+    frame = render_frame(scene, 294.0, 312.0, 160.0, 120.0, 0.05, 0.0, 0.0, 0.0, 0.0,
+                         np.array([0.0, 0.0, 1.0]), 0.0, 0.12, 0.0, 0)
+    first = det.detect(frame)
+    assert first is not None and abs(first.u - 160.0) < 0.5
+    empty = render_frame(scene, 294.0, 312.0, 160.0, 120.0, 0.05, 0.0, 0.0, 0.0, 0.0,
+                         np.array([0.0, 0.0, -1.0]), 0.0, 0.12, 0.0, 1)  # behind the camera
+    assert det.detect(empty) is None  # no false ball among 60 clutter shapes a window
+
+
+def test_same_seed_same_frame() -> None:
+    a = make_scene("marker", 320, 240, seed=1)
+    b = make_scene("marker", 320, 240, seed=1)
+    args = (294.0, 312.0, 160.0, 120.0, 0.05, 0.0, 0.0, 0.3, 0.1, np.array([0.2, 0.2, 1.5]),
+            2.0, 0.12, 1.0, 17)
+    np.testing.assert_array_equal(render_frame(a, *args), render_frame(b, *args))
+    c = make_scene("marker", 320, 240, seed=2)
+    assert not np.array_equal(render_frame(a, *args), render_frame(c, *args))
