@@ -3,6 +3,8 @@
     tiltrack paper --out DIR            the paper's experiment (Table I, Fig. 5)
     tiltrack run FILE.toml --out DIR    any scenario file (or a built-in name)
     tiltrack robustness --out DIR       the robustness studies: figures and numbers
+    tiltrack live --source VIDEO --detector blob|aruco|face --out DIR
+                                        the detector and the controller on a real video
     tiltrack scenarios                  the built-in scenarios
     tiltrack show NAME                  a built-in scenario's resolved TOML
 
@@ -10,11 +12,14 @@ Bad input prints one line naming the field and the allowed range, and exits with
 """
 
 import argparse
+import io
 import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from tiltrack.params import ParameterError, Scenario
 
@@ -53,7 +58,8 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def _run_and_write(scenario: Scenario, out: Path) -> None:
+def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
+                   gif: Path | None = None, raw: bool = False) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,7 +67,23 @@ def _run_and_write(scenario: Scenario, out: Path) -> None:
     from tiltrack.io import json_writer, summary_dict, text_writer, trace_csv, write_atomically
     from tiltrack.plotting import PANELS, single_panel
 
-    data = experiment.run(scenario)
+    camera, sink = None, None
+    if video is not None or gif is not None:
+        if scenario.vision.detector == "none":
+            raise ParameterError("--video: needs a detector to see with (--vision blob|aruco|face "
+                                 "or a [vision] section)")
+        from tiltrack.vision.camera import RenderedCamera, camera_seed
+        from tiltrack.vision.video import VideoSink
+
+        for path in (video, gif):
+            if path is not None and not path.resolve().parent.is_dir():
+                raise ParameterError(f"--video: no folder for {str(path)!r}")
+        sink = VideoSink(scenario, video, gif, raw=raw)
+        camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
+    data = experiment.run(scenario, camera)
+    if sink is not None:
+        for path in sink.close():
+            print(f"wrote {path}")
     figure = experiment.plot(data)
 
     def png(fig: Any) -> Any:
@@ -104,6 +126,50 @@ def _run_and_write(scenario: Scenario, out: Path) -> None:
             print(f"  {scenario.vision.detector} detector: detection rate "
                   f"{m['detection_rate']:.3f}; RMS feature error [px]: {errs}")
     print(f"wrote {len(written)} files to {out}")
+
+
+def _live(args: argparse.Namespace) -> None:
+    from tiltrack.io import text_writer, write_atomically
+    from tiltrack.params import Scenario as ScenarioType
+    from tiltrack.vision.live import COMMAND_COLUMNS, run_live
+
+    scenario = _resolve(args.scenario) if args.scenario else ScenarioType()
+    for name, value in (("--duration", args.duration), ("--fps", args.fps)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ParameterError(f"{name}: must be > 0 (got {value})")
+    sinks: list[Any] = []
+
+    def make_sink(live: ScenarioType) -> Any:
+        from tiltrack.vision.video import VideoSink
+
+        sinks.append(VideoSink(live, args.video))
+        return sinks[-1]
+
+    run = run_live(args.source, args.detector, scenario, args.calibration, args.duration,
+                   args.fps, make_sink if args.video is not None else None)
+    for sink in sinks:
+        for path in sink.close():
+            print(f"wrote {path}")
+    from tiltrack.control.modes import MODE_NAMES
+
+    lines = []
+    for row in run.commands:
+        t, frame, v, w, w_t = row[:5]
+        mode = MODE_NAMES[int(row[COMMAND_COLUMNS.index("mode")])]
+        seen = "" if math.isfinite(row[COMMAND_COLUMNS.index("x_i_meas")]) else "  (no detection)"
+        lines.append(f"t {t:8.3f} s  frame {int(frame):6d}  v {v:+.4f} m/s  w {w:+.4f} rad/s  "
+                     f"w_t {w_t:+.4f} rad/s  {mode}{seen}")
+    if not args.quiet:
+        print("\n".join(lines))
+    buffer = io.StringIO()
+    fmt = ["%d" if c in ("frame", "mode", "status") else "%.10g" for c in COMMAND_COLUMNS]
+    np.savetxt(buffer, run.commands, delimiter=",", header=",".join(COMMAND_COLUMNS),
+               comments="", fmt=fmt)
+    write_atomically(args.out, {"commands.csv": text_writer(buffer.getvalue())})
+    rate = np.mean(np.isfinite(run["x_i_meas"])) if run.frames else 0.0
+    print(f"live: {run.frames} frames at {run.scenario.simulation.control_rate:g} Hz, "
+          f"{args.detector} detections in {100 * rate:.1f} % of them; wrote "
+          f"{args.out / 'commands.csv'}")
 
 
 def _robustness(out: Path, trials: int) -> None:
@@ -151,6 +217,22 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, type=Path, help="output folder")
     run.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
                      help="see through rendered frames and this detector (overrides [vision])")
+    run.add_argument("--video", type=Path, help="write the camera's view with an overlay "
+                     "(.mp4, or a lossless .avi)")
+    run.add_argument("--gif", type=Path, help="write the first 12 s as an animated GIF")
+    run.add_argument("--raw", action="store_true",
+                     help="the video without the overlay (a .avi replays exactly in `live`)")
+    live = sub.add_parser("live", help="run the detector and the controller on a video source")
+    live.add_argument("--source", required=True, help="a video file or a camera index")
+    live.add_argument("--detector", required=True, choices=["blob", "aruco", "face"])
+    live.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML)")
+    live.add_argument("--scenario", help="scenario file or built-in name for the controller, "
+                      "the camera and the initial pose (default: the defaults)")
+    live.add_argument("--duration", type=float, help="seconds to run (needed for a camera)")
+    live.add_argument("--fps", type=float, help="frame rate, when the source does not say")
+    live.add_argument("--out", required=True, type=Path, help="output folder (commands.csv)")
+    live.add_argument("--video", type=Path, help="write the view with the overlay (.mp4)")
+    live.add_argument("--quiet", action="store_true", help="no line per frame on stdout")
     rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
     rob.add_argument("--out", required=True, type=Path, help="output folder")
     rob.add_argument("--trials", type=int, default=8,
@@ -173,7 +255,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = _resolve(args.scenario)
             if args.vision is not None:
                 scenario = _with_vision(scenario, args.vision)
-            _run_and_write(scenario, args.out)
+            _run_and_write(scenario, args.out, args.video, args.gif, args.raw)
+        elif args.command == "live":
+            _live(args)
         elif args.command == "robustness":
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")

@@ -22,9 +22,21 @@ class Fig5Data:
     metrics: dict[str, Any]
 
 
-def run(scenario: Scenario) -> Fig5Data:
-    """Simulate a scenario and compute its metrics (the paper's: `load_builtin('paper')`)."""
-    result = simulate(scenario)
+def run(scenario: Scenario, camera: Any = None) -> Fig5Data:
+    """Simulate a scenario and compute its metrics (the paper's: `load_builtin('paper')`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to simulate.
+    camera : object, optional
+        A camera of `tiltrack.vision.camera` to see through (for a video of the run).
+
+    Returns
+    -------
+    Fig5Data
+    """
+    result = simulate(scenario, camera)
     return Fig5Data(result, summarize(result))
 
 

@@ -8,7 +8,8 @@ mode the law is evaluated at every RK4 stage instead. Trials run in parallel (nu
 """
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numba import prange
@@ -140,7 +141,8 @@ def _run_batch(params: NDArray[np.float64], waypoints: NDArray[np.float64], n_st
                    summary[i])
 
 
-def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1) -> BatchResult:
+def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
+                   cameras: Mapping[int, Any] | None = None) -> BatchResult:
     """Simulate many trials of the same simulation settings.
 
     Ideal trials (`Scenario.is_ideal`: the paper's assumptions) run in the compiled kernel, in
@@ -160,8 +162,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1)
     stride = 1 if record_stride is None else int(record_stride)
     if stride < 1:
         raise ValueError(f"record_stride: must be >= 1 or None (got {record_stride!r})")
-    if not all(s.is_ideal for s in scenarios):
-        traces, summary = run_loop(scenarios, record_stride)
+    if cameras or not all(s.is_ideal for s in scenarios):
+        traces, summary = run_loop(scenarios, record_stride, cameras)
         return BatchResult(tuple(scenarios), traces, summary, stride)
     params, waypoints = L.pack_batch(scenarios)
     sim = scenarios[0].simulation
@@ -174,17 +176,19 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1)
     return BatchResult(tuple(scenarios), traces, summary, stride)
 
 
-def simulate(scenario: Scenario) -> SimulationResult:
+def simulate(scenario: Scenario, camera: Any = None) -> SimulationResult:
     """Simulate one scenario; the same kernel as `simulate_batch`, with one trial.
 
     Parameters
     ----------
     scenario : Scenario
         The experiment.
+    camera : object, optional
+        A camera of `tiltrack.vision.camera` to see through instead of the default.
 
     Returns
     -------
     SimulationResult
         The full trace (one row per control step).
     """
-    return simulate_batch([scenario]).trial(0)
+    return simulate_batch([scenario], cameras=None if camera is None else {0: camera}).trial(0)

@@ -14,7 +14,7 @@ and a batch of hundreds of trials hardly longer. An ideal scenario (`Scenario.is
 the same trace as the compiled kernel of `tiltrack.sim.engine`, which a test checks.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -157,39 +157,13 @@ def _where3(mask: NDArray[np.bool_], a: NDArray[np.float64], b: NDArray[np.float
     return np.where(mask[:, None], a, b)
 
 
-class _Camera:
-    """One trial's camera and detector for the loop through pixels (`[vision]`)."""
+def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
+    """The trials that see through pixels, with their rendering cameras."""
+    if all(s.vision.detector == "none" for s in scenarios):
+        return {}
+    from tiltrack.vision.camera import RenderedCamera, camera_seed
 
-    def __init__(self, scenario: Scenario, seed: int) -> None:
-        from tiltrack.vision.detect import features_from_detection, make_detector
-        from tiltrack.vision.render import make_scene, render_frame
-
-        vis, cam = scenario.vision, scenario.camera
-        kind = {"blob": "ball", "aruco": "marker", "face": "face"}[vis.detector]
-        self.scene = make_scene(kind, cam.image_width, cam.image_height, seed, vis.marker_id,
-                                vis.clutter, vis.noise_std, vis.brightness,
-                                vis.brightness_period)
-        self.detector = make_detector(vis.detector, cam.fx / cam.fy, vis.marker_id)
-        self.render, self.features = render_frame, features_from_detection
-        self.camera, self.width = cam, scenario.target.width
-        self.heading = scenario.target.heading
-
-    def see(self, t: float, k: int, rz: float, rx: float, th: float, phi: float,
-            target: NDArray[np.float64]) -> tuple[float, float, float] | None:
-        """The detected features (true principal point) at step k, or None."""
-        vx, vz = target[3], target[5]
-        if vx * vx + vz * vz > 1e-12:  # the target faces where it goes
-            self.heading = float(np.arctan2(vx, vz))
-        c = self.camera
-        frame = self.render(self.scene, c.fx, c.fy, c.cx, c.cy, c.dy, rz, rx, th, phi,
-                            target[:3], self.heading, self.width, t, k)
-        found = self.detector.detect(frame)
-        return None if found is None else self.features(found, c.cx, c.cy)
-
-
-def _cameras(scenarios: Sequence[Scenario]) -> dict[int, _Camera]:
-    """The trials that see through pixels, with their cameras (seeded from (seed, i))."""
-    return {i: _Camera(s, s.simulation.seed * 1_000_003 + i) for i, s in enumerate(scenarios)
+    return {i: RenderedCamera(s, camera_seed(s, i)) for i, s in enumerate(scenarios)
             if s.vision.detector != "none"}
 
 
@@ -204,7 +178,8 @@ def _filter_position(at: NDArray[np.float64], cv_state: NDArray[np.float64],
     return _where3(ct_active, turn_rate_propagate(ct_state, at - ct_time)[:, :3], cv)
 
 
-def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
+def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
+             cameras: Mapping[int, Any] | None = None
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Simulate trials of the full loop; returns their traces.
 
@@ -215,6 +190,11 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         seed sequence (seed, i)).
     record_stride : int or None
         Keep every `record_stride`-th row; None keeps no trace.
+    cameras : mapping of trial index to camera, optional
+        Cameras (`tiltrack.vision.camera`) that replace the exact features of those trials by
+        detections: by default a `RenderedCamera` for each trial with a [vision] detector;
+        a `VideoCamera` runs the controller on a real video (live mode), the plant then being
+        dead reckoning of the commands.
 
     Returns
     -------
@@ -245,7 +225,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
     hidden = np.stack([occluded(s.sensing, times) for s in scenarios], axis=1)
     latency = val["latency"].astype(int)
     trial = np.arange(n)
-    eyes = _cameras(scenarios)
+    eyes = _cameras(scenarios) if cameras is None else dict(cameras)
     s_outliers = [s.sensing.outlier_probability > 0 for s in scenarios]
 
     # Plant, odometry and the histories the delayed measurements need.
@@ -321,12 +301,12 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1
         wrong[:, 2] = np.nan_to_num(true_f[:, 2]) * outlier_offset[k, :, 2]
         captured = _where3(outlier[k], wrong, captured)
         captured[:, 2] = np.maximum(captured[:, 2], 1.0)  # a box is at least a pixel wide
-        detected = visible
+        detected = visible.copy()
         if eyes:
             # Through pixels: render the true scene, detect, take the box's features in the
             # controller's pixel convention; a miss is a dropped frame.
             for i, eye in eyes.items():
-                box = eye.see(t, k, rz[i], rx[i], th[i], phi[i], target[i])
+                box = eye.see(t, k, (rz[i], rx[i], th[i], phi[i]), target[i], int(mode[i]))
                 detected[i] = box is not None
                 if box is not None:
                     captured[i] = (box[0] + tr["cx"][i] - nom["cx"][i],

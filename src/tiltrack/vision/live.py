@@ -1,0 +1,167 @@
+"""Live mode: the detector and the controller on a real video source (a file or a camera).
+
+The same loop as the simulator's (`tiltrack.sim.loop.run_loop`), with a `VideoCamera` in place
+of the rendered one: each frame of the source is one control step at the source's frame rate,
+its detection goes through the estimator, the supervisor and the law, and the commands are
+what the robot would be sent. Without the robot's odometry, the pose and the tilt the
+controller needs are dead reckoning of its own commands (as the simulator's odometry is), so on
+a video the simulator rendered, the commands are those of the simulation, frame for frame.
+"""
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.params import Camera, ParameterError, Scenario, Sensing, Simulation, Vision
+from tiltrack.sim.layout import COL
+from tiltrack.sim.loop import run_loop
+from tiltrack.vision.camera import Sink, VideoCamera
+
+__all__ = ["COMMAND_COLUMNS", "LiveRun", "open_source", "read_calibration", "run_live"]
+
+COMMAND_COLUMNS = ("t", "frame", "v", "w", "w_t", "wheel_r", "wheel_l", "mode", "status",
+                   "x_i_meas", "y_i_meas", "d_x_meas", "si")
+"""Columns of the live mode's commands.csv (the trace's, without the simulator's truth)."""
+
+
+def read_calibration(path: str | Path) -> tuple[dict[str, float], NDArray[np.float64] | None]:
+    """Intrinsics from an OpenCV calibration file (YAML or XML, `cv2.FileStorage`).
+
+    Reads `camera_matrix` (3 x 3), and optionally `distortion_coefficients`, `image_width`,
+    `image_height` (the names OpenCV's calibration sample writes).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    intrinsics : dict
+        fx, fy, cx, cy, and image_width, image_height when present.
+    distortion : ndarray or None
+    """
+    where = f"calibration: {str(path)!r}"
+    if not Path(path).is_file():
+        raise ParameterError(f"{where} is not a readable file")
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:
+        raise ParameterError(f"{where} is not an OpenCV calibration file ({exc.msg})") from exc
+    if not storage.isOpened():
+        raise ParameterError(f"{where} is not an OpenCV calibration file")
+    matrix = storage.getNode("camera_matrix").mat()
+    if matrix is None or np.shape(matrix) != (3, 3):
+        raise ParameterError(f"{where}: needs camera_matrix, a 3 x 3 matrix")
+    out = {"fx": float(matrix[0, 0]), "fy": float(matrix[1, 1]), "cx": float(matrix[0, 2]),
+           "cy": float(matrix[1, 2])}
+    for key in ("image_width", "image_height"):
+        node = storage.getNode(key)
+        if not node.empty():
+            out[key] = float(node.real())
+    node = storage.getNode("distortion_coefficients")
+    distortion = None if node.empty() else np.asarray(node.mat(), float).ravel()
+    storage.release()
+    return out, distortion
+
+
+def open_source(source: str) -> Any:
+    """An opened `cv2.VideoCapture` of a file path or a camera index ('0', '1', ...)."""
+    if source.isdigit():
+        capture = cv2.VideoCapture(int(source))
+        what = f"camera {source}"
+    else:
+        if not Path(source).is_file():
+            raise ParameterError(f"--source: {source!r} is not a file or a camera index")
+        capture = cv2.VideoCapture(source)
+        what = repr(source)
+    if not capture.isOpened():
+        raise ParameterError(f"--source: cannot open {what} as a video")
+    return capture
+
+
+@dataclasses.dataclass(frozen=True)
+class LiveRun:
+    """The commands of a live run, one row per frame (`COMMAND_COLUMNS`), and its scenario."""
+
+    scenario: Scenario
+    commands: NDArray[np.float64]
+    frames: int
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        return self.commands[:, COMMAND_COLUMNS.index(name)]
+
+
+def run_live(source: str, detector: str, scenario: Scenario,
+             calibration: str | Path | None = None, duration: float | None = None,
+             fps: float | None = None,
+             make_sink: Callable[[Scenario], Sink] | None = None) -> LiveRun:
+    """Run the detector and the controller on every frame of a video source.
+
+    Parameters
+    ----------
+    source : str
+        A video file, or a camera index.
+    detector : str
+        'blob', 'aruco' or 'face'.
+    scenario : Scenario
+        Controller, estimator, supervisor and loss settings, the camera (unless `calibration`
+        gives it) and the robot's initial pose and tilt. The estimator cannot be 'true'.
+    calibration : str or Path, optional
+        An OpenCV calibration file with the intrinsics.
+    duration : float, optional
+        Seconds to run; needed for a camera, else the whole file.
+    fps : float, optional
+        Frame rate, when the source does not say.
+    make_sink : callable, optional
+        Given the scenario actually run (the source's camera and frame rate), returns a sink
+        called with each frame (for a video of the run).
+
+    Returns
+    -------
+    LiveRun
+    """
+    if scenario.estimator.kind == "true":
+        raise ParameterError("estimator.kind: 'true' needs the simulator's truth; live, use "
+                             "'kalman', 'turn_rate' or 'none'")
+    capture = open_source(source)
+    try:
+        rate = fps or float(capture.get(cv2.CAP_PROP_FPS))
+        if not (np.isfinite(rate) and rate > 0):
+            raise ParameterError("--fps: the source gives no frame rate; say it with --fps")
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        if duration is None:
+            if count <= 0:
+                raise ParameterError("--duration: a camera source needs a duration [s]")
+            duration = count / rate
+        width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
+        height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        cam = scenario.camera
+        distortion = None
+        if calibration is not None:
+            intrinsics, distortion = read_calibration(calibration)
+            cam = Camera(fx=intrinsics["fx"], fy=intrinsics["fy"], cx=intrinsics["cx"],
+                         cy=intrinsics["cy"], image_width=width, image_height=height, dy=cam.dy)
+        elif (width, height) != (cam.image_width, cam.image_height):
+            raise ParameterError(
+                f"camera.image_width: the source is {width} x {height} px but the scenario's "
+                f"camera is {cam.image_width} x {cam.image_height}; give its calibration")
+        live = dataclasses.replace(
+            scenario, camera=cam, vision=dataclasses.replace(Vision(), detector=detector,
+                                                             marker_id=scenario.vision.marker_id),
+            sensing=Sensing(), simulation=Simulation(control_rate=rate, duration=duration,
+                                                     seed=scenario.simulation.seed))
+        sink = None if make_sink is None else make_sink(live)
+        camera = VideoCamera(capture, detector, live, distortion, sink)
+        traces, _ = run_loop([live], 1, {0: camera})
+    finally:
+        capture.release()
+    trace = traces[0][:camera.frames_read] if camera.frames_read else traces[0][:0]
+    commands = np.stack([trace[:, COL["t"]], np.arange(len(trace), dtype=float)]
+                        + [trace[:, COL[c]] for c in COMMAND_COLUMNS[2:]], axis=1)
+    return LiveRun(live, commands, camera.frames_read)
