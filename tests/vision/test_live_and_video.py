@@ -83,7 +83,7 @@ def test_live_on_a_compressed_video_stays_close(rendered: tuple, tmp_path: Path)
 
 def test_live_cli_writes_one_command_per_frame(rendered: tuple, tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
-    s, video, _, result = rendered
+    _, video, _, result = rendered
     assert main(["live", "--source", str(video), "--detector", "blob", "--scenario", "straight",
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out.splitlines()
@@ -136,7 +136,7 @@ def test_bad_live_input_gets_one_line_and_exit_2(rendered: tuple, tmp_path: Path
     with pytest.raises(SystemExit) as info:
         main(["live", "--source", str(video), "--detector", "sift", "--out", str(tmp_path)])
     assert info.value.code == 2
-    with pytest.raises(ParameterError, match="camera.image_width"):
+    with pytest.raises(ParameterError, match=r"camera\.image_width"):
         run_live(str(video), "blob", load_builtin("face"))  # 640 x 480 camera, 320 x 240 video
 
 
