@@ -59,7 +59,7 @@ def _json_safe(value: Any) -> Any:
 
 
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
-                   gif: Path | None = None, raw: bool = False) -> None:
+                   gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -78,7 +78,9 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         for path in (video, gif):
             if path is not None and not path.resolve().parent.is_dir():
                 raise ParameterError(f"--video: no folder for {str(path)!r}")
-        sink = VideoSink(scenario, video, gif, raw=raw)
+        if not (math.isfinite(gif_seconds) and 0 < gif_seconds <= 60):
+            raise ParameterError(f"--gif-seconds: must be in (0, 60] (got {gif_seconds})")
+        sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
         camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
     data = experiment.run(scenario, camera)
     if sink is not None:
@@ -219,7 +221,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="see through rendered frames and this detector (overrides [vision])")
     run.add_argument("--video", type=Path, help="write the camera's view with an overlay "
                      "(.mp4, or a lossless .avi)")
-    run.add_argument("--gif", type=Path, help="write the first 12 s as an animated GIF")
+    run.add_argument("--gif", type=Path, help="write the start of the run as an animated GIF")
+    run.add_argument("--gif-seconds", type=float, default=8.0,
+                     help="how much of the run the GIF shows [s] (default 8)")
     run.add_argument("--raw", action="store_true",
                      help="the video without the overlay (a .avi replays exactly in `live`)")
     live = sub.add_parser("live", help="run the detector and the controller on a video source")
@@ -255,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = _resolve(args.scenario)
             if args.vision is not None:
                 scenario = _with_vision(scenario, args.vision)
-            _run_and_write(scenario, args.out, args.video, args.gif, args.raw)
+            _run_and_write(scenario, args.out, args.video, args.gif, args.raw, args.gif_seconds)
         elif args.command == "live":
             _live(args)
         elif args.command == "robustness":

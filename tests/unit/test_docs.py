@@ -29,6 +29,13 @@ MODULES = [
     "tiltrack.experiments.robustness",
     "tiltrack.scenario",
 ]
+try:  # the vision extra; installed by `make test`
+    import cv2  # noqa: F401
+
+    MODULES += ["tiltrack.vision.render", "tiltrack.vision.detect", "tiltrack.vision.camera",
+                "tiltrack.vision.video", "tiltrack.vision.live"]
+except ImportError:
+    pass
 
 
 def documented_parameters(doc: str) -> set[str]:

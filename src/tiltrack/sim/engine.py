@@ -154,6 +154,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         One per trial; they share `simulation` and (for waypoints) the target's path.
     record_stride : int or None
         Keep every `record_stride`-th trace row; None keeps no trace (summaries only).
+    cameras : mapping of trial index to camera, optional
+        Cameras for the loop through pixels (see `tiltrack.sim.loop.run_loop`).
 
     Returns
     -------

@@ -55,7 +55,19 @@ Sink = Callable[[FrameInfo], None]
 
 
 def camera_seed(scenario: Scenario, trial: int) -> int:
-    """The seed of trial `trial`'s rendered scene (from the run's seed)."""
+    """The seed of a trial's rendered scene, from the run's seed.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The trial's scenario.
+    trial : int
+        Its index in the batch.
+
+    Returns
+    -------
+    int
+    """
     return scenario.simulation.seed * 1_000_003 + trial
 
 

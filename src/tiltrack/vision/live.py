@@ -71,7 +71,17 @@ def read_calibration(path: str | Path) -> tuple[dict[str, float], NDArray[np.flo
 
 
 def open_source(source: str) -> Any:
-    """An opened `cv2.VideoCapture` of a file path or a camera index ('0', '1', ...)."""
+    """An opened `cv2.VideoCapture` of a file path or a camera index.
+
+    Parameters
+    ----------
+    source : str
+        A video file's path, or a camera index ('0', '1', ...).
+
+    Returns
+    -------
+    cv2.VideoCapture
+    """
     if source.isdigit():
         capture = cv2.VideoCapture(int(source))
         what = f"camera {source}"
