@@ -64,7 +64,7 @@ def test_marker_features_within_a_pixel_or_two_while_it_turns() -> None:
     d, e, _ = _run("marker", "aruco", 0.12, 0.6)  # turned up to 34 degrees: foreshortened
     assert len(d) > 150
     found = np.isfinite(e[:, 0])
-    assert found.mean() >= 0.99  # measured: all
+    assert found.mean() >= 0.99  # measured: 99.5 %
     # Measured: 0.75 px on the centre, 1.8 px on d_x; the vertical sides that give d_x
     # foreshorten by cos(elevation) when the marker sits high or low in the view.
     assert np.max(np.abs(e[found, :2])) < 1.0
@@ -78,9 +78,9 @@ def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
     found = np.isfinite(e[:, 0])
     assert found[big].mean() >= 0.95  # measured: all
     centre = np.abs(e[big & found, :2])
-    assert np.max(centre) < 4.0  # measured: 2.9 px
+    assert np.max(centre) < 4.0  # measured: 2.4 px
     # The cascade's box is a coarse measure of size (scale steps of 8 %, and it wanders over the
-    # face): d_x within 8 % RMS and 25 % at worst (measured 5.8 % and 19 %).
+    # face): d_x within 8 % RMS and 25 % at worst (measured 5.9 % and 19 %).
     relative = e[big & found, 2] / d[big & found]
     assert np.sqrt(np.mean(relative**2)) < 0.08
     assert np.max(np.abs(relative)) < 0.25
