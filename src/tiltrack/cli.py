@@ -34,15 +34,17 @@ def _resolve(spec: str) -> Scenario:
     return load_scenario(spec)
 
 
+def _require_vision(what: str) -> None:
+    try:
+        import cv2  # noqa: F401
+    except ImportError as exc:
+        raise ParameterError(f"{what}: needs the vision extra (pip install "
+                             "'tiltrack[vision]')") from exc
+
+
 def _with_vision(scenario: Scenario, detector: str) -> Scenario:
     import dataclasses
 
-    if detector != "none":
-        try:
-            import cv2  # noqa: F401
-        except ImportError as exc:
-            raise ParameterError("--vision: needs the vision extra (pip install "
-                                 "'tiltrack[vision]')") from exc
     # Through Scenario's own checks (an ideal scenario's 'continuous' hold, say).
     return dataclasses.replace(scenario, vision=dataclasses.replace(scenario.vision,
                                                                     detector=detector))
@@ -69,6 +71,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
 
     camera, sink = None, None
     if video is not None or gif is not None:
+        _require_vision("--video")
         if scenario.vision.detector == "none":
             raise ParameterError("--video: needs a detector to see with (--vision blob|aruco|face "
                                  "or a [vision] section)")
@@ -131,6 +134,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
 
 
 def _live(args: argparse.Namespace) -> None:
+    _require_vision("live")
     from tiltrack.io import text_writer, write_atomically
     from tiltrack.params import Scenario as ScenarioType
     from tiltrack.vision.live import COMMAND_COLUMNS, run_live

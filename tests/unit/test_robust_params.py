@@ -109,3 +109,18 @@ def test_robustness_command_writes_its_figures_and_numbers(tmp_path: Path) -> No
     numbers = json.loads((tmp_path / "robustness.json").read_text())
     assert set(numbers) == {"estimator", "quantization", "singularity", "loss", "theorem2"}
     assert main(["robustness", "--out", str(tmp_path / "x"), "--trials", "0"]) == 2
+
+
+def test_missing_vision_extra_gives_one_line(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    import sys
+
+    # As without the extra: importing cv2 (or the vision modules built on it) fails.
+    for name in ("cv2", "tiltrack.vision.camera"):
+        monkeypatch.setitem(sys.modules, name, None)
+    assert main(["run", "static", "--vision", "blob", "--out", str(tmp_path / "a")]) == 2
+    assert "needs the vision extra" in capsys.readouterr().err
+    assert main(["live", "--source", "x.mp4", "--detector", "blob", "--out",
+                 str(tmp_path / "b")]) == 2
+    assert "live: needs the vision extra" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

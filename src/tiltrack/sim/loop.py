@@ -161,7 +161,11 @@ def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
     """The trials that see through pixels, with their rendering cameras."""
     if all(s.vision.detector == "none" for s in scenarios):
         return {}
-    from tiltrack.vision.camera import RenderedCamera, camera_seed
+    try:
+        from tiltrack.vision.camera import RenderedCamera, camera_seed
+    except ImportError as exc:
+        raise ParameterError(f"vision.detector: needs the vision extra (pip install "
+                             f"'tiltrack[vision]'): {exc}") from exc
 
     return {i: RenderedCamera(s, camera_seed(s, i)) for i, s in enumerate(scenarios)
             if s.vision.detector != "none"}
