@@ -29,7 +29,7 @@ robustness: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src/tiltrack
-	$(BIN)/python -m pytest
+	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest
 
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py

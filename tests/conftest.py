@@ -30,3 +30,17 @@ def paper_zoh_40s(paper: Scenario):  # type: ignore[no-untyped-def]
     from tiltrack.sim import simulate
 
     return simulate(with_simulation(paper, duration=40.0))
+
+
+def require_extra(module: str):  # type: ignore[no-untyped-def]
+    """Import an optional extra's module, or skip the tests that need it when it is absent.
+
+    `make test` (and so CI) installs every extra and sets TILTRACK_REQUIRE_EXTRAS=1: there a
+    missing module fails the run instead of skipping.
+    """
+    import importlib
+    import os
+
+    if os.environ.get("TILTRACK_REQUIRE_EXTRAS") == "1":
+        return importlib.import_module(module)
+    return pytest.importorskip(module)

@@ -2,9 +2,10 @@
 distances from 0.5 m to 3 m and off-centre positions, and its detection rate."""
 
 import numpy as np
-import pytest
 
-cv2 = pytest.importorskip("cv2")  # the vision extra; installed by `make test`
+from tests.conftest import require_extra
+
+cv2 = require_extra("cv2")  # the vision extra (installed by `make test`)
 
 from tiltrack.model.projection import camera_coordinates, features_from_camera  # noqa: E402
 from tiltrack.vision.detect import (  # noqa: E402

@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-cv2 = pytest.importorskip("cv2")  # the vision extra; installed by `make test`
+from tests.conftest import require_extra
+
+cv2 = require_extra("cv2")  # the vision extra (installed by `make test`)
 
 from tiltrack.cli import main  # noqa: E402
 from tiltrack.params import ParameterError, Scenario, Vision  # noqa: E402

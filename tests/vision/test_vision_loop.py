@@ -8,14 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("cv2")  # the vision extra; installed by `make test`
+from tests.conftest import require_extra
 
-from tiltrack.cli import main
-from tiltrack.control.modes import MODE_TRACKING
-from tiltrack.experiments.metrics import feature_statistics
-from tiltrack.params import Scenario, Target, Vision
-from tiltrack.scenario import load_builtin
-from tiltrack.sim import simulate
+require_extra("cv2")  # the vision extra (installed by `make test`)
+
+from tiltrack.cli import main  # noqa: E402
+from tiltrack.control.modes import MODE_TRACKING  # noqa: E402
+from tiltrack.experiments.metrics import feature_statistics  # noqa: E402
+from tiltrack.params import Scenario, Target, Vision  # noqa: E402
+from tiltrack.scenario import load_builtin  # noqa: E402
+from tiltrack.sim import simulate  # noqa: E402
 
 CIRCLE = Target(width=0.12, motion="diff_drive", z=1.4, x=0.3, y=0.2, heading=np.pi,
                 wheel_right=0.12, wheel_left=0.09)
