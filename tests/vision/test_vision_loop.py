@@ -17,7 +17,7 @@ from tiltrack.control.modes import MODE_TRACKING  # noqa: E402
 from tiltrack.experiments.metrics import feature_statistics  # noqa: E402
 from tiltrack.params import Scenario, Target, Vision  # noqa: E402
 from tiltrack.scenario import load_builtin  # noqa: E402
-from tiltrack.sim import simulate  # noqa: E402
+from tiltrack.sim import SimulationResult, simulate  # noqa: E402
 
 CIRCLE = Target(width=0.12, motion="diff_drive", z=1.4, x=0.3, y=0.2, heading=np.pi,
                 wheel_right=0.12, wheel_left=0.09)
@@ -32,7 +32,7 @@ def _seeing(scenario: Scenario, detector: str, duration: float,
         simulation=dataclasses.replace(scenario.simulation, duration=duration))
 
 
-def _tail(r: "simulate", seconds: float) -> np.ndarray:  # type: ignore[valid-type]
+def _tail(r: SimulationResult, seconds: float) -> np.ndarray:
     t = r["t"]
     return t >= t[-1] - seconds
 

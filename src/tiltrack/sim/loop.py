@@ -230,7 +230,6 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     latency = val["latency"].astype(int)
     trial = np.arange(n)
     eyes = _cameras(scenarios) if cameras is None else dict(cameras)
-    s_outliers = [s.sensing.outlier_probability > 0 for s in scenarios]
 
     # Plant, odometry and the histories the delayed measurements need.
     rz = _per_trial(scenarios, lambda s: s.robot.z)
@@ -315,8 +314,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
                 if box is not None:
                     captured[i] = (box[0] + tr["cx"][i] - nom["cx"][i],
                                    box[1] + nom["cy"][i] - tr["cy"][i], box[2])
-                    captured[i] = np.where(outlier[k, i], wrong[i], captured[i]) \
-                        if s_outliers[i] else captured[i]
+                    if outlier[k, i]:
+                        captured[i] = wrong[i]
         meas_hist[k] = captured
         valid_hist[k] = detected & ~dropped[k] & ~hidden[k]
         pose_hist[k] = np.stack([oz, ox, oth, phi], axis=1)
@@ -411,12 +410,6 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         predicted = np.stack(features_from_camera(px_c, py_c, pz_safe, nom["fx"], nom["fy"],
                                                   nom["width"]), axis=1)
         can_predict = kalman & kf_on & (pz_c > _MIN_DEPTH)
-        # Where the target is heading in the image: the side a search turns to if it is lost.
-        ahead = _filter_position(np.full(n, t + _SEARCH_LOOKAHEAD), kf_x, kf_t, ct_x, ct_t,
-                                 ct_active)
-        ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ahead[:, 0], ahead[:, 1],
-                                           ahead[:, 2], nom["dy"])
-        drift = -nom["fx"] * ax_c / np.where(az_c > _MIN_DEPTH, az_c, 1.0) - predicted[:, 0]
         stale = accepted & ~fresh & ~kalman  # delayed measurement and no filter: use it as is
         feats = _where3(fresh | stale, z_meas, _where3(can_predict, predicted, nan3))
         have = fresh | stale | can_predict
@@ -428,10 +421,18 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         lose = loss_detected(tracking_like, t, last_accept, val["timeout"], rejections,
                              val["reject_limit"], ~accepted & have & ~nom_in)
         lost_u = _where3(lose, u_prev, lost_u)
-        # Seen moving right in the image (x_i growing), or last seen on the right: turn right.
-        moving = can_predict & (az_c > _MIN_DEPTH) & (np.abs(drift) > 1.0)
-        side = np.where(lose, np.where(moving, -np.sign(drift),
-                                       np.where(seen[:, 0] > 0, -1.0, 1.0)), side)
+        if np.any(lose):
+            # The side a search turns to: where the target was heading in the image (x_i
+            # growing: it went right, so turn right), else where it was last seen.
+            ahead = _filter_position(np.full(n, t + _SEARCH_LOOKAHEAD), kf_x, kf_t, ct_x, ct_t,
+                                     ct_active)
+            ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ahead[:, 0], ahead[:, 1],
+                                               ahead[:, 2], nom["dy"])
+            drift = (-nom["fx"] * ax_c / np.where(az_c > _MIN_DEPTH, az_c, 1.0)
+                     - predicted[:, 0])
+            moving = can_predict & (az_c > _MIN_DEPTH) & (np.abs(drift) > 1.0)
+            side = np.where(lose, np.where(moving, -np.sign(drift),
+                                           np.where(seen[:, 0] > 0, -1.0, 1.0)), side)
         t_mode = np.where(lose, t, t_mode)
         mode = np.where(lose, MODE_LOST, mode)
         aim_kf = np.where(lose, kf_on, aim_kf)
