@@ -399,6 +399,9 @@ class Sensing:
         Offset of an outlier's centre from the true one [px]; its width is off by up to 50 %.
     occlusions : tuple of (start, end)
         Time intervals [s] in which the target is hidden.
+    whole_pixel_box : bool
+        The detector reports its box in whole pixels, clipped to the image, as a
+        `sensor_msgs/RegionOfInterest` carries it (`tiltrack.sensing.round_to_whole_pixels`).
     """
 
     noise_px: float = 0.0
@@ -409,8 +412,11 @@ class Sensing:
     outlier_probability: float = 0.0
     outlier_px: float = 40.0
     occlusions: tuple[tuple[float, ...], ...] = ()
+    whole_pixel_box: bool = False
 
     def __post_init__(self) -> None:
+        _require(isinstance(self.whole_pixel_box, bool), "sensing.whole_pixel_box",
+                 "true or false", self.whole_pixel_box)
         _in_range("sensing.noise_px", self.noise_px, 0.0, 50.0, "px")
         _require(self.noise_model in NOISE_MODELS, "sensing.noise_model",
                  f"one of {', '.join(NOISE_MODELS)}", self.noise_model)
@@ -429,7 +435,8 @@ class Sensing:
     def is_ideal(self) -> bool:
         """True when the features are exact and always delivered at once."""
         return (self.noise_px == 0 and self.drop_probability == 0 and self.latency_frames == 0
-                and self.outlier_probability == 0 and not self.occlusions)
+                and self.outlier_probability == 0 and not self.occlusions
+                and not self.whole_pixel_box)
 
 
 @dataclass(frozen=True)

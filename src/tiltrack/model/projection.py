@@ -6,15 +6,23 @@ The robot's head centre is the world's height origin (y_f^m = 0, eq. 1).
 """
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from tiltrack._jit import Real, kernel_math
 
 __all__ = [
+    "MIN_DEPTH",
+    "box_from_features",
     "camera_coordinates",
     "camera_from_features",
+    "features_from_box",
     "features_from_camera",
+    "features_in_image",
     "pixel_from_features",
 ]
+
+MIN_DEPTH = 0.05
+"""[m]: a target closer to the camera than this gives no detection and no prediction."""
 
 
 @kernel_math
@@ -128,3 +136,71 @@ def pixel_from_features(
     return cx + x_i, cy - y_i
 
 
+def features_in_image(features: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike,
+                      width: ArrayLike, height: ArrayLike) -> NDArray[np.bool_]:
+    """Whether the centroid of each feature vector lies inside the image, with d_x > 0.
+
+    Parameters
+    ----------
+    features : ndarray, shape (..., 3)
+        (x_i, y_i, d_x) [px]; NaN compares as outside.
+    cx, cy : array_like
+        Principal point [px].
+    width, height : array_like
+        Image size [px].
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+    """
+    u = np.asarray(cx, float) + features[..., 0]
+    v = np.asarray(cy, float) - features[..., 1]
+    return np.asarray((u >= 0) & (u <= np.asarray(width, float)) & (v >= 0)
+                      & (v <= np.asarray(height, float)) & (features[..., 2] > 0))
+
+
+def box_from_features(features: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike, fx: ArrayLike,
+                      fy: ArrayLike) -> NDArray[np.float64]:
+    """The target's bounding box (left, top, width, height) in pixels from its features.
+
+    The box is centred on (u, v) = (c_x + x_i, c_y - y_i), d_x wide and d_x f_y / f_x high: a
+    target as tall as it is wide, seen through pixels that may not be square.
+
+    Parameters
+    ----------
+    features : ndarray, shape (..., 3)
+        (x_i, y_i, d_x) [px].
+    cx, cy, fx, fy : array_like
+        Principal point and focal lengths [px].
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+    """
+    f = np.asarray(features, float)
+    cx_, cy_ = np.asarray(cx, float), np.asarray(cy, float)
+    height = f[..., 2] * np.asarray(fy, float) / np.asarray(fx, float)
+    left = cx_ + f[..., 0] - 0.5 * f[..., 2]
+    top = cy_ - f[..., 1] - 0.5 * height
+    return np.stack([left, top, f[..., 2], height], axis=-1)
+
+
+def features_from_box(box: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike
+                      ) -> NDArray[np.float64]:
+    """(x_i, y_i, d_x) of a bounding box: its centre in the paper's convention and its width.
+
+    Parameters
+    ----------
+    box : ndarray, shape (..., 4)
+        (left, top, width, height) [px].
+    cx, cy : array_like
+        Principal point [px].
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    b = np.asarray(box, float)
+    cx_, cy_ = np.asarray(cx, float), np.asarray(cy, float)
+    return np.stack([b[..., 0] + 0.5 * b[..., 2] - cx_, cy_ - (b[..., 1] + 0.5 * b[..., 3]),
+                     b[..., 2]], axis=-1)
