@@ -5,6 +5,10 @@
     tiltrack robustness --out DIR       the robustness studies: figures and numbers
     tiltrack live --source VIDEO --detector blob|aruco|face --out DIR
                                         the detector and the controller on a real video
+    tiltrack ros controller [--scenario S] [--detector D] [--ros-args ...]
+                                        the controller as a ROS 2 node (the ros extra)
+    tiltrack ros sim SCENARIO [--rate-factor R | --lockstep] [--out DIR] [--ros-args ...]
+                                        a scenario's world as a ROS 2 node
     tiltrack scenarios                  the built-in scenarios
     tiltrack show NAME                  a built-in scenario's resolved TOML
 
@@ -50,23 +54,20 @@ def _with_vision(scenario: Scenario, detector: str) -> Scenario:
                                                                     detector=detector))
 
 
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
                    gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     from tiltrack.experiments import fig5 as experiment
-    from tiltrack.io import json_writer, summary_dict, text_writer, trace_csv, write_atomically
+    from tiltrack.io import (
+        json_safe,
+        json_writer,
+        summary_dict,
+        text_writer,
+        trace_csv,
+        write_atomically,
+    )
     from tiltrack.plotting import PANELS, single_panel
 
     camera, sink = None, None
@@ -96,7 +97,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
 
     writers = {
         "trace.csv": text_writer(trace_csv(data.result)),
-        "summary.json": json_writer(_json_safe(summary_dict(data.result, data.metrics))),
+        "summary.json": json_writer(json_safe(summary_dict(data.result, data.metrics))),
         "fig5.png": png(figure),
     }
     for name in PANELS:
@@ -184,7 +185,7 @@ def _robustness(out: Path, trials: int) -> None:
     matplotlib.use("Agg")
     from tiltrack import plotting
     from tiltrack.experiments import robustness as studies
-    from tiltrack.io import json_writer, write_atomically
+    from tiltrack.io import json_safe, json_writer, write_atomically
 
     writers: dict[str, Any] = {}
     numbers: dict[str, Any] = {}
@@ -199,7 +200,7 @@ def _robustness(out: Path, trials: int) -> None:
             writers[f"{fig_name}.png"] = (lambda f: lambda path: f.savefig(path, format="png",
                                                                            dpi=100))(fig)
         print(f"  {name}: done")
-    writers["robustness.json"] = json_writer(_json_safe(numbers))
+    writers["robustness.json"] = json_writer(json_safe(numbers))
     written = write_atomically(out, writers)
     q = numbers["quantization"]
     print(f"quantization: steady max |x_e| {q['plain']['max_abs_error_px'][0]:.3g} px plain, "
@@ -245,14 +246,74 @@ def _parser() -> argparse.ArgumentParser:
     rob.add_argument("--out", required=True, type=Path, help="output folder")
     rob.add_argument("--trials", type=int, default=8,
                      help="seeded trials per cell of the Theorem 2 maps (default 8)")
+    ros = sub.add_parser("ros", help="ROS 2 nodes (the ros extra); ROS arguments follow "
+                         "--ros-args")
+    ros_sub = ros.add_subparsers(dest="node", required=True)
+    ctl = ros_sub.add_parser("controller", help="the tracking controller on a robot's topics")
+    ctl.add_argument("--scenario", default="paper", help="scenario file or built-in name for "
+                     "the controller's defaults (default: paper)")
+    ctl.add_argument("--detector", choices=["blob", "aruco", "face"],
+                     help="detect in camera/image_raw instead of reading target/roi")
+    ctl.add_argument("--duration", type=float, help="wall seconds to run (default: until "
+                     "interrupted)")
+    ctl.add_argument("--stats", type=Path, help="write the step latency statistics (JSON)")
+    rsim = ros_sub.add_parser("sim", help="a scenario's world, publishing what a robot would")
+    rsim.add_argument("scenario", help="a scenario TOML file, or a built-in name")
+    rsim.add_argument("--rate-factor", type=float, default=1.0,
+                      help="simulated seconds per wall second (default 1: real time)")
+    rsim.add_argument("--lockstep", action="store_true",
+                      help="wait for the controller's answer every period (as fast as it goes)")
+    rsim.add_argument("--duration", type=float, help="simulated seconds (overrides the "
+                      "scenario's)")
+    rsim.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
+                      help="see through rendered frames and this detector (overrides [vision])")
+    rsim.add_argument("--image", action="store_true", help="publish the rendered frames on "
+                      "camera/image_raw")
+    rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
+    rsim.add_argument("--wait", type=float, default=30.0, help="wall seconds to wait for a "
+                      "controller to listen before starting (default 30; 0: start at once)")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved TOML")
     show.add_argument("name", help="a built-in name or a scenario file")
     return parser
 
 
+def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> None:
+    import dataclasses
+
+    try:
+        from tiltrack.ros import main as ros_main
+    except ImportError as exc:
+        raise ParameterError(f"ros: needs the ros extra (pip install 'tiltrack[ros]'): {exc}"
+                             ) from exc
+    if args.node == "controller":
+        if args.detector is not None:
+            _require_vision("--detector")
+        ros_main.run_controller(_resolve(args.scenario), args.detector, args.duration,
+                                args.stats, ros_args)
+        return
+    scenario = _resolve(args.scenario)
+    if args.vision is not None:
+        scenario = _with_vision(scenario, args.vision)
+    if scenario.vision.detector != "none" or args.image:
+        _require_vision("--image" if args.image else "vision.detector")
+    if args.duration is not None:
+        scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
+            scenario.simulation, duration=args.duration))
+    if args.out is not None and not args.out.resolve().parent.is_dir():
+        raise ParameterError(f"--out: no folder for {str(args.out)!r}")
+    ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out, args.wait,
+                     ros_args)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `tiltrack` command; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Everything from --ros-args on belongs to rclpy (remappings, parameters).
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        at = argv.index("--ros-args")
+        argv, ros_args = argv[:at], argv[at:]
     args = _parser().parse_args(argv)
     try:
         if args.command == "paper":
@@ -270,6 +331,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")
             _robustness(args.out, args.trials)
+        elif args.command == "ros":
+            _ros(args, ros_args)
         elif args.command == "scenarios":
             from tiltrack.scenario import builtin_names, load_builtin
 

@@ -6,6 +6,7 @@ then moved into place with `os.replace`, so a failure leaves nothing half-writte
 
 import io
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -19,7 +20,7 @@ from tiltrack.scenario import scenario_to_dict
 from tiltrack.sim.layout import INTEGER_COLUMNS, TRACE_COLUMNS
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["json_writer", "summary_dict", "text_writer", "trace_csv", "write_atomically"]
+__all__ = ["json_safe", "json_writer", "summary_dict", "text_writer", "trace_csv", "write_atomically"]
 
 Writer = Callable[[Path], None]
 
@@ -93,3 +94,14 @@ def text_writer(text: str) -> Writer:
 def json_writer(data: Any) -> Writer:
     """A writer of indented JSON (NaN and inf are refused)."""
     return text_writer(json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def json_safe(value: Any) -> Any:
+    """`value` with NaN and infinite floats (in dicts, lists and tuples) replaced by None."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

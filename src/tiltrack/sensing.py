@@ -12,7 +12,8 @@ from numpy.typing import ArrayLike, NDArray
 from tiltrack.model.projection import box_from_features, features_from_box
 from tiltrack.params import Sensing
 
-__all__ = ["SensingDraws", "draw_sensing", "drop_chain", "occluded", "round_to_whole_pixels"]
+__all__ = ["SensingDraws", "draw_sensing", "drop_chain", "occluded", "round_to_whole_pixels",
+           "whole_pixel_box"]
 
 
 @dataclass(frozen=True)
@@ -119,15 +120,42 @@ def occluded(sensing: Sensing, times: NDArray[np.float64]) -> NDArray[np.bool_]:
     return hidden
 
 
-def round_to_whole_pixels(features: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike,
-                          fx: ArrayLike, fy: ArrayLike, image_width: ArrayLike,
-                          image_height: ArrayLike) -> NDArray[np.float64]:
-    """The features of the target's box once its edges are rounded to whole pixels.
+def whole_pixel_box(features: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike, fx: ArrayLike,
+                    fy: ArrayLike, image_width: ArrayLike, image_height: ArrayLike
+                    ) -> NDArray[np.float64]:
+    """The target's box (left, top, width, height) with its edges on whole pixels.
 
     What a detector that reports integer boxes (a `sensor_msgs/RegionOfInterest`) delivers:
     each edge of `box_from_features` rounded to the nearest pixel and clipped to the image; a
-    box is at least one pixel wide and high. The centre moves by up to half a pixel and d_x by
-    up to one.
+    box is at least one pixel wide and high.
+
+    Parameters
+    ----------
+    features : ndarray, shape (..., 3)
+        (x_i, y_i, d_x) [px].
+    cx, cy, fx, fy : array_like
+        Principal point and focal lengths [px].
+    image_width, image_height : array_like
+        Image size [px].
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Whole numbers [px].
+    """
+    box = box_from_features(features, cx, cy, fx, fy)
+    w, h = np.asarray(image_width, float), np.asarray(image_height, float)
+    left = np.clip(np.rint(box[..., 0]), 0.0, w - 1.0)
+    top = np.clip(np.rint(box[..., 1]), 0.0, h - 1.0)
+    right = np.clip(np.rint(box[..., 0] + box[..., 2]), left + 1.0, w)
+    bottom = np.clip(np.rint(box[..., 1] + box[..., 3]), top + 1.0, h)
+    return np.stack([left, top, right - left, bottom - top], axis=-1)
+
+
+def round_to_whole_pixels(features: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike,
+                          fx: ArrayLike, fy: ArrayLike, image_width: ArrayLike,
+                          image_height: ArrayLike) -> NDArray[np.float64]:
+    """The features of `whole_pixel_box`: the centre moves by up to half a pixel, d_x by one.
 
     Parameters
     ----------
@@ -142,10 +170,5 @@ def round_to_whole_pixels(features: NDArray[np.float64], cx: ArrayLike, cy: Arra
     -------
     ndarray, shape (..., 3)
     """
-    box = box_from_features(features, cx, cy, fx, fy)
-    w, h = np.asarray(image_width, float), np.asarray(image_height, float)
-    left = np.clip(np.rint(box[..., 0]), 0.0, w - 1.0)
-    top = np.clip(np.rint(box[..., 1]), 0.0, h - 1.0)
-    right = np.clip(np.rint(box[..., 0] + box[..., 2]), left + 1.0, w)
-    bottom = np.clip(np.rint(box[..., 1] + box[..., 3]), top + 1.0, h)
-    return features_from_box(np.stack([left, top, right - left, bottom - top], axis=-1), cx, cy)
+    return features_from_box(whole_pixel_box(features, cx, cy, fx, fy, image_width,
+                                             image_height), cx, cy)

@@ -1,0 +1,11 @@
+"""ROS 2 nodes (the `ros` extra): the controller on a robot's topics, and the simulator.
+
+- `tiltrack.ros.controller_node`: `tiltrack ros controller`, the controller of
+  `tiltrack.control.step` on `target/roi` (or `camera/image_raw`), `odom` and `joint_states`,
+  commanding `cmd_vel` and `tilt/velocity`.
+- `tiltrack.ros.sim_node`: `tiltrack ros sim SCENARIO`, a scenario's world (`tiltrack.sim.loop`)
+  publishing what a robot would and obeying those commands; it also publishes `/clock`.
+- `tiltrack.ros.convert`: messages to arrays and back, in REP 103's frames
+  (`tiltrack.geometry`).
+- `tiltrack.ros.settings`: the controller's ROS parameters and their validation (no rclpy).
+"""

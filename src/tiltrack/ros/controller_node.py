@@ -1,0 +1,382 @@
+"""`tiltrack ros controller`: the controller of `tiltrack.control.step` as a ROS 2 node.
+
+Topics (relative names, so a namespace or a remapping points it at a robot):
+
+=====================  ====================================  ==================================
+topic                  type                                  use
+=====================  ====================================  ==================================
+``target/roi``         sensor_msgs/RegionOfInterest (in)     the target's box; empty = no target
+``camera/image_raw``   sensor_msgs/Image (in, --detector)    frames for a built-in detector
+``odom``               nav_msgs/Odometry (in)                the robot's pose (REP 103)
+``joint_states``       sensor_msgs/JointState (in)           the tilt joint's angle phi
+``cmd_vel``            geometry_msgs/Twist (out)             linear.x = v, angular.z = w
+``tilt/velocity``      std_msgs/Float64 (out)                the tilt rate w_t [rad/s]
+``/diagnostics``       diagnostic_msgs/DiagnosticArray (out) mode, SI, image errors, watchdog
+=====================  ====================================  ==================================
+
+One control step runs per box (or frame) received; a box with no time stamp was captured
+`detection_latency` before it arrived. A watchdog on the steady clock publishes zero commands
+when no detection (or no odometry) has arrived for `watchdog_timeout` seconds, and says why in
+the log and the diagnostics. Every parameter of `tiltrack.ros.settings` is a ROS parameter,
+validated on every change; a refused change keeps the old value and gives the reason.
+"""
+
+import math
+import time
+from collections import deque
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from numpy.typing import NDArray
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState, RegionOfInterest
+from std_msgs.msg import Float64
+
+from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING
+from tiltrack.control.step import (
+    ControllerParams,
+    ControllerState,
+    Delivery,
+    StepOutput,
+    controller_params,
+    controller_step,
+    initial_controller_state,
+)
+from tiltrack.control.tsai_song import STATUS_OK
+from tiltrack.geometry import ros_from_paper
+from tiltrack.params import ParameterError, Scenario
+from tiltrack.ros.convert import (
+    features_from_roi,
+    frame_from_image,
+    pose_from_odometry,
+    seconds_from_time,
+    tilt_from_joint_state,
+    time_from_seconds,
+    twist_message,
+)
+from tiltrack.ros.settings import (
+    NODE_PARAMETERS,
+    ROS_PARAMETERS,
+    NodeSettings,
+    apply_parameters,
+    belief_scenario,
+    parameter_values,
+)
+
+__all__ = ["INPUT_QOS", "ControllerNode", "interpolate_history"]
+
+INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+"""Best effort: it matches both reliable publishers and the sensor-data ones cameras use."""
+
+_HISTORY = 256  # odometry and joint samples kept for the capture-time lookup
+
+_DESCRIPTIONS = {
+    "rho": "scalar factors rho_i of the gains (eq. 12), > 0",
+    "beta": "constants beta_i of the gains (eq. 12), > 0; errors decay at rho_i beta_i 1/s",
+    "desired": "desired features (x_i, y_i, d_x) [px], inside the image, d_x > 0",
+    "min_si": "SI [px] below which the law is never applied (eq. 11)",
+    "integral": "integral action against a constant model mismatch",
+    "integral_rate": "integral action's rate k_I [1/s]",
+    "fx": "focal length f_x [px]", "fy": "focal length f_y [px]",
+    "cx": "principal point c_x [px]", "cy": "principal point c_y [px]",
+    "image_width": "image width [px]", "image_height": "image height [px]",
+    "camera_dy": "head centre to camera, delta y [m] (eq. 2)",
+    "target_width": "target width W [m]",
+    "supervisor_enabled": "switch to the PID fallback near det B_i = 0",
+    "si_threshold": "SI [px] below which the fallback takes over",
+    "hysteresis": "SI above the threshold [px] at which the law takes back over",
+    "loss_timeout": "seconds without an accepted detection before the target counts as lost",
+    "tilt_min": "lower tilt limit [rad]", "tilt_max": "upper tilt limit [rad]",
+    "watchdog_timeout": "wall-clock seconds without a detection before zero commands",
+    "detection_latency": "seconds from a frame's capture to its box's arrival",
+    "control_rate": "expected box rate [Hz] (the first step's period)",
+    "tilt_joint": "the tilt joint's name in joint_states",
+}
+
+
+def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
+                        angle: int | None = None) -> tuple[float, ...]:
+    """A sampled signal at time t: linear between the samples around it, held beyond them.
+
+    Parameters
+    ----------
+    history : sequence of (time, value, ...)
+        Samples in increasing time.
+    t : float
+        [s].
+    angle : int, optional
+        Index (among the values) of an angle, interpolated the short way round (a heading
+        that wraps from pi to -pi between two samples).
+
+    Returns
+    -------
+    tuple of float
+        The values (without the time).
+    """
+    if t >= history[-1][0]:
+        return tuple(history[-1][1:])
+    if t <= history[0][0]:
+        return tuple(history[0][1:])
+    times = [h[0] for h in history]
+    i = int(np.searchsorted(times, t))
+    (t0, *a), (t1, *b) = history[i - 1], history[i]
+    if t1 <= t0:
+        return tuple(b)
+    s = (t - t0) / (t1 - t0)
+    return tuple(x0 + s * (math.remainder(x1 - x0, 2 * math.pi) if j == angle else x1 - x0)
+                 for j, (x0, x1) in enumerate(zip(a, b, strict=True)))
+
+
+class ControllerNode(Node):
+    """The tracking controller on ROS 2 topics (see the module's table).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Gives the controller's defaults (`tiltrack.ros.settings.belief_scenario`).
+    detector : str, optional
+        'blob', 'aruco' or 'face': detect in `camera/image_raw` instead of reading
+        `target/roi` (needs the vision extra).
+    settings : NodeSettings, optional
+        The node's own defaults (the control rate defaults to the scenario's).
+    node_name : str
+    **node_kwargs
+        Passed to `rclpy.node.Node` (parameter overrides, a context, ...).
+    """
+
+    def __init__(self, scenario: Scenario, detector: str | None = None,
+                 settings: NodeSettings | None = None, node_name: str = "tiltrack_controller",
+                 **node_kwargs: Any) -> None:
+        super().__init__(node_name, **node_kwargs)
+        belief = belief_scenario(scenario)
+        defaults = settings or NodeSettings(control_rate=scenario.simulation.control_rate)
+        given = {}
+        for name, value in parameter_values(belief, defaults).items():
+            param = self.declare_parameter(name, value, ParameterDescriptor(
+                name=name, description=_DESCRIPTIONS.get(name, "")))
+            got = [float(v) for v in param.value] if isinstance(value, list) else param.value
+            if got != value:
+                given[name] = got
+        # Values given at start (--ros-args -p name:=value) go through the same checks.
+        self.belief, self.settings = apply_parameters(belief, defaults, given)
+        self.params: ControllerParams = controller_params([self.belief])
+        self.state: ControllerState = initial_controller_state(1)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._odom: deque[tuple[float, float, float, float]] = deque(maxlen=_HISTORY)
+        self._tilt: deque[tuple[float, float]] = deque(maxlen=_HISTORY)
+        self._odom_wall: float | None = None
+        self._last_detection: float | None = None  # steady clock [s]
+        self._t_last: float | None = None
+        self._tripped: str | None = None
+        self._missing_warned = False
+        self.step_seconds: deque[float] = deque(maxlen=10_000)  # box arrival to commands sent
+        self.steps = 0
+        self.last_output: StepOutput | None = None
+
+        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
+        self.tilt_pub = self.create_publisher(Float64, "tilt/velocity", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Odometry, "odom", self._on_odom, INPUT_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, INPUT_QOS)
+        self.detector = None
+        if detector is None:
+            self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, INPUT_QOS)
+        else:
+            from tiltrack.vision.detect import make_detector
+
+            cam = self.belief.camera
+            self.detector = make_detector(detector, cam.fx / cam.fy, scenario.vision.marker_id)
+            self.create_subscription(Image, "camera/image_raw", self._on_image, INPUT_QOS)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = min(0.05, self.settings.watchdog_timeout / 4)
+        self._watchdog_timer = self.create_timer(period, self._watchdog, clock=self._steady)
+        self.get_logger().info(
+            f"tracking on {'camera/image_raw (' + detector + ')' if detector else 'target/roi'};"
+            f" watchdog {self.settings.watchdog_timeout:g} s")
+
+    # Parameters -------------------------------------------------------------------------
+
+    def _on_set_parameters(self, parameters: list[rclpy.parameter.Parameter[Any]]
+                           ) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters
+                   if p.name in ROS_PARAMETERS or p.name in NODE_PARAMETERS}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            belief, settings = apply_parameters(self.belief, self.settings, changes)
+        except ParameterError as exc:
+            self.get_logger().warning(f"parameter refused: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.belief, self.settings = belief, settings
+        self.params = controller_params([belief])
+        if "watchdog_timeout" in changes:
+            self._watchdog_timer.cancel()
+            self.destroy_timer(self._watchdog_timer)
+            self._watchdog_timer = self.create_timer(min(0.05, settings.watchdog_timeout / 4),
+                                                     self._watchdog, clock=self._steady)
+        self.get_logger().info("parameters set: " + ", ".join(f"{k}={v}" for k, v in
+                                                               changes.items()))
+        return SetParametersResult(successful=True)
+
+    # Inputs ------------------------------------------------------------------------------
+
+    def _on_odom(self, msg: Odometry) -> None:
+        t = seconds_from_time(msg.header.stamp)
+        z, x, theta = pose_from_odometry(msg)
+        if not all(math.isfinite(v) for v in (t, z, x, theta)):
+            return
+        if self._odom and t < self._odom[-1][0]:
+            self._odom.clear()  # time went back (a restarted simulator): start over
+        self._odom.append((t, z, x, theta))
+        self._odom_wall = time.monotonic()
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        phi = tilt_from_joint_state(msg, self.settings.tilt_joint)
+        if phi is None:
+            return
+        t = seconds_from_time(msg.header.stamp)
+        if self._tilt and t < self._tilt[-1][0]:
+            self._tilt.clear()
+        self._tilt.append((t, phi))
+
+    def _on_roi(self, msg: RegionOfInterest) -> None:
+        arrived = time.perf_counter()
+        cam = self.belief.camera
+        self._step(features_from_roi(msg, cam.cx, cam.cy), None, arrived)
+
+    def _on_image(self, msg: Image) -> None:
+        from tiltrack.vision.detect import features_from_detection
+
+        arrived = time.perf_counter()
+        try:
+            frame = frame_from_image(msg)
+        except ValueError as exc:
+            self.get_logger().error(str(exc), throttle_duration_sec=5.0)
+            return
+        assert self.detector is not None
+        found = self.detector.detect(frame)
+        cam = self.belief.camera
+        features = None if found is None else np.array(features_from_detection(found, cam.cx,
+                                                                                cam.cy))
+        self._step(features, seconds_from_time(msg.header.stamp), arrived)
+
+    # The step ----------------------------------------------------------------------------
+
+    def _step(self, features: NDArray[np.float64] | None, capture: float | None,
+              arrived: float) -> None:
+        if not self._odom or not self._tilt:
+            if not self._missing_warned:
+                missing = " and ".join(n for n, h in (("odom", self._odom),
+                                                      ("joint_states", self._tilt)) if not h)
+                self.get_logger().warning(f"box ignored: no {missing} yet")
+                self._missing_warned = True
+            return
+        now = self.get_clock().now().nanoseconds * 1e-9
+        t = max(now, self._odom[-1][0], self._tilt[-1][0])
+        nominal_dt = 1.0 / self.settings.control_rate
+        dt = t - self._t_last if self._t_last is not None and t > self._t_last else nominal_dt
+        if capture is None:
+            capture = t - self.settings.detection_latency
+        capture = min(capture, t)
+        z, x, theta = interpolate_history(self._odom, capture, angle=2)
+        (phi_cap,) = interpolate_history(self._tilt, capture)
+        valid = features is not None and bool(np.all(np.isfinite(features)))
+        delivery = Delivery(
+            features=(np.asarray(features, float) if valid else np.zeros(3))[None, :],
+            valid=np.array([valid]), capture_time=np.array([capture]),
+            capture_pose=np.array([[z, x, theta, phi_cap]]))
+        odometry = np.array([self._odom[-1][1:]])
+        tilt = np.array([self._tilt[-1][1]])
+        out, self.state = controller_step(self.params, self.state, t, dt, delivery, odometry,
+                                          tilt)
+        self._t_last = t
+        self.steps += 1
+        self.last_output = out
+        if valid:
+            self._last_detection = time.monotonic()
+        reason = self._watchdog_reason()
+        v, w, w_t = (0.0, 0.0, 0.0) if reason else (float(c) for c in out.command[0])
+        self._publish(v, w, w_t)
+        self.step_seconds.append(time.perf_counter() - arrived)
+        self._publish_diagnostics(t, out, reason)
+
+    def _publish(self, v: float, w: float, w_t: float) -> None:
+        # The step never emits NaN (controller_step stops instead); this guards a future change.
+        if not all(math.isfinite(c) for c in (v, w, w_t)):
+            self.get_logger().error("non-finite command replaced by a stop")
+            v = w = w_t = 0.0
+        self.cmd_pub.publish(twist_message(v, w))
+        self.tilt_pub.publish(Float64(data=w_t))
+
+    # Watchdog and diagnostics ------------------------------------------------------------
+
+    def _watchdog_reason(self) -> str | None:
+        now, limit = time.monotonic(), self.settings.watchdog_timeout
+        if self._last_detection is None:
+            return "watchdog: no detection yet"
+        if now - self._last_detection > limit:
+            return (f"watchdog: no detection for {now - self._last_detection:.2f} s "
+                    f"(watchdog_timeout {limit:g} s)")
+        if self._odom_wall is None or now - self._odom_wall > limit:
+            age = math.inf if self._odom_wall is None else now - self._odom_wall
+            return f"watchdog: no odometry for {age:.2f} s (watchdog_timeout {limit:g} s)"
+        return None
+
+    def _watchdog(self) -> None:
+        reason = self._watchdog_reason()
+        if reason is None:
+            if self._tripped is not None:
+                self.get_logger().info("watchdog: inputs back, tracking resumes")
+            self._tripped = None
+            return
+        self._publish(0.0, 0.0, 0.0)
+        if self._tripped is None:
+            self.get_logger().warning(f"{reason}: robot stopped")
+            now = self.get_clock().now().nanoseconds * 1e-9
+            self._publish_diagnostics(now, self.last_output, reason)
+        self._tripped = reason
+
+    def _publish_diagnostics(self, t: float, out: StepOutput | None, reason: str | None) -> None:
+        status = DiagnosticStatus(name=f"{self.get_name()}: tracking", hardware_id="tiltrack")
+        values: dict[str, str] = {"steps": str(self.steps)}
+        if out is not None:
+            mode = int(out.mode[0])
+            errors = np.asarray(self.belief.controller.desired) - out.features[0]
+            velocity = ros_from_paper(out.velocity[0])
+            values.update({
+                "mode": MODE_NAMES[mode], "stopped": str(int(out.status[0]) != STATUS_OK),
+                "si_px": f"{out.si[0]:.6g}", "det_b": f"{out.det_b[0]:.6g}",
+                "x_e_px": f"{errors[0]:.6g}", "y_e_px": f"{errors[1]:.6g}",
+                "d_e_px": f"{errors[2]:.6g}",
+                "v": f"{out.command[0, 0]:.9g}", "w": f"{out.command[0, 1]:.9g}",
+                "w_t": f"{out.command[0, 2]:.9g}",
+                "target_velocity_x": f"{velocity[0]:.6g}",
+                "target_velocity_y": f"{velocity[1]:.6g}",
+                "target_velocity_z": f"{velocity[2]:.6g}",
+            })
+            if self.step_seconds:
+                values["step_ms"] = f"{1e3 * self.step_seconds[-1]:.3f}"
+            level, message = (DiagnosticStatus.OK, MODE_NAMES[mode]) if mode == MODE_TRACKING \
+                else (DiagnosticStatus.WARN, MODE_NAMES[mode])
+            if int(out.status[0]) != STATUS_OK:
+                level, message = DiagnosticStatus.ERROR, "the law was refused: stopped"
+        else:
+            level, message = DiagnosticStatus.WARN, "waiting for inputs"
+        if reason is not None:
+            level, message = DiagnosticStatus.ERROR, reason
+        values["watchdog"] = reason or "ok"
+        status.level, status.message = level, message
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = time_from_seconds(max(t, 0.0))
+        self.diag_pub.publish(msg)

@@ -1,0 +1,292 @@
+"""ROS 2 messages to tiltrack's arrays and back, in REP 103's frames (`tiltrack.geometry`).
+
+- A box is a `sensor_msgs/RegionOfInterest` in whole pixels, d_x wide: its centre gives
+  (x_i, y_i), its width d_x; a zero-sized box means "no detection in this frame".
+- `nav_msgs/Odometry` in the odom frame (x forward, y left): the paper's (z, x, theta) is
+  (x, y, yaw), and its twist (linear.x, angular.z) is (v, w).
+- `geometry_msgs/Twist` on `cmd_vel`: linear.x = v, angular.z = w (REP 103).
+- The tilt is a joint of `sensor_msgs/JointState` whose position is phi (positive raises the
+  optical axis: the joint's axis is -y of base_link) and velocity is w_t.
+"""
+
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from numpy.typing import NDArray
+from sensor_msgs.msg import Image, JointState, RegionOfInterest
+
+from tiltrack.geometry import (
+    paper_pose_from_ros,
+    quaternion_from_yaw,
+    ros_pose_from_paper,
+    yaw_from_quaternion,
+)
+from tiltrack.model.projection import features_from_box
+from tiltrack.sensing import whole_pixel_box
+
+__all__ = [
+    "command_from_twist",
+    "features_from_roi",
+    "frame_from_image",
+    "image_message",
+    "joint_state_message",
+    "odometry_message",
+    "pose_from_odometry",
+    "roi_message",
+    "seconds_from_time",
+    "tilt_from_joint_state",
+    "time_from_seconds",
+    "twist_message",
+]
+
+
+def time_from_seconds(t: float) -> Time:
+    """A `builtin_interfaces/Time` of t seconds (rounded to the nanosecond).
+
+    Parameters
+    ----------
+    t : float
+        [s], >= 0.
+
+    Returns
+    -------
+    Time
+    """
+    ns = round(t * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds_from_time(stamp: Any) -> float:
+    """Seconds of a `builtin_interfaces/Time`.
+
+    Parameters
+    ----------
+    stamp : Time
+
+    Returns
+    -------
+    float
+    """
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def roi_message(features: NDArray[np.float64] | None, cx: float, cy: float, fx: float, fy: float,
+                image_width: int, image_height: int) -> RegionOfInterest:
+    """The box of a detection in whole pixels (`sensing.whole_pixel_box`), or an empty one.
+
+    Parameters
+    ----------
+    features : ndarray, shape (3,), or None
+        (x_i, y_i, d_x) [px]; None for no detection.
+    cx, cy, fx, fy : float
+        The camera's principal point and focal lengths [px].
+    image_width, image_height : int
+        [px].
+
+    Returns
+    -------
+    RegionOfInterest
+    """
+    if features is None or not np.all(np.isfinite(features)):
+        return RegionOfInterest()
+    box = whole_pixel_box(np.asarray(features, float), cx, cy, fx, fy, image_width,
+                          image_height)
+    return RegionOfInterest(x_offset=int(box[0]), y_offset=int(box[1]), height=int(box[3]),
+                            width=int(box[2]), do_rectify=False)
+
+
+def features_from_roi(roi: Any, cx: float, cy: float) -> NDArray[np.float64] | None:
+    """(x_i, y_i, d_x) of a box, or None for an empty box (no detection).
+
+    Parameters
+    ----------
+    roi : RegionOfInterest
+    cx, cy : float
+        The principal point the controller uses [px].
+
+    Returns
+    -------
+    ndarray, shape (3,), or None
+    """
+    if roi.width == 0 or roi.height == 0:
+        return None
+    box = np.array([roi.x_offset, roi.y_offset, roi.width, roi.height], dtype=float)
+    return features_from_box(box, cx, cy)
+
+
+def odometry_message(z: float, x: float, theta: float, v: float, w: float, stamp: Time,
+                     frame_id: str = "odom", child_frame_id: str = "base_link") -> Odometry:
+    """The robot's odometry: pose (z, x, theta) and twist (v, w) of eq. 1 in REP 103.
+
+    Parameters
+    ----------
+    z, x, theta : float
+        Head-centre position [m] and heading [rad] in the paper's frame.
+    v, w : float
+        Forward speed [m/s] and turn rate [rad/s].
+    stamp : Time
+    frame_id, child_frame_id : str
+
+    Returns
+    -------
+    Odometry
+    """
+    msg = Odometry()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    x_r, y_r, yaw = ros_pose_from_paper(z, x, theta)
+    msg.pose.pose.position.x = float(x_r)
+    msg.pose.pose.position.y = float(y_r)
+    q = quaternion_from_yaw(yaw)
+    msg.pose.pose.orientation.x, msg.pose.pose.orientation.y = float(q[0]), float(q[1])
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = float(q[2]), float(q[3])
+    msg.twist.twist.linear.x = float(v)
+    msg.twist.twist.angular.z = float(w)
+    return msg
+
+
+def pose_from_odometry(msg: Any) -> tuple[float, float, float]:
+    """The paper's (z, x, theta) from a `nav_msgs/Odometry`.
+
+    Parameters
+    ----------
+    msg : Odometry
+
+    Returns
+    -------
+    z, x, theta : float
+    """
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    z, x, theta = paper_pose_from_ros(p.x, p.y, yaw_from_quaternion([q.x, q.y, q.z, q.w]))
+    return float(z), float(x), float(theta)
+
+
+def twist_message(v: float, w: float) -> Twist:
+    """`cmd_vel`: linear.x = v [m/s], angular.z = w [rad/s] (REP 103).
+
+    Parameters
+    ----------
+    v, w : float
+
+    Returns
+    -------
+    Twist
+    """
+    msg = Twist()
+    msg.linear.x = float(v)
+    msg.angular.z = float(w)
+    return msg
+
+
+def command_from_twist(msg: Any) -> tuple[float, float]:
+    """(v, w) of a `geometry_msgs/Twist`.
+
+    Parameters
+    ----------
+    msg : Twist
+
+    Returns
+    -------
+    v, w : float
+    """
+    return float(msg.linear.x), float(msg.angular.z)
+
+
+def joint_state_message(name: str, tilt: float, tilt_rate: float, stamp: Time) -> JointState:
+    """The tilt joint's state: position phi [rad], velocity w_t [rad/s].
+
+    Parameters
+    ----------
+    name : str
+        Joint name.
+    tilt, tilt_rate : float
+    stamp : Time
+
+    Returns
+    -------
+    JointState
+    """
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = [name]
+    msg.position = [float(tilt)]
+    msg.velocity = [float(tilt_rate)]
+    return msg
+
+
+def tilt_from_joint_state(msg: Any, name: str) -> float | None:
+    """phi [rad] of joint `name` in a `sensor_msgs/JointState`, or None if it is not there.
+
+    Parameters
+    ----------
+    msg : JointState
+    name : str
+
+    Returns
+    -------
+    float or None
+    """
+    names = list(msg.name)
+    if name not in names:
+        return None
+    i = names.index(name)
+    if i >= len(msg.position):
+        return None
+    value = float(msg.position[i])
+    return value if np.isfinite(value) else None
+
+
+def image_message(frame: NDArray[np.uint8], stamp: Time, frame_id: str = "camera_optical_frame"
+                  ) -> Image:
+    """A BGR frame as a `sensor_msgs/Image` (encoding bgr8).
+
+    Parameters
+    ----------
+    frame : ndarray, shape (h, w, 3), uint8
+    stamp : Time
+    frame_id : str
+
+    Returns
+    -------
+    Image
+    """
+    msg = Image()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = int(frame.shape[0]), int(frame.shape[1])
+    msg.encoding = "bgr8"
+    msg.is_bigendian = 0
+    msg.step = int(frame.shape[1]) * 3
+    msg.data = np.ascontiguousarray(frame, dtype=np.uint8).tobytes()
+    return msg
+
+
+def frame_from_image(msg: Any) -> NDArray[np.uint8]:
+    """A BGR uint8 array of a `sensor_msgs/Image` in bgr8, rgb8 or mono8.
+
+    Parameters
+    ----------
+    msg : Image
+
+    Returns
+    -------
+    ndarray, shape (h, w, 3), uint8
+
+    Raises
+    ------
+    ValueError
+        Another encoding.
+    """
+    h, w = int(msg.height), int(msg.width)
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if msg.encoding in ("bgr8", "rgb8"):
+        frame = data.reshape(h, int(msg.step))[:, :w * 3].reshape(h, w, 3)
+        return np.ascontiguousarray(frame if msg.encoding == "bgr8" else frame[:, :, ::-1])
+    if msg.encoding == "mono8":
+        gray = data.reshape(h, int(msg.step))[:, :w]
+        return np.repeat(gray[:, :, None], 3, axis=2)
+    raise ValueError(f"image.encoding: must be bgr8, rgb8 or mono8 (got {msg.encoding!r})")

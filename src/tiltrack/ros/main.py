@@ -1,0 +1,181 @@
+"""The `tiltrack ros controller` and `tiltrack ros sim` commands: start a node, spin, report.
+
+ROS arguments follow ``--ros-args`` (remappings ``-r from:=to``, parameters ``-p name:=value``,
+``use_sim_time``), as for any ROS 2 node.
+"""
+
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from tiltrack.params import ParameterError, Scenario
+
+__all__ = ["latency_stats", "run_controller", "run_sim"]
+
+
+def latency_stats(seconds: Sequence[float]) -> dict[str, float | int]:
+    """Median, 99th percentile and maximum of step latencies, in milliseconds.
+
+    Parameters
+    ----------
+    seconds : sequence of float
+        Latencies [s].
+
+    Returns
+    -------
+    dict
+        count, median_ms, p99_ms, max_ms (NaN when empty).
+    """
+    a = np.asarray(seconds, float) * 1e3
+    if a.size == 0:
+        return {"count": 0, "median_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
+    return {"count": int(a.size), "median_ms": float(np.median(a)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+def _stop(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _init(ros_args: Sequence[str]) -> Any:
+    context = rclpy.Context()
+    rclpy.init(args=["tiltrack", *ros_args], context=context,
+               signal_handler_options=SignalHandlerOptions.NO)
+    # SIGTERM (a process manager, a test) ends the node as Ctrl-C does: cleanly, with a report.
+    signal.signal(signal.SIGTERM, _stop)
+    return context
+
+
+def run_controller(scenario: Scenario, detector: str | None, duration: float | None,
+                   stats: Path | None, ros_args: Sequence[str]) -> None:
+    """Run the controller node until interrupted (or for `duration` wall seconds).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The controller's defaults.
+    detector : str or None
+        A built-in detector on `camera/image_raw`, or None for `target/roi`.
+    duration : float or None
+        Wall seconds to run; None runs until Ctrl-C or SIGTERM.
+    stats : Path or None
+        Write the step latencies' statistics here (JSON) at the end.
+    ros_args : sequence of str
+        ``--ros-args ...``.
+    """
+    from tiltrack.ros.controller_node import ControllerNode
+
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ParameterError(f"--duration: must be > 0 s (got {duration})")
+    context = _init(ros_args)
+    try:
+        node = ControllerNode(scenario, detector, context=context)
+    except ParameterError:
+        rclpy.try_shutdown(context=context)
+        raise
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    end = math.inf if duration is None else time.monotonic() + duration
+    try:
+        while context.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        result = latency_stats(list(node.step_seconds)) | {"steps": node.steps}
+        print(f"tiltrack ros controller: {node.steps} steps; box to commands: median "
+              f"{result['median_ms']:.3f} ms, p99 {result['p99_ms']:.3f} ms", file=sys.stderr)
+        if stats is not None:
+            from tiltrack.io import json_safe, json_writer, write_atomically
+
+            write_atomically(stats.parent, {stats.name: json_writer(json_safe(result))})
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_image: bool,
+            out: Path | None, wait: float, ros_args: Sequence[str]) -> None:
+    """Run the simulator node through the scenario, then write its trace.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The world (its duration is the run's).
+    rate_factor : float
+        Simulated seconds per wall second.
+    lockstep : bool
+        Wait for the controller's answer each period.
+    publish_image : bool
+        Publish rendered frames on `camera/image_raw`.
+    out : Path or None
+        Folder for trace.csv and summary.json.
+    wait : float
+        Wall seconds to wait for a controller before starting (0: start at once).
+    ros_args : sequence of str
+        ``--ros-args ...``.
+    """
+    from tiltrack.ros.sim_node import SimulatorNode
+
+    if not (math.isfinite(wait) and 0 <= wait <= 3600):
+        raise ParameterError(f"--wait: must be in [0, 3600] s (got {wait})")
+    context = _init(ros_args)
+    try:
+        node = SimulatorNode(scenario, rate_factor, lockstep, publish_image, context=context)
+    except ParameterError:
+        rclpy.try_shutdown(context=context)
+        raise
+    try:
+        if wait > 0 and not node.wait_for_controller(wait):
+            print(f"tiltrack ros sim: no controller after {wait:g} s; starting anyway",
+                  file=sys.stderr)
+        start = time.monotonic()
+        result = node.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        print("tiltrack ros sim: interrupted; nothing written", file=sys.stderr)
+        return
+    wall = time.monotonic() - start
+    missed = node.missed_answers
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    sim = result.scenario.simulation
+    errors = result.errors
+    tail = result["t"] >= sim.duration - 10.0
+    final = dict(zip(("x_i", "y_i", "d_x"), map(float, errors[-1]), strict=True))
+    metrics: dict[str, Any] = {
+        "wall_s": wall, "simulated_s": sim.n_steps * sim.dt,
+        "real_time_factor": sim.n_steps * sim.dt / wall if wall > 0 else math.inf,
+        "missed_answers": missed,
+        "final_errors_px": final,
+        "max_abs_error_last_10s_px": dict(zip(
+            ("x_i", "y_i", "d_x"), map(float, np.nanmax(np.abs(errors[tail]), axis=0)),
+            strict=True)),
+    }
+    print(f"tiltrack ros sim: {sim.n_steps} steps in {wall:.1f} s "
+          f"(x{metrics['real_time_factor']:.2f} real time), {missed} answers missed; final "
+          "errors " + ", ".join(f"{k} {v:+.3f}" for k, v in final.items())
+          + " px", file=sys.stderr)
+    if out is not None:
+        from tiltrack.io import (
+            json_safe,
+            json_writer,
+            summary_dict,
+            text_writer,
+            trace_csv,
+            write_atomically,
+        )
+
+        write_atomically(out, {"trace.csv": text_writer(trace_csv(result)),
+                               "summary.json": json_writer(json_safe(summary_dict(result,
+                                                                                  metrics)))})

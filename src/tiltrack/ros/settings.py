@@ -1,0 +1,230 @@
+"""The controller node's ROS parameters: names, defaults, validation. Pure Python (no rclpy).
+
+Each ROS parameter is a field of the controller's scenario (`ROS_PARAMETERS`) or of the node
+(`NodeSettings`). A change goes through the same frozen dataclasses as a scenario file, so a
+bad value is refused with their one-line reason and the old value stays.
+"""
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tiltrack.params import Estimator, Nominal, ParameterError, Scenario, Sensing
+
+__all__ = [
+    "NODE_PARAMETERS",
+    "ROS_PARAMETERS",
+    "NodeSettings",
+    "apply_parameters",
+    "belief_scenario",
+    "parameter_values",
+]
+
+ROS_PARAMETERS: dict[str, tuple[str, str]] = {
+    "rho": ("controller", "rho"),
+    "beta": ("controller", "beta"),
+    "desired": ("controller", "desired"),
+    "min_si": ("controller", "min_si"),
+    "integral": ("controller", "integral"),
+    "integral_rate": ("controller", "integral_rate"),
+    "fx": ("camera", "fx"),
+    "fy": ("camera", "fy"),
+    "cx": ("camera", "cx"),
+    "cy": ("camera", "cy"),
+    "image_width": ("camera", "image_width"),
+    "image_height": ("camera", "image_height"),
+    "camera_dy": ("camera", "dy"),
+    "target_width": ("target", "width"),
+    "supervisor_enabled": ("supervisor", "enabled"),
+    "si_threshold": ("supervisor", "si_threshold"),
+    "hysteresis": ("supervisor", "hysteresis"),
+    "loss_timeout": ("loss", "timeout"),
+    "tilt_min": ("actuators", "tilt_min"),
+    "tilt_max": ("actuators", "tilt_max"),
+}
+"""ROS parameter name -> (scenario section, field) of the controller's belief."""
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """What the controller node needs beyond the controller itself.
+
+    Attributes
+    ----------
+    watchdog_timeout : float
+        Wall-clock seconds without a detection (or without odometry) after which the node
+        publishes zero commands, in (0, 60]. It runs on the steady clock, so a simulator that
+        stopped, and with it `/clock`, still trips it.
+    detection_latency : float
+        Seconds from a frame's capture to its box's arrival, in [0, 5]: a RegionOfInterest has
+        no time stamp, so its capture time is the arrival time minus this.
+    control_rate : float
+        Expected box rate [Hz], in (0, 1000]: the first step's period.
+    tilt_joint : str
+        Name of the tilt joint in `joint_states`.
+    """
+
+    watchdog_timeout: float = 1.0
+    detection_latency: float = 0.0
+    control_rate: float = 30.0
+    tilt_joint: str = "tilt_joint"
+
+    def __post_init__(self) -> None:
+        def bad(name: str, allowed: str, value: object) -> ParameterError:
+            return ParameterError(f"{name}: must be {allowed} (got {value!r})")
+
+        for name, lo, hi, closed in (("watchdog_timeout", 0.0, 60.0, False),
+                                     ("detection_latency", 0.0, 5.0, True),
+                                     ("control_rate", 0.0, 1000.0, False)):
+            value = getattr(self, name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool) \
+                and math.isfinite(value) and (lo <= value if closed else lo < value) \
+                and value <= hi
+            if not ok:
+                raise bad(name, f"in {'[' if closed else '('}{lo:g}, {hi:g}] s"
+                          if name != "control_rate" else f"in (0, {hi:g}] Hz", value)
+        if not (isinstance(self.tilt_joint, str) and self.tilt_joint):
+            raise bad("tilt_joint", "a non-empty joint name", self.tilt_joint)
+
+
+NODE_PARAMETERS = tuple(f.name for f in dataclasses.fields(NodeSettings))
+"""The node's own ROS parameters (`NodeSettings`' fields)."""
+
+
+def _anchored(scenario: Scenario, **sections: Any) -> Scenario:
+    """The scenario with `sections` replaced, the robot at the origin and a static target on
+    the optical axis, 2 m ahead.
+
+    The controller's belief has no initial view to check (the robot's odometry and the boxes
+    give the state), so its start is put where `Scenario`'s checks always pass.
+    """
+    camera = sections.get("camera", scenario.camera)
+    actuators = sections.get("actuators", scenario.actuators)
+    robot = sections.get("robot", scenario.robot)
+    phi = min(max(robot.tilt, actuators.tilt_min), actuators.tilt_max)
+    robot = dataclasses.replace(robot, z=0.0, x=0.0, theta=0.0, tilt=phi)
+    # X_t = R(phi, 0)^T [0, dy, 2]: on the optical axis (eq. 2).
+    dy = camera.dy
+    target = dataclasses.replace(sections.get("target", scenario.target), motion="static",
+                                 x=0.0, y=math.cos(phi) * dy + 2.0 * math.sin(phi),
+                                 z=2.0 * math.cos(phi) - math.sin(phi) * dy)
+    return dataclasses.replace(scenario, **(sections | {"robot": robot, "target": target}))
+
+
+def belief_scenario(scenario: Scenario) -> Scenario:
+    """The controller's own view of a scenario: what a node on a real robot runs with.
+
+    Its camera, target width and wheel base are the scenario's nominal values, with exact
+    `[nominal]`; it measures (no simulated sensing faults); an estimator 'true' becomes
+    'kalman', since no robot knows the target's velocity.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    Scenario
+    """
+    nom = scenario.nominal.resolve(scenario.camera, scenario.robot, scenario.target)
+    camera = dataclasses.replace(scenario.camera, fx=nom["fx"], fy=nom["fy"], cx=nom["cx"],
+                                 cy=nom["cy"], dy=nom["dy"])
+    target = dataclasses.replace(scenario.target, width=nom["width"])
+    robot = dataclasses.replace(scenario.robot, wheel_base=nom["wheel_base"])
+    estimator = scenario.estimator
+    if estimator.kind == "true":
+        estimator = Estimator()
+    return _anchored(scenario, camera=camera, target=target, robot=robot, nominal=Nominal(),
+                     sensing=Sensing(), estimator=estimator)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    return value
+
+
+def parameter_values(scenario: Scenario, settings: NodeSettings) -> dict[str, Any]:
+    """Every ROS parameter's value, as declared (lists for triples).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The controller's belief (`belief_scenario`).
+    settings : NodeSettings
+
+    Returns
+    -------
+    dict
+    """
+    out = {name: _plain(getattr(getattr(scenario, section), field))
+           for name, (section, field) in ROS_PARAMETERS.items()}
+    out.update({name: getattr(settings, name) for name in NODE_PARAMETERS})
+    return out
+
+
+def _converted(name: str, value: Any, current: Any) -> Any:
+    """A ROS value in the field's own type (ROS sends arrays as array('d') or lists)."""
+    if isinstance(current, tuple):
+        if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
+            raise ParameterError(f"{name}: must be 3 numbers (got {value!r})")
+        return tuple(float(v) for v in np.asarray(value, dtype=float).ravel())
+    if isinstance(current, bool) or isinstance(current, str):
+        return value
+    if isinstance(current, int):
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        return value
+    if isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def apply_parameters(scenario: Scenario, settings: NodeSettings, changes: Mapping[str, Any]
+                     ) -> tuple[Scenario, NodeSettings]:
+    """The belief and settings with some ROS parameters changed, validated.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The current belief.
+    settings : NodeSettings
+        The current settings.
+    changes : mapping of str to value
+        ROS parameter name -> new value.
+
+    Returns
+    -------
+    scenario, settings
+        New objects; the inputs are unchanged.
+
+    Raises
+    ------
+    ParameterError
+        One line: the ROS parameter, the value and the reason (the allowed range).
+    """
+    sections: dict[str, dict[str, Any]] = {}
+    node: dict[str, Any] = {}
+    for name, value in changes.items():
+        try:
+            if name in ROS_PARAMETERS:
+                section, field = ROS_PARAMETERS[name]
+                current = getattr(getattr(scenario, section), field)
+                sections.setdefault(section, {})[field] = _converted(name, value, current)
+            elif name in NODE_PARAMETERS:
+                node[name] = _converted(name, value, getattr(settings, name))
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"{name}: {value!r} refused: {exc}") from exc
+    names = ", ".join(changes)
+    try:
+        replaced = {section: dataclasses.replace(getattr(scenario, section), **fields)
+                    for section, fields in sections.items()}
+        new = _anchored(scenario, **replaced) if replaced else scenario
+        new_settings = dataclasses.replace(settings, **node) if node else settings
+    except ParameterError as exc:
+        raise ParameterError(f"{names} refused: {exc}") from exc
+    return new, new_settings

@@ -1,0 +1,261 @@
+"""`tiltrack ros sim SCENARIO`: a scenario's world as a ROS 2 node, driven by `cmd_vel`.
+
+The world is the simulator's own loop (`tiltrack.sim.loop.run_loop`), with the controller
+replaced by DDS: each control period the node publishes what a robot with a camera and a
+detector would, then applies the last commands it received.
+
+=====================  ====================================  ==================================
+topic                  type                                  content
+=====================  ====================================  ==================================
+``/clock``             rosgraph_msgs/Clock (out)             simulated time
+``target/roi``         sensor_msgs/RegionOfInterest (out)    the detected box, whole pixels;
+                                                             empty when there is none
+``camera/image_raw``   sensor_msgs/Image (out, --image)      the rendered frame (bgr8)
+``odom``               nav_msgs/Odometry (out)               wheel odometry, odom -> base_link
+``joint_states``       sensor_msgs/JointState (out)          the tilt joint (phi, w_t)
+``cmd_vel``            geometry_msgs/Twist (in)              (v, w) applied to the wheels
+``tilt/velocity``      std_msgs/Float64 (in)                 w_t applied to the tilt joint
+=====================  ====================================  ==================================
+
+Boxes are whole pixels, so the node simulates with `sensing.whole_pixel_box` on; a scenario's
+sensing faults (noise, drops, latency, occlusions) and actuators apply as in `tiltrack run`.
+It runs `rate_factor` times faster than real time, or in lock step: each period it waits for
+the controller's answer (a command, and diagnostics that count one more step) before going on.
+"""
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from numpy.typing import NDArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image, JointState, RegionOfInterest
+from std_msgs.msg import Float64
+
+from tiltrack.control.modes import MODE_NAMES
+from tiltrack.control.step import Delivery, StepOutput
+from tiltrack.params import ParameterError, Scenario
+from tiltrack.ros.convert import (
+    command_from_twist,
+    image_message,
+    joint_state_message,
+    odometry_message,
+    roi_message,
+    time_from_seconds,
+)
+from tiltrack.sim.loop import run_loop
+from tiltrack.sim.result import SimulationResult
+
+__all__ = ["SimulatorNode", "ros_world"]
+
+
+def ros_world(scenario: Scenario) -> Scenario:
+    """The scenario as the simulator node runs it: boxes in whole pixels.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    Scenario
+    """
+    return dataclasses.replace(scenario, sensing=dataclasses.replace(scenario.sensing,
+                                                                     whole_pixel_box=True))
+
+
+class SimulatorNode(Node):
+    """A scenario's world on ROS 2 topics (see the module's table).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The world; `ros_world` is applied.
+    rate_factor : float
+        Simulated seconds per wall-clock second, in (0, 1000] (1: real time).
+    lockstep : bool
+        Wait for the controller's answer to each period instead of the clock.
+    publish_image : bool
+        Render and publish frames (needs a [vision] detector for the target's look and the
+        vision extra).
+    answer_timeout : float
+        In lock step, wall seconds to wait for an answer before going on with the last
+        command.
+    tilt_joint : str
+        The tilt joint's name in `joint_states`.
+    node_name : str
+    **node_kwargs
+        Passed to `rclpy.node.Node`.
+    """
+
+    def __init__(self, scenario: Scenario, rate_factor: float = 1.0, lockstep: bool = False,
+                 publish_image: bool = False, answer_timeout: float = 2.0,
+                 tilt_joint: str = "tilt_joint", node_name: str = "tiltrack_sim",
+                 **node_kwargs: Any) -> None:
+        if not (math.isfinite(rate_factor) and 0 < rate_factor <= 1000):
+            raise ParameterError(f"--rate-factor: must be in (0, 1000] (got {rate_factor})")
+        if publish_image and scenario.vision.detector == "none":
+            raise ParameterError("--image: needs a detector's target to draw (--vision "
+                                 "blob|aruco|face or a [vision] section)")
+        super().__init__(node_name, **node_kwargs)
+        self.scenario = ros_world(scenario)
+        self.rate_factor, self.lockstep = rate_factor, lockstep
+        self.publish_image, self.answer_timeout = publish_image, answer_timeout
+        self.tilt_joint = tilt_joint
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.roi_pub = self.create_publisher(RegionOfInterest, "target/roi", 10)
+        self.odom_pub = self.create_publisher(Odometry, "odom", 10)
+        self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
+        self.image_pub = self.create_publisher(Image, "camera/image_raw", 2) \
+            if publish_image else None
+        self.twist_sub = self.create_subscription(Twist, "cmd_vel", self._on_twist, 10)
+        self.create_subscription(Float64, "tilt/velocity", self._on_tilt_rate, 10)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.executor_ = SingleThreadedExecutor(context=self.context)
+        self.executor_.add_node(self)
+        self.command = np.zeros(3)
+        self.mode = 0
+        self.si = math.nan
+        self.controller_steps = 0  # the controller's step count in its newest diagnostics
+        self.commands_received = 0
+        self.missed_answers = 0
+        self._wall0: float | None = None
+
+    # Subscriptions -----------------------------------------------------------------------
+
+    def _on_twist(self, msg: Twist) -> None:
+        v, w = command_from_twist(msg)
+        if math.isfinite(v) and math.isfinite(w):
+            self.command[0], self.command[1] = v, w
+            self.commands_received += 1
+
+    def _on_tilt_rate(self, msg: Float64) -> None:
+        if math.isfinite(msg.data):
+            self.command[2] = float(msg.data)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if not status.name.endswith(": tracking"):
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get("mode") in MODE_NAMES:
+                self.mode = MODE_NAMES.index(values["mode"])
+            try:
+                self.si = float(values.get("si_px", "nan"))
+            except ValueError:
+                self.si = math.nan
+            try:
+                self.controller_steps = max(self.controller_steps, int(values.get("steps", "0")))
+            except ValueError:
+                pass
+
+    # The loop's controller ---------------------------------------------------------------
+
+    def _spin_until(self, done: Any, wall_deadline: float) -> bool:
+        while not done():
+            left = wall_deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.executor_.spin_once(timeout_sec=min(left, 0.01))
+        return True
+
+    def _publish_frame(self, info: Any) -> None:
+        if self.image_pub is not None:
+            self.image_pub.publish(image_message(info.frame, time_from_seconds(info.t)))
+
+    def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
+             tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> StepOutput:
+        """Publish the period's measurements and return the commands that came back.
+
+        Parameters
+        ----------
+        t, dt : float
+            Time and control period [s].
+        delivery : Delivery
+            The box that reaches the controller now (after the scenario's latency).
+        odometry : ndarray, shape (1, 3)
+            Wheel odometry (z, x, theta).
+        tilt : ndarray, shape (1,)
+            The tilt joint [rad].
+        true_velocity : ndarray
+            Unused: a controller on DDS does not get the truth.
+
+        Returns
+        -------
+        StepOutput
+            The commands received; mode and SI from the controller's diagnostics.
+        """
+        if self._wall0 is None:
+            self._wall0 = time.monotonic()
+        if not self.lockstep:
+            self._spin_until(lambda: False, self._wall0 + t / self.rate_factor)
+        stamp = time_from_seconds(t)
+        self.clock_pub.publish(Clock(clock=stamp))
+        z, x, theta = (float(v) for v in odometry[0])
+        self.odom_pub.publish(odometry_message(z, x, theta, self.command[0], self.command[1],
+                                               stamp))
+        self.joint_pub.publish(joint_state_message(self.tilt_joint, float(tilt[0]),
+                                                   float(self.command[2]), stamp))
+        cam = self.scenario.camera
+        nom = self.scenario.nominal.resolve(cam, self.scenario.robot, self.scenario.target)
+        features = delivery.features[0] if bool(delivery.valid[0]) else None
+        self.roi_pub.publish(roi_message(features, nom["cx"], nom["cy"], nom["fx"], nom["fy"],
+                                         cam.image_width, cam.image_height))
+        if self.lockstep:
+            steps, commands = self.controller_steps, self.commands_received
+            if not self._spin_until(lambda: self.controller_steps > steps
+                                    and self.commands_received > commands,
+                                    time.monotonic() + self.answer_timeout):
+                self.missed_answers += 1
+            # The answer's tilt rate may trail its diagnostics by a message: take it too.
+            self.executor_.spin_once(timeout_sec=0.0)
+        else:
+            self._spin_until(lambda: False, self._wall0 + (t + dt) / self.rate_factor)
+        nan3 = np.full((1, 3), np.nan)
+        return StepOutput(command=self.command[None, :].copy(), status=np.zeros(1, np.int64),
+                          mode=np.array([self.mode], np.int64), features=nan3,
+                          si=np.array([self.si]), det_b=np.full(1, np.nan), velocity=nan3,
+                          accepted=np.array([bool(delivery.valid[0])]))
+
+    def wait_for_controller(self, timeout: float) -> bool:
+        """Spin until a controller listens to the boxes (or frames) and publishes `cmd_vel`.
+
+        Parameters
+        ----------
+        timeout : float
+            Wall seconds.
+
+        Returns
+        -------
+        bool
+            Whether one was found in time.
+        """
+        boxes = self.image_pub if self.image_pub is not None else self.roi_pub
+        return self._spin_until(lambda: boxes.get_subscription_count() > 0
+                                and self.twist_sub.get_publisher_count() > 0,
+                                time.monotonic() + timeout)
+
+    def run(self) -> SimulationResult:
+        """Simulate the whole scenario over DDS.
+
+        Returns
+        -------
+        SimulationResult
+            The trace; its commands and modes are those the controller sent.
+        """
+        cameras = None
+        if self.publish_image:
+            from tiltrack.vision.camera import RenderedCamera, camera_seed
+
+            cameras = {0: RenderedCamera(self.scenario, camera_seed(self.scenario, 0),
+                                         self._publish_frame)}
+        traces, _ = run_loop([self.scenario], 1, cameras, controller=self)
+        return SimulationResult(self.scenario, traces[0])
+

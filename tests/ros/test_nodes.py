@@ -1,0 +1,214 @@
+"""Both nodes as separate processes over real DDS (loopback only, a domain per test).
+
+- Lock step: the paper's run over DDS is the pure simulation of the same world (whole-pixel
+  boxes, the controller's Kalman estimate): the features agree to 1e-3 px at every step, and
+  the image errors fall from (63, -33, 9.8) px to under 1.1 px.
+- Real time (x2): the same run, paced by the wall clock, agrees to 0.5 px.
+- The watchdog: when the simulator stops, the controller publishes zero commands within
+  `watchdog_timeout` (+ one timer period and scheduling: 0.25 s).
+- A bad parameter is refused with its reason; the node keeps its old value and goes on.
+"""
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import require_extra
+from tests.ros.support import Probe, fresh_domain, start, stop, wait_for_line
+
+require_extra("rclpy")
+
+from tiltrack.control.step import (  # noqa: E402
+    Delivery,
+    controller_params,
+    controller_step,
+    initial_controller_state,
+)
+from tiltrack.ros.settings import NodeSettings, apply_parameters, belief_scenario  # noqa: E402
+from tiltrack.ros.sim_node import ros_world  # noqa: E402
+from tiltrack.scenario import load_builtin  # noqa: E402
+from tiltrack.sim.layout import TRACE_COLUMNS  # noqa: E402
+from tiltrack.sim.loop import run_loop  # noqa: E402
+
+READY = "tracking on"
+
+
+def pure_trace(duration: float) -> np.ndarray:
+    """The pure simulation of what the two nodes run: the world of `tiltrack ros sim paper`
+    and the controller node's belief (the paper's, with the Kalman estimate)."""
+    paper = load_builtin("paper")
+    world = ros_world(dataclasses.replace(paper, simulation=dataclasses.replace(
+        paper.simulation, duration=duration)))
+    world = dataclasses.replace(world, estimator=belief_scenario(paper).estimator)
+    return run_loop([world], 1)[0][0]
+
+
+def read_trace(folder: Path) -> np.ndarray:
+    data = np.genfromtxt(folder / "trace.csv", delimiter=",", names=True)
+    return np.stack([data[c] for c in TRACE_COLUMNS], axis=1)
+
+
+def run_pair(tmp_path: Path, sim_args: list[str], duration: float, timeout: float
+             ) -> np.ndarray:
+    domain = fresh_domain()
+    ctl_log, sim_log = tmp_path / "controller.log", tmp_path / "sim.log"
+    controller = start(["ros", "controller", "--ros-args", "-p", "use_sim_time:=true"], domain,
+                       ctl_log)
+    try:
+        wait_for_line(ctl_log, READY, 60)
+        sim = start(["ros", "sim", "paper", "--duration", str(duration), "--out",
+                     str(tmp_path / "out"), *sim_args], domain, sim_log)
+        assert sim.wait(timeout) == 0, sim_log.read_text()
+    finally:
+        stop(controller)
+    assert "0 answers missed" in sim_log.read_text() or "--lockstep" not in sim_args
+    return read_trace(tmp_path / "out")
+
+
+def features(trace: np.ndarray) -> np.ndarray:
+    i = TRACE_COLUMNS.index("x_i")
+    return trace[:, i:i + 3]
+
+
+def test_lockstep_run_over_dds_is_the_pure_simulation(tmp_path: Path) -> None:
+    duration = 40.0
+    ros = run_pair(tmp_path, ["--lockstep"], duration, 120)
+    pure = pure_trace(duration)
+    assert ros.shape == pure.shape
+    assert np.max(np.abs(features(ros) - features(pure))) < 1e-3
+    errors = np.array([0.0, 0.0, 35.0]) - features(ros)
+    assert np.all(np.abs(errors[0]) > [60, 30, 9])
+    tail = ros[:, 0] >= duration - 10
+    assert np.all(np.max(np.abs(errors[tail]), axis=0) < [1.1, 0.2, 0.1])
+
+
+def test_real_time_run_converges_as_the_pure_simulation(tmp_path: Path) -> None:
+    duration = 12.0
+    ros = run_pair(tmp_path, ["--rate-factor", "2"], duration, 60)
+    pure = pure_trace(duration)
+    assert np.max(np.abs(features(ros) - features(pure))) < 0.5
+
+
+def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from sensor_msgs.msg import RegionOfInterest
+
+    domain, limit = fresh_domain(), 0.5
+    probe = Probe(domain)
+    twists = probe.listen(Twist, "cmd_vel")
+    boxes = probe.listen(RegionOfInterest, "target/roi")
+    diagnostics = probe.listen(DiagnosticArray, "/diagnostics")
+    ctl_log = tmp_path / "controller.log"
+    controller = start(["ros", "controller", "--ros-args", "-p", "use_sim_time:=true", "-p",
+                        f"watchdog_timeout:={limit}"], domain, ctl_log)
+    try:
+        wait_for_line(ctl_log, READY, 60)
+        sim = start(["ros", "sim", "paper", "--duration", "3"], domain, tmp_path / "sim.log")
+        assert probe.spin_until(lambda: sim.poll() is not None, 60)
+        probe.spin_until(lambda: False, 1.5)
+        assert controller.poll() is None  # the controller runs on
+    finally:
+        stop(controller)
+        probe.close()
+    last_box = boxes[-1][0]
+    moving = [t for t, m in twists if t <= last_box and abs(m.linear.x) + abs(m.angular.z) > 0]
+    assert len(moving) > 30  # it was tracking
+    after = [(t, m.linear.x, m.angular.z) for t, m in twists if t > last_box]
+    stopped_at = next(t for t, v, w in after if v == 0.0 and w == 0.0)
+    assert stopped_at - last_box <= limit + 0.25
+    assert all(v == 0.0 and w == 0.0 for t, v, w in after if t >= stopped_at)
+    why = [s.message for t, d in diagnostics if t > last_box for s in d.status]
+    assert any(m.startswith("watchdog: no detection for") and "watchdog_timeout 0.5 s" in m
+               for m in why)
+    assert "watchdog: no detection for" in ctl_log.read_text()
+
+
+def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from sensor_msgs.msg import JointState, RegionOfInterest
+
+    from tiltrack.ros.convert import (
+        features_from_roi,
+        joint_state_message,
+        odometry_message,
+        time_from_seconds,
+    )
+
+    domain = fresh_domain()
+    probe = Probe(domain)
+    twists = probe.listen(Twist, "cmd_vel")
+    ctl_log = tmp_path / "controller.log"
+    controller = start(["ros", "controller"], domain, ctl_log)
+    try:
+        wait_for_line(ctl_log, READY, 60)
+        client = AsyncParameterClient(probe.node, "tiltrack_controller")
+        assert client.wait_for_services(timeout_sec=30)
+
+        def set_parameters(*params: Parameter) -> list[object]:
+            future = client.set_parameters(list(params))
+            assert probe.spin_until(future.done, 10)
+            return list(future.result().results)
+
+        def get(name: str) -> list[float]:
+            future = client.get_parameters([name])
+            assert probe.spin_until(future.done, 10)
+            return list(future.result().values[0].double_array_value)
+
+        refused = set_parameters(Parameter("rho", value=[-1.0, 0.125, 0.0625]))[0]
+        assert not refused.successful
+        assert refused.reason == "rho refused: controller.rho[0]: must be > 0 (got -1.0)"
+        assert get("rho") == [0.0625, 0.125, 0.0625]
+        outside = set_parameters(Parameter("desired", value=[0.0, 500.0, 35.0]))[0]
+        assert not outside.successful and "controller.desired[1]: must be in [-120, 120]" \
+            in outside.reason
+        assert not set_parameters(Parameter("watchdog_timeout", value=-1.0))[0].successful
+        assert set_parameters(Parameter("rho", value=[0.125, 0.25, 0.125]))[0].successful
+        assert get("rho") == [0.125, 0.25, 0.125]
+        assert controller.poll() is None
+        # It goes on, with the new gains: one box, odometry and tilt in, the command the
+        # step function gives for them out.
+        odom_pub = probe.node.create_publisher(Odometry, "odom", 10)
+        joint_pub = probe.node.create_publisher(JointState, "joint_states", 10)
+        roi_pub = probe.node.create_publisher(RegionOfInterest, "target/roi", 10)
+        assert probe.spin_until(lambda: roi_pub.get_subscription_count() > 0, 30)
+        roi = RegionOfInterest(x_offset=180, y_offset=90, width=30, height=32)
+        stamp = time_from_seconds(time.time())
+        for _ in range(3):  # best effort on the controller's side: send until it answers
+            odom_pub.publish(odometry_message(0.0, 0.0, 0.0, 0.0, 0.0, stamp))
+            joint_pub.publish(joint_state_message("tilt_joint", 0.1, 0.0, stamp))
+            probe.spin_until(lambda: False, 0.3)
+            roi_pub.publish(roi)
+            if probe.spin_until(lambda: any(m.linear.x != 0.0 for _, m in twists), 2):
+                break
+        answer = next(m for _, m in twists if m.linear.x != 0.0)
+    finally:
+        stop(controller)
+        probe.close()
+    belief, _ = apply_parameters(belief_scenario(load_builtin("paper")), NodeSettings(),
+                                 {"rho": [0.125, 0.25, 0.125]})
+    f = features_from_roi(roi, 160.0, 120.0)
+    pose = np.array([[0.0, 0.0, 0.0, 0.1]])
+    out, _ = controller_step(controller_params([belief]), initial_controller_state(1), 1.0,
+                             1 / 30, Delivery(f[None, :], np.array([True]), np.array([1.0]),
+                                              pose), pose[:, :3], pose[:, 3])
+    assert math.isclose(answer.linear.x, out.command[0, 0], rel_tol=1e-9)
+    assert math.isclose(answer.angular.z, out.command[0, 1], rel_tol=1e-9)
+
+
+@pytest.mark.parametrize("args", [["ros", "sim", "paper", "--rate-factor", "0"],
+                                  ["ros", "controller", "--ros-args", "-p", "fx:=-3.0"]])
+def test_bad_start_values_exit_2_with_one_line(tmp_path: Path, args: list[str]) -> None:
+    log = tmp_path / "log"
+    process = start(args, fresh_domain(), log)
+    assert process.wait(60) == 2
+    errors = [line for line in log.read_text().splitlines() if line.startswith("tiltrack:")]
+    assert len(errors) == 1 and ("--rate-factor: must be in (0, 1000]" in errors[0]
+                                 or "fx refused: camera.fx: must be > 0" in errors[0])

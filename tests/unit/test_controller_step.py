@@ -1,0 +1,45 @@
+"""The step-wise controller (tiltrack.control.step): one code path for one trial and a batch."""
+
+import dataclasses
+
+import numpy as np
+
+from tiltrack.control.step import (
+    Delivery,
+    controller_params,
+    controller_step,
+    initial_controller_state,
+)
+from tiltrack.params import Simulation
+from tiltrack.scenario import load_builtin
+from tiltrack.sim.loop import run_loop
+
+
+def test_a_batch_is_its_trials_run_alone() -> None:
+    # Trial 0 draws its faults from (seed, 0) alone or in the batch; the others have none.
+    sim = Simulation(duration=8.0)
+    trials = [dataclasses.replace(load_builtin(n), simulation=sim)
+              for n in ("noisy", "lost", "quantized", "singular")]
+    batch, _ = run_loop(trials, 1)
+    for i, s in enumerate(trials):
+        alone, _ = run_loop([s], 1)
+        assert np.array_equal(batch[i], alone[0], equal_nan=True)
+
+
+def test_a_delayed_box_is_not_used_as_if_it_were_fresh() -> None:
+    # With no filter ('none'), a box captured before the step is used as it is (stale); with
+    # the Kalman filter the law gets the filter's prediction at the step's time instead.
+    s = load_builtin("static")
+    params = controller_params([s])
+    f = np.array([[10.0, 5.0, 30.0]])
+    pose = np.array([[0.0, 0.0, 0.0, 0.0]])
+    out0, state = controller_step(params, initial_controller_state(1), 0.0, 1 / 30,
+                                  Delivery(f, np.array([True]), np.array([0.0]), pose),
+                                  pose[:, :3], pose[:, 3])
+    assert np.array_equal(out0.features, f)  # fresh: captured at the step's time
+    out1, _ = controller_step(params, state, 0.2, 1 / 30,
+                              Delivery(f, np.array([True]), np.array([0.1]), pose),
+                              np.array([[0.05, 0.0, 0.0]]), pose[:, 3])
+    assert out1.accepted[0] and not np.allclose(out1.features, f)
+    # Re-projected from the robot's new odometry: 5 cm closer, the box looks wider.
+    assert out1.features[0, 2] > f[0, 2]

@@ -1,0 +1,66 @@
+"""The controller node's ROS parameters (tiltrack.ros.settings): pure, no rclpy needed."""
+
+import dataclasses
+
+import pytest
+
+from tiltrack.params import ParameterError, Scenario
+from tiltrack.ros.settings import (
+    NODE_PARAMETERS,
+    ROS_PARAMETERS,
+    NodeSettings,
+    apply_parameters,
+    belief_scenario,
+    parameter_values,
+)
+
+
+def test_belief_takes_the_nominal_values_and_no_truth(paper: Scenario) -> None:
+    wrong = dataclasses.replace(paper, nominal=dataclasses.replace(paper.nominal, fx_error=0.2,
+                                                                   width=0.15))
+    belief = belief_scenario(wrong)
+    assert belief.camera.fx == pytest.approx(294.0 * 1.2)
+    assert belief.target.width == 0.15
+    assert belief.nominal.is_exact
+    assert paper.estimator.kind == "true" and belief.estimator.kind == "kalman"
+    assert belief.sensing.is_ideal
+
+
+def test_every_parameter_has_a_value(paper: Scenario) -> None:
+    values = parameter_values(belief_scenario(paper), NodeSettings())
+    assert set(values) == set(ROS_PARAMETERS) | set(NODE_PARAMETERS)
+    assert values["rho"] == [0.0625, 0.125, 0.0625] and values["watchdog_timeout"] == 1.0
+
+
+@pytest.mark.parametrize(("changes", "reason"), [
+    ({"rho": [-1.0, 0.125, 0.0625]}, "rho refused: controller.rho[0]: must be > 0 (got -1.0)"),
+    ({"beta": [1.0, 2.0]}, "beta refused: controller.beta: must be 3 numbers"),
+    ({"desired": [0.0, 500.0, 35.0]}, "controller.desired[1]: must be in [-120, 120] px"),
+    ({"fx": 0.0}, "fx refused: camera.fx: must be > 0 (got 0.0)"),
+    ({"cx": 400.0}, "camera.cx: must be in [0, 320]"),
+    ({"target_width": -0.1}, "target.width: must be > 0"),
+    ({"watchdog_timeout": 0.0}, "watchdog_timeout: must be in (0, 60] s (got 0.0)"),
+    ({"detection_latency": 9.0}, "detection_latency: must be in [0, 5] s"),
+    ({"tilt_joint": ""}, "tilt_joint: must be a non-empty joint name"),
+])
+def test_bad_values_are_refused_with_the_reason(paper: Scenario, changes: dict[str, object],
+                                                reason: str) -> None:
+    belief, settings = belief_scenario(paper), NodeSettings()
+    with pytest.raises(ParameterError) as info:
+        apply_parameters(belief, settings, changes)
+    assert reason in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_good_change_is_applied_and_the_inputs_stay(paper: Scenario) -> None:
+    belief, settings = belief_scenario(paper), NodeSettings()
+    new, new_settings = apply_parameters(belief, settings, {
+        "rho": [0.1, 0.2, 0.3], "image_width": 640, "cx": 320.0, "watchdog_timeout": 2})
+    assert new.controller.rho == (0.1, 0.2, 0.3) and new.camera.cx == 320.0
+    assert new.camera.image_width == 640 and new_settings.watchdog_timeout == 2.0
+    assert belief.controller.rho == paper.controller.rho and settings.watchdog_timeout == 1.0
+
+
+def test_a_change_of_tilt_limits_keeps_the_belief_valid(paper: Scenario) -> None:
+    # The belief's start follows the limits (the robot's real tilt comes from joint_states).
+    new, _ = apply_parameters(belief_scenario(paper), NodeSettings(), {"tilt_min": 0.2})
+    assert new.robot.tilt == 0.2 and new.actuators.tilt_min == 0.2
