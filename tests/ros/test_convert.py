@@ -80,7 +80,7 @@ def test_images_round_trip_in_three_encodings() -> None:
     msg.encoding, msg.step, msg.data = "mono8", 5, frame[:, :, 0].tobytes()
     assert np.array_equal(frame_from_image(msg)[:, :, 2], frame[:, :, 0])
     msg.encoding = "yuv422"
-    with pytest.raises(ValueError, match="image.encoding: must be bgr8, rgb8 or mono8"):
+    with pytest.raises(ValueError, match=r"image\.encoding: must be bgr8, rgb8 or mono8"):
         frame_from_image(msg)
 
 

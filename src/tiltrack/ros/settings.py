@@ -219,12 +219,26 @@ def apply_parameters(scenario: Scenario, settings: NodeSettings, changes: Mappin
                 node[name] = _converted(name, value, getattr(settings, name))
         except (TypeError, ValueError) as exc:
             raise ParameterError(f"{name}: {value!r} refused: {exc}") from exc
-    names = ", ".join(changes)
     try:
         replaced = {section: dataclasses.replace(getattr(scenario, section), **fields)
                     for section, fields in sections.items()}
         new = _anchored(scenario, **replaced) if replaced else scenario
         new_settings = dataclasses.replace(settings, **node) if node else settings
     except ParameterError as exc:
-        raise ParameterError(f"{names} refused: {exc}") from exc
+        raise ParameterError(f"{', '.join(_culprits(scenario, settings, changes))} refused: "
+                             f"{exc}") from exc
     return new, new_settings
+
+
+def _culprits(scenario: Scenario, settings: NodeSettings, changes: Mapping[str, Any]
+              ) -> list[str]:
+    """The changes refused on their own; all of them when only their combination is."""
+    if len(changes) == 1:
+        return list(changes)
+    alone = []
+    for name, value in changes.items():
+        try:
+            apply_parameters(scenario, settings, {name: value})
+        except ParameterError:
+            alone.append(name)
+    return alone or list(changes)
