@@ -4,6 +4,8 @@
   boxes, the controller's Kalman estimate): the features agree to 1e-3 px at every step, and
   the image errors fall from (63, -33, 9.8) px to under 1.1 px.
 - Real time (x2): the same run, paced by the wall clock, agrees to 0.5 px.
+- Through pixels: the simulator publishes rendered frames, the controller detects the ball in
+  them; the run is the pure loop through pixels (`[vision] detector = "blob"`) to 1e-4 px.
 - The watchdog: when the simulator stops, the controller publishes zero commands within
   `watchdog_timeout` (+ one timer period and scheduling: 0.25 s).
 - A bad parameter is refused with its reason; the node keeps its old value and goes on.
@@ -52,12 +54,12 @@ def read_trace(folder: Path) -> np.ndarray:
     return np.stack([data[c] for c in TRACE_COLUMNS], axis=1)
 
 
-def run_pair(tmp_path: Path, sim_args: list[str], duration: float, timeout: float
-             ) -> np.ndarray:
+def run_pair(tmp_path: Path, sim_args: list[str], duration: float, timeout: float,
+             controller_args: tuple[str, ...] = ()) -> np.ndarray:
     domain = fresh_domain()
     ctl_log, sim_log = tmp_path / "controller.log", tmp_path / "sim.log"
-    controller = start(["ros", "controller", "--ros-args", "-p", "use_sim_time:=true"], domain,
-                       ctl_log)
+    controller = start(["ros", "controller", *controller_args, "--ros-args", "-p",
+                        "use_sim_time:=true"], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
         sim = start(["ros", "sim", "paper", "--duration", str(duration), "--out",
@@ -91,6 +93,22 @@ def test_real_time_run_converges_as_the_pure_simulation(tmp_path: Path) -> None:
     ros = run_pair(tmp_path, ["--rate-factor", "2"], duration, 60)
     pure = pure_trace(duration)
     assert np.max(np.abs(features(ros) - features(pure))) < 0.5
+
+
+def test_image_path_over_dds_is_the_pure_loop_through_pixels(tmp_path: Path) -> None:
+    require_extra("cv2")
+    duration = 10.0
+    ros = run_pair(tmp_path, ["--lockstep", "--vision", "blob", "--image"], duration, 120,
+                   ("--detector", "blob"))
+    paper = load_builtin("paper")
+    through_pixels = dataclasses.replace(
+        paper, simulation=dataclasses.replace(paper.simulation, duration=duration),
+        vision=dataclasses.replace(paper.vision, detector="blob"),
+        estimator=belief_scenario(paper).estimator)
+    pure = run_loop([through_pixels], 1)[0][0]
+    assert np.max(np.abs(features(ros) - features(pure))) < 1e-4
+    errors = np.array([0.0, 0.0, 35.0]) - features(ros)
+    assert np.all(np.abs(errors[-1]) < np.abs(errors[0]) / 5)
 
 
 def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> None:

@@ -70,7 +70,9 @@ def seconds_from_time(stamp: Any) -> float:
     -------
     float
     """
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+    # From the integer nanoseconds, as the node's clock gives them (Time.nanoseconds * 1e-9), so
+    # that a stamp and the clock at the same instant compare equal.
+    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) * 1e-9
 
 
 def roi_message(features: NDArray[np.float64] | None, cx: float, cy: float, fx: float, fy: float,

@@ -127,6 +127,7 @@ class SimulatorNode(Node):
         self.commands_received = 0
         self.missed_answers = 0
         self._wall0: float | None = None
+        self._frame: Any = None
 
     # Subscriptions -----------------------------------------------------------------------
 
@@ -166,9 +167,9 @@ class SimulatorNode(Node):
             self.executor_.spin_once(timeout_sec=min(left, 0.01))
         return True
 
-    def _publish_frame(self, info: Any) -> None:
-        if self.image_pub is not None:
-            self.image_pub.publish(image_message(info.frame, time_from_seconds(info.t)))
+    def _keep_frame(self, info: Any) -> None:
+        # Rendered before the step; published in it, after the odometry of its time.
+        self._frame = info
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> StepOutput:
@@ -203,6 +204,10 @@ class SimulatorNode(Node):
                                                stamp))
         self.joint_pub.publish(joint_state_message(self.tilt_joint, float(tilt[0]),
                                                    float(self.command[2]), stamp))
+        if self.image_pub is not None and self._frame is not None:
+            self.image_pub.publish(image_message(self._frame.frame,
+                                                 time_from_seconds(self._frame.t)))
+            self._frame = None
         cam = self.scenario.camera
         nom = self.scenario.nominal.resolve(cam, self.scenario.robot, self.scenario.target)
         features = delivery.features[0] if bool(delivery.valid[0]) else None
@@ -255,7 +260,7 @@ class SimulatorNode(Node):
             from tiltrack.vision.camera import RenderedCamera, camera_seed
 
             cameras = {0: RenderedCamera(self.scenario, camera_seed(self.scenario, 0),
-                                         self._publish_frame)}
+                                         self._keep_frame)}
         traces, _ = run_loop([self.scenario], 1, cameras, controller=self)
         return SimulationResult(self.scenario, traces[0])
 
