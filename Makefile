@@ -1,12 +1,12 @@
 # The two commands of the README: `make demo` (set up, run the paper's experiment)
 # and `make test` (set up, lint, type-check, run the tests). `make robustness` runs the
-# robustness studies, `make bench` the benchmarks.
+# robustness studies, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it).
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/paper
 
-.PHONY: demo robustness test bench clean
+.PHONY: demo robustness test bench bench-ros clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +17,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(BIN)/python -m pip install -e '.[test,vision]'
+	$(BIN)/python -m pip install -e '.[test,vision,ros]'
 	touch $@
 
 demo: $(VENV)/.installed
@@ -34,6 +34,9 @@ test: $(VENV)/.installed-test
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py
 	$(BIN)/python benchmarks/bench_full_loop.py
+
+bench-ros: $(VENV)/.installed-test
+	$(BIN)/python benchmarks/bench_ros.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

@@ -28,12 +28,21 @@ MODULES = [
     "tiltrack.experiments.theorem2",
     "tiltrack.experiments.robustness",
     "tiltrack.scenario",
+    "tiltrack.control.step",
+    "tiltrack.ros.settings",
 ]
 try:  # the vision extra; installed by `make test`
     import cv2  # noqa: F401
 
     MODULES += ["tiltrack.vision.render", "tiltrack.vision.detect", "tiltrack.vision.camera",
                 "tiltrack.vision.video", "tiltrack.vision.live"]
+except ImportError:
+    pass
+try:  # the ros extra; installed by `make test`
+    import rclpy  # noqa: F401
+
+    MODULES += ["tiltrack.ros.convert", "tiltrack.ros.controller_node", "tiltrack.ros.sim_node",
+                "tiltrack.ros.main"]
 except ImportError:
     pass
 
