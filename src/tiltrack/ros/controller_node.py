@@ -192,8 +192,9 @@ class ControllerNode(Node):
         if detector is None:
             self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, INPUT_QOS)
         else:
-            from tiltrack.vision.detect import make_detector
+            from tiltrack.vision.detect import features_from_detection, make_detector
 
+            self._features = features_from_detection
             cam = self.belief.camera
             self.detector = make_detector(detector, cam.fx / cam.fy, scenario.vision.marker_id)
             self.create_subscription(Image, "camera/image_raw", self._on_image, INPUT_QOS)
@@ -255,8 +256,6 @@ class ControllerNode(Node):
         self._step(features_from_roi(msg, cam.cx, cam.cy), None, arrived)
 
     def _on_image(self, msg: Image) -> None:
-        from tiltrack.vision.detect import features_from_detection
-
         arrived = time.perf_counter()
         try:
             frame = frame_from_image(msg)
@@ -266,8 +265,7 @@ class ControllerNode(Node):
         assert self.detector is not None
         found = self.detector.detect(frame)
         cam = self.belief.camera
-        features = None if found is None else np.array(features_from_detection(found, cam.cx,
-                                                                                cam.cy))
+        features = None if found is None else np.array(self._features(found, cam.cx, cam.cy))
         self._step(features, seconds_from_time(msg.header.stamp), arrived)
 
     # The step ----------------------------------------------------------------------------

@@ -173,7 +173,7 @@ def _converted(name: str, value: Any, current: Any) -> Any:
         if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
             raise ParameterError(f"{name}: must be 3 numbers (got {value!r})")
         return tuple(float(v) for v in np.asarray(value, dtype=float).ravel())
-    if isinstance(current, bool) or isinstance(current, str):
+    if isinstance(current, bool | str):
         return value
     if isinstance(current, int):
         if isinstance(value, float) and value.is_integer():

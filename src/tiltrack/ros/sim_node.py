@@ -109,6 +109,11 @@ class SimulatorNode(Node):
         self.rate_factor, self.lockstep = rate_factor, lockstep
         self.publish_image, self.answer_timeout = publish_image, answer_timeout
         self.tilt_joint = tilt_joint
+        # Boxes in the detector's pixels: the controller's principal point and focal lengths.
+        cam = self.scenario.camera
+        nom = self.scenario.nominal.resolve(cam, self.scenario.robot, self.scenario.target)
+        self._box_camera = (nom["cx"], nom["cy"], nom["fx"], nom["fy"], cam.image_width,
+                            cam.image_height)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.roi_pub = self.create_publisher(RegionOfInterest, "target/roi", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
@@ -208,11 +213,8 @@ class SimulatorNode(Node):
             self.image_pub.publish(image_message(self._frame.frame,
                                                  time_from_seconds(self._frame.t)))
             self._frame = None
-        cam = self.scenario.camera
-        nom = self.scenario.nominal.resolve(cam, self.scenario.robot, self.scenario.target)
         features = delivery.features[0] if bool(delivery.valid[0]) else None
-        self.roi_pub.publish(roi_message(features, nom["cx"], nom["cy"], nom["fx"], nom["fy"],
-                                         cam.image_width, cam.image_height))
+        self.roi_pub.publish(roi_message(features, *self._box_camera))
         if self.lockstep:
             steps, commands = self.controller_steps, self.commands_received
             if not self._spin_until(lambda: self.controller_steps > steps
