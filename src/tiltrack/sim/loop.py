@@ -8,8 +8,10 @@ through the differential drive and the tilt joint; the plant moves. The controll
 the truth: it uses the nominal parameters, its odometry and its measurements.
 
 Each stage is a pure function over arrays with a leading trial axis (`tiltrack.sensing`,
-`tiltrack.estimation.kalman`, `tiltrack.control`, `tiltrack.actuation`); this module only holds
-the state between steps. It is numpy, not compiled: a run of 3600 steps takes about a second
+`tiltrack.actuation`, and the whole controller, `tiltrack.control.step.controller_step`); this
+module holds the world's state between steps. The controller is reached through a
+`LoopController`: by default the `OnboardController`, in `tiltrack ros sim` a controller node
+over DDS. It is numpy, not compiled: a run of 3600 steps takes about a second
 and a batch of hundreds of trials hardly longer. An ideal scenario (`Scenario.is_ideal`) gives
 the same trace as the compiled kernel of `tiltrack.sim.engine`, which a test checks.
 """
