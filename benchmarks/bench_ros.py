@@ -24,10 +24,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def echo_node(domain: int) -> None:
     """The baseline: a node that answers every box on target/roi with a Twist on cmd_vel."""
@@ -149,12 +145,6 @@ def _wait_ready(log: Path) -> None:
         time.sleep(0.05)
 
 
-def _stats(seconds: list[float]) -> dict[str, float]:
-    a = np.asarray(seconds) * 1e3
-    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
-            "count": int(a.size)}
-
-
 def measure(node_args: list[str], domain: int, boxes: int, echo: bool, folder: Path
             ) -> dict[str, Any]:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -174,7 +164,9 @@ def measure(node_args: list[str], domain: int, boxes: int, echo: bool, folder: P
         feeder.close()
         process.terminate()
         process.wait(20)
-    return {"round_trip": _stats(trips), "ping_pong_per_s": rate,
+    from tiltrack.ros.main import latency_stats
+
+    return {"round_trip": latency_stats(trips), "ping_pong_per_s": rate,
             "flood": {"sent": sent, "answered": answered, "answers_per_s": flood_rate}}
 
 
