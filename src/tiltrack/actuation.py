@@ -29,7 +29,8 @@ def limit_wheel_speeds(
     dt: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Saturate wheel speeds: both scaled together to the speed limit (the curvature is kept),
-    then each moved toward it by at most max_accel dt from the previous applied speed.
+    then each moved toward it by at most max_accel dt from the previous applied speed; a
+    previous speed above the limit (a limit lowered meanwhile) never keeps a wheel above it.
 
     Parameters
     ----------
@@ -47,14 +48,21 @@ def limit_wheel_speeds(
     right, left : ndarray
         [m/s].
     """
-    peak = np.maximum(np.abs(right), np.abs(left))
-    over = peak > max_speed
-    scale = np.where(over, max_speed / np.where(over, peak, 1.0), 1.0)  # divide only where over
-    right, left = right * scale, left * scale
+    right, left = _scale_to(right, left, max_speed)
     step = max_accel * dt
     right = previous_right + np.clip(right - previous_right, -step, step)
     left = previous_left + np.clip(left - previous_left, -step, step)
-    return right, left
+    return _scale_to(right, left, max_speed)
+
+
+def _scale_to(right: NDArray[np.float64], left: NDArray[np.float64],
+              max_speed: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Both wheels scaled by one factor so that neither exceeds max_speed (exact where none
+    does)."""
+    peak = np.maximum(np.abs(right), np.abs(left))
+    over = peak > max_speed
+    scale = np.where(over, max_speed / np.where(over, peak, 1.0), 1.0)  # divide only where over
+    return right * scale, left * scale
 
 
 def quantize(

@@ -5,7 +5,9 @@ Every field is in SI units (m, s, rad) or pixels. A value out of its range raise
 range. Defaults for what the paper leaves open are those of the design notes, sec. 2.
 """
 
+import difflib
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from tiltrack.model.projection import camera_coordinates, features_from_camera, pixel_from_features
@@ -25,6 +27,7 @@ __all__ = [
     "Supervisor",
     "Target",
     "Vision",
+    "did_you_mean",
 ]
 
 MOTIONS = ("static", "constant_velocity", "diff_drive", "waypoints")
@@ -38,6 +41,24 @@ MAX_STEPS = 20_000_000
 
 class ParameterError(ValueError):
     """A parameter is missing, of the wrong type or out of its range; the message names it."""
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """A hint for a misspelt name: " (did you mean 'paper'?)", or "" when nothing is close.
+
+    Parameters
+    ----------
+    word : str
+        What was given.
+    choices : iterable of str
+        The names allowed.
+
+    Returns
+    -------
+    str
+    """
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _require(ok: bool, name: str, allowed: str, value: object) -> None:
@@ -325,6 +346,10 @@ class Nominal:
         Wheel base D [m] used to turn (v, w) into wheel speeds and for odometry.
     fx_error, fy_error, width_error, dy_error, wheel_base_error : float
         Relative errors, in [-0.9, 2].
+    max_wheel_speed, max_wheel_accel, max_tilt_rate, tilt_min, tilt_max : float or None
+        The limits the controller applies to its own commands (`tiltrack.control.limits`)
+        [m/s, m/s^2, rad/s, rad, rad]; each is the robot's (`[actuators]`) unless given here,
+        so a controller that misjudges its robot can be simulated.
     """
 
     fx: float | None = None
@@ -339,8 +364,14 @@ class Nominal:
     width_error: float = 0.0
     dy_error: float = 0.0
     wheel_base_error: float = 0.0
+    max_wheel_speed: float | None = None
+    max_wheel_accel: float | None = None
+    max_tilt_rate: float | None = None
+    tilt_min: float | None = None
+    tilt_max: float | None = None
 
     RELATIVE = ("fx", "fy", "width", "dy", "wheel_base")
+    LIMITS = ("max_wheel_speed", "max_wheel_accel", "max_tilt_rate", "tilt_min", "tilt_max")
 
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "width", "wheel_base"):
@@ -356,6 +387,13 @@ class Nominal:
             _in_range(f"nominal.{name}_error", error, -0.9, 2.0)
             _require(error == 0.0 or getattr(self, name) is None, f"nominal.{name}_error",
                      f"0 when nominal.{name} is given (one or the other)", error)
+        for name, unit in (("max_wheel_speed", "m/s"), ("max_wheel_accel", "m/s^2"),
+                           ("max_tilt_rate", "rad/s")):
+            if getattr(self, name) is not None:
+                _limit(f"nominal.{name}", getattr(self, name), unit)
+        for name in ("tilt_min", "tilt_max"):
+            if getattr(self, name) is not None:
+                _in_range(f"nominal.{name}", getattr(self, name), -1.55, 1.55, "rad")
 
     def resolve(self, camera: Camera, robot: Robot, target: Target) -> dict[str, float]:
         """The nominal values: fx, fy, cx, cy, width, dy, wheel_base."""
@@ -368,11 +406,20 @@ class Nominal:
             out[name] = float(given) if given is not None else true_value * (1.0 + error)
         return out
 
+    def resolve_limits(self, actuators: "Actuators") -> dict[str, float]:
+        """The controller's command limits: max_wheel_speed, max_wheel_accel, max_tilt_rate,
+        tilt_min, tilt_max (the robot's unless given here)."""
+        out = {name: getattr(actuators, name) if getattr(self, name) is None
+               else float(getattr(self, name)) for name in self.LIMITS}
+        _require(out["tilt_min"] < out["tilt_max"], "nominal.tilt_max",
+                 f"> the controller's tilt_min ({out['tilt_min']:g})", out["tilt_max"])
+        return out
+
     @property
     def is_exact(self) -> bool:
         """True when every parameter is the truth."""
         return all(getattr(self, f) is None for f in ("fx", "fy", "cx", "cy", "width", "dy",
-                                                       "wheel_base")) and \
+                                                       "wheel_base", *self.LIMITS)) and \
             all(getattr(self, f"{n}_error") == 0.0 for n in self.RELATIVE)
 
 
@@ -725,6 +772,7 @@ class Scenario:
         _require(self.simulation.hold == "zoh" or self.is_ideal, "simulation.hold",
                  "'zoh' unless the loop is ideal ([estimator] kind = 'true', [supervisor] "
                  "enabled = false, no faults or errors)", self.simulation.hold)
+        self.nominal.resolve_limits(self.actuators)  # the controller's tilt range is a range
         rob, act = self.robot, self.actuators
         _require(act.tilt_min <= rob.tilt <= act.tilt_max, "robot.tilt",
                  f"within the tilt limits [{act.tilt_min:g}, {act.tilt_max:g}] rad", rob.tilt)

@@ -114,11 +114,21 @@ def test_supervisor_keeps_commands_finite_and_bumpless_and_the_run_recovers(
     r = singularity.supervised
     u, mode = r.commands, r["mode"].astype(int)
     assert np.all(np.isfinite(r.trace[:, :19]))
-    sup = r.scenario.supervisor
+    sup, act = r.scenario.supervisor, r.scenario.actuators
     limits = np.array([sup.max_speed, sup.max_turn_rate, sup.max_tilt_rate])
+    half = 0.5 * r.scenario.robot.wheel_base
+    step = act.max_wheel_accel * r.scenario.simulation.dt
     for k in np.flatnonzero(np.diff(mode) != 0) + 1:
-        if mode[k] == MODE_FALLBACK:  # continues from the last command, within its limits
-            np.testing.assert_allclose(u[k], np.clip(u[k - 1], -limits, limits), atol=1e-12)
+        if mode[k] == MODE_FALLBACK:
+            # It continues from the last command toward that command within the fallback's
+            # limits, each wheel by at most the acceleration limit.
+            goal = np.clip(u[k - 1], -limits, limits)
+            for sign in (1.0, -1.0):
+                before, now, aim = (c[0] + sign * half * c[1] for c in (u[k - 1], u[k], goal))
+                assert abs(now - before) <= step + 1e-12
+                assert min(before, aim) - 1e-12 <= now <= max(before, aim) + 1e-12
+                assert abs(now - aim) <= 1e-12 or abs(abs(now - before) - step) <= 1e-12
+            assert u[k, 2] == pytest.approx(goal[2], abs=1e-12)
         elif mode[k] == MODE_TRACKING:  # the law's first command is the last one
             np.testing.assert_allclose(u[k], u[k - 1], atol=1e-12)
     t = r["t"]

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.control.integral import integral_correction
+from tiltrack.control.limits import limit_command
 from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
 from tiltrack.control.pid import fallback_errors, pid_command
 from tiltrack.control.supervisor import (
@@ -79,7 +80,8 @@ class ControllerParams:
     nominal : dict of str to ndarray, shape (n,)
         fx, fy, cx, cy, width, dy, wheel_base: the parameters it believes (`Nominal.resolve`).
     values : dict of str to ndarray
-        Its settings (gains, thresholds, limits), shape (n,) or (n, 3).
+        Its settings (gains, thresholds, the command limits of `Nominal.resolve_limits`),
+        shape (n,) or (n, 3).
     """
 
     nominal: dict[str, Array]
@@ -111,7 +113,6 @@ _SCALARS: dict[str, Callable[[Scenario], Any]] = {
     "meas_px": lambda s: s.estimator.measurement_noise_px,
     "vel_std": lambda s: s.estimator.initial_velocity_std,
     "gate": lambda s: s.estimator.gate,
-    "tilt_min": lambda s: s.actuators.tilt_min, "tilt_max": lambda s: s.actuators.tilt_max,
     "supervised": lambda s: s.supervisor.enabled,
     "si_enter": lambda s: s.supervisor.si_threshold,
     "si_leave": lambda s: s.supervisor.si_threshold + s.supervisor.hysteresis,
@@ -146,6 +147,10 @@ def controller_params(scenarios: Sequence[Scenario]) -> ControllerParams:
     resolved = [s.nominal.resolve(s.camera, s.robot, s.target) for s in scenarios]
     nominal = {k: np.array([r[k] for r in resolved], dtype=float) for k in resolved[0]}
     values = {k: _per_trial(scenarios, f) for k, f in (_SCALARS | _TRIPLES).items()}
+    # The command limits it applies (tiltrack.control.limits), the robot's unless [nominal]
+    # says otherwise.
+    limits = [s.nominal.resolve_limits(s.actuators) for s in scenarios]
+    values |= {k: np.array([lim[k] for lim in limits], dtype=float) for k in limits[0]}
     return ControllerParams(nominal, values)
 
 
@@ -273,7 +278,8 @@ class StepOutput:
     Attributes
     ----------
     command : ndarray, shape (n, 3)
-        (v [m/s], w [rad/s], w_t [rad/s]); always finite.
+        (v [m/s], w [rad/s], w_t [rad/s]); always finite and within the controller's limits
+        (`tiltrack.control.limits.limit_command`).
     status : ndarray of int, shape (n,)
         `STATUS_OK`, or `STATUS_STOPPED` where the law's command was refused and the robot
         stopped.
@@ -586,6 +592,11 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
     bad = ~np.all(np.isfinite(u), axis=1)
     u = _where3(bad, np.zeros((n, 3)), u)
     status = np.where(stop | bad, STATUS_STOPPED, status)
+    # Whatever the mode, the command is one the robot can carry out: the stop ramp and the
+    # search start from it, and a switch between modes goes through the acceleration limit.
+    u = limit_command(u, u_prev, phi, nom["wheel_base"], val["max_wheel_speed"],
+                      val["max_wheel_accel"], val["max_tilt_rate"], val["tilt_min"],
+                      val["tilt_max"], dt)
     e_sum = np.where(integ_on[:, None], e_sum + errors * dt, e_sum)
 
     output = StepOutput(command=u, status=status, mode=mode, features=feats, si=si,
