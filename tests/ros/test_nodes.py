@@ -55,11 +55,12 @@ def read_trace(folder: Path) -> np.ndarray:
 
 
 def run_pair(tmp_path: Path, sim_args: list[str], duration: float, timeout: float,
-             controller_args: tuple[str, ...] = ()) -> np.ndarray:
+             controller_args: tuple[str, ...] = (), ros_args: tuple[str, ...] = ()
+             ) -> np.ndarray:
     domain = fresh_domain()
     ctl_log, sim_log = tmp_path / "controller.log", tmp_path / "sim.log"
     controller = start(["ros", "controller", *controller_args, "--ros-args", "-p",
-                        "use_sim_time:=true"], domain, ctl_log)
+                        "use_sim_time:=true", *ros_args], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
         sim = start(["ros", "sim", "paper", "--duration", str(duration), "--out",
@@ -93,6 +94,22 @@ def test_real_time_run_converges_as_the_pure_simulation(tmp_path: Path) -> None:
     ros = run_pair(tmp_path, ["--rate-factor", "2"], duration, 60)
     pure = pure_trace(duration)
     assert np.max(np.abs(features(ros) - features(pure))) < 0.5
+
+
+def test_the_controller_node_publishes_commands_within_the_robot_limits(tmp_path: Path) -> None:
+    # The case: the paper's world (a robot without limits of its own, so nothing but
+    # the controller limits it), and a controller told the wheels take 0.05 m/s.
+    duration = 15.0
+    ros = run_pair(tmp_path, ["--lockstep"], duration, 120,
+                   ros_args=("-p", "max_wheel_speed:=0.05", "-p", "max_wheel_accel:=0.5"))
+    half = 0.5 * load_builtin("paper").robot.wheel_base
+    v, w = ros[:, TRACE_COLUMNS.index("v")], ros[:, TRACE_COLUMNS.index("w")]
+    wheels = np.stack([v + half * w, v - half * w], axis=1)
+    csv = 1e-11  # [m/s]: trace.csv keeps 12 significant digits of v and w
+    assert np.max(np.abs(wheels)) <= 0.05 + csv
+    assert np.max(np.abs(wheels)) >= 0.05 - csv  # it wanted more: the limit acted
+    # The node's period comes from /clock, in whole nanoseconds.
+    assert np.max(np.abs(np.diff(wheels, axis=0))) <= 0.5 * (1 / 30 + 1e-9) + 2 * csv
 
 
 def test_image_path_over_dds_is_the_pure_loop_through_pixels(tmp_path: Path) -> None:
@@ -188,6 +205,14 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
         assert not outside.successful and "controller.desired[1]: must be in [-120, 120]" \
             in outside.reason
         assert not set_parameters(Parameter("watchdog_timeout", value=-1.0))[0].successful
+        # A wrong type, and a misspelt name, are refused with their reasons too.
+        wrong = set_parameters(Parameter("rho", value=0.1))[0]
+        assert not wrong.successful
+        assert wrong.reason == "rho refused: controller.rho: expected a list of 3 numbers " \
+            "(got 0.1)"
+        unknown = set_parameters(Parameter("rhoo", value=[0.1, 0.2, 0.3]))[0]
+        assert not unknown.successful
+        assert unknown.reason.startswith("rhoo: unknown parameter (did you mean 'rho'?)")
         assert set_parameters(Parameter("rho", value=[0.125, 0.25, 0.125]))[0].successful
         assert get("rho") == [0.125, 0.25, 0.125]
         assert controller.poll() is None
@@ -221,12 +246,54 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
     assert math.isclose(answer.angular.z, out.command[0, 1], rel_tol=1e-9)
 
 
-@pytest.mark.parametrize("args", [["ros", "sim", "paper", "--rate-factor", "0"],
-                                  ["ros", "controller", "--ros-args", "-p", "fx:=-3.0"]])
-def test_bad_start_values_exit_2_with_one_line(tmp_path: Path, args: list[str]) -> None:
+@pytest.mark.parametrize(("args", "reason"), [
+    (["ros", "sim", "paper", "--rate-factor", "0"], "--rate-factor: must be in (0, 1000]"),
+    (["ros", "controller", "--ros-args", "-p", "fx:=-3.0"],
+     "fx refused: camera.fx: must be > 0"),
+    (["ros", "controller", "--ros-args", "-p", "rho:=0.1"],
+     "rho refused: controller.rho: expected a list of 3 numbers (got 0.1)"),
+    (["ros", "controller", "--ros-args", "-p", "rhoo:=[0.1, 0.2, 0.3]"],
+     "rhoo: unknown parameter (did you mean 'rho'?)"),
+])
+def test_bad_start_values_exit_2_with_one_line(tmp_path: Path, args: list[str],
+                                               reason: str) -> None:
     log = tmp_path / "log"
     process = start(args, fresh_domain(), log)
     assert process.wait(60) == 2
-    errors = [line for line in log.read_text().splitlines() if line.startswith("tiltrack:")]
-    assert len(errors) == 1 and ("--rate-factor: must be in (0, 1000]" in errors[0]
-                                 or "fx refused: camera.fx: must be > 0" in errors[0])
+    text = log.read_text()
+    errors = [line for line in text.splitlines() if line.startswith("tiltrack:")]
+    assert len(errors) == 1 and reason in errors[0], text
+    assert "Traceback" not in text
+
+
+def test_the_example_parameters_file_is_loaded(tmp_path: Path) -> None:
+    import yaml
+    from rclpy.parameter_client import AsyncParameterClient
+
+    path = Path(__file__).parents[2] / "examples" / "robot.params.yaml"
+    expected = yaml.safe_load(path.read_text())["tiltrack_controller"]["ros__parameters"]
+    domain = fresh_domain()
+    probe = Probe(domain)
+    ctl_log = tmp_path / "controller.log"
+    controller = start(["ros", "controller", "--ros-args", "--params-file", str(path)], domain,
+                       ctl_log)
+    try:
+        wait_for_line(ctl_log, READY, 60)
+        client = AsyncParameterClient(probe.node, "tiltrack_controller")
+        assert client.wait_for_services(timeout_sec=30)
+        future = client.get_parameters(list(expected))
+        assert probe.spin_until(future.done, 10)
+        values = future.result().values
+    finally:
+        stop(controller)
+        probe.close()
+    from rclpy.parameter import parameter_value_to_python
+
+    got = {name: parameter_value_to_python(v) for name, v in zip(expected, values, strict=True)}
+    for name, value in expected.items():
+        assert (list(got[name]) if isinstance(value, list) else got[name]) == value, name
+    # The node runs with them: its belief is the file's (through the same checks).
+    belief, settings = apply_parameters(belief_scenario(load_builtin("paper")), NodeSettings(),
+                                        expected)
+    assert belief.actuators.max_wheel_speed == 0.2 and belief.robot.wheel_base == 0.16
+    assert belief.camera.image_width == 640 and settings.watchdog_timeout == 1.0

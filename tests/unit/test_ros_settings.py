@@ -34,7 +34,7 @@ def test_every_parameter_has_a_value(paper: Scenario) -> None:
 
 @pytest.mark.parametrize(("changes", "reason"), [
     ({"rho": [-1.0, 0.125, 0.0625]}, "rho refused: controller.rho[0]: must be > 0 (got -1.0)"),
-    ({"beta": [1.0, 2.0]}, "beta refused: controller.beta: must be 3 numbers"),
+    ({"beta": [1.0, 2.0]}, "beta refused: controller.beta: expected a list of 3 numbers"),
     ({"desired": [0.0, 500.0, 35.0]}, "controller.desired[1]: must be in [-120, 120] px"),
     ({"fx": 0.0}, "fx refused: camera.fx: must be > 0 (got 0.0)"),
     ({"cx": 400.0}, "camera.cx: must be in [0, 320]"),
@@ -64,3 +64,50 @@ def test_a_change_of_tilt_limits_keeps_the_belief_valid(paper: Scenario) -> None
     # The belief's start follows the limits (the robot's real tilt comes from joint_states).
     new, _ = apply_parameters(belief_scenario(paper), NodeSettings(), {"tilt_min": 0.2})
     assert new.robot.tilt == 0.2 and new.actuators.tilt_min == 0.2
+
+
+@pytest.mark.parametrize(("changes", "reason"), [
+    # A ROS parameter of the wrong type: one line naming the parameter, the field and the type.
+    ({"rho": 0.1}, "rho refused: controller.rho: expected a list of 3 numbers (got 0.1)"),
+    ({"fx": "wide"}, "fx refused: camera.fx: expected a number (got 'wide')"),
+    ({"integral": 1}, "integral refused: controller.integral: expected true or false (got 1)"),
+    ({"image_width": 640.5}, "image_width refused: camera.image_width: expected an integer"),
+    ({"tilt_joint": 3}, "tilt_joint refused: tilt_joint: expected a string (got 3)"),
+    ({"max_wheel_speed": -0.1}, "max_wheel_speed refused: actuators.max_wheel_speed: must be > 0"),
+])
+def test_wrong_types_are_refused_in_one_line(paper: Scenario, changes: dict[str, object],
+                                             reason: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        apply_parameters(belief_scenario(paper), NodeSettings(), changes)
+    assert reason in str(info.value) and "\n" not in str(info.value)
+
+
+def test_an_unknown_name_is_refused_with_the_closest_known_one(paper: Scenario) -> None:
+    with pytest.raises(ParameterError) as info:
+        apply_parameters(belief_scenario(paper), NodeSettings(), {"rhoo": [0.1, 0.2, 0.3]})
+    assert str(info.value).startswith("rhoo: unknown parameter (did you mean 'rho'?)")
+    assert "\n" not in str(info.value)
+    with pytest.raises(ParameterError, match="max_wheel_sped: unknown parameter "
+                                             r"\(did you mean 'max_wheel_speed'\?\)"):
+        apply_parameters(belief_scenario(paper), NodeSettings(), {"max_wheel_sped": 1.0})
+
+
+def test_whole_numbers_and_ros_arrays_are_taken(paper: Scenario) -> None:
+    from array import array
+
+    new, _ = apply_parameters(belief_scenario(paper), NodeSettings(), {
+        "fx": 600, "desired": array("d", [0.0, 0.0, 40.0]), "max_wheel_speed": 0.3})
+    assert new.camera.fx == 600.0 and isinstance(new.camera.fx, float)
+    assert new.controller.desired == (0.0, 0.0, 40.0) and new.actuators.max_wheel_speed == 0.3
+
+
+def test_the_belief_limits_are_the_nominal_ones(paper: Scenario) -> None:
+    limited = dataclasses.replace(
+        paper, actuators=dataclasses.replace(paper.actuators, max_wheel_speed=0.2,
+                                             max_wheel_accel=1.0),
+        nominal=dataclasses.replace(paper.nominal, max_wheel_speed=0.1, tilt_max=0.8))
+    belief = belief_scenario(limited)
+    values = parameter_values(belief, NodeSettings())
+    assert values["max_wheel_speed"] == 0.1 and values["max_wheel_accel"] == 1.0
+    assert values["tilt_max"] == 0.8 and values["wheel_base"] == paper.robot.wheel_base
+    assert values["max_tilt_rate"] == float("inf")

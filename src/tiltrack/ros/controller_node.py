@@ -21,6 +21,7 @@ the log and the diagnostics. Every parameter of `tiltrack.ros.settings` is a ROS
 validated on every change; a refused change keeps the old value and gives the reason.
 """
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -95,7 +96,11 @@ _DESCRIPTIONS = {
     "si_threshold": "SI [px] below which the fallback takes over",
     "hysteresis": "SI above the threshold [px] at which the law takes back over",
     "loss_timeout": "seconds without an accepted detection before the target counts as lost",
-    "tilt_min": "lower tilt limit [rad]", "tilt_max": "upper tilt limit [rad]",
+    "tilt_min": "lower tilt end stop [rad]", "tilt_max": "upper tilt end stop [rad]",
+    "max_tilt_rate": "tilt rate limit on tilt/velocity [rad/s] (.inf: none)",
+    "max_wheel_speed": "wheel rim speed limit on cmd_vel through wheel_base [m/s] (.inf: none)",
+    "max_wheel_accel": "wheel acceleration limit on cmd_vel [m/s^2] (.inf: none)",
+    "wheel_base": "distance D between the drive wheels [m]",
     "watchdog_timeout": "wall-clock seconds without a detection before zero commands",
     "detection_latency": "seconds from a frame's capture to its box's arrival",
     "control_rate": "expected box rate [Hz] (the first step's period)",
@@ -156,18 +161,21 @@ class ControllerNode(Node):
     def __init__(self, scenario: Scenario, detector: str | None = None,
                  settings: NodeSettings | None = None, node_name: str = "tiltrack_controller",
                  **node_kwargs: Any) -> None:
-        super().__init__(node_name, **node_kwargs)
+        # Undeclared names reach the set-parameters callback, which refuses them with the
+        # closest known name (rclpy's own refusal names none).
+        super().__init__(node_name, allow_undeclared_parameters=True, **node_kwargs)
         belief = belief_scenario(scenario)
         defaults = settings or NodeSettings(control_rate=scenario.simulation.control_rate)
-        given = {}
+        builtin = {name for name in self._parameters}  # rclpy's own: use_sim_time
+        # Typed by our checks, not rclpy's: a wrong type is refused with the one-line reason.
         for name, value in parameter_values(belief, defaults).items():
-            param = self.declare_parameter(name, value, ParameterDescriptor(
-                name=name, description=_DESCRIPTIONS.get(name, "")))
-            got = [float(v) for v in param.value] if isinstance(value, list) else param.value
-            if got != value:
-                given[name] = got
-        # Values given at start (--ros-args -p name:=value) go through the same checks.
-        self.belief, self.settings = apply_parameters(belief, defaults, given)
+            self.declare_parameter(name, value, ParameterDescriptor(
+                name=name, description=_DESCRIPTIONS.get(name, ""), dynamic_typing=True))
+        # Values given at start (--ros-args -p name:=value, --params-file) go through the same
+        # checks, unknown names included. rclpy keeps them in _parameter_overrides only.
+        overrides = {name: p.value for name, p in self._parameter_overrides.items()
+                     if name not in builtin}
+        self.belief, self.settings = apply_parameters(belief, defaults, overrides)
         self.params: ControllerParams = controller_params([self.belief])
         self.state: ControllerState = initial_controller_state(1)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -209,8 +217,10 @@ class ControllerNode(Node):
 
     def _on_set_parameters(self, parameters: list[rclpy.parameter.Parameter[Any]]
                            ) -> SetParametersResult:
+        # rclpy's own parameters (use_sim_time) are its business; any other name is ours.
         changes = {p.name: p.value for p in parameters
-                   if p.name in ROS_PARAMETERS or p.name in NODE_PARAMETERS}
+                   if p.name in ROS_PARAMETERS or p.name in NODE_PARAMETERS
+                   or not self.has_parameter(p.name)}
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -303,6 +313,8 @@ class ControllerNode(Node):
         if valid:
             self._last_detection = time.monotonic()
         reason = self._watchdog_reason()
+        if reason:
+            self._stopped_by_watchdog()
         v, w, w_t = (0.0, 0.0, 0.0) if reason else (float(c) for c in out.command[0])
         self._publish(v, w, w_t)
         self.step_seconds.append(time.perf_counter() - arrived)
@@ -338,11 +350,16 @@ class ControllerNode(Node):
             self._tripped = None
             return
         self._publish(0.0, 0.0, 0.0)
+        self._stopped_by_watchdog()
         if self._tripped is None:
             self.get_logger().warning(f"{reason}: robot stopped")
             now = self.get_clock().now().nanoseconds * 1e-9
             self._publish_diagnostics(now, self.last_output, reason)
         self._tripped = reason
+
+    def _stopped_by_watchdog(self) -> None:
+        # The robot got zeros: the acceleration limit starts from them when tracking resumes.
+        self.state = dataclasses.replace(self.state, u_prev=np.zeros_like(self.state.u_prev))
 
     def _publish_diagnostics(self, t: float, out: StepOutput | None, reason: str | None) -> None:
         status = DiagnosticStatus(name=f"{self.get_name()}: tracking", hardware_id="tiltrack")

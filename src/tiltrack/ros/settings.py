@@ -7,13 +7,13 @@ bad value is refused with their one-line reason and the old value stays.
 
 import dataclasses
 import math
-from collections.abc import Mapping
+import typing
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
-from tiltrack.params import Estimator, Nominal, ParameterError, Scenario, Sensing
+from tiltrack.params import Estimator, Nominal, ParameterError, Scenario, Sensing, did_you_mean
+from tiltrack.scenario import convert_field
 
 __all__ = [
     "NODE_PARAMETERS",
@@ -45,6 +45,10 @@ ROS_PARAMETERS: dict[str, tuple[str, str]] = {
     "loss_timeout": ("loss", "timeout"),
     "tilt_min": ("actuators", "tilt_min"),
     "tilt_max": ("actuators", "tilt_max"),
+    "max_tilt_rate": ("actuators", "max_tilt_rate"),
+    "max_wheel_speed": ("actuators", "max_wheel_speed"),
+    "max_wheel_accel": ("actuators", "max_wheel_accel"),
+    "wheel_base": ("robot", "wheel_base"),
 }
 """ROS parameter name -> (scenario section, field) of the controller's belief."""
 
@@ -118,9 +122,10 @@ def _anchored(scenario: Scenario, **sections: Any) -> Scenario:
 def belief_scenario(scenario: Scenario) -> Scenario:
     """The controller's own view of a scenario: what a node on a real robot runs with.
 
-    Its camera, target width and wheel base are the scenario's nominal values, with exact
-    `[nominal]`; it measures (no simulated sensing faults); an estimator 'true' becomes
-    'kalman', since no robot knows the target's velocity.
+    Its camera, target width, wheel base and command limits are the scenario's nominal values
+    (`[nominal]`, else the robot's own), with exact `[nominal]`; it measures (no simulated
+    sensing faults); an estimator 'true' becomes 'kalman', since no robot knows the target's
+    velocity.
 
     Parameters
     ----------
@@ -135,11 +140,13 @@ def belief_scenario(scenario: Scenario) -> Scenario:
                                  cy=nom["cy"], dy=nom["dy"])
     target = dataclasses.replace(scenario.target, width=nom["width"])
     robot = dataclasses.replace(scenario.robot, wheel_base=nom["wheel_base"])
+    limits: dict[str, Any] = scenario.nominal.resolve_limits(scenario.actuators)
+    actuators = dataclasses.replace(scenario.actuators, **limits)
     estimator = scenario.estimator
     if estimator.kind == "true":
         estimator = Estimator()
-    return _anchored(scenario, camera=camera, target=target, robot=robot, nominal=Nominal(),
-                     sensing=Sensing(), estimator=estimator)
+    return _anchored(scenario, camera=camera, target=target, robot=robot, actuators=actuators,
+                     nominal=Nominal(), sensing=Sensing(), estimator=estimator)
 
 
 def _plain(value: Any) -> Any:
@@ -167,21 +174,23 @@ def parameter_values(scenario: Scenario, settings: NodeSettings) -> dict[str, An
     return out
 
 
-def _converted(name: str, value: Any, current: Any) -> Any:
-    """A ROS value in the field's own type (ROS sends arrays as array('d') or lists)."""
-    if isinstance(current, tuple):
-        if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
-            raise ParameterError(f"{name}: must be 3 numbers (got {value!r})")
-        return tuple(float(v) for v in np.asarray(value, dtype=float).ravel())
-    if isinstance(current, bool | str):
-        return value
-    if isinstance(current, int):
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        return value
-    if isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    return value
+def _converted(where: str, value: Any, cls: type, field: str) -> Any:
+    """A ROS value in the field's own type, checked as a scenario file's is.
+
+    ROS sends arrays as array('d') or lists and a whole number given to a double parameter as
+    an integer; `tiltrack.scenario.convert_field` accepts both and refuses any other type.
+    """
+    if isinstance(value, Sequence) and not isinstance(value, str | bytes):
+        value = list(value)
+    elif hasattr(value, "tolist") and not isinstance(value, str | bytes):
+        value = value.tolist()
+    return convert_field(where, value, typing.get_type_hints(cls)[field])
+
+
+def _unknown(name: str) -> ParameterError:
+    known = [*ROS_PARAMETERS, *NODE_PARAMETERS]
+    return ParameterError(f"{name}: unknown parameter{did_you_mean(name, known)} (known: "
+                          f"{', '.join(known)})")
 
 
 def apply_parameters(scenario: Scenario, settings: NodeSettings, changes: Mapping[str, Any]
@@ -205,20 +214,24 @@ def apply_parameters(scenario: Scenario, settings: NodeSettings, changes: Mappin
     Raises
     ------
     ParameterError
-        One line: the ROS parameter, the value and the reason (the allowed range).
+        One line: the ROS parameter, the value and the reason (the allowed range or type);
+        an unknown name, with the closest known one.
     """
     sections: dict[str, dict[str, Any]] = {}
     node: dict[str, Any] = {}
     for name, value in changes.items():
+        if name not in ROS_PARAMETERS and name not in NODE_PARAMETERS:
+            raise _unknown(name)
         try:
             if name in ROS_PARAMETERS:
                 section, field = ROS_PARAMETERS[name]
-                current = getattr(getattr(scenario, section), field)
-                sections.setdefault(section, {})[field] = _converted(name, value, current)
-            elif name in NODE_PARAMETERS:
-                node[name] = _converted(name, value, getattr(settings, name))
-        except (TypeError, ValueError) as exc:
-            raise ParameterError(f"{name}: {value!r} refused: {exc}") from exc
+                cls = type(getattr(scenario, section))
+                sections.setdefault(section, {})[field] = _converted(f"{section}.{field}",
+                                                                     value, cls, field)
+            else:
+                node[name] = _converted(name, value, NodeSettings, name)
+        except ParameterError as exc:
+            raise ParameterError(f"{name} refused: {exc}") from exc
     try:
         replaced = {section: dataclasses.replace(getattr(scenario, section), **fields)
                     for section, fields in sections.items()}
@@ -237,6 +250,8 @@ def _culprits(scenario: Scenario, settings: NodeSettings, changes: Mapping[str, 
         return list(changes)
     alone = []
     for name, value in changes.items():
+        if name not in ROS_PARAMETERS and name not in NODE_PARAMETERS:
+            raise _unknown(name)
         try:
             apply_parameters(scenario, settings, {name: value})
         except ParameterError:

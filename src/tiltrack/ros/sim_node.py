@@ -20,7 +20,8 @@ topic                  type                                  content
 Boxes are whole pixels, so the node simulates with `sensing.whole_pixel_box` on; a scenario's
 sensing faults (noise, drops, latency, occlusions) and actuators apply as in `tiltrack run`.
 It runs `rate_factor` times faster than real time, or in lock step: each period it waits for
-the controller's answer (a command, and diagnostics that count one more step) before going on.
+the controller's answer (cmd_vel, tilt/velocity, and diagnostics that count one more step)
+before going on.
 """
 
 import dataclasses
@@ -130,6 +131,7 @@ class SimulatorNode(Node):
         self.si = math.nan
         self.controller_steps = 0  # the controller's step count in its newest diagnostics
         self.commands_received = 0
+        self.tilt_rates_received = 0
         self.missed_answers = 0
         self._wall0: float | None = None
         self._frame: Any = None
@@ -145,6 +147,7 @@ class SimulatorNode(Node):
     def _on_tilt_rate(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self.command[2] = float(msg.data)
+            self.tilt_rates_received += 1
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -216,13 +219,15 @@ class SimulatorNode(Node):
         features = delivery.features[0] if bool(delivery.valid[0]) else None
         self.roi_pub.publish(roi_message(features, *self._box_camera))
         if self.lockstep:
+            # The answer is all three: cmd_vel, tilt/velocity and the diagnostics counting one
+            # more step (three topics: they may arrive in any order).
             steps, commands = self.controller_steps, self.commands_received
+            tilts = self.tilt_rates_received
             if not self._spin_until(lambda: self.controller_steps > steps
-                                    and self.commands_received > commands,
+                                    and self.commands_received > commands
+                                    and self.tilt_rates_received > tilts,
                                     time.monotonic() + self.answer_timeout):
                 self.missed_answers += 1
-            # The answer's tilt rate may trail its diagnostics by a message: take it too.
-            self.executor_.spin_once(timeout_sec=0.0)
         else:
             self._spin_until(lambda: False, self._wall0 + (t + dt) / self.rate_factor)
         nan3 = np.full((1, 3), np.nan)
