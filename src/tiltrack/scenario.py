@@ -5,7 +5,9 @@ A scenario file has the optional top-level keys ``name`` and ``description`` and
 and ``[nominal]``, ``[sensing]``, ``[estimator]``, ``[actuators]``, ``[supervisor]``, ``[loss]``
 (the real robot) and ``[vision]`` (the loop through pixels), whose keys are the fields of the
 dataclasses in `tiltrack.params`. A missing key takes its default; an unknown key, a wrong type
-or an out-of-range value raises `ParameterError`.
+or an out-of-range value raises `ParameterError`. One key is not a field: ``[controller]
+desired_distance`` [m] gives the desired width d_x = f_x W / distance through the controller's
+nominal f_x and W, with ``desired = [x_i, y_i]`` for the rest of the set point.
 """
 
 import dataclasses
@@ -18,6 +20,7 @@ from typing import Any
 
 import tomli_w
 
+from tiltrack.model.projection import MIN_DEPTH, features_from_camera
 from tiltrack.params import (
     Actuators,
     Camera,
@@ -33,10 +36,12 @@ from tiltrack.params import (
     Supervisor,
     Target,
     Vision,
+    did_you_mean,
 )
 
 __all__ = [
     "builtin_names",
+    "convert_field",
     "idealized",
     "load_builtin",
     "load_scenario",
@@ -60,6 +65,8 @@ SECTIONS: dict[str, type] = {
     "vision": Vision,
 }
 TOP_LEVEL = ("name", "description")
+MAX_DISTANCE = 100.0
+"""[m]: the largest `[controller] desired_distance`."""
 
 
 def _optional_of(hint: Any) -> Any:
@@ -85,10 +92,30 @@ def _type_name(hint: Any) -> str:
     return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[hint]
 
 
-def _convert(name: str, value: Any, hint: Any) -> Any:
-    """Check a TOML value against a dataclass field's type and convert it."""
+def convert_field(name: str, value: Any, hint: Any) -> Any:
+    """Check a value against a dataclass field's type hint and convert it.
+
+    Parameters
+    ----------
+    name : str
+        The field's name in messages (``section.key``).
+    value : object
+        A TOML (or ROS parameter) value: lists for tuples.
+    hint : type
+        The field's type hint.
+
+    Returns
+    -------
+    object
+        The value in the field's type (tuples for lists, float for an integer number).
+
+    Raises
+    ------
+    ParameterError
+        "name: expected <type> (got value)".
+    """
     if _optional_of(hint) is not None:
-        return _convert(name, value, _optional_of(hint))  # None is never written: absent key
+        return convert_field(name, value, _optional_of(hint))  # None is never written: absent key
     wrong = ParameterError(f"{name}: expected {_type_name(hint)} (got {value!r})")
     origin = typing.get_origin(hint)
     if origin is tuple:
@@ -96,10 +123,10 @@ def _convert(name: str, value: Any, hint: Any) -> Any:
         if not isinstance(value, list):
             raise wrong
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
+            return tuple(convert_field(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value))
         if len(value) != len(args):
             raise wrong
-        return tuple(_convert(f"{name}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args,
+        return tuple(convert_field(f"{name}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args,
                                                                                     strict=True)))
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -121,8 +148,28 @@ def _section(name: str, cls: type, table: Any) -> Any:
     allowed = [f.name for f in dataclasses.fields(cls)]
     for key in table:
         if key not in allowed:
-            raise ParameterError(f"{name}.{key}: unknown key (allowed: {', '.join(allowed)})")
-    return cls(**{k: _convert(f"{name}.{k}", v, hints[k]) for k, v in table.items()})
+            raise ParameterError(f"{name}.{key}: unknown key{did_you_mean(key, allowed)} "
+                                 f"(allowed: {', '.join(allowed)})")
+    return cls(**{k: convert_field(f"{name}.{k}", v, hints[k]) for k, v in table.items()})
+
+
+def _desired_distance(table: dict[str, Any]) -> float:
+    """Take `desired_distance` [m] out of a [controller] table; its `desired` is then
+    [x_i, y_i] (the distance gives d_x)."""
+    distance = float(convert_field("controller.desired_distance", table.pop("desired_distance"),
+                                   float))
+    if not (MIN_DEPTH <= distance <= MAX_DISTANCE):
+        raise ParameterError(f"controller.desired_distance: must be in [{MIN_DEPTH:g}, "
+                             f"{MAX_DISTANCE:g}] m (got {distance!r})")
+    if "desired" in table:
+        given = table["desired"]
+        if not (isinstance(given, list) and len(given) == 2):
+            raise ParameterError(
+                "controller.desired_distance: give it or desired's d_x, not both: with "
+                f"desired_distance, desired is [x_i, y_i] (got desired = {given!r})")
+        table["desired"] = [convert_field(f"controller.desired[{i}]", v, float)
+                            for i, v in enumerate(given)]
+    return distance
 
 
 def scenario_from_dict(data: dict[str, Any], default_name: str = "custom") -> Scenario:
@@ -146,7 +193,20 @@ def scenario_from_dict(data: dict[str, Any], default_name: str = "custom") -> Sc
     for key in TOP_LEVEL:
         if key in data and not isinstance(data[key], str):
             raise ParameterError(f"{key}: expected a string (got {data[key]!r})")
-    parts = {name: _section(name, cls, data.get(name, {})) for name, cls in SECTIONS.items()}
+    tables = {name: data.get(name, {}) for name in SECTIONS}
+    distance = None
+    if isinstance(tables["controller"], dict) and "desired_distance" in tables["controller"]:
+        tables["controller"] = dict(tables["controller"])
+        distance = _desired_distance(tables["controller"])
+    parts = {name: _section(name, cls, tables[name]) for name, cls in SECTIONS.items()
+             if name != "controller" or distance is None}
+    if distance is not None:
+        # d_x = f_x W / z_c (sec. II) with the controller's own f_x and W.
+        nom = parts["nominal"].resolve(parts["camera"], parts["robot"], parts["target"])
+        _, _, d_x = features_from_camera(0.0, 0.0, distance, nom["fx"], nom["fy"], nom["width"])
+        x_i, y_i = tables["controller"].pop("desired", [0.0, 0.0])
+        tables["controller"]["desired"] = [x_i, y_i, float(d_x)]
+        parts["controller"] = _section("controller", Controller, tables["controller"])
     return Scenario(name=data.get("name", default_name), description=data.get("description", ""),
                     **parts)
 
@@ -195,7 +255,8 @@ def load_builtin(name: str) -> Scenario:
     """
     names = builtin_names()
     if name not in names:
-        raise ParameterError(f"scenario: unknown built-in {name!r} (allowed: {', '.join(names)})")
+        raise ParameterError(f"scenario: unknown built-in {name!r}{did_you_mean(name, names)} "
+                             f"(allowed: {', '.join(names)})")
     text = (resources.files("tiltrack") / "scenarios" / f"{name}.toml").read_text("utf-8")
     return scenario_from_dict(tomllib.loads(text), default_name=name)
 

@@ -89,7 +89,12 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path, capsys: pytest.Capture
     assert main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
     assert "cannot read" in capsys.readouterr().err
     assert main(["show", "nope"]) == 2
-    assert "cannot read" in capsys.readouterr().err
+    assert "'nope' is neither a built-in scenario nor a file" in capsys.readouterr().err
+    # A misspelt built-in name gets the closest one.
+    assert main(["run", "papr", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "scenario: 'papr' is neither a built-in scenario (did you mean 'paper'?)" in err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()
 
 
 def test_dataclasses_validate_on_their_own() -> None:
