@@ -135,3 +135,42 @@ def test_run_writes_into_an_existing_folder_and_keeps_other_files(tmp_path: Path
     assert main(["run", str(path), "--out", str(out)]) == 0
     assert (out / "notes.txt").read_text() == "mine" and (out / "trace.csv").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "scenario.toml"]
+
+
+def test_desired_distance_gives_the_desired_width() -> None:
+    # d_x = f_x W / z_c: Table I's 35 px is 294 * 0.12 / 35 = 1.008 m.
+    s = scenario_from_dict({"controller": {"desired_distance": 1.008}})
+    assert s.controller.desired == pytest.approx((0.0, 0.0, 35.0), abs=1e-12)
+    # Through the controller's nominal f_x and W, with the image position from desired.
+    s = scenario_from_dict({"controller": {"desired_distance": 1.5, "desired": [10, -5]},
+                            "nominal": {"fx_error": 0.1, "width": 0.2}})
+    assert s.controller.desired == pytest.approx((10.0, -5.0, 294 * 1.1 * 0.2 / 1.5))
+
+
+@pytest.mark.parametrize(("controller", "message"), [
+    ({"desired_distance": 1.0, "desired": [0, 0, 35]},
+     "controller.desired_distance: give it or desired's d_x, not both"),
+    ({"desired_distance": 0.0}, "controller.desired_distance: must be in [0.05, 100] m"),
+    ({"desired_distance": "far"}, "controller.desired_distance: expected a number"),
+    ({"desired_distance": 1.0, "desired": [0, "x"]}, "controller.desired[1]: expected a number"),
+])
+def test_desired_distance_errors(controller: dict[str, object], message: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        scenario_from_dict({"controller": controller})
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def test_the_robot_keeps_the_desired_distance() -> None:
+    from tiltrack.model.projection import camera_coordinates
+    from tiltrack.scenario import load_builtin, scenario_to_dict
+    from tiltrack.sim import simulate
+
+    data = scenario_to_dict(load_builtin("static"))
+    del data["controller"]["desired"]
+    data["controller"]["desired_distance"] = 1.3
+    r = simulate(scenario_from_dict(data))
+    s = r.scenario
+    _, _, depth = camera_coordinates(r["robot_z"][-1], r["robot_x"][-1], r["robot_theta"][-1],
+                                     r["tilt"][-1], s.target.x, s.target.y, s.target.z,
+                                     s.camera.dy)
+    assert float(depth) == pytest.approx(1.3, abs=1e-3)
