@@ -25,16 +25,24 @@ from typing import Any
 
 import numpy as np
 
+from tiltrack.extras import install_hint
 from tiltrack.params import ParameterError, Scenario
+from tiltrack.sim.result import EXIT_INTERRUPTED
 
 EXIT_BAD_INPUT = 2
 
 
 def _resolve(spec: str) -> Scenario:
+    from tiltrack.params import did_you_mean
     from tiltrack.scenario import builtin_names, load_builtin, load_scenario
 
-    if spec in builtin_names() and not Path(spec).exists():
+    names = builtin_names()
+    if spec in names and not Path(spec).exists():
         return load_builtin(spec)
+    if not Path(spec).exists() and not spec.endswith(".toml") and "/" not in spec:
+        raise ParameterError(f"scenario: {spec!r} is neither a built-in scenario"
+                             f"{did_you_mean(spec, names)} nor a file (built-ins: "
+                             f"{', '.join(names)})")
     return load_scenario(spec)
 
 
@@ -42,8 +50,8 @@ def _require_vision(what: str) -> None:
     try:
         import cv2  # noqa: F401
     except ImportError as exc:
-        raise ParameterError(f"{what}: needs the vision extra (pip install "
-                             "'tiltrack[vision]')") from exc
+        raise ParameterError(f"{what}: needs the vision extra ({install_hint('vision')})"
+                             ) from exc
 
 
 def _with_vision(scenario: Scenario, detector: str) -> Scenario:
@@ -55,7 +63,7 @@ def _with_vision(scenario: Scenario, detector: str) -> Scenario:
 
 
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
-                   gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0) -> None:
+                   gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,24 +77,35 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         write_atomically,
     )
     from tiltrack.plotting import PANELS, single_panel
+    from tiltrack.progress import progress_bar
+    from tiltrack.sim.result import RunInterrupted
 
     camera, sink = None, None
     if video is not None or gif is not None:
-        _require_vision("--video")
+        flag = "--video" if video is not None else "--gif"
+        _require_vision(flag)
         if scenario.vision.detector == "none":
-            raise ParameterError("--video: needs a detector to see with (--vision blob|aruco|face "
+            raise ParameterError(f"{flag}: needs a detector to see with (--vision blob|aruco|face "
                                  "or a [vision] section)")
         from tiltrack.vision.camera import RenderedCamera, camera_seed
         from tiltrack.vision.video import VideoSink
 
-        for path in (video, gif):
+        for name, path in (("--video", video), ("--gif", gif)):
             if path is not None and not path.resolve().parent.is_dir():
-                raise ParameterError(f"--video: no folder for {str(path)!r}")
+                raise ParameterError(f"{name}: no folder for {str(path)!r}")
         if not (math.isfinite(gif_seconds) and 0 < gif_seconds <= 60):
             raise ParameterError(f"--gif-seconds: must be in (0, 60] (got {gif_seconds})")
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
         camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
-    data = experiment.run(scenario, camera)
+    interrupted: RunInterrupted | None = None
+    with progress_bar(scenario.simulation.n_steps, scenario.name) as progress:
+        try:
+            data = experiment.run(scenario, camera, progress)
+        except RunInterrupted as stop:
+            interrupted, data = stop, stop.partial
+    if interrupted is not None:
+        print(f"tiltrack: {interrupted}; writing what was simulated (summary.json: partial)",
+              file=sys.stderr)
     if sink is not None:
         for path in sink.close():
             print(f"wrote {path}")
@@ -97,7 +116,8 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
 
     writers = {
         "trace.csv": text_writer(trace_csv(data.result)),
-        "summary.json": json_writer(json_safe(summary_dict(data.result, data.metrics))),
+        "summary.json": json_writer(json_safe(summary_dict(data.result, data.metrics,
+                                                           interrupted))),
         "fig5.png": png(figure),
     }
     for name in PANELS:
@@ -131,10 +151,11 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
             errs = ", ".join(f"{k} {v['rms']:.2f}" for k, v in fe.items() if v is not None)
             print(f"  {scenario.vision.detector} detector: detection rate "
                   f"{m['detection_rate']:.3f}; RMS feature error [px]: {errs}")
-    print(f"wrote {len(written)} files to {out}")
+    print(f"wrote {len(written)} files to {out}{' (partial)' if interrupted else ''}")
+    return 0 if interrupted is None else EXIT_INTERRUPTED
 
 
-def _live(args: argparse.Namespace) -> None:
+def _live(args: argparse.Namespace) -> int:
     _require_vision("live")
     from tiltrack.io import text_writer, write_atomically
     from tiltrack.params import Scenario as ScenarioType
@@ -153,7 +174,7 @@ def _live(args: argparse.Namespace) -> None:
         return sinks[-1]
 
     run = run_live(args.source, args.detector, scenario, args.calibration, args.duration,
-                   args.fps, make_sink if args.video is not None else None)
+                   args.fps, make_sink if args.video is not None else None, progress=True)
     for sink in sinks:
         for path in sink.close():
             print(f"wrote {path}")
@@ -176,7 +197,8 @@ def _live(args: argparse.Namespace) -> None:
     rate = np.mean(np.isfinite(run["x_i_meas"])) if run.frames else 0.0
     print(f"live: {run.frames} frames at {run.scenario.simulation.control_rate:g} Hz, "
           f"{args.detector} detections in {100 * rate:.1f} % of them; wrote "
-          f"{args.out / 'commands.csv'}")
+          f"{args.out / 'commands.csv'}{' (interrupted: the frames done)' if run.interrupted else ''}")
+    return EXIT_INTERRUPTED if run.interrupted else 0
 
 
 def _robustness(out: Path, trials: int) -> None:
@@ -186,20 +208,24 @@ def _robustness(out: Path, trials: int) -> None:
     from tiltrack import plotting
     from tiltrack.experiments import robustness as studies
     from tiltrack.io import json_safe, json_writer, write_atomically
+    from tiltrack.progress import progress_bar
 
     writers: dict[str, Any] = {}
     numbers: dict[str, Any] = {}
-    for name in ("estimator", "quantization", "singularity", "loss", "theorem2"):
-        run = getattr(studies, f"{name}_study")
-        study = run(trials=trials) if name == "theorem2" else run()
-        numbers[name] = study.metrics
-        figures = {name: getattr(plotting, f"{name}_figure")(study)}
-        if name == "theorem2":
-            figures["integral"] = plotting.integral_figure(study)
-        for fig_name, fig in figures.items():
-            writers[f"{fig_name}.png"] = (lambda f: lambda path: f.savefig(path, format="png",
-                                                                           dpi=100))(fig)
-        print(f"  {name}: done")
+    names = ("estimator", "quantization", "singularity", "loss", "theorem2")
+    with progress_bar(len(names), "robustness", unit="study") as progress:
+        for done, name in enumerate(names, 1):
+            run = getattr(studies, f"{name}_study")
+            study = run(trials=trials) if name == "theorem2" else run()
+            numbers[name] = study.metrics
+            figures = {name: getattr(plotting, f"{name}_figure")(study)}
+            if name == "theorem2":
+                figures["integral"] = plotting.integral_figure(study)
+            for fig_name, fig in figures.items():
+                writers[f"{fig_name}.png"] = (lambda f: lambda path: f.savefig(
+                    path, format="png", dpi=100))(fig)
+            progress(done)
+            print(f"  {name}: done")
     writers["robustness.json"] = json_writer(json_safe(numbers))
     written = write_atomically(out, writers)
     q = numbers["quantization"]
@@ -278,20 +304,20 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> None:
+def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
     import dataclasses
 
     try:
         from tiltrack.ros import main as ros_main
     except ImportError as exc:
-        raise ParameterError(f"ros: needs the ros extra (pip install 'tiltrack[ros]'): {exc}"
+        raise ParameterError(f"ros: needs the ros extra ({install_hint('ros')}): {exc}"
                              ) from exc
     if args.node == "controller":
         if args.detector is not None:
             _require_vision("--detector")
         ros_main.run_controller(_resolve(args.scenario), args.detector, args.duration,
                                 args.stats, ros_args)
-        return
+        return 0
     scenario = _resolve(args.scenario)
     if args.vision is not None:
         scenario = _with_vision(scenario, args.vision)
@@ -302,8 +328,8 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> None:
             scenario.simulation, duration=args.duration))
     if args.out is not None and not args.out.resolve().parent.is_dir():
         raise ParameterError(f"--out: no folder for {str(args.out)!r}")
-    ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out, args.wait,
-                     ros_args)
+    return ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out,
+                            args.wait, ros_args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -319,20 +345,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "paper":
             from tiltrack.scenario import load_builtin
 
-            _run_and_write(load_builtin("paper"), args.out)
+            return _run_and_write(load_builtin("paper"), args.out)
         elif args.command == "run":
             scenario = _resolve(args.scenario)
             if args.vision is not None:
                 scenario = _with_vision(scenario, args.vision)
-            _run_and_write(scenario, args.out, args.video, args.gif, args.raw, args.gif_seconds)
+            return _run_and_write(scenario, args.out, args.video, args.gif, args.raw,
+                                  args.gif_seconds)
         elif args.command == "live":
-            _live(args)
+            return _live(args)
         elif args.command == "robustness":
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")
             _robustness(args.out, args.trials)
         elif args.command == "ros":
-            _ros(args, ros_args)
+            return _ros(args, ros_args)
         elif args.command == "scenarios":
             from tiltrack.scenario import builtin_names, load_builtin
 
@@ -345,6 +372,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"tiltrack: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # one that no command turned into partial results
+        print("tiltrack: interrupted; nothing written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 

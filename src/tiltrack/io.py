@@ -18,7 +18,7 @@ import numpy as np
 
 from tiltrack.scenario import scenario_to_dict
 from tiltrack.sim.layout import INTEGER_COLUMNS, TRACE_COLUMNS
-from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.result import RunInterrupted, SimulationResult
 
 __all__ = ["json_safe", "json_writer", "summary_dict", "text_writer", "trace_csv", "write_atomically"]
 
@@ -34,11 +34,31 @@ def trace_csv(result: SimulationResult) -> str:
     return buffer.getvalue()
 
 
-def summary_dict(result: SimulationResult, metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """The summary: the resolved parameters (flat keys and the whole scenario) and the metrics."""
+def summary_dict(result: SimulationResult, metrics: Mapping[str, Any],
+                 interrupted: RunInterrupted | None = None) -> dict[str, Any]:
+    """The summary: the resolved parameters (flat keys and the whole scenario) and the metrics.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run (or the part of it done before an interruption).
+    metrics : mapping
+        Its metrics.
+    interrupted : RunInterrupted, optional
+        Given when the run was cut short: `partial` is then true, with the steps done and
+        planned.
+
+    Returns
+    -------
+    dict
+    """
     s = result.scenario
     cam, ctl = s.camera, s.controller
-    return {
+    partial: dict[str, Any] = {"partial": interrupted is not None}
+    if interrupted is not None:
+        partial |= {"steps_done": interrupted.steps_done,
+                    "steps_planned": interrupted.steps_planned}
+    return partial | {
         "scenario_name": s.name,
         "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
         "image_width": cam.image_width, "image_height": cam.image_height, "dy": cam.dy,

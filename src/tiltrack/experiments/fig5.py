@@ -1,5 +1,6 @@
 """The experiment of Table I and Fig. 5: run(...) -> data, plot(data) -> Figure."""
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -9,7 +10,7 @@ from tiltrack.experiments.metrics import summarize
 from tiltrack.params import Scenario
 from tiltrack.plotting import fig5
 from tiltrack.sim.engine import simulate
-from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.result import RunInterrupted, SimulationResult
 
 __all__ = ["Fig5Data", "plot", "run"]
 
@@ -22,7 +23,8 @@ class Fig5Data:
     metrics: dict[str, Any]
 
 
-def run(scenario: Scenario, camera: Any = None) -> Fig5Data:
+def run(scenario: Scenario, camera: Any = None,
+        progress: Callable[[int], None] | None = None) -> Fig5Data:
     """Simulate a scenario and compute its metrics (the paper's: `load_builtin('paper')`).
 
     Parameters
@@ -31,12 +33,22 @@ def run(scenario: Scenario, camera: Any = None) -> Fig5Data:
         What to simulate.
     camera : object, optional
         A camera of `tiltrack.vision.camera` to see through (for a video of the run).
+    progress : callable, optional
+        Called with the steps done (see `tiltrack.sim.loop.run_loop`).
 
     Returns
     -------
     Fig5Data
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C; its `partial` is the `Fig5Data` of the steps done.
     """
-    result = simulate(scenario, camera)
+    try:
+        result = simulate(scenario, camera, progress)
+    except RunInterrupted as stop:
+        raise stop.carrying(Fig5Data(stop.partial, summarize(stop.partial))) from None
     return Fig5Data(result, summarize(result))
 
 

@@ -18,6 +18,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from tiltrack.params import ParameterError, Scenario
+from tiltrack.progress import progress_bar
+from tiltrack.sim.result import EXIT_INTERRUPTED, RunInterrupted
 
 __all__ = ["latency_stats", "run_controller", "run_sim"]
 
@@ -92,8 +94,9 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
         pass
     finally:
         result = latency_stats(list(node.step_seconds)) | {"steps": node.steps}
-        print(f"tiltrack ros controller: {node.steps} steps; box to commands: median "
-              f"{result['median_ms']:.3f} ms, p99 {result['p99_ms']:.3f} ms", file=sys.stderr)
+        timing = (f"box to commands: median {result['median_ms']:.3f} ms, p99 "
+                  f"{result['p99_ms']:.3f} ms" if node.steps else "no box received")
+        print(f"tiltrack ros controller: {node.steps} steps; {timing}", file=sys.stderr)
         if stats is not None:
             from tiltrack.io import json_safe, json_writer, write_atomically
 
@@ -104,7 +107,7 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
 
 
 def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_image: bool,
-            out: Path | None, wait: float, ros_args: Sequence[str]) -> None:
+            out: Path | None, wait: float, ros_args: Sequence[str]) -> int:
     """Run the simulator node through the scenario, then write its trace.
 
     Parameters
@@ -123,6 +126,12 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         Wall seconds to wait for a controller before starting (0: start at once).
     ros_args : sequence of str
         ``--ros-args ...``.
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 130 when interrupted (the steps done are written, marked
+        partial in summary.json).
     """
     from tiltrack.ros.sim_node import SimulatorNode
 
@@ -134,35 +143,43 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
     except ParameterError:
         rclpy.try_shutdown(context=context)
         raise
+    interrupted: RunInterrupted | None = None
+    start = time.monotonic()
     try:
         if wait > 0 and not node.wait_for_controller(wait):
             print(f"tiltrack ros sim: no controller after {wait:g} s; starting anyway",
                   file=sys.stderr)
         start = time.monotonic()
-        result = node.run()
+        with progress_bar(scenario.simulation.n_steps, "ros sim") as progress:
+            result = node.run(progress)
+    except RunInterrupted as stop:  # write what was simulated, marked partial
+        interrupted, result = stop, stop.partial
+        print(f"tiltrack ros sim: {stop}", file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        print("tiltrack ros sim: interrupted; nothing written", file=sys.stderr)
-        return
+        print("tiltrack ros sim: interrupted before the first step; nothing written",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     wall = time.monotonic() - start
     missed = node.missed_answers
     node.destroy_node()
     rclpy.try_shutdown(context=context)
     sim = result.scenario.simulation
     errors = result.errors
-    tail = result["t"] >= sim.duration - 10.0
+    steps = len(result.trace)
+    tail = result["t"] >= result["t"][-1] - 10.0
     final = dict(zip(("x_i", "y_i", "d_x"), map(float, errors[-1]), strict=True))
     metrics: dict[str, Any] = {
-        "wall_s": wall, "simulated_s": sim.n_steps * sim.dt,
-        "real_time_factor": sim.n_steps * sim.dt / wall if wall > 0 else math.inf,
+        "wall_s": wall, "simulated_s": steps * sim.dt,
+        "real_time_factor": steps * sim.dt / wall if wall > 0 else math.inf,
         "missed_answers": missed,
         "final_errors_px": final,
         "max_abs_error_last_10s_px": dict(zip(
             ("x_i", "y_i", "d_x"), map(float, np.nanmax(np.abs(errors[tail]), axis=0)),
             strict=True)),
     }
-    print(f"tiltrack ros sim: {sim.n_steps} steps in {wall:.1f} s "
+    print(f"tiltrack ros sim: {steps} steps in {wall:.1f} s "
           f"(x{metrics['real_time_factor']:.2f} real time), {missed} answers missed; final "
           "errors " + ", ".join(f"{k} {v:+.3f}" for k, v in final.items())
           + " px", file=sys.stderr)
@@ -177,5 +194,8 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         )
 
         write_atomically(out, {"trace.csv": text_writer(trace_csv(result)),
-                               "summary.json": json_writer(json_safe(summary_dict(result,
-                                                                                  metrics)))})
+                               "summary.json": json_writer(json_safe(summary_dict(
+                                   result, metrics, interrupted)))})
+        print(f"tiltrack ros sim: wrote {out}{' (partial)' if interrupted else ''}",
+              file=sys.stderr)
+    return 0 if interrupted is None else EXIT_INTERRUPTED

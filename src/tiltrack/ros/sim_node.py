@@ -27,6 +27,7 @@ before going on.
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -52,7 +53,7 @@ from tiltrack.ros.convert import (
     time_from_seconds,
 )
 from tiltrack.sim.loop import run_loop
-from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.result import RunInterrupted, SimulationResult
 
 __all__ = ["SimulatorNode", "ros_world"]
 
@@ -254,13 +255,23 @@ class SimulatorNode(Node):
                                 and self.twist_sub.get_publisher_count() > 0,
                                 time.monotonic() + timeout)
 
-    def run(self) -> SimulationResult:
+    def run(self, progress: Callable[[int], None] | None = None) -> SimulationResult:
         """Simulate the whole scenario over DDS.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with the steps done (see `tiltrack.sim.loop.run_loop`).
 
         Returns
         -------
         SimulationResult
             The trace; its commands and modes are those the controller sent.
+
+        Raises
+        ------
+        RunInterrupted
+            On Ctrl-C or SIGTERM; its `partial` is the `SimulationResult` of the steps done.
         """
         cameras = None
         if self.publish_image:
@@ -268,6 +279,9 @@ class SimulatorNode(Node):
 
             cameras = {0: RenderedCamera(self.scenario, camera_seed(self.scenario, 0),
                                          self._keep_frame)}
-        traces, _ = run_loop([self.scenario], 1, cameras, controller=self)
+        try:
+            traces, _ = run_loop([self.scenario], 1, cameras, controller=self, progress=progress)
+        except RunInterrupted as stop:
+            raise stop.carrying(SimulationResult(self.scenario, stop.partial[0][0])) from None
         return SimulationResult(self.scenario, traces[0])
 

@@ -8,7 +8,7 @@ mode the law is evaluated at every RK4 stage instead. Trials run in parallel (nu
 """
 
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -25,7 +25,7 @@ from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import Scenario
 from tiltrack.sim import layout as L  # noqa: N812 (a short name for the column indices)
 from tiltrack.sim.loop import run_loop
-from tiltrack.sim.result import BatchResult, SimulationResult
+from tiltrack.sim.result import BatchResult, RunInterrupted, SimulationResult
 
 __all__ = ["STATUS_BEHIND", "simulate", "simulate_batch"]
 
@@ -142,7 +142,8 @@ def _run_batch(params: NDArray[np.float64], waypoints: NDArray[np.float64], n_st
 
 
 def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
-                   cameras: Mapping[int, Any] | None = None) -> BatchResult:
+                   cameras: Mapping[int, Any] | None = None,
+                   progress: Callable[[int], None] | None = None) -> BatchResult:
     """Simulate many trials of the same simulation settings.
 
     Ideal trials (`Scenario.is_ideal`: the paper's assumptions) run in the compiled kernel, in
@@ -156,16 +157,28 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         Keep every `record_stride`-th trace row; None keeps no trace (summaries only).
     cameras : mapping of trial index to camera, optional
         Cameras for the loop through pixels (see `tiltrack.sim.loop.run_loop`).
+    progress : callable, optional
+        Called with the steps done after each step of the full loop (the compiled kernel
+        reports nothing: it is done in well under a second).
 
     Returns
     -------
     BatchResult
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C in the full loop; its `partial` is the `BatchResult` of the steps done.
     """
     stride = 1 if record_stride is None else int(record_stride)
     if stride < 1:
         raise ValueError(f"record_stride: must be >= 1 or None (got {record_stride!r})")
     if cameras or not all(s.is_ideal for s in scenarios):
-        traces, summary = run_loop(scenarios, record_stride, cameras)
+        try:
+            traces, summary = run_loop(scenarios, record_stride, cameras, progress=progress)
+        except RunInterrupted as stop:
+            traces, summary = stop.partial
+            raise stop.carrying(BatchResult(tuple(scenarios), traces, summary, stride)) from None
         return BatchResult(tuple(scenarios), traces, summary, stride)
     params, waypoints = L.pack_batch(scenarios)
     sim = scenarios[0].simulation
@@ -178,7 +191,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     return BatchResult(tuple(scenarios), traces, summary, stride)
 
 
-def simulate(scenario: Scenario, camera: Any = None) -> SimulationResult:
+def simulate(scenario: Scenario, camera: Any = None,
+             progress: Callable[[int], None] | None = None) -> SimulationResult:
     """Simulate one scenario; the same kernel as `simulate_batch`, with one trial.
 
     Parameters
@@ -187,10 +201,21 @@ def simulate(scenario: Scenario, camera: Any = None) -> SimulationResult:
         The experiment.
     camera : object, optional
         A camera of `tiltrack.vision.camera` to see through instead of the default.
+    progress : callable, optional
+        See `simulate_batch`.
 
     Returns
     -------
     SimulationResult
         The full trace (one row per control step).
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C; its `partial` is the `SimulationResult` of the steps done.
     """
-    return simulate_batch([scenario], cameras=None if camera is None else {0: camera}).trial(0)
+    try:
+        return simulate_batch([scenario], cameras=None if camera is None else {0: camera},
+                              progress=progress).trial(0)
+    except RunInterrupted as stop:
+        raise stop.carrying(stop.partial.trial(0)) from None

@@ -33,6 +33,7 @@ from tiltrack.control.step import (
     initial_controller_state,
 )
 from tiltrack.control.tsai_song import STATUS_OK
+from tiltrack.extras import install_hint
 from tiltrack.model.kinematics import (
     MOTION_CODES,
     target_states,
@@ -49,6 +50,7 @@ from tiltrack.model.projection import (
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.sensing import draw_sensing, occluded, round_to_whole_pixels
 from tiltrack.sim import layout as L  # noqa: N812
+from tiltrack.sim.result import RunInterrupted
 
 __all__ = ["LoopController", "OnboardController", "run_loop"]
 
@@ -166,8 +168,8 @@ def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
     try:
         from tiltrack.vision.camera import RenderedCamera, camera_seed
     except ImportError as exc:
-        raise ParameterError(f"vision.detector: needs the vision extra (pip install "
-                             f"'tiltrack[vision]'): {exc}") from exc
+        raise ParameterError(f"vision.detector: needs the vision extra "
+                             f"({install_hint('vision')}): {exc}") from exc
 
     return {i: RenderedCamera(s, camera_seed(s, i)) for i, s in enumerate(scenarios)
             if s.vision.detector != "none"}
@@ -175,7 +177,8 @@ def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
 
 def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
              cameras: Mapping[int, Any] | None = None,
-             controller: LoopController | None = None
+             controller: LoopController | None = None,
+             progress: Callable[[int], None] | None = None
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Simulate trials of the full loop; returns their traces.
 
@@ -195,12 +198,19 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         What turns each period's delivery, odometry and tilt into commands: by default an
         `OnboardController` of the scenarios; the ROS 2 simulator node passes one that sends
         them over DDS to a controller node.
+    progress : callable, optional
+        Called after each control step with the number of steps done (a progress bar).
 
     Returns
     -------
     traces : ndarray, shape (n_trials, ceil(n_steps / record_stride), len(TRACE_COLUMNS))
     summary : ndarray, shape (n_trials, len(SUMMARY_COLUMNS))
         As the kernel's: final errors, minimum SI, stopped steps, final command.
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C after the first step: its `partial` is (traces, summary) of the steps done.
     """
     if not scenarios:
         raise ParameterError("batch: must hold at least one scenario (got 0)")
@@ -248,99 +258,117 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     traces = np.zeros((n, n_rec, len(L.TRACE_COLUMNS)))
     rec: dict[str, Any] = {}
     nan3 = np.full((n, 3), np.nan)
-    for k in range(n_steps):
-        t = times[k]
-        target = traj[:, k]
-        # World: the exact features (true parameters).
-        x_c, y_c, z_c = camera_coordinates(rz, rx, th, phi, target[:, 0], target[:, 1],
-                                           target[:, 2], tr["dy"])
-        safe_z = np.where(z_c > MIN_DEPTH, z_c, 1.0)
-        true_f = np.stack(features_from_camera(x_c, y_c, safe_z, tr["fx"], tr["fy"],
-                                               tr["width"]), axis=1)
-        true_f = _where3(z_c > MIN_DEPTH, true_f, nan3)
-        visible = (z_c > MIN_DEPTH) & features_in_image(np.nan_to_num(true_f, nan=-1e9), tr["cx"],
-                                                 tr["cy"], val["image_w"], val["image_h"])
-        # Sensing: a detection in the controller's pixel convention (its own principal point).
-        shift = np.stack([tr["cx"] - nom["cx"], nom["cy"] - tr["cy"], np.zeros(n)], axis=1)
-        captured = np.nan_to_num(true_f) + shift + noise[k]
-        wrong = captured + np.stack([outlier_offset[k, :, 0], outlier_offset[k, :, 1],
-                                     np.zeros(n)], axis=1)
-        wrong[:, 2] = np.nan_to_num(true_f[:, 2]) * outlier_offset[k, :, 2]
-        captured = _where3(outlier[k], wrong, captured)
-        captured[:, 2] = np.maximum(captured[:, 2], 1.0)  # a box is at least a pixel wide
-        detected = visible.copy()
-        if eyes:
-            # Through pixels: render the true scene, detect, take the box's features in the
-            # controller's pixel convention; a miss is a dropped frame.
-            for i, eye in eyes.items():
-                box = eye.see(t, k, (rz[i], rx[i], th[i], phi[i]), target[i], int(mode[i]))
-                detected[i] = box is not None
-                if box is not None:
-                    captured[i] = (box[0] + tr["cx"][i] - nom["cx"][i],
-                                   box[1] + nom["cy"][i] - tr["cy"][i], box[2])
-                    if outlier[k, i]:
-                        captured[i] = wrong[i]
-        whole = val["whole_pixel"] > 0
-        if np.any(whole):
-            captured = _where3(whole, round_to_whole_pixels(
-                captured, nom["cx"], nom["cy"], nom["fx"], nom["fy"], val["image_w"],
-                val["image_h"]), captured)
-        meas_hist[k] = captured
-        valid_hist[k] = detected & ~dropped[k] & ~hidden[k]
-        pose_hist[k] = np.stack([oz, ox, oth, phi], axis=1)
-        # Delivery after the latency.
-        src = k - latency
-        arrived = src >= 0
-        src = np.maximum(src, 0)
-        z_meas = meas_hist[src, trial]
-        valid = arrived & valid_hist[src, trial]
-        cap_pose = pose_hist[src, trial]
-        t_cap = times[src]
+    steps_done, done_rec = 0, rec
+    try:
+        for k in range(n_steps):
+            t = times[k]
+            target = traj[:, k]
+            # World: the exact features (true parameters).
+            x_c, y_c, z_c = camera_coordinates(rz, rx, th, phi, target[:, 0], target[:, 1],
+                                               target[:, 2], tr["dy"])
+            safe_z = np.where(z_c > MIN_DEPTH, z_c, 1.0)
+            true_f = np.stack(features_from_camera(x_c, y_c, safe_z, tr["fx"], tr["fy"],
+                                                   tr["width"]), axis=1)
+            true_f = _where3(z_c > MIN_DEPTH, true_f, nan3)
+            visible = (z_c > MIN_DEPTH) & features_in_image(np.nan_to_num(true_f, nan=-1e9), tr["cx"],
+                                                     tr["cy"], val["image_w"], val["image_h"])
+            # Sensing: a detection in the controller's pixel convention (its own principal point).
+            shift = np.stack([tr["cx"] - nom["cx"], nom["cy"] - tr["cy"], np.zeros(n)], axis=1)
+            captured = np.nan_to_num(true_f) + shift + noise[k]
+            wrong = captured + np.stack([outlier_offset[k, :, 0], outlier_offset[k, :, 1],
+                                         np.zeros(n)], axis=1)
+            wrong[:, 2] = np.nan_to_num(true_f[:, 2]) * outlier_offset[k, :, 2]
+            captured = _where3(outlier[k], wrong, captured)
+            captured[:, 2] = np.maximum(captured[:, 2], 1.0)  # a box is at least a pixel wide
+            detected = visible.copy()
+            if eyes:
+                # Through pixels: render the true scene, detect, take the box's features in the
+                # controller's pixel convention; a miss is a dropped frame.
+                for i, eye in eyes.items():
+                    box = eye.see(t, k, (rz[i], rx[i], th[i], phi[i]), target[i], int(mode[i]))
+                    detected[i] = box is not None
+                    if box is not None:
+                        captured[i] = (box[0] + tr["cx"][i] - nom["cx"][i],
+                                       box[1] + nom["cy"][i] - tr["cy"][i], box[2])
+                        if outlier[k, i]:
+                            captured[i] = wrong[i]
+            whole = val["whole_pixel"] > 0
+            if np.any(whole):
+                captured = _where3(whole, round_to_whole_pixels(
+                    captured, nom["cx"], nom["cy"], nom["fx"], nom["fy"], val["image_w"],
+                    val["image_h"]), captured)
+            meas_hist[k] = captured
+            valid_hist[k] = detected & ~dropped[k] & ~hidden[k]
+            pose_hist[k] = np.stack([oz, ox, oth, phi], axis=1)
+            # Delivery after the latency.
+            src = k - latency
+            arrived = src >= 0
+            src = np.maximum(src, 0)
+            z_meas = meas_hist[src, trial]
+            valid = arrived & valid_hist[src, trial]
+            cap_pose = pose_hist[src, trial]
+            t_cap = times[src]
 
-        out = brain.step(float(t), dt, Delivery(z_meas, valid, t_cap, cap_pose),
-                         np.stack([oz, ox, oth], axis=1), phi, target[:, 3:6])
-        u, status, mode, si = out.command, out.status, out.mode, out.si
+            out = brain.step(float(t), dt, Delivery(z_meas, valid, t_cap, cap_pose),
+                             np.stack([oz, ox, oth], axis=1), phi, target[:, 3:6])
+            u, status, mode, si = out.command, out.status, out.mode, out.si
 
-        # Actuators: wheels through the nominal wheel base; the plant through the true one.
-        right, left = wheels_from_unicycle(u[:, 0], u[:, 1], nom["wheel_base"])
-        right, left = limit_wheel_speeds(right, left, wheels_prev[:, 0], wheels_prev[:, 1],
-                                         val["max_wheel_speed"], val["max_wheel_accel"], dt)
-        wheels_prev = np.stack([right, left], axis=1)
-        fb = val["error_feedback"] > 0
-        right_q, res_r = quantize(right, val["quantum"], residual[:, 0], fb)
-        left_q, res_l = quantize(left, val["quantum"], residual[:, 1], fb)
-        residual = np.stack([res_r, res_l], axis=1)
-        v_true, w_true = unicycle_from_wheels(right_q, left_q, tr["wheel_base"])
-        v_odo, w_odo = unicycle_from_wheels(right_q, left_q, nom["wheel_base"])
+            # Actuators: wheels through the nominal wheel base; the plant through the true one.
+            right, left = wheels_from_unicycle(u[:, 0], u[:, 1], nom["wheel_base"])
+            right, left = limit_wheel_speeds(right, left, wheels_prev[:, 0], wheels_prev[:, 1],
+                                             val["max_wheel_speed"], val["max_wheel_accel"], dt)
+            wheels_prev = np.stack([right, left], axis=1)
+            fb = val["error_feedback"] > 0
+            right_q, res_r = quantize(right, val["quantum"], residual[:, 0], fb)
+            left_q, res_l = quantize(left, val["quantum"], residual[:, 1], fb)
+            residual = np.stack([res_r, res_l], axis=1)
+            v_true, w_true = unicycle_from_wheels(right_q, left_q, tr["wheel_base"])
+            v_odo, w_odo = unicycle_from_wheels(right_q, left_q, nom["wheel_base"])
 
-        min_si = np.fmin(min_si, si)
-        stopped += status != STATUS_OK
-        if k % stride == 0 or k == n_steps - 1:
-            rec = {
-                "t": np.full(n, t), "robot_z": rz, "robot_x": rx, "robot_theta": th,
-                "tilt": phi,
-                "target_x": target[:, 0], "target_y": target[:, 1], "target_z": target[:, 2],
-                "target_vx": target[:, 3], "target_vy": target[:, 4], "target_vz": target[:, 5],
-                "x_i": true_f[:, 0], "y_i": true_f[:, 1], "d_x": true_f[:, 2],
-                "v": u[:, 0], "w": u[:, 1], "w_t": u[:, 2], "si": si,
-                "det_b": out.det_b,
-                "target_vx_est": out.velocity[:, 0], "target_vy_est": out.velocity[:, 1],
-                "target_vz_est": out.velocity[:, 2],
-                "x_i_meas": np.where(valid, z_meas[:, 0], np.nan),
-                "y_i_meas": np.where(valid, z_meas[:, 1], np.nan),
-                "d_x_meas": np.where(valid, z_meas[:, 2], np.nan),
-                "wheel_r": right_q, "wheel_l": left_q, "status": status, "mode": mode,
-            }
-            if k % stride == 0 and n_rec:
-                traces[:, k // stride] = np.stack([rec[c] for c in L.TRACE_COLUMNS], axis=1)
-        # Plant and odometry over the period.
-        rz, rx, th = unicycle_arc(rz, rx, th, v_true, w_true, dt)
-        oz, ox, oth = unicycle_arc(oz, ox, oth, v_odo, w_odo, dt)
-        phi, _ = integrate_tilt(phi, u[:, 2], val["max_tilt_rate"], val["tilt_min"],
-                                val["tilt_max"], dt)
-    summary = np.zeros((n, len(L.SUMMARY_COLUMNS)))
-    summary[:, 0:3] = val["desired"] - np.stack([rec["x_i"], rec["y_i"], rec["d_x"]], axis=1)
+            min_si = np.fmin(min_si, si)
+            stopped += status != STATUS_OK
+            if k % stride == 0 or k == n_steps - 1:
+                rec = {
+                    "t": np.full(n, t), "robot_z": rz, "robot_x": rx, "robot_theta": th,
+                    "tilt": phi,
+                    "target_x": target[:, 0], "target_y": target[:, 1], "target_z": target[:, 2],
+                    "target_vx": target[:, 3], "target_vy": target[:, 4], "target_vz": target[:, 5],
+                    "x_i": true_f[:, 0], "y_i": true_f[:, 1], "d_x": true_f[:, 2],
+                    "v": u[:, 0], "w": u[:, 1], "w_t": u[:, 2], "si": si,
+                    "det_b": out.det_b,
+                    "target_vx_est": out.velocity[:, 0], "target_vy_est": out.velocity[:, 1],
+                    "target_vz_est": out.velocity[:, 2],
+                    "x_i_meas": np.where(valid, z_meas[:, 0], np.nan),
+                    "y_i_meas": np.where(valid, z_meas[:, 1], np.nan),
+                    "d_x_meas": np.where(valid, z_meas[:, 2], np.nan),
+                    "wheel_r": right_q, "wheel_l": left_q, "status": status, "mode": mode,
+                }
+                if k % stride == 0 and n_rec:
+                    traces[:, k // stride] = np.stack([rec[c] for c in L.TRACE_COLUMNS], axis=1)
+            # Plant and odometry over the period.
+            rz, rx, th = unicycle_arc(rz, rx, th, v_true, w_true, dt)
+            oz, ox, oth = unicycle_arc(oz, ox, oth, v_odo, w_odo, dt)
+            phi, _ = integrate_tilt(phi, u[:, 2], val["max_tilt_rate"], val["tilt_min"],
+                                    val["tilt_max"], dt)
+            steps_done, done_rec = k + 1, rec
+            if progress is not None:
+                progress(steps_done)
+    except KeyboardInterrupt:
+        if steps_done == 0:
+            raise
+        n_rows = 0 if record_stride is None else -(-steps_done // stride)
+        raise RunInterrupted((traces[:, :n_rows], _summary(val["desired"], done_rec, min_si,
+                                                           stopped)),
+                             steps_done, n_steps) from None
+    return traces, _summary(val["desired"], rec, min_si, stopped)
+
+
+def _summary(desired: NDArray[np.float64], rec: Mapping[str, NDArray[np.float64]],
+             min_si: NDArray[np.float64], stopped: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The kernel's summary columns from the last recorded step."""
+    summary = np.zeros((len(desired), len(L.SUMMARY_COLUMNS)))
+    summary[:, 0:3] = desired - np.stack([rec["x_i"], rec["y_i"], rec["d_x"]], axis=1)
     summary[:, 3] = min_si
     summary[:, 4] = stopped
     summary[:, 5:8] = np.stack([rec["v"], rec["w"], rec["w_t"]], axis=1)
-    return traces, summary
+    return summary

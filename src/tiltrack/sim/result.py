@@ -1,6 +1,7 @@
 """Result objects of the simulator: traces with named columns, no plotting or I/O here."""
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -8,7 +9,11 @@ from numpy.typing import NDArray
 from tiltrack.params import Scenario
 from tiltrack.sim.layout import COL, SUMMARY_COLUMNS, TRACE_COLUMNS
 
-__all__ = ["BatchResult", "SimulationResult"]
+__all__ = ["EXIT_INTERRUPTED", "BatchResult", "RunInterrupted", "SimulationResult"]
+
+EXIT_INTERRUPTED = 130
+"""Exit status of a command ended by Ctrl-C or SIGTERM (a shell's code for SIGINT); what it
+had simulated is written, marked partial."""
 
 
 @dataclass(frozen=True)
@@ -85,3 +90,29 @@ class BatchResult:
     def summary_column(self, name: str) -> NDArray[np.float64]:
         """One summary column over the trials (see `SUMMARY_COLUMNS`)."""
         return self.summary[:, SUMMARY_COLUMNS.index(name)]
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) during a run: what was simulated before it.
+
+    A `KeyboardInterrupt`, so code that does not look for it stops as before; a command that
+    does writes the partial result (marked so) instead of losing it.
+
+    Parameters
+    ----------
+    partial : object
+        The run so far: `(traces, summary)` from the loop, a `BatchResult` from
+        `simulate_batch`, a `SimulationResult` from `simulate`.
+    steps_done, steps_planned : int
+        Control steps simulated, and those the run was to have.
+    """
+
+    def __init__(self, partial: Any, steps_done: int, steps_planned: int) -> None:
+        super().__init__(f"interrupted after {steps_done} of {steps_planned} steps")
+        self.partial = partial
+        self.steps_done = steps_done
+        self.steps_planned = steps_planned
+
+    def carrying(self, partial: Any) -> "RunInterrupted":
+        """The same interruption with the partial result in another form."""
+        return RunInterrupted(partial, self.steps_done, self.steps_planned)

@@ -18,8 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.params import Camera, ParameterError, Scenario, Sensing, Simulation, Vision
+from tiltrack.progress import progress_bar
 from tiltrack.sim.layout import COL
 from tiltrack.sim.loop import run_loop
+from tiltrack.sim.result import RunInterrupted
 from tiltrack.vision.camera import Sink, VideoCamera
 
 __all__ = ["COMMAND_COLUMNS", "LiveRun", "open_source", "read_calibration", "run_live"]
@@ -97,11 +99,13 @@ def open_source(source: str) -> Any:
 
 @dataclasses.dataclass(frozen=True)
 class LiveRun:
-    """The commands of a live run, one row per frame (`COMMAND_COLUMNS`), and its scenario."""
+    """The commands of a live run, one row per frame (`COMMAND_COLUMNS`), and its scenario;
+    `interrupted` when Ctrl-C ended it before the source did."""
 
     scenario: Scenario
     commands: NDArray[np.float64]
     frames: int
+    interrupted: bool = False
 
     def __getitem__(self, name: str) -> NDArray[np.float64]:
         return self.commands[:, COMMAND_COLUMNS.index(name)]
@@ -110,7 +114,8 @@ class LiveRun:
 def run_live(source: str, detector: str, scenario: Scenario,
              calibration: str | Path | None = None, duration: float | None = None,
              fps: float | None = None,
-             make_sink: Callable[[Scenario], Sink] | None = None) -> LiveRun:
+             make_sink: Callable[[Scenario], Sink] | None = None,
+             progress: bool = False) -> LiveRun:
     """Run the detector and the controller on every frame of a video source.
 
     Parameters
@@ -131,6 +136,8 @@ def run_live(source: str, detector: str, scenario: Scenario,
     make_sink : callable, optional
         Given the scenario actually run (the source's camera and frame rate), returns a sink
         called with each frame (for a video of the run).
+    progress : bool
+        Show a bar of the frames done on a terminal (`tiltrack.progress`).
 
     Returns
     -------
@@ -168,10 +175,16 @@ def run_live(source: str, detector: str, scenario: Scenario,
                                                      seed=scenario.simulation.seed))
         sink = None if make_sink is None else make_sink(live)
         camera = VideoCamera(capture, detector, live, distortion, sink)
-        traces, _ = run_loop([live], 1, {0: camera})
+        interrupted = False
+        with progress_bar(live.simulation.n_steps, "live", unit="frame", shown=progress) as bar:
+            try:
+                traces, _ = run_loop([live], 1, {0: camera}, progress=bar)
+            except RunInterrupted as stop:  # keep the frames done
+                (traces, _), interrupted = stop.partial, True
     finally:
         capture.release()
-    trace = traces[0][:camera.frames_read] if camera.frames_read else traces[0][:0]
+    done = min(camera.frames_read, traces.shape[1])
+    trace = traces[0][:done]
     commands = np.stack([trace[:, COL["t"]], np.arange(len(trace), dtype=float)]
                         + [trace[:, COL[c]] for c in COMMAND_COLUMNS[2:]], axis=1)
-    return LiveRun(live, commands, camera.frames_read)
+    return LiveRun(live, commands, done, interrupted)

@@ -1,0 +1,46 @@
+"""Long commands show progress on a terminal (and none when piped); an interrupted run writes
+what it had simulated, marked partial, atomically."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from tests.terminal import Terminal
+
+BAR = b"step/s]"  # tqdm's rate field, shown once a step is done
+
+
+def test_a_run_shows_progress_on_a_terminal(tmp_path: Path) -> None:
+    term = Terminal(["run", "static", "--out", str(tmp_path / "out")], tmp_path)
+    assert term.finish(300) == 0
+    assert BAR in term.shown and b"static:" in term.shown
+    assert (tmp_path / "out" / "summary.json").exists()
+
+
+def test_a_piped_run_shows_no_progress(tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, "-m", "tiltrack.cli", "run", "static", "--out",
+                           str(tmp_path / "out")], capture_output=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert b"step/s" not in done.stderr and b"\r" not in done.stderr + done.stdout
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["partial"] is False
+
+
+def test_an_interrupted_run_writes_its_partial_results(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    term = Terminal(["run", "noisy", "--out", str(out)], tmp_path)
+    term.wait_for(rb" [1-9]\d{2,}/3600 ", 300)  # a hundred steps done or more
+    term.interrupt()
+    assert term.finish(120) == 130
+    assert b"interrupted after" in term.shown and b"Traceback" not in term.shown
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["partial"] is True
+    done, planned = summary["steps_done"], summary["steps_planned"]
+    assert 100 <= done < planned == 3600
+    trace = np.genfromtxt(out / "trace.csv", delimiter=",", names=True)
+    assert trace.shape == (done,)
+    assert np.allclose(np.diff(trace["t"]), 1 / 30)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging left
