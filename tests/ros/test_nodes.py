@@ -297,3 +297,22 @@ def test_the_example_parameters_file_is_loaded(tmp_path: Path) -> None:
                                         expected)
     assert belief.actuators.max_wheel_speed == 0.2 and belief.robot.wheel_base == 0.16
     assert belief.camera.image_width == 640 and settings.watchdog_timeout == 1.0
+
+
+def test_an_interrupted_simulator_writes_what_it_simulated(tmp_path: Path) -> None:
+    import json
+
+    from tests.ros.support import ros_env
+    from tests.terminal import Terminal
+
+    out = tmp_path / "out"
+    term = Terminal(["ros", "sim", "paper", "--wait", "0", "--duration", "60", "--out",
+                     str(out)], tmp_path, ros_env(fresh_domain()))
+    term.wait_for(rb" [1-9]\d+/1800 ", 60)  # simulating, at real time, with a bar
+    term.process.terminate()  # a process manager's stop, as Ctrl-C
+    assert term.finish(30) == 130
+    assert b"(partial)" in term.shown and b"Traceback" not in term.shown
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["partial"] is True and summary["steps_planned"] == 1800
+    assert 10 <= summary["steps_done"] < 1800
+    assert read_trace(out).shape[0] == summary["steps_done"]
