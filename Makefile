@@ -22,6 +22,7 @@ $(VENV)/.installed-test: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	$(BIN)/tiltrack paper --out $(OUT)
+	@echo "tiltrack is installed in $(VENV): run '. $(VENV)/bin/activate' to have the tiltrack command on PATH"
 
 robustness: $(VENV)/.installed
 	$(BIN)/tiltrack robustness --out out/robustness

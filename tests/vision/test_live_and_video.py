@@ -37,6 +37,7 @@ def rendered(tmp_path_factory: pytest.TempPathFactory) -> tuple[Scenario, Path, 
     annotated = VideoSink(s, folder / "annotated.mp4", folder / "start.gif", gif_seconds=2.0)
     simulate(s, camera=RenderedCamera(s, camera_seed(s, 0), annotated))
     annotated.close()
+    np.save(folder / "gif_frames.npy", np.stack(annotated.gif_frames))  # before the palette
     return s, folder / "camera.avi", folder, result
 
 
@@ -50,7 +51,26 @@ def test_video_and_gif_are_written(rendered: tuple) -> None:
 
     with Image.open(folder / "start.gif") as gif:
         assert gif.n_frames == 2 * 30 // 4 + 1  # the first 2 s, every fourth frame
+        shown = []
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            shown.append(np.asarray(gif.convert("RGB"), dtype=float))
     assert not list(folder.glob(".*tmp*"))  # nothing half-written left behind
+    # The GIF looks like the video: one adaptive palette for all frames keeps each colour
+    # within 2.6 grey levels on average (a 64-colour palette per frame, as before: 3.9) and
+    # every channel's mean within 1.6.
+    source = np.load(folder / "gif_frames.npy").astype(float)
+    gif_frames = np.stack(shown)
+    assert gif_frames.shape == source.shape
+    bias = np.abs((gif_frames - source).mean(axis=(0, 1, 2)))
+    assert np.all(bias < 2.0), bias
+    assert np.mean(np.abs(gif_frames - source)) < 3.0
+    # The overlay reads: white letters on a dark band across the top, kept through the palette.
+    band = source[:, :40]
+    letters = np.all(band > 230, axis=-1)
+    assert letters.sum() > 200
+    assert np.all(gif_frames[:, :40][letters] > 200)
+    assert np.median(band[~letters]) < 60
 
 
 def test_live_on_a_lossless_rendering_gives_the_simulations_commands(rendered: tuple) -> None:

@@ -22,7 +22,8 @@ __all__ = ["VideoSink"]
 _GREEN, _BLUE, _RED, _WHITE = (60, 200, 60), (255, 120, 0), (40, 40, 230), (255, 255, 255)
 _INSET = 150  # [px]: the top-down inset's size
 _GIF_STEP = 4  # every fourth frame in the GIF, at a quarter of the frame rate
-_GIF_COLOURS = 64  # a small palette keeps the noisy frames' GIF small
+_GIF_WIDTH = 320  # [px]: a wider view is halved for the GIF, and its overlay drawn at that size
+_GIF_COLOURS = 255  # one adaptive palette for all frames (one entry is left for Pillow)
 
 
 class VideoSink:
@@ -68,56 +69,70 @@ class VideoSink:
             if not self.writer.isOpened():
                 raise OSError(f"video: cannot write {str(self.video)!r}")
 
-    def annotate(self, info: FrameInfo) -> NDArray[np.uint8]:
+    def annotate(self, info: FrameInfo, zoom: float = 1.0) -> NDArray[np.uint8]:
         """The frame with the overlay drawn on a copy.
 
         Parameters
         ----------
         info : FrameInfo
             A frame, its detection and the state.
+        zoom : float
+            Scale of the picture (0.5: half size); the overlay is drawn at that size, so its
+            text stays sharp.
 
         Returns
         -------
         ndarray, uint8
         """
-        img = info.frame.copy()
+        img = info.frame.copy() if zoom == 1.0 else cv2.resize(
+            info.frame, (round(info.frame.shape[1] * zoom), round(info.frame.shape[0] * zoom)),
+            interpolation=cv2.INTER_AREA)
+
+        def px(*values: float) -> tuple[int, ...]:
+            return tuple(round(v * zoom) for v in values)
+
         xd, yd, dd = self.desired
         hd = dd * self.fy / self.fx
         ud, vd = self.cx + xd, self.cy - yd
-        cv2.rectangle(img, (round(ud - dd / 2), round(vd - hd / 2)),
-                      (round(ud + dd / 2), round(vd + hd / 2)), _BLUE, 1, cv2.LINE_AA)
-        text = f"t {info.t:5.1f} s  {MODE_NAMES[info.mode]}"
+        cv2.rectangle(img, px(ud - dd / 2, vd - hd / 2), px(ud + dd / 2, vd + hd / 2), _BLUE, 1,
+                      cv2.LINE_AA)
+        lines = [f"t {info.t:5.1f} s  {MODE_NAMES[info.mode]}"]
         if info.detection is not None:
             x, y, w, h = info.detection.box
-            cv2.rectangle(img, (round(x), round(y)), (round(x + w), round(y + h)), _GREEN, 2,
-                          cv2.LINE_AA)
+            cv2.rectangle(img, px(x, y), px(x + w, y + h), _GREEN, 2, cv2.LINE_AA)
             u, v = info.detection.u, info.detection.v
-            cv2.drawMarker(img, (round(u), round(v)), _GREEN, cv2.MARKER_CROSS, 10, 1)
+            cv2.drawMarker(img, px(u, v), _GREEN, cv2.MARKER_CROSS, 10, 1)
             e = (xd - (u - self.cx), yd - (self.cy - v), dd - info.detection.width)
-            text += f"  e = ({e[0]:+.1f}, {e[1]:+.1f}, {e[2]:+.1f}) px"
+            lines.append(f"e ({e[0]:+.1f}, {e[1]:+.1f}, {e[2]:+.1f}) px")
         else:
-            text += "  no detection"
-        scale = max(0.35, self.size[0] / 900)
-        cv2.putText(img, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3,
-                    cv2.LINE_AA)
-        cv2.putText(img, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, scale, _WHITE, 1, cv2.LINE_AA)
+            lines.append("no detection")
         self._inset(img, info)
+        # White text on a dark band, at least 0.4 (13 px letters) whatever the picture's size.
+        scale = max(0.4, img.shape[1] / 1000)
+        height = round(22 * scale / 0.4)
+        band = img[:height * len(lines) + 4, :]
+        band[:] = (0.3 * band).astype(np.uint8)
+        for i, text in enumerate(lines):
+            cv2.putText(img, text, (5, height * (i + 1) - 4), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                        _WHITE, 1, cv2.LINE_AA)
         return img
 
     def _inset(self, img: NDArray[np.uint8], info: FrameInfo) -> None:
-        """Top-down view (x to the left, z up) of both paths so far, in the top-right corner."""
+        """Top-down view (x to the left, z up) of both paths so far, in the bottom-right corner."""
         rz, rx = info.robot[0], info.robot[1]
         tz, tx = (np.nan, np.nan) if info.target is None else (info.target[2], info.target[0])
-        self.trail.append((rz, rx, tz, tx))
+        if not self.trail or self.trail[-1] != (rz, rx, tz, tx):
+            self.trail.append((rz, rx, tz, tx))  # once per frame, for the video and the GIF
         pts = np.array(self.trail)
         finite = np.isfinite(pts)
         zs = np.concatenate([pts[:, 0], pts[finite[:, 2], 2]])
         xs = np.concatenate([pts[:, 1], pts[finite[:, 3], 3]])
         span = max(2.0, float(np.ptp(zs)), float(np.ptp(xs))) * 1.15
         zc, xc = 0.5 * (zs.min() + zs.max()), 0.5 * (xs.min() + xs.max())
-        s = min(_INSET, img.shape[0], img.shape[1] // 2)
-        x0 = img.shape[1] - s - 4
-        roi = img[4:4 + s, x0:x0 + s]
+        s = min(round(_INSET * img.shape[1] / self.size[0]), img.shape[0] // 2,
+                img.shape[1] // 2)
+        x0, y0 = img.shape[1] - s - 4, img.shape[0] - s - 4
+        roi = img[y0:y0 + s, x0:x0 + s]
         roi[:] = (0.35 * roi).astype(np.uint8)
 
         def to_px(z: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.int32]:
@@ -140,8 +155,10 @@ class VideoSink:
         if self.writer is not None:
             self.writer.write(img)
         if self.gif is not None and info.k <= self.gif_last and info.k % _GIF_STEP == 0:
-            small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2),
-                               interpolation=cv2.INTER_AREA)
+            zoom = 1.0 if self.size[0] <= _GIF_WIDTH else 0.5
+            small = info.frame if self.raw and zoom == 1.0 else (
+                cv2.resize(info.frame, None, fx=zoom, fy=zoom, interpolation=cv2.INTER_AREA)
+                if self.raw else self.annotate(info, zoom))
             self.gif_frames.append(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
 
     def close(self) -> list[Path]:
@@ -155,7 +172,12 @@ class VideoSink:
             from PIL import Image
 
             tmp = self.gif.with_name(f".{self.gif.name}.tmp.gif")
-            images = [Image.fromarray(f).quantize(_GIF_COLOURS) for f in self.gif_frames]
+            # One palette fitted to every frame (a tile of them all), each frame mapped to it
+            # without dithering: the colours are the video's, and the text stays crisp.
+            palette = Image.fromarray(np.concatenate(self.gif_frames, axis=0)).quantize(
+                _GIF_COLOURS, method=Image.Quantize.MEDIANCUT)
+            images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
+                      for f in self.gif_frames]
             images[0].save(tmp, save_all=True, append_images=images[1:], loop=0,
                            duration=round(1000 * _GIF_STEP / self.rate), optimize=True)
             os.replace(tmp, self.gif)
