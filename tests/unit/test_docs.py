@@ -30,6 +30,9 @@ MODULES = [
     "tiltrack.scenario",
     "tiltrack.control.step",
     "tiltrack.ros.settings",
+    "tiltrack.control.limits",
+    "tiltrack.progress",
+    "tiltrack.extras",
 ]
 try:  # the vision extra; installed by `make test`
     import cv2  # noqa: F401
@@ -78,3 +81,48 @@ def test_every_argument_is_documented(name: str, function: object) -> None:
     if args:
         missing = set(args) - documented_parameters(doc)
         assert not missing, f"{name}: undocumented {sorted(missing)}"
+
+
+def readme_synopsis() -> dict[str, set[str]]:
+    """The flags the README's "Commands" block gives each command ('run', 'ros sim', ...)."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[2] / "README.md").read_text()
+    block = text.split("## Commands", 1)[1].split("```sh\n", 1)[1].split("```", 1)[0]
+    flags: dict[str, set[str]] = {}
+    command = ""
+    for line in block.splitlines():
+        words = line.split("#", 1)[0].split()
+        if words and words[0] == "tiltrack":
+            command = " ".join(words[1:3] if words[1] == "ros" else words[1:2])
+            flags.setdefault(command, set())
+        flags[command] |= set(re.findall(r"--[a-z][a-z-]*", line.split("#", 1)[0]))
+    return flags
+
+
+def help_flags() -> dict[str, set[str]]:
+    """Each command's options, as its --help lists them."""
+    import argparse
+
+    from tiltrack.cli import _parser
+
+    def commands(parser: argparse.ArgumentParser, prefix: str) -> dict[str, set[str]]:
+        found: dict[str, set[str]] = {}
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    found |= commands(child, f"{prefix} {name}".strip())
+        if prefix and not found:
+            found[prefix] = {o for a in parser._actions for o in a.option_strings
+                             if o.startswith("--") and o != "--help"}
+        return found
+
+    return commands(_parser(), "")
+
+
+def test_the_readme_synopsis_is_the_help() -> None:
+    readme, helped = readme_synopsis(), help_flags()
+    assert set(readme) == set(helped)
+    for command, flags in helped.items():
+        # --ros-args is rclpy's (everything after it goes to the node), not an option of ours.
+        assert readme[command] - {"--ros-args"} == flags, command
