@@ -316,3 +316,11 @@ def test_an_interrupted_simulator_writes_what_it_simulated(tmp_path: Path) -> No
     assert summary["partial"] is True and summary["steps_planned"] == 1800
     assert 10 <= summary["steps_done"] < 1800
     assert read_trace(out).shape[0] == summary["steps_done"]
+
+
+def test_a_controller_that_got_no_box_says_so(tmp_path: Path) -> None:
+    log = tmp_path / "log"
+    process = start(["ros", "controller", "--duration", "1"], fresh_domain(), log)
+    assert process.wait(60) == 0
+    text = log.read_text()
+    assert "tiltrack ros controller: 0 steps; no box received" in text and "nan" not in text

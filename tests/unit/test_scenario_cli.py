@@ -174,3 +174,33 @@ def test_the_robot_keeps_the_desired_distance() -> None:
                                      r["tilt"][-1], s.target.x, s.target.y, s.target.z,
                                      s.camera.dy)
     assert float(depth) == pytest.approx(1.3, abs=1e-3)
+
+
+def test_the_install_hint_matches_the_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+    from importlib import metadata
+
+    from tiltrack.extras import install_hint
+
+    class Distribution:
+        def __init__(self, direct: dict[str, object] | None) -> None:
+            self.direct = direct
+
+        def read_text(self, name: str) -> str | None:
+            return None if self.direct is None else json.dumps(self.direct)
+
+    for direct, hint in (({"url": "file:///src/tiltrack", "dir_info": {"editable": True}},
+                          "pip install -e '.[vision]'"),
+                         ({"url": "file:///w/tiltrack.whl", "archive_info": {}},
+                          "pip install 'tiltrack[vision]'"),
+                         (None, "pip install 'tiltrack[vision]'")):  # from an index
+        monkeypatch.setattr(metadata, "distribution", lambda name, d=direct: Distribution(d))
+        assert install_hint("vision") == hint
+
+
+def test_csv_files_write_nan_for_a_missing_value(tmp_path: Path) -> None:
+    # `lost` has steps without a detection: their x_i_meas, ... cells are nan, never empty.
+    assert main(["run", "lost", "--out", str(tmp_path / "o")]) == 0
+    rows = (tmp_path / "o" / "trace.csv").read_text().splitlines()[1:]
+    cells = [c for row in rows for c in row.split(",")]
+    assert "" not in cells and "nan" in cells

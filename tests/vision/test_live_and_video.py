@@ -166,3 +166,12 @@ def test_run_video_needs_a_detector(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["run", "static", "--video", str(tmp_path / "v.mp4"), "--out",
                  str(tmp_path / "o")]) == 2
     assert "--video: needs a detector" in capsys.readouterr().err
+    # A GIF alone: the error names --gif, the flag given.
+    assert main(["run", "paper", "--gif", str(tmp_path / "x.gif"), "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "--gif: needs a detector" in err and "--video" not in err
+    assert main(["run", "paper", "--vision", "blob", "--gif", str(tmp_path / "no" / "x.gif"),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "--gif: no folder for" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
