@@ -5,7 +5,8 @@ reconstructs the target's position from the features and the odometry at capture
 filters its velocity (`tiltrack.estimation`); the supervisor picks the mode (tracking, PID
 fallback near the singular set of eq. 10-11, lost, searching; `tiltrack.control.supervisor`);
 the law of eq. 12 (`tiltrack.control.tsai_song`), the fallback (`tiltrack.control.pid`), the
-integral action (`tiltrack.control.integral`), the stop ramp or the search give the command.
+integral action (`tiltrack.control.integral`), the stop ramp or the search give the command,
+and the robot's limits bound it whatever the mode (`tiltrack.control.limits`).
 The controller only sees its nominal parameters, its odometry, its tilt joint and its
 measurements.
 
