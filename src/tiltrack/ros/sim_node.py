@@ -20,8 +20,8 @@ topic                  type                                  content
 Boxes are whole pixels, so the node simulates with `sensing.whole_pixel_box` on; a scenario's
 sensing faults (noise, drops, latency, occlusions) and actuators apply as in `tiltrack run`.
 It runs `rate_factor` times faster than real time, or in lock step: each period it waits for
-the controller's answer (cmd_vel, tilt/velocity, and diagnostics that count one more step)
-before going on.
+the controller's answer before going on: diagnostics that count one more step, and the
+cmd_vel and tilt/velocity they say that step published.
 """
 
 import dataclasses
@@ -131,8 +131,7 @@ class SimulatorNode(Node):
         self.mode = 0
         self.si = math.nan
         self.controller_steps = 0  # the controller's step count in its newest diagnostics
-        self.commands_received = 0
-        self.tilt_rates_received = 0
+        self._answer = np.zeros(3)  # the command that step published, as its diagnostics say
         self.missed_answers = 0
         self._wall0: float | None = None
         self._frame: Any = None
@@ -143,12 +142,10 @@ class SimulatorNode(Node):
         v, w = command_from_twist(msg)
         if math.isfinite(v) and math.isfinite(w):
             self.command[0], self.command[1] = v, w
-            self.commands_received += 1
 
     def _on_tilt_rate(self, msg: Float64) -> None:
         if math.isfinite(msg.data):
             self.command[2] = float(msg.data)
-            self.tilt_rates_received += 1
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -162,9 +159,15 @@ class SimulatorNode(Node):
             except ValueError:
                 self.si = math.nan
             try:
-                self.controller_steps = max(self.controller_steps, int(values.get("steps", "0")))
-            except ValueError:
-                pass
+                steps = int(values.get("steps", "0"))
+                # What that step published: its command, or zeros when the watchdog held it.
+                held = values.get("watchdog", "ok") != "ok"
+                command = np.zeros(3) if held else np.array(
+                    [float(values[k]) for k in ("v", "w", "w_t")])
+            except (KeyError, ValueError):
+                continue
+            if steps > self.controller_steps:
+                self.controller_steps, self._answer = steps, command
 
     # The loop's controller ---------------------------------------------------------------
 
@@ -220,13 +223,12 @@ class SimulatorNode(Node):
         features = delivery.features[0] if bool(delivery.valid[0]) else None
         self.roi_pub.publish(roi_message(features, *self._box_camera))
         if self.lockstep:
-            # The answer is all three: cmd_vel, tilt/velocity and the diagnostics counting one
-            # more step (three topics: they may arrive in any order).
-            steps, commands = self.controller_steps, self.commands_received
-            tilts = self.tilt_rates_received
-            if not self._spin_until(lambda: self.controller_steps > steps
-                                    and self.commands_received > commands
-                                    and self.tilt_rates_received > tilts,
+            # The answer: diagnostics that count one more step, and the cmd_vel and
+            # tilt/velocity they say that step published (three topics arrive in any order,
+            # and a watchdog's zeros from before the step are no answer).
+            steps = self.controller_steps
+            if not self._spin_until(lambda: self.controller_steps > steps and np.allclose(
+                    self.command, self._answer, rtol=1e-8, atol=1e-12),
                                     time.monotonic() + self.answer_timeout):
                 self.missed_answers += 1
         else:
