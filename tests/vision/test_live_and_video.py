@@ -83,6 +83,23 @@ def test_live_on_a_lossless_rendering_gives_the_simulations_commands(rendered: t
     np.testing.assert_array_equal(live["mode"], result["mode"])
 
 
+def test_an_interrupted_live_run_keeps_the_frames_done(rendered: tuple) -> None:
+    # Ctrl-C arrives while frame 40 is seen: the 40 frames done are kept, with the commands
+    # of the run that was not interrupted, and the run says it was cut short.
+    s, video, _, result = rendered
+
+    def make_sink(live: object) -> object:
+        def sink(info: object) -> None:
+            if info.k == 40:  # type: ignore[attr-defined]
+                raise KeyboardInterrupt
+
+        return sink
+
+    live = run_live(str(video), "blob", s, make_sink=make_sink)
+    assert live.interrupted and live.frames == 40 and live.commands.shape[0] == 40
+    np.testing.assert_allclose(live["v"], result["v"][:40], rtol=0, atol=1e-12)
+
+
 def test_live_on_a_compressed_video_stays_close(rendered: tuple, tmp_path: Path) -> None:
     s, video, _, result = rendered
     capture = cv2.VideoCapture(str(video))
