@@ -166,7 +166,7 @@ class ControllerNode(Node):
         super().__init__(node_name, allow_undeclared_parameters=True, **node_kwargs)
         belief = belief_scenario(scenario)
         defaults = settings or NodeSettings(control_rate=scenario.simulation.control_rate)
-        builtin = {name for name in self._parameters}  # rclpy's own: use_sim_time
+        builtin = set(self._parameters)  # rclpy's own: use_sim_time
         # Typed by our checks, not rclpy's: a wrong type is refused with the one-line reason.
         for name, value in parameter_values(belief, defaults).items():
             self.declare_parameter(name, value, ParameterDescriptor(

@@ -144,7 +144,6 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         rclpy.try_shutdown(context=context)
         raise
     interrupted: RunInterrupted | None = None
-    start = time.monotonic()
     try:
         if wait > 0 and not node.wait_for_controller(wait):
             print(f"tiltrack ros sim: no controller after {wait:g} s; starting anyway",

@@ -8,7 +8,7 @@ bad value is refused with their one-line reason and the old value stays.
 import dataclasses
 import math
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -180,10 +180,8 @@ def _converted(where: str, value: Any, cls: type, field: str) -> Any:
     ROS sends arrays as array('d') or lists and a whole number given to a double parameter as
     an integer; `tiltrack.scenario.convert_field` accepts both and refuses any other type.
     """
-    if isinstance(value, Sequence) and not isinstance(value, str | bytes):
+    if hasattr(value, "__len__") and not isinstance(value, str | bytes):
         value = list(value)
-    elif hasattr(value, "tolist") and not isinstance(value, str | bytes):
-        value = value.tolist()
     return convert_field(where, value, typing.get_type_hints(cls)[field])
 
 
@@ -250,8 +248,6 @@ def _culprits(scenario: Scenario, settings: NodeSettings, changes: Mapping[str, 
         return list(changes)
     alone = []
     for name, value in changes.items():
-        if name not in ROS_PARAMETERS and name not in NODE_PARAMETERS:
-            raise _unknown(name)
         try:
             apply_parameters(scenario, settings, {name: value})
         except ParameterError:

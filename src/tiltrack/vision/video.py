@@ -84,9 +84,7 @@ class VideoSink:
         -------
         ndarray, uint8
         """
-        img = info.frame.copy() if zoom == 1.0 else cv2.resize(
-            info.frame, (round(info.frame.shape[1] * zoom), round(info.frame.shape[0] * zoom)),
-            interpolation=cv2.INTER_AREA)
+        img = info.frame.copy() if zoom == 1.0 else _scaled(info.frame, zoom)
 
         def px(*values: float) -> tuple[int, ...]:
             return tuple(round(v * zoom) for v in values)
@@ -118,11 +116,10 @@ class VideoSink:
         return img
 
     def _inset(self, img: NDArray[np.uint8], info: FrameInfo) -> None:
-        """Top-down view (x to the left, z up) of both paths so far, in the bottom-right corner."""
-        rz, rx = info.robot[0], info.robot[1]
-        tz, tx = (np.nan, np.nan) if info.target is None else (info.target[2], info.target[0])
-        if not self.trail or self.trail[-1] != (rz, rx, tz, tx):
-            self.trail.append((rz, rx, tz, tx))  # once per frame, for the video and the GIF
+        """Top-down view (x to the left, z up) of both paths so far (`trail`, kept by
+        `__call__`), in the bottom-right corner."""
+        if not self.trail:
+            return
         pts = np.array(self.trail)
         finite = np.isfinite(pts)
         zs = np.concatenate([pts[:, 0], pts[finite[:, 2], 2]])
@@ -150,15 +147,18 @@ class VideoSink:
 
     def __call__(self, info: FrameInfo) -> None:
         """Annotate and write one frame."""
+        target = (np.nan, np.nan) if info.target is None else (info.target[2], info.target[0])
+        self.trail.append((info.robot[0], info.robot[1], *target))
         img = info.frame if self.raw else self.annotate(info)
         self.frames += 1
         if self.writer is not None:
             self.writer.write(img)
         if self.gif is not None and info.k <= self.gif_last and info.k % _GIF_STEP == 0:
             zoom = 1.0 if self.size[0] <= _GIF_WIDTH else 0.5
-            small = info.frame if self.raw and zoom == 1.0 else (
-                cv2.resize(info.frame, None, fx=zoom, fy=zoom, interpolation=cv2.INTER_AREA)
-                if self.raw else self.annotate(info, zoom))
+            if zoom == 1.0:
+                small = img
+            else:  # the overlay drawn at the GIF's size, so that its text stays readable
+                small = _scaled(info.frame, zoom) if self.raw else self.annotate(info, zoom)
             self.gif_frames.append(cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
 
     def close(self) -> list[Path]:
@@ -183,3 +183,9 @@ class VideoSink:
             os.replace(tmp, self.gif)
             written.append(self.gif)
         return written
+
+
+def _scaled(frame: NDArray[np.uint8], zoom: float) -> NDArray[np.uint8]:
+    """The frame resized by `zoom` (area averaging)."""
+    size = (round(frame.shape[1] * zoom), round(frame.shape[0] * zoom))
+    return np.asarray(cv2.resize(frame, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
