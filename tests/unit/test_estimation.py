@@ -5,6 +5,7 @@ the target's closed-form circle."""
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 
 from tests.strategies import cameras, states, target_from
@@ -16,6 +17,7 @@ from tiltrack.estimation.kalman import (
 )
 from tiltrack.estimation.turn_rate import (
     turn_rate_from_constant_velocity,
+    turn_rate_jacobian,
     turn_rate_predict,
     turn_rate_propagate,
     turn_rate_velocity,
@@ -122,3 +124,18 @@ def test_turn_rate_prediction_jacobian_and_start_from_constant_velocity() -> Non
     # Speed and heading get the velocity's variance through the polar map (isotropic here).
     np.testing.assert_allclose(ct_cov[0, 5, 5], 1e-4)
     np.testing.assert_allclose(ct_cov[0, 4, 4], 1e-4 / 0.1**2)
+
+
+@pytest.mark.parametrize("turn_rate", [0.0, 1e-9, -0.07, 0.39999, 0.40001, 3.0, -12.0])
+def test_turn_rate_jacobian_is_the_derivative_of_the_arc(turn_rate: float) -> None:
+    # Central differences of the propagation (the oracle); |w dt / 2| = 0.1 at w = 0.4, where
+    # the closed form takes over from its series.
+    state = np.array([0.3, 0.2, 1.4, 0.01, 2.0, 0.1, turn_rate])
+    dt = np.array(0.5)
+    numeric = np.zeros((7, 7))
+    for j in range(7):
+        step = np.zeros(7)
+        step[j] = 1e-6
+        numeric[:, j] = (turn_rate_propagate(state + step, dt)
+                         - turn_rate_propagate(state - step, dt)) / 2e-6
+    np.testing.assert_allclose(turn_rate_jacobian(state, dt), numeric, atol=1e-8)

@@ -19,10 +19,10 @@ from numpy.typing import NDArray
 
 from tiltrack.model.kinematics import unicycle_arc
 
-__all__ = ["turn_rate_from_constant_velocity", "turn_rate_predict", "turn_rate_propagate",
-           "turn_rate_velocity"]
+__all__ = ["turn_rate_from_constant_velocity", "turn_rate_jacobian", "turn_rate_predict",
+           "turn_rate_propagate", "turn_rate_velocity"]
 
-_STEP = 1e-6  # relative step of the numerical Jacobian
+SERIES_BELOW = 0.1  # below this |w dt / 2|, d(sin h / h)/dh by its series (the closed form cancels)
 
 
 def turn_rate_propagate(state: NDArray[np.float64], dt: NDArray[np.float64]
@@ -42,6 +42,52 @@ def turn_rate_propagate(state: NDArray[np.float64], dt: NDArray[np.float64]
     x, y, z, vy, psi, s, w = (state[..., i] for i in range(7))
     z1, x1, psi1 = unicycle_arc(z, x, psi, s, w, dt)
     return np.stack(np.broadcast_arrays(x1, y + vy * dt, z1, vy, psi1, s, w), axis=-1)
+
+
+def turn_rate_jacobian(state: NDArray[np.float64], dt: NDArray[np.float64]
+                       ) -> NDArray[np.float64]:
+    """d turn_rate_propagate(state, dt) / d state, in closed form.
+
+    The arc's chord is c = s dt sin(h) / h, h = omega dt / 2, along the mid-arc heading psi + h;
+    d(sin h / h)/dh = (h cos h - sin h) / h^2 is taken from its series -h/3 + h^3/30 - h^5/840
+    + h^7/45360 where |h| < 0.1: the closed form cancels toward its removable 0/0 at h = 0, and
+    the series' next term is below 1e-14 of the sum there.
+
+    Parameters
+    ----------
+    state : ndarray, shape (..., 7)
+        (x, y, z, v_y, psi, s, omega).
+    dt : ndarray, shape (...)
+        [s].
+
+    Returns
+    -------
+    ndarray, shape (..., 7, 7)
+    """
+    dt = np.asarray(dt, float)
+    psi, s, w = state[..., 4], state[..., 5], state[..., 6]
+    h = 0.5 * w * dt
+    small = np.abs(h) < SERIES_BELOW
+    safe = np.where(small, 1.0, h)
+    sinc = np.sinc(h / np.pi)
+    h2 = h * h
+    dsinc = np.where(small, h * (-1.0 / 3.0 + h2 * (1.0 / 30.0 + h2 * (-1.0 / 840.0 + h2 / 45360.0))),
+                     (safe * np.cos(safe) - np.sin(safe)) / safe**2)
+    chord = s * dt * sinc
+    d_chord_ds = dt * sinc
+    d_chord_dw = s * dt * dsinc * 0.5 * dt
+    mid = psi + h
+    sm, cm = np.sin(mid), np.cos(mid)
+    jac = np.zeros((*np.shape(h), 7, 7))
+    for i in range(7):
+        jac[..., i, i] = 1.0
+    jac[..., 1, 3] = dt                                      # y + v_y dt
+    jac[..., 0, 4], jac[..., 2, 4] = chord * cm, -chord * sm  # x, z by psi
+    jac[..., 0, 5], jac[..., 2, 5] = d_chord_ds * sm, d_chord_ds * cm
+    jac[..., 0, 6] = d_chord_dw * sm + chord * cm * 0.5 * dt
+    jac[..., 2, 6] = d_chord_dw * cm - chord * sm * 0.5 * dt
+    jac[..., 4, 6] = dt                                      # psi + omega dt
+    return jac
 
 
 def turn_rate_velocity(state: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -86,14 +132,7 @@ def turn_rate_predict(
     """
     dt = np.asarray(dt, float)
     new_state = turn_rate_propagate(state, dt)
-    columns = []
-    for j in range(7):  # central differences: the arc's closed form has removable 0/0 points
-        h = _STEP * np.maximum(1.0, np.abs(state[..., j]))
-        step = np.zeros_like(state)
-        step[..., j] = h
-        columns.append((turn_rate_propagate(state + step, dt)
-                        - turn_rate_propagate(state - step, dt)) / (2 * h[..., None]))
-    jac = np.stack(columns, axis=-1)
+    jac = turn_rate_jacobian(state, dt)
     psi = state[..., 4]
     half = 0.5 * dt**2
     zero = np.zeros_like(dt)
