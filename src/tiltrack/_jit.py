@@ -22,6 +22,10 @@ F = TypeVar("F", bound=Callable[..., Any])
 # A float, or an array of float64 with any batch axes: the math functions take either (numpy
 # broadcasting); inside compiled kernels they take floats.
 Real = Any
+# Inside compiled kernels: a numpy structured record (one trial's state or parameters, its
+# fields by name) and a small float64 array (a record's field, a row).
+Record = Any
+Vector = Any
 
 
 def kernel_math(function: F) -> F:

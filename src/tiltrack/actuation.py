@@ -14,9 +14,11 @@ move the command across a level.
 """
 
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import NDArray
 
-__all__ = ["integrate_tilt", "limit_wheel_speeds", "quantize"]
+__all__ = ["integrate_tilt", "limit_wheel_speeds", "limit_wheels", "quantize", "quantize_speed",
+           "scale_wheels", "tilt_after"]
 
 
 def limit_wheel_speeds(
@@ -131,3 +133,106 @@ def integrate_tilt(
     rate = np.clip(tilt_rate, -max_rate, max_rate)
     new_tilt = np.clip(tilt + rate * dt, tilt_min, tilt_max)
     return new_tilt, (new_tilt - tilt) / dt
+
+
+# One wheel, one trial: the same rules for compiled code (the loop and the controller's limits).
+
+@register_jitable
+def scale_wheels(right: float, left: float, max_speed: float) -> tuple[float, float]:
+    """Both wheels by one factor so that neither exceeds max_speed (exact where none does).
+
+    Parameters
+    ----------
+    right, left : float
+        Rim speeds [m/s].
+    max_speed : float
+        Limit [m/s]; inf means none.
+
+    Returns
+    -------
+    right, left : float
+    """
+    peak = max(abs(right), abs(left))
+    scale = max_speed / peak if peak > max_speed else 1.0
+    return right * scale, left * scale
+
+
+@register_jitable
+def limit_wheels(right: float, left: float, previous_right: float, previous_left: float,
+                 max_speed: float, max_accel: float, dt: float) -> tuple[float, float]:
+    """`limit_wheel_speeds` for one pair of wheels.
+
+    Parameters
+    ----------
+    right, left : float
+        Commanded rim speeds [m/s].
+    previous_right, previous_left : float
+        Speeds applied in the previous period [m/s].
+    max_speed, max_accel : float
+        Limits [m/s, m/s^2]; inf means none.
+    dt : float
+        Control period [s].
+
+    Returns
+    -------
+    right, left : float
+    """
+    right, left = scale_wheels(right, left, max_speed)
+    step = max_accel * dt
+    right = previous_right + min(max(right - previous_right, -step), step)
+    left = previous_left + min(max(left - previous_left, -step), step)
+    return scale_wheels(right, left, max_speed)
+
+
+@register_jitable
+def quantize_speed(value: float, quantum: float, residual: float, error_feedback: bool
+                   ) -> tuple[float, float]:
+    """`quantize` for one speed.
+
+    Parameters
+    ----------
+    value : float
+        The speed to apply [m/s].
+    quantum : float
+        The resolution q [m/s]; 0 leaves the value as it is.
+    residual : float
+        The rounding error carried from the previous period [m/s].
+    error_feedback : bool
+        Carry the rounding error.
+
+    Returns
+    -------
+    applied, residual : float
+    """
+    wanted = value + residual if error_feedback else value
+    if quantum > 0:
+        applied = np.round(wanted / quantum) * quantum
+        return applied, (wanted - applied) if error_feedback else 0.0
+    return value, 0.0
+
+
+@register_jitable
+def tilt_after(tilt: float, tilt_rate: float, max_rate: float, tilt_min: float, tilt_max: float,
+               dt: float) -> float:
+    """`integrate_tilt` for one joint: phi after the period.
+
+    Parameters
+    ----------
+    tilt : float
+        phi at the start of the period [rad].
+    tilt_rate : float
+        Commanded w_t [rad/s].
+    max_rate : float
+        Rate limit [rad/s].
+    tilt_min, tilt_max : float
+        Joint limits [rad].
+    dt : float
+        Period [s].
+
+    Returns
+    -------
+    float
+        phi at the end of the period [rad].
+    """
+    rate = min(max(tilt_rate, -max_rate), max_rate)
+    return min(max(tilt + rate * dt, tilt_min), tilt_max)

@@ -1,6 +1,7 @@
-"""The controller's modes, as recorded in the trace's `mode` column."""
+"""The controller's modes and statuses, as recorded in the trace's `mode` and `status` columns."""
 
-__all__ = ["MODE_FALLBACK", "MODE_LOST", "MODE_NAMES", "MODE_SEARCHING", "MODE_TRACKING"]
+__all__ = ["MODE_FALLBACK", "MODE_LOST", "MODE_NAMES", "MODE_SEARCHING", "MODE_TRACKING",
+           "STATUS_OK", "STATUS_STOPPED"]
 
 MODE_TRACKING = 0
 """The law of eq. 12 (with the blend out of the fallback) drives the robot."""
@@ -11,3 +12,9 @@ MODE_LOST = 2
 MODE_SEARCHING = 3
 """Stopped after a loss: turning and tilting toward where the target was last seen."""
 MODE_NAMES = ("tracking", "fallback", "lost", "searching")
+
+STATUS_OK = 0
+"""The command was the mode's own (the law's, the fallback's, the ramp's, the search's, or
+the last one held while there were no features)."""
+STATUS_STOPPED = 1
+"""The law's command was not finite or SI was below `min_si`: the robot was stopped."""

@@ -10,14 +10,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack._jit import Real, kernel_math
+from tiltrack.control.modes import STATUS_OK, STATUS_STOPPED
 from tiltrack.model.image_model import image_model_entries, singularity_index
 
 __all__ = ["STATUS_OK", "STATUS_STOPPED", "LawOutput", "tsai_song_command", "tsai_song_law"]
 
-STATUS_OK = 0
-"""The law's command was applied."""
-STATUS_STOPPED = 1
-"""The law's command was not finite or SI was below the threshold: the robot was stopped."""
 
 
 @kernel_math

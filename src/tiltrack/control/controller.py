@@ -1,0 +1,469 @@
+"""The whole controller of a real robot, compiled: one step for one trial (numba).
+
+What it does with each delivered measurement (design notes, sec. 4), in this order:
+1. the tracker (`tiltrack.estimation.tracker`) reconstructs the target from the features and
+   the odometry at capture time, gates, and filters its velocity;
+2. the supervisor (`tiltrack.control.supervision`) decides loss, reacquisition, and the switch
+   to the PID fallback near the singular set of eq. 10-11;
+3. the laws (`tiltrack.control.laws`): eq. 12 with its integral action, the fallback, the
+   stop ramp or the search give the command;
+4. the actuators' limits bound it whatever the mode (`tiltrack.control.actuators`).
+The controller only sees its nominal parameters, its odometry, its tilt joint and its
+measurements. Its state and parameters are numpy structured records (`CONTROLLER_STATE`,
+`CONTROLLER_PARAMS`), one per trial, built of each part's own record; the simulator's loop
+(`tiltrack.sim.loop`, and through it live mode) calls `controller_step` per trial and step,
+and `ControllerStepper` calls it for one robot from Python (the ROS 2 controller node).
+
+The policy when there are no features, and when the law is refused (one home,
+`tiltrack.control.modes`): without features (no detection and no prediction, a target closer
+than `MIN_DEPTH` included) the last command is held until the loss rule declares the target
+lost, then the stop ramp and the search take over; where the law's command is not finite or SI
+is below `min_si`, the command is zero and the status `STATUS_STOPPED`.
+"""
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any, cast
+
+import numpy as np
+from numba.extending import register_jitable
+from numpy.typing import NDArray
+
+from tiltrack import actuation
+from tiltrack._jit import Record, Vector, compiled_kernel
+from tiltrack.control import actuators, laws, modes, supervision, tsai_song
+from tiltrack.control.actuators import LIMIT_PARAMS, limit_command
+from tiltrack.control.laws import (
+    LAW_PARAMS,
+    LAW_STATE,
+    blend_fade,
+    fallback_command,
+    integral_setpoint,
+    law_command,
+)
+from tiltrack.control.modes import (
+    MODE_FALLBACK,
+    MODE_LOST,
+    MODE_SEARCHING,
+    MODE_TRACKING,
+    STATUS_OK,
+    STATUS_STOPPED,
+)
+from tiltrack.control.supervision import (
+    AIMED,
+    SEARCH_LOOKAHEAD,
+    SUPERVISOR_PARAMS,
+    SUPERVISOR_STATE,
+    declare_lost,
+    in_image,
+    is_tracking,
+    loss_detected,
+    reacquired,
+    search_command,
+    search_side,
+    singularity_switch,
+    stop_ramp,
+)
+from tiltrack.estimation import tracker, turn_rate
+from tiltrack.estimation.tracker import (
+    TRACKER_PARAMS,
+    TRACKER_SCRATCH,
+    TRACKER_STATE,
+    filter_position,
+    filter_velocity,
+    predicted_features,
+    seen_position,
+    start_track,
+    track,
+    turn_active,
+)
+from tiltrack.model import image_model, kinematics, projection
+from tiltrack.model.image_model import signed_singularity_index
+from tiltrack.model.projection import MIN_DEPTH, camera_coordinates
+from tiltrack.params import Scenario
+
+__all__ = ["CONTROLLER_PARAMS", "CONTROLLER_STATE", "NOMINAL", "SOURCES", "STEP_OUTPUT",
+           "ControllerStepper", "controller_params", "controller_step",
+           "initial_controller_state"]
+
+NOMINAL = np.dtype([(name, "f8") for name in ("fx", "fy", "cx", "cy", "width", "dy",
+                                               "wheel_base")])
+"""What the controller believes of its camera, target and robot (`Nominal.resolve`)."""
+
+CONTROLLER_PARAMS = np.dtype([
+    ("nominal", NOMINAL), ("tracker", TRACKER_PARAMS), ("supervisor", SUPERVISOR_PARAMS),
+    ("law", LAW_PARAMS), ("limits", LIMIT_PARAMS),
+    ("use_true", "?"),          # feed the true target velocity forward (a simulation's 'true')
+    ("velocity_scale", "f8"),   # times this factor
+])
+"""Everything the controller knows, one record per trial."""
+
+CONTROLLER_STATE = np.dtype([
+    ("tracker", TRACKER_STATE), ("supervisor", SUPERVISOR_STATE), ("law", LAW_STATE),
+    ("u_prev", "f8", (3,)),     # the last command (v, w, w_t), after the limits
+    ("scratch", TRACKER_SCRATCH),
+])
+"""Everything the controller carries from one step to the next, one record per trial."""
+
+STEP_OUTPUT = np.dtype([
+    ("command", "f8", (3,)),    # (v, w, w_t): finite, within the controller's limits
+    ("status", "i8"),           # tiltrack.control.modes.STATUS_*
+    ("mode", "i8"),             # the mode after the step
+    ("features", "f8", (3,)),   # what the law used (a detection or the prediction); NaN: none
+    ("si", "f8"),               # SI of eq. 11 from them [px]; NaN without features
+    ("det_b", "f8"),            # det B_i of eq. 10; NaN without features
+    ("velocity", "f8", (3,)),   # the target velocity fed forward [m/s]
+    ("accepted", "?"),          # the delivered detection passed the gate
+])
+"""What a controller step gives."""
+
+SOURCES = (tracker, turn_rate, supervision, laws, actuators, actuation, modes, tsai_song, image_model,
+           kinematics, projection)
+"""The modules whose functions `controller_step` compiles in (for the kernels' cache key)."""
+
+
+def initial_controller_state(n: int) -> NDArray[np.void]:
+    """The controller before the first step, for n trials: tracking, filters off, no command.
+
+    Parameters
+    ----------
+    n : int
+        Number of trials.
+
+    Returns
+    -------
+    ndarray of structured records, shape (n,)
+    """
+    state = np.zeros(n, CONTROLLER_STATE)
+    state["tracker"] = tracker.initial_tracker_state(n)
+    state["supervisor"] = supervision.initial_supervisor_state(n)
+    state["law"] = laws.initial_law_state(n)
+    return state
+
+
+def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
+    """The controller's side of each scenario (its nominal parameters and settings).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        One per trial.
+
+    Returns
+    -------
+    ndarray of CONTROLLER_PARAMS, shape (n,)
+    """
+    out = np.zeros(len(scenarios), CONTROLLER_PARAMS)
+    for i, s in enumerate(scenarios):
+        p = out[i]
+        for name, value in s.nominal.resolve(s.camera, s.robot, s.target).items():
+            p["nominal"][name] = value
+        est, loss, sup, ctl = s.estimator, s.loss, s.supervisor, s.controller
+        trk = p["tracker"]
+        trk["kalman"] = est.kind in ("kalman", "turn_rate")
+        trk["turn"] = est.kind == "turn_rate"
+        trk["accel_std"], trk["turn_accel_std"] = est.process_noise, est.turn_process_noise
+        trk["turn_rate_std"], trk["turn_warmup"] = est.initial_turn_rate_std, est.turn_warmup
+        trk["turn_min_speed"], trk["meas_px"] = est.turn_min_speed, est.measurement_noise_px
+        trk["vel_std"], trk["gate"], trk["confirm"] = (est.initial_velocity_std, est.gate,
+                                                       loss.confirm_frames)
+        spv = p["supervisor"]
+        spv["supervised"], spv["si_enter"] = sup.enabled, sup.si_threshold
+        spv["si_leave"] = sup.si_threshold + sup.hysteresis
+        spv["timeout"], spv["reject_limit"] = loss.timeout, loss.reject_limit
+        spv["stop_time"], spv["search_turn"] = loss.stop_time, loss.search_turn_rate
+        spv["search_tilt"], spv["horizon"] = loss.search_tilt_rate, loss.predict_horizon
+        spv["confirm"] = loss.confirm_frames
+        spv["image_w"], spv["image_h"] = s.camera.image_width, s.camera.image_height
+        law = p["law"]
+        law["desired"], law["rates"], law["min_si"] = ctl.desired, ctl.rates, ctl.min_si
+        law["integral"], law["k_i"] = ctl.integral, ctl.integral_rate
+        law["kp"], law["ki"] = sup.kp, sup.ki
+        law["pid_limits"] = (sup.max_speed, sup.max_turn_rate, sup.max_tilt_rate)
+        law["si_goal"], law["blend_time"] = sup.si_threshold + sup.hysteresis, sup.blend_time
+        limits = p["limits"]
+        for name, value in s.nominal.resolve_limits(s.actuators).items():
+            limits[name] = value
+        limits["wheel_base"] = p["nominal"]["wheel_base"]
+        p["use_true"], p["velocity_scale"] = est.kind == "true", est.velocity_scale
+    return out
+
+
+@register_jitable
+def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, valid: bool,
+                    t_cap: float, pose: Vector, oz: float, ox: float, oth: float, phi: float,
+                    true_velocity: Vector, out: Record) -> Any:
+    """One control step of one trial: estimate, supervise, command (eq. 8/12 with its
+    safeguards); the state is updated in place and the result written into `out`.
+
+    Parameters
+    ----------
+    state : CONTROLLER_STATE record
+        The state after the previous step (updated).
+    prm : CONTROLLER_PARAMS record
+    t, dt : float
+        The step's time and the control period [s].
+    z : ndarray, shape (3,)
+        The delivered features (x_i, y_i, d_x) in the controller's pixel convention [px].
+    valid : bool
+        They are a detection (False: a dropped frame, a miss, nothing yet).
+    t_cap : float
+        When their frame was captured [s]; earlier than t under latency.
+    pose : ndarray, shape (4,)
+        Odometry (z, x, theta) and tilt at the capture time.
+    oz, ox, oth, phi : float
+        Odometry and tilt now.
+    true_velocity : ndarray, shape (3,)
+        The target's true velocity (fed forward by the estimator 'true' only).
+    out : STEP_OUTPUT record
+        Written.
+    """
+    trk, sup, law = state.tracker, state.supervisor, state.law
+    nom, lim = prm.nominal, prm.limits
+    scratch = state.scratch
+    u_prev = state.u_prev
+    tracking = is_tracking(sup)
+    accepted = track(trk, prm.tracker, z, valid, t_cap, pose, tracking, nom, scratch)
+    use_turn = turn_active(trk, prm.tracker)
+    kalman_on = prm.tracker.kalman and trk.kf_on
+
+    # Feed-forward velocity: the truth (a simulation's 'true'), else the filter's, else none.
+    if prm.use_true:
+        vff0 = true_velocity[0] * prm.velocity_scale
+        vff1 = true_velocity[1] * prm.velocity_scale
+        vff2 = true_velocity[2] * prm.velocity_scale
+    elif kalman_on:
+        vff0, vff1, vff2 = filter_velocity(trk, use_turn, t)
+    else:
+        vff0, vff1, vff2 = 0.0, 0.0, 0.0
+    # Features for the law: a fresh measurement, else the filter's prediction re-projected.
+    fresh = accepted and t_cap >= t
+    p0, p1, p2, depth = 0.0, 0.0, 0.0, -np.inf
+    if kalman_on:
+        p0, p1, p2, depth = predicted_features(trk, use_turn, t, oz, ox, oth, phi, nom)
+    can_predict = kalman_on and depth > MIN_DEPTH
+    stale = accepted and not fresh and not prm.tracker.kalman  # delayed, no filter: as is
+    feats = out.features
+    if fresh or stale:
+        feats[0], feats[1], feats[2] = z[0], z[1], z[2]
+    elif can_predict:
+        feats[0], feats[1], feats[2] = p0, p1, p2
+    else:
+        feats[0], feats[1], feats[2] = np.nan, np.nan, np.nan
+    have = fresh or stale or can_predict
+
+    # Loss: too long without an accepted detection, repeated rejections, or the predicted box
+    # outside the image.
+    outside = (not accepted and have
+               and not in_image(feats[0] if have else -1e9, feats[1] if have else -1e9,
+                                feats[2] if have else -1e9, nom.cx, nom.cy,
+                                prm.supervisor.image_w, prm.supervisor.image_h))
+    if tracking and loss_detected(t, trk.last_accept, trk.rejections, outside, prm.supervisor):
+        # The side a search turns to: where the filter says the target is heading in the image.
+        ax, ay, az = filter_position(trk, use_turn, t + SEARCH_LOOKAHEAD)
+        ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ax, ay, az, nom.dy)
+        drift = -nom.fx * ax_c / (az_c if az_c > MIN_DEPTH else 1.0) - p0
+        moving = can_predict and az_c > MIN_DEPTH and abs(drift) > 1.0
+        declare_lost(sup, t, u_prev, search_side(drift, moving, trk.seen[0]))
+        sup.aim_kf = trk.kf_on
+        # The turn-rate filter keeps its state for the search's aim, flagged inactive for use.
+        sup.aim_ct = use_turn
+        trk.kf_on = False
+        trk.ct_on = False
+        law.integ_on = False
+    # Reacquisition: consecutive detections while lost or searching restart the track.
+    found = reacquired(sup, valid, prm.supervisor)
+    if found:
+        tracker.reconstruct(z, pose, nom.fx, nom.fy, nom.width, nom.dy, prm.tracker.meas_px,
+                            scratch.pos, scratch.r)
+        start_track(trk, scratch.pos, scratch.r, prm.tracker.vel_std, t_cap)
+        if prm.tracker.kalman:
+            trk.kf_on = True
+        trk.ct_on = False
+        trk.last_accept = t_cap
+        trk.rejections = 0.0
+        for i in range(3):
+            trk.seen[i] = z[i]
+            feats[i] = z[i]
+        have = True
+
+    # Supervisor: the signed SI of eq. 11 from the features and the nominal parameters.
+    f0 = feats[0] if math.isfinite(feats[0]) else 1.0
+    f1 = feats[1] if math.isfinite(feats[1]) else 1.0
+    f2 = feats[2] if math.isfinite(feats[2]) else 1.0
+    safe = scratch.a  # the features with 1.0 where there are none (finite arithmetic)
+    safe[0], safe[1], safe[2] = f0, f1, f2
+    signed_si = (signed_singularity_index(f1, f2, phi, nom.fx, nom.fy, nom.width, nom.dy)
+                 if have else np.nan)
+    si = abs(signed_si)
+    to_fallback, to_law = singularity_switch(sup, signed_si, have, prm.supervisor)
+    errors = scratch.b
+    for i in range(3):
+        errors[i] = prm.law.desired[i] - safe[i]
+    if to_fallback:
+        for i in range(3):
+            law.pid_i[i] = 0.0
+
+    # The law (eq. 12) with the integral action's set-point shift.
+    integ = prm.law.integral and sup.mode == MODE_TRACKING and have
+    desired = scratch.x
+    integral_setpoint(law, prm.law, errors, integ, dt, desired)
+    v, w, w_t, det = law_command(safe, phi, oth, (vff0, vff1, vff2), desired, prm.law, nom)
+    law_ok = (math.isfinite(v) and math.isfinite(w) and math.isfinite(w_t)
+              and si >= prm.law.min_si)
+    at_stop = 1.0 if phi >= lim.tilt_max else (-1.0 if phi <= lim.tilt_min else 0.0)
+    pid_u = scratch.cx
+    in_fallback = sup.mode == MODE_FALLBACK and have
+    n0, n1, n2 = 0.0, 0.0, 0.0
+    if in_fallback or to_fallback:
+        n0, n1, n2 = fallback_command(law, prm.law, safe, phi, nom, at_stop, dt, pid_u)
+    # Bumpless transfer both ways: the gap between the last command and the new controller's
+    # first one decays with the blend time. Into the fallback the last command counts only up
+    # to the fallback's limits (near the singular set the law's commands grow large).
+    u_law = (v, w, w_t)
+    if to_law or found:
+        for i in range(3):
+            law.blend[i] = u_prev[i] - (u_law[i] if math.isfinite(u_law[i]) else 0.0)
+    if to_fallback:
+        for i in range(3):
+            lim_i = prm.law.pid_limits[i]
+            law.blend[i] = min(max(u_prev[i], -lim_i), lim_i) - pid_u[i]
+    if to_law or found or to_fallback:
+        law.t_blend = t
+    fade = blend_fade(law, prm.law, t)
+    if in_fallback:
+        law.pid_i[0], law.pid_i[1], law.pid_i[2] = n0, n1, n2
+    # Lost: ramp down; then search toward where the target was last seen.
+    ramp = stop_ramp(t, sup.t_mode, prm.supervisor.stop_time)
+    if sup.mode == MODE_LOST and ramp <= 0.0:
+        sup.mode = MODE_SEARCHING
+    search_w, search_wt = 0.0, 0.0
+    if sup.mode == MODE_SEARCHING:
+        # The aim: the filter's prediction up to the horizon after the loss (it follows a
+        # target that went on moving, or hides), else the last detection's position. Facing
+        # the aim after the horizon without a detection, sweep toward the side it went.
+        if sup.aim_kf:
+            aim_x, aim_y, aim_z = filter_position(trk, sup.aim_ct,
+                                                  min(t, sup.t_mode + prm.supervisor.horizon))
+        else:
+            aim_x, aim_y, aim_z = seen_position(trk, nom)
+        spv = prm.supervisor
+        search_w, search_wt, turn_error = search_command(
+            aim_x, aim_y, aim_z, oz, ox, oth, phi, sup.sweeping, sup.side, spv.search_turn,
+            spv.search_tilt, lim.tilt_min, lim.tilt_max)
+        if (t - sup.t_mode >= spv.horizon and not sup.sweeping and abs(turn_error) < AIMED):
+            sup.sweeping = True  # from now on sweep; this step too
+            search_w, search_wt, _ = search_command(
+                aim_x, aim_y, aim_z, oz, ox, oth, phi, True, sup.side, spv.search_turn,
+                spv.search_tilt, lim.tilt_min, lim.tilt_max)
+
+    status = STATUS_OK
+    u = out.command
+    track_now = sup.mode == MODE_TRACKING and have
+    stop = track_now and not law_ok
+    for i in range(3):
+        if sup.mode == MODE_SEARCHING:
+            u[i] = (0.0, search_w, search_wt)[i]
+        elif sup.mode == MODE_LOST:
+            u[i] = sup.lost_u[i] * ramp
+        elif in_fallback:
+            u[i] = pid_u[i] + law.blend[i] * fade
+        elif stop:
+            u[i] = 0.0
+        elif track_now:
+            u[i] = u_law[i] + law.blend[i] * fade
+        else:
+            u[i] = u_prev[i]  # no features (a drop without a filter): hold the last command
+    if not (math.isfinite(u[0]) and math.isfinite(u[1]) and math.isfinite(u[2])):
+        u[0], u[1], u[2] = 0.0, 0.0, 0.0
+        status = STATUS_STOPPED
+    if stop:
+        status = STATUS_STOPPED
+    # Whatever the mode, the command is one the robot can carry out: the stop ramp and the
+    # search start from it, and a switch between modes goes through the acceleration limit.
+    limit_command(u, u_prev, phi, lim, dt)
+    if law.integ_on:
+        for i in range(3):
+            law.e_sum[i] = law.e_sum[i] + errors[i] * dt
+    for i in range(3):
+        u_prev[i] = u[i]
+        out.velocity[i] = (vff0, vff1, vff2)[i]
+    out.status = status
+    out.mode = sup.mode
+    out.si = si
+    out.det_b = det if have else np.nan
+    out.accepted = accepted
+
+
+_step_kernel = compiled_kernel(*SOURCES, sys.modules[__name__])
+
+
+@_step_kernel
+def _step_one(state: Any, prm: Any, t: float, dt: float, z: Any, valid: bool, t_cap: float,
+              pose: Any, oz: float, ox: float, oth: float, phi: float, true_velocity: Any,
+              out: Any) -> None:
+    controller_step(state[0], prm[0], t, dt, z, valid, t_cap, pose, oz, ox, oth, phi,
+                    true_velocity, out[0])
+
+
+class ControllerStepper:
+    """`controller_step` for one robot, called from Python: the ROS 2 node, tests, tools.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What the controller believes (its nominal parameters) and its settings.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.params = controller_params([scenario])
+        self.state = initial_controller_state(1)
+        self.output = np.zeros(1, STEP_OUTPUT)
+        # Compile (or load from the cache) now, on a throwaway state: a node's first box must
+        # not wait for the compiler.
+        _step_one(initial_controller_state(1), self.params, 0.0, 0.1, np.ones(3), False, 0.0,
+                  np.zeros(4), 0.0, 0.0, 0.0, 0.0, np.zeros(3), np.zeros(1, STEP_OUTPUT))
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """New parameters and settings from the next step on; the state is kept."""
+        self.params = controller_params([scenario])
+
+    def reset_command(self) -> None:
+        """The robot was stopped from outside (a watchdog): the limits start from rest."""
+        self.state["u_prev"] = 0.0
+
+    def step(self, t: float, dt: float, features: NDArray[np.float64] | None,
+             capture_time: float, capture_pose: Sequence[float], odometry: Sequence[float],
+             tilt: float, true_velocity: Sequence[float] = (0.0, 0.0, 0.0)) -> np.void:
+        """One control step.
+
+        Parameters
+        ----------
+        t, dt : float
+            Now and the time since the last step [s].
+        features : ndarray, shape (3,), or None
+            The detection (x_i, y_i, d_x) [px]; None (or not finite): none this step.
+        capture_time : float
+            When its frame was taken [s].
+        capture_pose : sequence of 4 float
+            Odometry (z, x, theta) and tilt at the capture.
+        odometry : sequence of 3 float
+            Odometry (z, x, theta) now.
+        tilt : float
+            phi now [rad].
+        true_velocity : sequence of 3 float
+            Fed forward by the estimator 'true' only.
+
+        Returns
+        -------
+        numpy.void
+            A `STEP_OUTPUT` record (a copy).
+        """
+        valid = features is not None and bool(np.all(np.isfinite(features)))
+        z = np.asarray(features, float) if valid else np.zeros(3)
+        oz, ox, oth = (float(v) for v in odometry)
+        _step_one(self.state, self.params, float(t), float(dt), z, valid, float(capture_time),
+                  np.asarray(capture_pose, float), oz, ox, oth, float(tilt),
+                  np.asarray(true_velocity, float), self.output)
+        return cast(np.void, self.output[0].copy())

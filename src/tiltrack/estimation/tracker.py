@@ -1,0 +1,487 @@
+"""The tracker, compiled: reconstruction, the constant-velocity and turn-rate filters, gating and
+the tentative track, for one trial at a time (numba).
+
+Each delivered detection is mapped back to a world position through the inverse of the
+diffeomorphism and the odometry at capture time (eq. 2 inverted), with its covariance carried
+through that map's Jacobian; a constant-velocity Kalman filter (and, for targets that drive like
+robots, a turn-rate EKF started from it) filters it; a detection whose innovation fails a
+chi-square gate is rejected, and a track is tentative for its first `confirm_frames` updates.
+The math is that of `tiltrack.estimation.kalman` and `tiltrack.estimation.turn_rate`, written
+as fixed-size loops over preallocated arrays (design notes, sec. 5: 20x faster than small numpy
+matrices inside numba); the numpy versions are the tests' oracle.
+
+State and parameters are numpy structured records (`TRACKER_STATE`, `TRACKER_PARAMS`); the
+functions here take one record of each (one trial) and a `TRACKER_SCRATCH` work record.
+"""
+
+import math
+from typing import Any
+
+import numpy as np
+from numba.extending import register_jitable
+
+from tiltrack._jit import Record, Vector
+from tiltrack.estimation.turn_rate import SERIES_BELOW
+from tiltrack.model.kinematics import unicycle_arc
+from tiltrack.model.projection import MIN_DEPTH, camera_coordinates, features_from_camera
+
+__all__ = ["TRACKER_PARAMS", "TRACKER_SCRATCH", "TRACKER_STATE", "initial_tracker_state"]
+
+CV = 6  # constant-velocity state: (x, y, z, v_x, v_y, v_z)
+CT = 7  # turn-rate state: (x, y, z, v_y, psi, s, omega)
+
+TRACKER_STATE = np.dtype([
+    ("kf_x", "f8", (CV,)),     # constant-velocity filter's state
+    ("kf_p", "f8", (CV, CV)),  # and covariance
+    ("kf_on", "?"),            # it runs
+    ("kf_t", "f8"),            # time of its state [s]
+    ("kf_since", "f8"),        # when it (re)started [s]
+    ("kf_count", "f8"),        # updates since then (a track is tentative below confirm_frames)
+    ("ct_x", "f8", (CT,)),     # turn-rate filter's state
+    ("ct_p", "f8", (CT, CT)),  # and covariance
+    ("ct_on", "?"),            # it runs (its state is kept for the search's aim when it stops)
+    ("ct_t", "f8"),            # time of its state [s]
+    ("rejections", "f8"),      # gated detections in a row
+    ("last_accept", "f8"),     # capture time of the last accepted detection [s]
+    ("seen", "f8", (3,)),      # features of the last accepted (or reacquiring) detection [px]
+    ("seen_z", "f8", (3,)),    # the last accepted detection, for its world position
+    ("seen_pose", "f8", (4,)),  # (`seen_position`): features and capture pose
+])
+"""What the tracker carries between steps, one record per trial."""
+
+TRACKER_PARAMS = np.dtype([
+    ("kalman", "?"),           # a constant-velocity filter runs (estimator kalman or turn_rate)
+    ("turn", "?"),             # and a turn-rate filter from it (turn_rate)
+    ("accel_std", "f8"),       # white-noise acceleration [m/s^2]
+    ("turn_accel_std", "f8"),  # turn-rate acceleration noise [rad/s^2]
+    ("turn_rate_std", "f8"),   # the turn-rate filter's prior on omega [rad/s]
+    ("turn_warmup", "f8"),     # constant-velocity time before it starts [s]
+    ("turn_min_speed", "f8"),  # and the speed it needs [m/s]
+    ("meas_px", "f8"),         # pixel noise of a detection [px]
+    ("vel_std", "f8"),         # prior velocity standard deviation [m/s]
+    ("gate", "f8"),            # largest accepted squared Mahalanobis distance
+    ("confirm", "f8"),         # updates a track is tentative for
+])
+"""The tracker's settings, one record per trial (`tiltrack.params.Estimator`, `Loss`)."""
+
+TRACKER_SCRATCH = np.dtype([
+    ("pos", "f8", (3,)), ("r", "f8", (3, 3)),
+    ("x", "f8", (CT,)), ("p", "f8", (CT, CT)),
+    ("cx", "f8", (CT,)), ("cp", "f8", (CT, CT)),
+    ("tx", "f8", (CT,)), ("tp", "f8", (CT, CT)), ("ux", "f8", (CT,)), ("up", "f8", (CT, CT)),
+    ("gain", "f8", (CT, 3)), ("tmp", "f8", (CT, CT)), ("jac", "f8", (CT, CT)),
+    ("a", "f8", (CT,)), ("b", "f8", (CT,)), ("s_inv", "f8", (3, 3)),
+])
+"""Work arrays of one tracker step (so that a step allocates nothing)."""
+
+
+def initial_tracker_state(n: int) -> np.ndarray:
+    """The tracker before the first detection, for n trials: filters off, identity covariances.
+
+    Parameters
+    ----------
+    n : int
+        Number of trials.
+
+    Returns
+    -------
+    ndarray of structured records, shape (n,)
+    """
+    state = np.zeros(n, TRACKER_STATE)
+    state["kf_p"] = np.eye(CV)
+    state["ct_p"] = np.eye(CT)
+    state["seen"][:, 2] = 1.0
+    return state
+
+
+@register_jitable
+def _rotation(pose: Vector) -> Any:
+    """Rows of R(phi, theta) (`tiltrack.geometry.rotation_world_to_camera`) at a pose."""
+    sp, cp = math.sin(pose[3]), math.cos(pose[3])
+    st, ct = math.sin(pose[2]), math.cos(pose[2])
+    return ct, 0.0, -st, -sp * st, cp, -sp * ct, cp * st, sp, cp * ct
+
+
+@register_jitable
+def detection_position(z: Vector, pose: Vector, fx: float, fy: float, width: float,
+                       dy: float) -> Any:
+    """World position (x, y, z) of the target from its features (eq. 2 inverted).
+
+    X_t = X_m + R(phi, theta)^T (X_c + [0, dy, 0]^T), X_c = (-x_i W / d, y_i z_c / f_y, f_x W /
+    d); `pose` is the odometry (z, x, theta) and tilt at capture time.
+    """
+    x_i, y_i, d = z[0], z[1], z[2]
+    z_c = fx * width / d
+    cam0, cam1, cam2 = -x_i * width / d, y_i * z_c / fy + dy, z_c
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(pose)
+    return (r00 * cam0 + r10 * cam1 + r20 * cam2 + pose[1],
+            r01 * cam0 + r11 * cam1 + r21 * cam2,
+            r02 * cam0 + r12 * cam1 + r22 * cam2 + pose[0])
+
+
+@register_jitable
+def reconstruct(z: Vector, pose: Vector, fx: float, fy: float, width: float, dy: float,
+                noise_px: float, pos: Vector, cov: Vector) -> Any:
+    """`detection_position` into `pos` (3) and its covariance under pixel noise into `cov`.
+
+    R = (R^T J) diag(sigma^2) (R^T J)^T, J = d X_c / d (x_i, y_i, d_x).
+    """
+    pos[0], pos[1], pos[2] = detection_position(z, pose, fx, fy, width, dy)
+    x_i, y_i, d = z[0], z[1], z[2]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(pose)
+    j00, j01, j02 = -width / d, 0.0, x_i * width / d**2
+    j10, j11, j12 = 0.0, fx * width / (fy * d), -y_i * fx * width / (fy * d**2)
+    j20, j21, j22 = 0.0, 0.0, -fx * width / d**2
+    # W = R^T J, row by row.
+    w00 = r00 * j00 + r10 * j10 + r20 * j20
+    w01 = r00 * j01 + r10 * j11 + r20 * j21
+    w02 = r00 * j02 + r10 * j12 + r20 * j22
+    w10 = r01 * j00 + r11 * j10 + r21 * j20
+    w11 = r01 * j01 + r11 * j11 + r21 * j21
+    w12 = r01 * j02 + r11 * j12 + r21 * j22
+    w20 = r02 * j00 + r12 * j10 + r22 * j20
+    w21 = r02 * j01 + r12 * j11 + r22 * j21
+    w22 = r02 * j02 + r12 * j12 + r22 * j22
+    s2 = noise_px * noise_px
+    cov[0, 0] = s2 * (w00 * w00 + w01 * w01 + w02 * w02)
+    cov[0, 1] = cov[1, 0] = s2 * (w00 * w10 + w01 * w11 + w02 * w12)
+    cov[0, 2] = cov[2, 0] = s2 * (w00 * w20 + w01 * w21 + w02 * w22)
+    cov[1, 1] = s2 * (w10 * w10 + w11 * w11 + w12 * w12)
+    cov[1, 2] = cov[2, 1] = s2 * (w10 * w20 + w11 * w21 + w12 * w22)
+    cov[2, 2] = s2 * (w20 * w20 + w21 * w21 + w22 * w22)
+
+
+@register_jitable
+def cv_predict(x: Vector, p: Vector, dt: float, accel_std: float, out_x: Vector,
+               out_p: Vector) -> Any:
+    """Constant-velocity prediction over dt >= 0 with white-noise acceleration (F P F^T + Q)."""
+    q = accel_std * accel_std
+    for i in range(3):
+        out_x[i] = x[i] + dt * x[i + 3]
+        out_x[i + 3] = x[i + 3]
+    # F P, then (F P) F^T; F = [[I, dt I], [0, I]].
+    for i in range(CV):
+        for j in range(CV):
+            out_p[i, j] = p[i, j] + dt * p[i + 3, j] if i < 3 else p[i, j]
+    for i in range(CV):
+        for j in range(3):
+            out_p[i, j] = out_p[i, j] + dt * out_p[i, j + 3]
+    q11, q12, q22 = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
+    for i in range(3):
+        out_p[i, i] += q11
+        out_p[i, i + 3] += q12
+        out_p[i + 3, i] += q12
+        out_p[i + 3, i + 3] += q22
+
+
+@register_jitable
+def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: float,
+                 scratch: Record, out_x: Vector, out_p: Vector) -> Any:
+    """Kalman update of an m-state filter whose first three entries are the position.
+
+    Writes the updated state and covariance (Joseph form) and returns whether the innovation
+    passes the chi-square gate (the caller keeps the prediction where it fails).
+    """
+    s_inv, gain, tmp = scratch.s_inv, scratch.gain, scratch.tmp
+    s00, s01, s02 = p[0, 0] + r[0, 0], p[0, 1] + r[0, 1], p[0, 2] + r[0, 2]
+    s10, s11, s12 = p[1, 0] + r[1, 0], p[1, 1] + r[1, 1], p[1, 2] + r[1, 2]
+    s20, s21, s22 = p[2, 0] + r[2, 0], p[2, 1] + r[2, 1], p[2, 2] + r[2, 2]
+    c00, c01, c02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
+    c10, c11, c12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
+    c20, c21, c22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
+    det = s00 * c00 + s01 * c10 + s02 * c20
+    s_inv[0, 0], s_inv[0, 1], s_inv[0, 2] = c00 / det, c01 / det, c02 / det
+    s_inv[1, 0], s_inv[1, 1], s_inv[1, 2] = c10 / det, c11 / det, c12 / det
+    s_inv[2, 0], s_inv[2, 1], s_inv[2, 2] = c20 / det, c21 / det, c22 / det
+    e0, e1, e2 = pos[0] - x[0], pos[1] - x[1], pos[2] - x[2]
+    distance2 = 0.0
+    for i in range(3):
+        distance2 += (e0 * s_inv[0, i] + e1 * s_inv[1, i] + e2 * s_inv[2, i]) * (
+            e0 if i == 0 else (e1 if i == 1 else e2))
+    for i in range(m):  # K = P H^T S^-1
+        for j in range(3):
+            gain[i, j] = p[i, 0] * s_inv[0, j] + p[i, 1] * s_inv[1, j] + p[i, 2] * s_inv[2, j]
+        out_x[i] = x[i] + gain[i, 0] * e0 + gain[i, 1] * e1 + gain[i, 2] * e2
+    # Joseph form: (I - K H) P (I - K H)^T + K R K^T keeps P symmetric positive definite.
+    for i in range(m):
+        for j in range(m):
+            tmp[i, j] = p[i, j] - (gain[i, 0] * p[0, j] + gain[i, 1] * p[1, j]
+                                   + gain[i, 2] * p[2, j])
+    for i in range(m):
+        kr0 = gain[i, 0] * r[0, 0] + gain[i, 1] * r[1, 0] + gain[i, 2] * r[2, 0]
+        kr1 = gain[i, 0] * r[0, 1] + gain[i, 1] * r[1, 1] + gain[i, 2] * r[2, 1]
+        kr2 = gain[i, 0] * r[0, 2] + gain[i, 1] * r[1, 2] + gain[i, 2] * r[2, 2]
+        for j in range(m):
+            out_p[i, j] = (tmp[i, j] - (tmp[i, 0] * gain[j, 0] + tmp[i, 1] * gain[j, 1]
+                                        + tmp[i, 2] * gain[j, 2])
+                           + kr0 * gain[j, 0] + kr1 * gain[j, 1] + kr2 * gain[j, 2])
+    return distance2 <= gate  # NaN fails too
+
+
+@register_jitable
+def ct_propagate(x: Vector, dt: float, out: Record) -> Any:
+    """The turn-rate state after dt without noise: the unicycle arc, constant v_y."""
+    z1, x1, psi1 = unicycle_arc(x[2], x[0], x[4], x[5], x[6], dt)
+    out[0], out[1], out[2] = x1, x[1] + x[3] * dt, z1
+    out[3], out[4], out[5], out[6] = x[3], psi1, x[5], x[6]
+
+
+@register_jitable
+def ct_position(x: Vector, dt: float) -> Any:
+    """(x, y, z) of the turn-rate state after dt."""
+    z1, x1, _ = unicycle_arc(x[2], x[0], x[4], x[5], x[6], dt)
+    return x1, x[1] + x[3] * dt, z1
+
+
+@register_jitable
+def ct_jacobian(x: Vector, dt: float, jac: Vector) -> Any:
+    """d ct_propagate / d state in closed form (`turn_rate.turn_rate_jacobian`), into `jac`."""
+    h = 0.5 * x[6] * dt
+    sinc = np.sinc(h / np.pi)
+    if abs(h) < SERIES_BELOW:
+        h2 = h * h
+        dsinc = h * (-1.0 / 3.0 + h2 * (1.0 / 30.0 + h2 * (-1.0 / 840.0 + h2 / 45360.0)))
+    else:
+        dsinc = (h * math.cos(h) - math.sin(h)) / (h * h)
+    chord = x[5] * dt * sinc
+    d_chord_ds = dt * sinc
+    d_chord_dw = x[5] * dt * dsinc * 0.5 * dt
+    sm, cm = math.sin(x[4] + h), math.cos(x[4] + h)
+    for i in range(CT):
+        for j in range(CT):
+            jac[i, j] = 1.0 if i == j else 0.0
+    jac[1, 3] = dt
+    jac[0, 4], jac[2, 4] = chord * cm, -chord * sm
+    jac[0, 5], jac[2, 5] = d_chord_ds * sm, d_chord_ds * cm
+    jac[0, 6] = d_chord_dw * sm + chord * cm * 0.5 * dt
+    jac[2, 6] = d_chord_dw * cm - chord * sm * 0.5 * dt
+    jac[4, 6] = dt
+
+
+@register_jitable
+def ct_predict(x: Vector, p: Vector, dt: float, accel_std: float, turn_accel_std: float,
+               scratch: Record, out_x: Vector, out_p: Vector) -> Any:
+    """EKF prediction over dt >= 0: the state on the arc, the covariance through its Jacobian."""
+    jac, tmp = scratch.jac, scratch.tmp
+    ct_propagate(x, dt, out_x)
+    ct_jacobian(x, dt, jac)
+    # J P J^T with J = I + the arc's few off-diagonal entries (`ct_jacobian`): rows 0, 1, 2
+    # and 4 of J P gain terms, then the same columns of (J P) J^T.
+    for i in range(CT):
+        for j in range(CT):
+            tmp[i, j] = p[i, j]
+    for j in range(CT):
+        tmp[0, j] = p[0, j] + jac[0, 4] * p[4, j] + jac[0, 5] * p[5, j] + jac[0, 6] * p[6, j]
+        tmp[1, j] = p[1, j] + jac[1, 3] * p[3, j]
+        tmp[2, j] = p[2, j] + jac[2, 4] * p[4, j] + jac[2, 5] * p[5, j] + jac[2, 6] * p[6, j]
+        tmp[4, j] = p[4, j] + jac[4, 6] * p[6, j]
+    half = 0.5 * dt * dt
+    sp, cp = math.sin(x[4]), math.cos(x[4])
+    a2, t2 = accel_std * accel_std, turn_accel_std * turn_accel_std
+    # Noise inputs: along-path, turn and vertical accelerations; gamma rows per state entry.
+    g_along = (half * sp, 0.0, half * cp, 0.0, 0.0, dt, 0.0)
+    g_turn = (0.0, 0.0, 0.0, 0.0, half, 0.0, dt)
+    g_vert = (0.0, half, 0.0, dt, 0.0, 0.0, 0.0)
+    for i in range(CT):
+        row0 = tmp[i, 0] + tmp[i, 4] * jac[0, 4] + tmp[i, 5] * jac[0, 5] + tmp[i, 6] * jac[0, 6]
+        row1 = tmp[i, 1] + tmp[i, 3] * jac[1, 3]
+        row2 = tmp[i, 2] + tmp[i, 4] * jac[2, 4] + tmp[i, 5] * jac[2, 5] + tmp[i, 6] * jac[2, 6]
+        row4 = tmp[i, 4] + tmp[i, 6] * jac[4, 6]
+        for j in range(CT):
+            jpj = tmp[i, j]
+            if j == 0:
+                jpj = row0
+            elif j == 1:
+                jpj = row1
+            elif j == 2:
+                jpj = row2
+            elif j == 4:
+                jpj = row4
+            out_p[i, j] = jpj + (g_along[i] * a2 * g_along[j] + g_turn[i] * t2 * g_turn[j]
+                                 + g_vert[i] * a2 * g_vert[j])
+
+
+@register_jitable
+def ct_from_cv(x: Vector, p: Vector, turn_rate_std: float, out_x: Vector, out_p: Vector) -> Any:
+    """Start a turn-rate filter from a constant-velocity one (omega = 0, its own variance)."""
+    vx, vz = x[3], x[5]
+    s = math.hypot(vx, vz)
+    safe = s if s > 0 else 1.0
+    out_x[0], out_x[1], out_x[2], out_x[3] = x[0], x[1], x[2], x[4]
+    out_x[4], out_x[5], out_x[6] = math.atan2(vx, vz), s, 0.0
+    # d(new)/d(old): rows 0-3 pick entries 0, 1, 2, 4; rows 4-5 are the heading and speed.
+    src = (0, 1, 2, 4)
+    j4x, j4z = vz / safe**2, -vx / safe**2
+    j5x, j5z = vx / safe, vz / safe
+    for i in range(CT):
+        for j in range(CT):
+            out_p[i, j] = 0.0
+    for i in range(6):
+        for j in range(6):
+            if i < 4:
+                if j < 4:
+                    out_p[i, j] = p[src[i], src[j]]
+                else:
+                    aj, bj = (j4x, j4z) if j == 4 else (j5x, j5z)
+                    out_p[i, j] = p[src[i], 3] * aj + p[src[i], 5] * bj
+            else:
+                ai, bi = (j4x, j4z) if i == 4 else (j5x, j5z)
+                if j < 4:
+                    out_p[i, j] = ai * p[3, src[j]] + bi * p[5, src[j]]
+                else:
+                    aj, bj = (j4x, j4z) if j == 4 else (j5x, j5z)
+                    out_p[i, j] = (ai * (p[3, 3] * aj + p[3, 5] * bj)
+                                   + bi * (p[5, 3] * aj + p[5, 5] * bj))
+    out_p[6, 6] = turn_rate_std * turn_rate_std
+
+
+@register_jitable
+def _copy(x: Vector, p: Vector, m: int, out_x: Vector, out_p: Vector) -> Any:
+    for i in range(m):
+        out_x[i] = x[i]
+        for j in range(m):
+            out_p[i, j] = p[i, j]
+
+
+@register_jitable
+def start_track(st: Record, pos: Vector, r: Vector, vel_std: float, t_cap: float) -> Any:
+    """(Re)start the constant-velocity filter at a detection: its position, zero velocity."""
+    for i in range(3):
+        st.kf_x[i] = pos[i]
+        st.kf_x[i + 3] = 0.0
+    for i in range(CV):
+        for j in range(CV):
+            st.kf_p[i, j] = 0.0
+    for i in range(3):
+        for j in range(3):
+            st.kf_p[i, j] = r[i, j]
+        st.kf_p[i + 3, i + 3] = vel_std * vel_std
+    st.kf_t = t_cap
+    st.kf_since = t_cap
+    st.kf_count = 1.0
+
+
+@register_jitable
+def track(st: Record, prm: Record, z: Vector, valid: bool, t_cap: float, pose: Vector,
+          tracking: bool, nominal: Record, scratch: Record) -> Any:
+    """The tracker's share of a step: reconstruct, gate, update, keep the tentative track.
+
+    Parameters are one `TRACKER_STATE` record (updated), one `TRACKER_PARAMS` record, the
+    delivered features `z` (3), whether they are a detection, their capture time and pose
+    (odometry z, x, theta and tilt), whether the supervisor is tracking (tracking or fallback:
+    only then does the filter update), the `nominal` record and a `TRACKER_SCRATCH` record.
+
+    Returns
+    -------
+    accepted : bool
+        The detection passed the gate (or started a track; without a filter: any detection
+        while tracking).
+    """
+    pos, r = scratch.pos, scratch.r
+    use_kf = prm.kalman and valid and tracking
+    if use_kf:
+        reconstruct(z, pose, nominal.fx, nominal.fy, nominal.width, nominal.dy, prm.meas_px,
+                    pos, r)
+    start_kf = use_kf and not st.kf_on
+    step_kf = use_kf and st.kf_on
+    ok = False
+    if step_kf:
+        cv_predict(st.kf_x, st.kf_p, max(t_cap - st.kf_t, 0.0), prm.accel_std, scratch.x,
+                   scratch.p)
+        ok = gated_update(scratch.x, scratch.p, CV, pos, r, prm.gate, scratch, scratch.cx,
+                          scratch.cp)
+        if prm.turn and st.ct_on:
+            # The turn-rate filter, once started, decides on outliers for both.
+            ct_predict(st.ct_x, st.ct_p, max(t_cap - st.ct_t, 0.0), prm.accel_std,
+                       prm.turn_accel_std, scratch, scratch.tx, scratch.tp)
+            ok = gated_update(scratch.tx, scratch.tp, CT, pos, r, prm.gate, scratch, scratch.ux,
+                              scratch.up)
+            _copy(scratch.ux if ok else scratch.tx, scratch.up if ok else scratch.tp, CT,
+                  st.ct_x, st.ct_p)
+            st.ct_t = t_cap
+        _copy(scratch.cx if ok else scratch.x, scratch.cp if ok else scratch.p, CV, st.kf_x,
+              st.kf_p)
+    # Tentative for its first `confirm` updates: a detection it would reject restarts it there
+    # (the first detection may have been the outlier).
+    restart = step_kf and not ok and st.kf_count < prm.confirm
+    begin = start_kf or restart
+    if prm.kalman:
+        accepted = (step_kf and ok) or begin
+    else:
+        accepted = valid and tracking
+    if use_kf:
+        st.kf_t = t_cap
+    if begin:
+        start_track(st, pos, r, prm.vel_std, t_cap)
+    elif step_kf and ok:
+        st.kf_count += 1.0
+    if start_kf:
+        st.kf_on = True
+    if restart:
+        st.ct_on = False
+    if (prm.turn and step_kf and not st.ct_on and t_cap - st.kf_since >= prm.turn_warmup
+            and math.hypot(st.kf_x[3], st.kf_x[5]) > prm.turn_min_speed):
+        # Start the turn-rate filter once the constant-velocity one has seen the target move
+        # for a while (its heading is undefined before).
+        ct_from_cv(st.kf_x, st.kf_p, prm.turn_rate_std, st.ct_x, st.ct_p)
+        st.ct_t = st.kf_t
+        st.ct_on = True
+    if step_kf and not ok and not restart:
+        st.rejections += 1.0
+    elif accepted:
+        st.rejections = 0.0
+    if accepted:
+        st.last_accept = t_cap
+        for i in range(3):
+            st.seen[i] = z[i]
+            st.seen_z[i] = z[i]
+        for i in range(4):
+            st.seen_pose[i] = pose[i]
+    return accepted
+
+
+@register_jitable
+def seen_position(st: Record, nominal: Record) -> Any:
+    """World position of the last accepted detection."""
+    return detection_position(st.seen_z, st.seen_pose, nominal.fx, nominal.fy, nominal.width,
+                              nominal.dy)
+
+
+@register_jitable
+def turn_active(st: Record, prm: Record) -> Any:
+    """The turn-rate filter is the one in use."""
+    return prm.turn and st.ct_on
+
+
+@register_jitable
+def filter_position(st: Record, use_turn: bool, at: float) -> Any:
+    """The filter's predicted target position (x, y, z) at time `at`."""
+    if use_turn:
+        return ct_position(st.ct_x, at - st.ct_t)
+    d = at - st.kf_t
+    return st.kf_x[0] + st.kf_x[3] * d, st.kf_x[1] + st.kf_x[4] * d, st.kf_x[2] + st.kf_x[5] * d
+
+
+@register_jitable
+def filter_velocity(st: Record, use_turn: bool, at: float) -> Any:
+    """The filter's target velocity (v_x, v_y, v_z) at time `at`."""
+    if use_turn:
+        x = st.ct_x
+        _, _, psi = unicycle_arc(x[2], x[0], x[4], x[5], x[6], at - st.ct_t)
+        return x[5] * math.sin(psi), x[3], x[5] * math.cos(psi)
+    return st.kf_x[3], st.kf_x[4], st.kf_x[5]
+
+
+@register_jitable
+def predicted_features(st: Record, use_turn: bool, at: float, oz: float, ox: float, oth: float,
+                       phi: float, nominal: Record) -> Any:
+    """The filter's target re-projected (eq. 2) from the odometry: (x_i, y_i, d_x, depth).
+
+    The features are computed at depth 1 m where the depth is below `MIN_DEPTH` (the caller
+    checks the depth).
+    """
+    px, py, pz = filter_position(st, use_turn, at)
+    x_c, y_c, z_c = camera_coordinates(oz, ox, oth, phi, px, py, pz, nominal.dy)
+    x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c if z_c > MIN_DEPTH else 1.0, nominal.fx,
+                                         nominal.fy, nominal.width)
+    return x_i, y_i, d_x, z_c
