@@ -10,9 +10,15 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from tiltrack.model.projection import camera_coordinates, features_from_camera, pixel_from_features
+from tiltrack.model.projection import (
+    MIN_DEPTH,
+    camera_coordinates,
+    features_from_camera,
+    pixel_from_features,
+)
 
 __all__ = [
+    "MAX_LATENCY_FRAMES",
     "Actuators",
     "Camera",
     "Controller",
@@ -37,6 +43,7 @@ NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
 VISION_DETECTORS = ("none", "blob", "aruco", "face")
 MAX_STEPS = 20_000_000
+MAX_LATENCY_FRAMES = 30  # a detection may arrive up to this many frames late
 
 
 class ParameterError(ValueError):
@@ -469,7 +476,7 @@ class Sensing:
                  f"one of {', '.join(NOISE_MODELS)}", self.noise_model)
         _in_range("sensing.drop_probability", self.drop_probability, 0.0, 0.95)
         _in_range("sensing.drop_burst", self.drop_burst, 1.0, 1000.0, "frames")
-        _count("sensing.latency_frames", self.latency_frames, 0, 30)
+        _count("sensing.latency_frames", self.latency_frames, 0, MAX_LATENCY_FRAMES)
         _in_range("sensing.outlier_probability", self.outlier_probability, 0.0, 0.5)
         _in_range("sensing.outlier_px", self.outlier_px, 0.0, 10_000.0, "px")
         for i, interval in enumerate(self.occlusions):
@@ -789,10 +796,10 @@ class Scenario:
         cam, rob, tgt = self.camera, self.robot, self.target
         x_c, y_c, z_c = camera_coordinates(rob.z, rob.x, rob.theta, rob.tilt, tgt.x, tgt.y, tgt.z,
                                            cam.dy)
-        if not z_c > 0.05:
+        if not z_c > MIN_DEPTH:
             raise ParameterError(
                 f"target: starts behind or at the camera (depth z_c = {float(z_c):.3g} m; must be "
-                "> 0.05 m): check target.z, target.x and robot.z, robot.x, robot.theta")
+                f"> {MIN_DEPTH:g} m): check target.z, target.x and robot.z, robot.x, robot.theta")
         x_i, y_i, _ = features_from_camera(x_c, y_c, z_c, cam.fx, cam.fy, tgt.width)
         u, v = pixel_from_features(x_i, y_i, cam.cx, cam.cy)
         if not (0 <= u <= cam.image_width and 0 <= v <= cam.image_height):

@@ -4,11 +4,13 @@ Everything random is drawn up front from one `numpy.random.Generator` per trial,
 pure function of its scenario and seed. Latency is applied by the loop (it delays delivery).
 """
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from tiltrack._jit import compiled_kernel
 from tiltrack.model.projection import box_from_features, features_from_box
 from tiltrack.params import Sensing
 
@@ -79,12 +81,7 @@ def draw_sensing(sensing: Sensing, n_steps: int, rng: np.random.Generator) -> Se
     SensingDraws
     """
     p_start, p_stay = drop_chain(sensing.drop_probability, sensing.drop_burst)
-    u = rng.random(n_steps)
-    dropped = np.zeros(n_steps, bool)
-    state = False
-    for k in range(n_steps):  # a Markov chain: each frame depends on the previous one
-        state = bool(u[k] < (p_stay if state else p_start))
-        dropped[k] = state
+    dropped = _drop_states(rng.random(n_steps), p_start, p_stay)
     edges = rng.standard_normal((n_steps, 4)) * sensing.noise_px
     if sensing.noise_model == "corners":
         # Left, right, top, bottom edges: the centre is their mean, the width their difference.
@@ -98,6 +95,17 @@ def draw_sensing(sensing: Sensing, n_steps: int, rng: np.random.Generator) -> Se
     offset = np.stack([sensing.outlier_px * np.cos(angle), sensing.outlier_px * np.sin(angle),
                        factor], axis=1)
     return SensingDraws(dropped, noise, outlier, offset)
+
+
+@compiled_kernel(sys.modules[__name__])
+def _drop_states(u: NDArray[np.float64], p_start: float, p_stay: float) -> NDArray[np.bool_]:
+    """The drop chain's states from uniform draws: a Markov chain, each frame after the last."""
+    dropped = np.zeros(u.shape[0], np.bool_)
+    state = False
+    for k in range(u.shape[0]):
+        state = u[k] < (p_stay if state else p_start)
+        dropped[k] = state
+    return dropped
 
 
 def occluded(sensing: Sensing, times: NDArray[np.float64]) -> NDArray[np.bool_]:

@@ -23,8 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
-from tiltrack.control.step import (
+from tests.oracle.numpy_controller import (
     ControllerState,
     Delivery,
     StepOutput,
@@ -32,6 +31,7 @@ from tiltrack.control.step import (
     controller_step,
     initial_controller_state,
 )
+from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tiltrack.control.tsai_song import STATUS_OK
 from tiltrack.extras import install_hint
 from tiltrack.model.kinematics import (

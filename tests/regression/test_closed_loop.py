@@ -143,22 +143,28 @@ def test_trace_columns_of_the_issue_exist(paper_zoh_40s: SimulationResult) -> No
     np.testing.assert_allclose(np.diff(paper_zoh_40s["t"]), 1 / 30, rtol=1e-9)
 
 
-def test_kernel_stops_safely_at_the_singularity() -> None:
+def test_the_loop_stops_safely_near_the_singularity() -> None:
     # A target that rises at 5 cm/s soon cannot be kept at the desired width without the robot
-    # going under it, where det B_i = 0 (eq. 10): the tilt nears pi/2 and SI drops below min_si.
+    # going under it, toward det B_i = 0 (eq. 10): the tilt nears its end stop and SI falls
+    # below min_si while the target is still in the image.
+    from tiltrack.control.modes import MODE_LOST, MODE_TRACKING
     from tiltrack.scenario import scenario_from_dict
 
     scenario = idealized(scenario_from_dict({
         "target": {"motion": "constant_velocity", "z": 1.5, "y": 0.2, "velocity": [0, 0.05, 0]},
-        "controller": {"min_si": 5.0}, "simulation": {"duration": 30.0}}))
+        "controller": {"min_si": 250.0}, "simulation": {"duration": 30.0}}))
     r = simulate(scenario)
-    assert np.all(np.isfinite(r.trace))
+    assert np.all(np.isfinite(r.commands))
     stopped = r["status"] == 1
     assert stopped.any() and not stopped[:300].any()
-    np.testing.assert_array_equal(stopped, r["si"] < 5.0)
+    seen = ~np.isnan(r["si"])
+    np.testing.assert_array_equal(stopped[seen], r["si"][seen] < 250.0)
     np.testing.assert_array_equal(r.commands[stopped], 0.0)
     first = int(np.argmax(stopped))
-    # From the first stop on the robot stands still.
+    # From the first stop on the robot stands still, the target in view (were it to leave,
+    # the loss rule would take over: tests/regression/test_one_loop.py).
+    assert not np.any(r["mode"] == MODE_LOST)
+    assert np.all(r["mode"] == MODE_TRACKING) and np.all(seen)
     np.testing.assert_array_equal(r["robot_z"][first + 1:], r["robot_z"][first])
     np.testing.assert_array_equal(r["tilt"][first + 1:], r["tilt"][first])
 

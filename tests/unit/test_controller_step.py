@@ -1,15 +1,11 @@
-"""The step-wise controller (tiltrack.control.step): one code path for one trial and a batch."""
+"""The compiled controller step (tiltrack.control.controller): one code path for one trial and
+a batch, held to the numpy oracle of tests/oracle step by step."""
 
 import dataclasses
 
 import numpy as np
 
-from tiltrack.control.step import (
-    Delivery,
-    controller_params,
-    controller_step,
-    initial_controller_state,
-)
+from tiltrack.control.controller import ControllerStepper
 from tiltrack.params import Simulation
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.loop import run_loop
@@ -29,17 +25,21 @@ def test_a_batch_is_its_trials_run_alone() -> None:
 def test_a_delayed_box_is_not_used_as_if_it_were_fresh() -> None:
     # With no filter ('none'), a box captured before the step is used as it is (stale); with
     # the Kalman filter the law gets the filter's prediction at the step's time instead.
-    s = load_builtin("static")
-    params = controller_params([s])
-    f = np.array([[10.0, 5.0, 30.0]])
-    pose = np.array([[0.0, 0.0, 0.0, 0.0]])
-    out0, state = controller_step(params, initial_controller_state(1), 0.0, 1 / 30,
-                                  Delivery(f, np.array([True]), np.array([0.0]), pose),
-                                  pose[:, :3], pose[:, 3])
-    assert np.array_equal(out0.features, f)  # fresh: captured at the step's time
-    out1, _ = controller_step(params, state, 0.2, 1 / 30,
-                              Delivery(f, np.array([True]), np.array([0.1]), pose),
-                              np.array([[0.05, 0.0, 0.0]]), pose[:, 3])
-    assert out1.accepted[0] and not np.allclose(out1.features, f)
+    stepper = ControllerStepper(load_builtin("static"))
+    f = np.array([10.0, 5.0, 30.0])
+    pose = (0.0, 0.0, 0.0, 0.0)
+    out0 = stepper.step(0.0, 1 / 30, f, 0.0, pose, pose[:3], pose[3])
+    assert np.array_equal(out0["features"], f)  # fresh: captured at the step's time
+    out1 = stepper.step(0.2, 1 / 30, f, 0.1, pose, (0.05, 0.0, 0.0), pose[3])
+    assert out1["accepted"] and not np.allclose(out1["features"], f)
     # Re-projected from the robot's new odometry: 5 cm closer, the box looks wider.
-    assert out1.features[0, 2] > f[0, 2]
+    assert out1["features"][2] > f[2]
+
+
+def test_no_detection_holds_no_features_and_a_finite_command() -> None:
+    stepper = ControllerStepper(load_builtin("static"))
+    pose = (0.0, 0.0, 0.0, 0.0)
+    stepper.step(0.0, 1 / 30, np.array([10.0, 5.0, 30.0]), 0.0, pose, pose[:3], pose[3])
+    out = stepper.step(1 / 30, 1 / 30, None, 1 / 30, pose, pose[:3], pose[3])
+    assert not out["accepted"]
+    assert np.all(np.isfinite(out["command"]))

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from tests.conftest import require_extra
 from tests.terminal import Terminal
+from tiltrack.scenario import load_builtin
 
 BAR = b"step/s]"  # tqdm's rate field, shown once a step is done
 
@@ -30,16 +32,20 @@ def test_a_piped_run_shows_no_progress(tmp_path: Path) -> None:
 
 
 def test_an_interrupted_run_writes_its_partial_results(tmp_path: Path) -> None:
+    # Seen through rendered frames, a run takes long enough to be interrupted in the middle
+    # (the compiled loop does a run without pixels in milliseconds).
+    require_extra("cv2")
     out = tmp_path / "out"
-    term = Terminal(["run", "noisy", "--out", str(out)], tmp_path)
-    term.wait_for(rb" [1-9]\d{2,}/3600 ", 300)  # a hundred steps done or more
+    term = Terminal(["run", "face", "--out", str(out)], tmp_path)
+    planned = load_builtin("face").simulation.n_steps
+    term.wait_for(rb" [1-9]\d{2,}/%d " % planned, 300)  # a hundred steps done or more
     term.interrupt()
     assert term.finish(120) == 130
     assert b"interrupted after" in term.shown and b"Traceback" not in term.shown
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] is True
-    done, planned = summary["steps_done"], summary["steps_planned"]
-    assert 100 <= done < planned == 3600
+    done = summary["steps_done"]
+    assert 100 <= done < summary["steps_planned"] == planned
     trace = np.genfromtxt(out / "trace.csv", delimiter=",", names=True)
     assert trace.shape == (done,)
     assert np.allclose(np.diff(trace["t"]), 1 / 30)

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.model.projection import camera_coordinates
+from tiltrack.model.projection import MIN_DEPTH, camera_coordinates
 
 __all__ = [
     "BALL_BGR",
@@ -33,7 +33,6 @@ __all__ = [
 TARGET_KINDS = ("ball", "marker", "face")
 BALL_BGR = (20, 110, 235)  # a saturated orange: hue about 12 in OpenCV's 0-180 scale
 ARUCO_DICTIONARY = cv2.aruco.DICT_4X4_50
-MIN_DEPTH = 0.05  # [m]
 MARKER_MARGIN = 1 / 6  # quiet zone on each side, as a fraction of the marker's side
 _NOISE_BANK = 8  # precomputed noise frames, cycled: drawing fresh noise would cost ~10 ms
 _SUB = 4  # fixed-point bits for sub-pixel drawing

@@ -1,0 +1,677 @@
+"""The one closed loop, compiled: world, sensing, controller, actuators, and the world again.
+
+Per trial and control step k (t = k dt), design notes sec. 4:
+1. the world (true parameters): the target's closed-form state and the exact features (eq. 2);
+2. sensing: the controller's principal point, noise, outliers, drops, occlusions, whole-pixel
+   boxes and latency (`tiltrack.sensing` draws the random part up front, per trial);
+3. the controller step (`tiltrack.control.controller.controller_step`);
+4. the actuators: wheel speeds through the nominal wheel base, the robot's own limits and
+   quantization, the plant through the true wheel base; the odometry through the nominal one;
+   the tilt joint (`tiltrack.actuation`);
+5. the trace row (`TRACE_ROW`, named columns) and the plant over the period: the exact arc under
+   the zero-order hold, or RK4 with the law of eq. 12 at every stage ('continuous', ideal runs).
+The ideal loop is this loop with every effect off. Trials run in parallel (numba prange); their
+state is kept in structured records between calls, so the loop can run in chunks of steps
+(progress, Ctrl-C) and step by step around a camera in Python (`step_*` kernels).
+"""
+
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+from numba import prange
+from numba.extending import register_jitable
+from numpy.typing import NDArray
+
+from tiltrack import actuation, sensing
+from tiltrack._jit import Record, Vector, compiled_kernel
+from tiltrack.actuation import limit_wheels, quantize_speed, tilt_after
+from tiltrack.control.controller import (
+    SOURCES,
+    STEP_OUTPUT,
+    controller_params,
+    controller_step,
+    initial_controller_state,
+)
+from tiltrack.control.modes import STATUS_OK
+from tiltrack.control.tsai_song import tsai_song_law
+from tiltrack.extras import install_hint
+from tiltrack.model.kinematics import (
+    MOTION_CODES,
+    target_state,
+    unicycle_arc,
+    unicycle_from_wheels,
+    wheels_from_unicycle,
+)
+from tiltrack.model.projection import MIN_DEPTH, camera_coordinates, features_from_camera
+from tiltrack.params import MAX_LATENCY_FRAMES, ParameterError, Scenario
+from tiltrack.sensing import draw_sensing, occluded
+from tiltrack.sim import layout as L  # noqa: N812
+from tiltrack.sim.result import RunInterrupted
+
+__all__ = ["SUMMARY_ROW", "TRACE_ROW", "WORLD_PARAMS", "WORLD_STATE", "ClosedLoop", "Delivery",
+           "LoopController", "run_loop"]
+
+TRACE_ROW = np.dtype([(name, "f8") for name in L.TRACE_COLUMNS])
+"""One trace row with its columns named (`layout.TRACE_COLUMNS`); a trace of these rows views
+as a float array of shape (rows, columns)."""
+SUMMARY_ROW = np.dtype([(name, "f8") for name in L.SUMMARY_COLUMNS])
+"""One trial's summary (`layout.SUMMARY_COLUMNS`)."""
+
+@dataclass(frozen=True)
+class Delivery:
+    """The measurement that reaches an outside controller at a step, per trial.
+
+    Attributes
+    ----------
+    features : ndarray, shape (n, 3)
+        Measured (x_i, y_i, d_x) in the controller's pixel convention [px].
+    valid : ndarray of bool, shape (n,)
+        A detection arrived (False: a dropped frame, a miss, nothing yet).
+    capture_time : ndarray, shape (n,)
+        When its frame was captured [s]; earlier than the step's time under latency.
+    capture_pose : ndarray, shape (n, 4)
+        Odometry (z, x, theta) and tilt at the capture time.
+    """
+
+    features: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+    capture_time: NDArray[np.float64]
+    capture_pose: NDArray[np.float64]
+
+
+class LoopController(Protocol):
+    """What drives the simulated robot from outside: called once per period for all trials."""
+
+    def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
+             tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]
+             ) -> NDArray[np.void]:
+        """The commands for this period: an array of `STEP_OUTPUT` records, one per trial
+        (`tiltrack.control.controller`)."""
+        ...
+
+
+_HISTORY = MAX_LATENCY_FRAMES + 1  # frames the delayed measurements need
+
+WORLD_PARAMS = np.dtype([
+    ("fx", "f8"), ("fy", "f8"), ("cx", "f8"), ("cy", "f8"), ("width", "f8"), ("dy", "f8"),
+    ("wheel_base", "f8"),              # the truth
+    ("shift", "f8", (2,)),             # the controller's principal point minus the true one
+    ("nominal", "f8", (6,)),           # the controller's (cx, cy, fx, fy, wheel_base, unused)
+    ("image_w", "f8"), ("image_h", "f8"),
+    ("latency", "i8"),                 # [frames]
+    ("whole_pixel", "?"),              # boxes with edges on whole pixels
+    ("max_wheel_speed", "f8"), ("max_wheel_accel", "f8"), ("quantum", "f8"),
+    ("error_feedback", "?"),           # the quantizer carries its rounding error
+    ("max_tilt_rate", "f8"), ("tilt_min", "f8"), ("tilt_max", "f8"),
+    ("start", "f8", (4,)),             # the robot's (z, x, theta, tilt)
+    ("motion", "i8"), ("target_start", "f8", (4,)), ("target_motion", "f8", (5,)),
+    ("n_waypoints", "i8"),             # rows of its waypoint table (`layout.waypoint_table`)
+    ("desired", "f8", (3,)),
+])
+"""The world of one trial: the true camera, target, robot and actuators, and the sensing."""
+
+WORLD_STATE = np.dtype([
+    ("rz", "f8"), ("rx", "f8"), ("th", "f8"), ("phi", "f8"),  # the plant
+    ("oz", "f8"), ("ox", "f8"), ("oth", "f8"),                # the odometry
+    ("wheels", "f8", (2,)),            # the speeds applied last period (right, left)
+    ("residual", "f8", (2,)),          # the quantizer's carried error
+    ("meas", "f8", (_HISTORY, 3)),     # ring buffers for the latency: the measured features,
+    ("valid", "u1", (_HISTORY,)),      # whether they were a detection (numba: no bool arrays),
+    ("pose", "f8", (_HISTORY, 4)),     # and the odometry and tilt at their capture
+    ("target", "f8", (6,)),            # the target's state this step
+    ("true_f", "f8", (3,)),            # the exact features this step (NaN: behind the camera)
+    ("captured", "f8", (3,)),          # what the sensor gives this step
+    ("wrong", "f8", (3,)),             # an outlier's box this step (a camera's too)
+    ("detected", "?"),                 # it saw the target
+    ("z", "f8", (3,)), ("delivered", "?"), ("t_cap", "f8"),  # what reaches the controller
+    ("cap_pose", "f8", (4,)),
+    ("min_si", "f8"), ("stopped", "f8"),
+])
+"""What the world carries between steps, one record per trial."""
+
+
+def world_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
+    """The world of each scenario (its true parameters and sensing settings)."""
+    out = np.zeros(len(scenarios), WORLD_PARAMS)
+    for i, s in enumerate(scenarios):
+        w, cam, act = out[i], s.camera, s.actuators
+        nom = s.nominal.resolve(s.camera, s.robot, s.target)
+        w["fx"], w["fy"], w["cx"], w["cy"], w["dy"] = cam.fx, cam.fy, cam.cx, cam.cy, cam.dy
+        w["width"], w["wheel_base"] = s.target.width, s.robot.wheel_base
+        w["shift"] = (cam.cx - nom["cx"], nom["cy"] - cam.cy)
+        w["nominal"] = (nom["cx"], nom["cy"], nom["fx"], nom["fy"], nom["wheel_base"], 0.0)
+        w["image_w"], w["image_h"] = cam.image_width, cam.image_height
+        w["latency"], w["whole_pixel"] = s.sensing.latency_frames, s.sensing.whole_pixel_box
+        w["max_wheel_speed"], w["max_wheel_accel"] = act.max_wheel_speed, act.max_wheel_accel
+        w["quantum"], w["error_feedback"] = act.wheel_quantum, act.quantizer == "error_feedback"
+        w["max_tilt_rate"], w["tilt_min"], w["tilt_max"] = (act.max_tilt_rate, act.tilt_min,
+                                                            act.tilt_max)
+        w["start"] = (s.robot.z, s.robot.x, s.robot.theta, s.robot.tilt)
+        row = L.pack_scenario(s)
+        w["motion"] = MOTION_CODES[s.target.motion]
+        w["target_start"] = row[L.TARGET_START:L.TARGET_START + 4]
+        w["target_motion"] = row[L.TARGET_MOTION:L.TARGET_MOTION + 5]
+        w["n_waypoints"] = L.waypoint_table(s.target).shape[0]
+        w["desired"] = s.controller.desired
+    return out
+
+
+def initial_world_state(params: NDArray[np.void]) -> NDArray[np.void]:
+    """The world before the first step: the robot at its start, odometry exact."""
+    state = np.zeros(params.shape[0], WORLD_STATE)
+    for name, j in (("rz", 0), ("rx", 1), ("th", 2), ("phi", 3), ("oz", 0), ("ox", 1),
+                    ("oth", 2)):
+        state[name] = params["start"][:, j]
+    state["min_si"] = np.inf
+    return state
+
+
+# --- the phases of a step, one trial each ------------------------------------------------------
+
+@register_jitable
+def _whole_pixel_features(f: Vector, wp: Record) -> Any:
+    """`sensing.round_to_whole_pixels` for one box, in place (the controller's camera)."""
+    cx, cy, fx, fy = wp.nominal[0], wp.nominal[1], wp.nominal[2], wp.nominal[3]
+    height = f[2] * fy / fx
+    left0 = cx + f[0] - 0.5 * f[2]
+    top0 = cy - f[1] - 0.5 * height
+    left = min(max(np.rint(left0), 0.0), wp.image_w - 1.0)
+    top = min(max(np.rint(top0), 0.0), wp.image_h - 1.0)
+    right = min(max(np.rint(left0 + f[2]), left + 1.0), wp.image_w)
+    bottom = min(max(np.rint(top0 + height), top + 1.0), wp.image_h)
+    f[0] = left + 0.5 * (right - left) - cx
+    f[1] = cy - (top + 0.5 * (bottom - top))
+    f[2] = right - left
+
+
+@register_jitable
+def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, noise: Vector,
+                 outlier: Vector, offset: Vector) -> Any:
+    """Steps 1-2 up to the sensor: the target, the exact features, the captured box."""
+    tgt = ws.target
+    tgt[0], tgt[1], tgt[2], tgt[3], tgt[4], tgt[5] = target_state(
+        t, wp.motion, wp.target_start, wp.target_motion, waypoints)
+    x_c, y_c, z_c = camera_coordinates(ws.rz, ws.rx, ws.th, ws.phi, tgt[0], tgt[1], tgt[2],
+                                       wp.dy)
+    ahead = z_c > MIN_DEPTH
+    f0, f1, f2 = features_from_camera(x_c, y_c, z_c if ahead else 1.0, wp.fx, wp.fy, wp.width)
+    tf = ws.true_f
+    if ahead:
+        tf[0], tf[1], tf[2] = f0, f1, f2
+    else:
+        tf[0], tf[1], tf[2] = np.nan, np.nan, np.nan
+    u, v = wp.cx + f0, wp.cy - f1
+    ws.detected = (ahead and u >= 0 and u <= wp.image_w and v >= 0 and v <= wp.image_h
+                   and f2 > 0)
+    # The detection in the controller's pixel convention (its own principal point).
+    g0, g1, g2 = (f0, f1, f2) if ahead else (0.0, 0.0, 0.0)
+    c = ws.captured
+    c[0] = g0 + wp.shift[0] + noise[0]
+    c[1] = g1 + wp.shift[1] + noise[1]
+    c[2] = g2 + 0.0 + noise[2]
+    ws.wrong[0], ws.wrong[1], ws.wrong[2] = c[0] + offset[0], c[1] + offset[1], g2 * offset[2]
+    if outlier:
+        c[0], c[1], c[2] = ws.wrong[0], ws.wrong[1], ws.wrong[2]
+    c[2] = max(c[2], 1.0)  # a box is at least a pixel wide
+
+
+@register_jitable
+def _deliver(k: int, t: float, dt: float, wp: Record, ws: Record, dropped: Vector,
+             hidden: Vector) -> Any:
+    """Step 2's end: whole pixels, the latency's ring buffer, what reaches the controller."""
+    if wp.whole_pixel:
+        _whole_pixel_features(ws.captured, wp)
+    slot = k % _HISTORY
+    for i in range(3):
+        ws.meas[slot, i] = ws.captured[i]
+    ws.valid[slot] = ws.detected and not dropped and not hidden
+    ws.pose[slot, 0], ws.pose[slot, 1], ws.pose[slot, 2] = ws.oz, ws.ox, ws.oth
+    ws.pose[slot, 3] = ws.phi
+    src = k - wp.latency
+    arrived = src >= 0
+    src = max(src, 0)
+    s = src % _HISTORY
+    for i in range(3):
+        ws.z[i] = ws.meas[s, i]
+    for i in range(4):
+        ws.cap_pose[i] = ws.pose[s, i]
+    ws.delivered = arrived and ws.valid[s]
+    ws.t_cap = src * dt
+
+
+@register_jitable
+def _control(t: float, dt: float, wp: Record, ws: Record, cs: Record, cp: Record,
+             out: Record) -> Any:
+    """Step 3: the controller, from the delivery, the odometry and the tilt."""
+    controller_step(cs, cp, t, dt, ws.z, ws.delivered, ws.t_cap, ws.cap_pose, ws.oz, ws.ox,
+                    ws.oth, ws.phi, ws.target[3:6], out)
+
+
+@register_jitable
+def _ideal_rates(t: float, wp: Record, cp: Record, waypoints: Vector, rz: float, rx: float,
+                 th: float, phi: float) -> Any:
+    """The law of eq. 12 on the exact features at a state (the continuous hold's RK4 stages):
+    (v, w, w_t), zero where it is refused or the target is closer than `MIN_DEPTH`."""
+    tx, ty, tz, tvx, tvy, tvz = target_state(t, wp.motion, wp.target_start, wp.target_motion,
+                                             waypoints)
+    x_c, y_c, z_c = camera_coordinates(rz, rx, th, phi, tx, ty, tz, wp.dy)
+    if not z_c > MIN_DEPTH:
+        return 0.0, 0.0, 0.0
+    x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c, wp.fx, wp.fy, wp.width)
+    law, nom = cp.law, cp.nominal
+    v, w, w_t, _, si = tsai_song_law(
+        x_i, y_i, d_x, phi, th, tvx, tvy, tvz, law.desired[0], law.desired[1], law.desired[2],
+        law.rates[0], law.rates[1], law.rates[2], nom.fx, nom.fy, nom.width, nom.dy)
+    if not (np.isfinite(v) and np.isfinite(w) and np.isfinite(w_t) and si >= law.min_si):
+        return 0.0, 0.0, 0.0
+    return v, w, w_t
+
+
+@register_jitable
+def _rk4_period(t0: float, dt: float, substeps: int, wp: Record, cp: Record, waypoints: Vector,
+                ws: Record) -> Any:
+    """The plant over one period with the law evaluated continuously (RK4 stages)."""
+    h = dt / substeps
+    rz, rx, th, phi = ws.rz, ws.rx, ws.th, ws.phi
+    k = np.zeros((4, 4))
+    for j in range(substeps):
+        t = t0 + j * h
+        for stage in range(4):
+            step = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
+            prev = 0 if stage == 0 else stage - 1
+            s_z, s_x = rz + step * k[prev, 0], rx + step * k[prev, 1]
+            s_th, s_phi = th + step * k[prev, 2], phi + step * k[prev, 3]
+            v, w, w_t = _ideal_rates(t + step, wp, cp, waypoints, s_z, s_x, s_th, s_phi)
+            k[stage, 0], k[stage, 1] = v * np.cos(s_th), v * np.sin(s_th)
+            k[stage, 2], k[stage, 3] = w, w_t
+        rz += h / 6.0 * (k[0, 0] + 2.0 * k[1, 0] + 2.0 * k[2, 0] + k[3, 0])
+        rx += h / 6.0 * (k[0, 1] + 2.0 * k[1, 1] + 2.0 * k[2, 1] + k[3, 1])
+        th += h / 6.0 * (k[0, 2] + 2.0 * k[1, 2] + 2.0 * k[2, 2] + k[3, 2])
+        phi += h / 6.0 * (k[0, 3] + 2.0 * k[1, 3] + 2.0 * k[2, 3] + k[3, 3])
+    ws.rz, ws.rx, ws.th, ws.phi = rz, rx, th, phi
+
+
+@register_jitable
+def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuous: bool,
+             stride: int, wp: Record, ws: Record, cp: Record, out: Record, waypoints: Vector,
+             trace: Vector, summary: Record) -> Any:
+    """Steps 4-5: wheels, the trace row, the plant and the odometry over the period."""
+    u = out.command
+    right, left = wheels_from_unicycle(u[0], u[1], wp.nominal[4])
+    right, left = limit_wheels(right, left, ws.wheels[0], ws.wheels[1], wp.max_wheel_speed,
+                               wp.max_wheel_accel, dt)
+    ws.wheels[0], ws.wheels[1] = right, left
+    right_q, ws.residual[0] = quantize_speed(right, wp.quantum, ws.residual[0],
+                                             wp.error_feedback)
+    left_q, ws.residual[1] = quantize_speed(left, wp.quantum, ws.residual[1], wp.error_feedback)
+    v_true, w_true = unicycle_from_wheels(right_q, left_q, wp.wheel_base)
+    v_odo, w_odo = unicycle_from_wheels(right_q, left_q, wp.nominal[4])
+    ws.min_si = np.fmin(ws.min_si, out.si)
+    if out.status != STATUS_OK:
+        ws.stopped += 1.0
+    if k % stride == 0 and k // stride < trace.shape[0]:
+        _record(trace[k // stride], t, ws, out, right_q, left_q)
+    if k == n_steps - 1:
+        _summarize(summary, wp, ws, out)
+    if continuous:
+        # An ideal run: exact parameters, so the odometry is the plant.
+        _rk4_period(t, dt, substeps, wp, cp, waypoints, ws)
+        ws.oz, ws.ox, ws.oth = ws.rz, ws.rx, ws.th
+    else:
+        rz, rx, th = ws.rz, ws.rx, ws.th
+        ws.rz, ws.rx, ws.th = unicycle_arc(rz, rx, th, v_true, w_true, dt)
+        ws.phi = tilt_after(ws.phi, u[2], wp.max_tilt_rate, wp.tilt_min, wp.tilt_max, dt)
+        if (v_odo == v_true and w_odo == w_true and ws.oz == rz and ws.ox == rx
+                and ws.oth == th):
+            ws.oz, ws.ox, ws.oth = ws.rz, ws.rx, ws.th  # exact odometry: the same arc
+        else:
+            ws.oz, ws.ox, ws.oth = unicycle_arc(ws.oz, ws.ox, ws.oth, v_odo, w_odo, dt)
+
+
+@register_jitable
+def _record(row: Record, t: float, ws: Record, out: Record, wheel_r: float, wheel_l: float) -> Any:
+    """The trace row at a step: the true state and features, the command, what the
+    controller saw and measured, the wheels."""
+    row.t, row.robot_z, row.robot_x, row.robot_theta, row.tilt = t, ws.rz, ws.rx, ws.th, ws.phi
+    row.target_x, row.target_y, row.target_z = ws.target[0], ws.target[1], ws.target[2]
+    row.target_vx, row.target_vy, row.target_vz = ws.target[3], ws.target[4], ws.target[5]
+    row.x_i, row.y_i, row.d_x = ws.true_f[0], ws.true_f[1], ws.true_f[2]
+    row.v, row.w, row.w_t = out.command[0], out.command[1], out.command[2]
+    row.si, row.det_b = out.si, out.det_b
+    row.target_vx_est, row.target_vy_est = out.velocity[0], out.velocity[1]
+    row.target_vz_est = out.velocity[2]
+    row.x_i_meas = ws.z[0] if ws.delivered else np.nan
+    row.y_i_meas = ws.z[1] if ws.delivered else np.nan
+    row.d_x_meas = ws.z[2] if ws.delivered else np.nan
+    row.wheel_r, row.wheel_l = wheel_r, wheel_l
+    row.status, row.mode = float(out.status), float(out.mode)
+
+
+@register_jitable
+def _summarize(summary: Record, wp: Record, ws: Record, out: Record) -> Any:
+    """The trial's summary at its last step: final image errors, minimum SI, stopped steps,
+    final command."""
+    summary.e_x = wp.desired[0] - ws.true_f[0]
+    summary.e_y = wp.desired[1] - ws.true_f[1]
+    summary.e_d = wp.desired[2] - ws.true_f[2]
+    summary.min_si, summary.stopped_steps = ws.min_si, ws.stopped
+    summary.v, summary.w, summary.w_t = out.command[0], out.command[1], out.command[2]
+
+
+@register_jitable
+def _steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous: bool, stride: int,
+           wp: Record, ws: Record, cs: Record, cp: Record, out: Record, waypoints: Vector,
+           dropped: Vector, noise: Vector, outlier: Vector, offset: Vector, hidden: Vector,
+           trace: Vector, summary: Record) -> Any:
+    """Steps k0 .. k1 - 1 of one trial."""
+    for k in range(k0, k1):
+        t = k * dt
+        _sense_world(k, t, wp, ws, waypoints, noise[k], outlier[k], offset[k])
+        _deliver(k, t, dt, wp, ws, dropped[k], hidden[k])
+        _control(t, dt, wp, ws, cs, cp, out)
+        _actuate(k, t, dt, n_steps, substeps, continuous, stride, wp, ws, cp, out, waypoints,
+                 trace, summary)
+
+
+_SOURCES = (*SOURCES, actuation, sensing, L, sys.modules[__name__])
+_kernel = compiled_kernel(*_SOURCES)
+_parallel = compiled_kernel(*_SOURCES, parallel=True)
+
+
+@_parallel
+def _run_steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous: bool,
+               stride: int, wp: Any, ws: Any, cs: Any, cp: Any, out: Any, waypoints: Any,
+               dropped: Any, noise: Any, outlier: Any, offset: Any, hidden: Any, traces: Any,
+               summary: Any) -> None:
+    for i in prange(wp.shape[0]):
+        _steps(k0, k1, dt, n_steps, substeps, continuous, stride, wp[i], ws[i], cs[i], cp[i],
+               out[i], waypoints[i, :wp[i].n_waypoints], dropped[i], noise[i], outlier[i],
+               offset[i], hidden[i], traces[i], summary[i])
+
+
+@_kernel
+def _sense_batch(k: int, dt: float, wp: Any, ws: Any, waypoints: Any, noise: Any, outlier: Any,
+                 offset: Any) -> None:
+    for i in range(wp.shape[0]):
+        _sense_world(k, k * dt, wp[i], ws[i], waypoints[i, :wp[i].n_waypoints], noise[i, k],
+                     outlier[i, k], offset[i, k])
+
+
+@_kernel
+def _deliver_batch(k: int, dt: float, wp: Any, ws: Any, dropped: Any, hidden: Any) -> None:
+    for i in range(wp.shape[0]):
+        _deliver(k, k * dt, dt, wp[i], ws[i], dropped[i, k], hidden[i, k])
+
+
+@_kernel
+def _control_batch(k: int, dt: float, wp: Any, ws: Any, cs: Any, cp: Any, out: Any) -> None:
+    for i in range(wp.shape[0]):
+        _control(k * dt, dt, wp[i], ws[i], cs[i], cp[i], out[i])
+
+
+@_kernel
+def _actuate_batch(k: int, dt: float, n_steps: int, substeps: int, continuous: bool,
+                   stride: int, wp: Any, ws: Any, cp: Any, out: Any, waypoints: Any,
+                   traces: Any, summary: Any) -> None:
+    for i in range(wp.shape[0]):
+        _actuate(k, k * dt, dt, n_steps, substeps, continuous, stride, wp[i], ws[i], cp[i],
+                 out[i], waypoints[i, :wp[i].n_waypoints], traces[i], summary[i])
+
+
+def _chunk_steps(n_trials: int) -> int:
+    """Steps per kernel call: enough to hide the call, few enough for a responsive Ctrl-C."""
+    return max(1, min(100_000, 2_000_000 // max(n_trials, 1)))
+
+
+_DRAW_BYTES = 256 * 2**20  # a batch's pre-drawn sensing faults take at most this much memory
+_DRAWN_PER_STEP = 9 * 8  # [bytes]: drop, noise (3), outlier, offset (3), occlusion
+
+
+class SensingDraws(NamedTuple):
+    """The pre-drawn sensing of a batch, (n_trials, n_steps, ...) each."""
+
+    dropped: NDArray[np.bool_]
+    noise: NDArray[np.float64]
+    outlier: NDArray[np.bool_]
+    offset: NDArray[np.float64]
+    hidden: NDArray[np.bool_]
+
+
+def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0) -> SensingDraws:
+    """Each trial's faults from the seed sequence (seed, i), i its index in the whole batch.
+
+    A trial without random faults draws nothing (its draws would be all zeros), so an ideal
+    batch costs no memory for them.
+    """
+    sim = scenarios[0].simulation
+    n, n_steps = len(scenarios), sim.n_steps
+    if all(s.sensing.is_ideal for s in scenarios):
+        return SensingDraws(*(np.broadcast_to(np.zeros((), dtype), (n, n_steps, *shape))
+                              for dtype, shape in ((np.bool_, ()), (np.float64, (3,)),
+                                                   (np.bool_, ()), (np.float64, (3,)),
+                                                   (np.bool_, ()))))
+    out = SensingDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
+                       np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
+                       np.zeros((n, n_steps), bool))
+    times = np.arange(n_steps, dtype=np.float64) * sim.dt
+    for i, s in enumerate(scenarios):
+        if s.sensing.is_ideal:
+            continue
+        rng = np.random.default_rng(np.random.SeedSequence([sim.seed, first_trial + i]))
+        d = draw_sensing(s.sensing, n_steps, rng)
+        out.dropped[i], out.noise[i], out.outlier[i] = d.dropped, d.noise, d.outlier
+        out.offset[i], out.hidden[i] = d.outlier_offset, occluded(s.sensing, times)
+    return out
+
+
+class ClosedLoop:
+    """A batch of trials in the one loop, with its state between calls.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        One per trial; they share the [simulation] settings.
+    record_stride : int or None
+        Keep every `record_stride`-th trace row; None keeps none.
+    first_trial : int
+        Index of the first of them in a larger batch (picks their seeds).
+    """
+
+    def __init__(self, scenarios: Sequence[Scenario], record_stride: int | None = 1,
+                 first_trial: int = 0) -> None:
+        tables = [L.waypoint_table(s.target) for s in scenarios]
+        self.waypoints = np.zeros((len(scenarios), max(t.shape[0] for t in tables), 4))
+        for i, table in enumerate(tables):
+            self.waypoints[i, :table.shape[0]] = table
+        sim = self.simulation = scenarios[0].simulation
+        n, n_steps = len(scenarios), sim.n_steps
+        self.n_trials, self.n_steps, self.dt = n, n_steps, sim.dt
+        self.stride = n_steps if record_stride is None else int(record_stride)
+        self.n_rec = 0 if record_stride is None else -(-n_steps // self.stride)
+        self.world = world_params(scenarios)
+        self.world_state = initial_world_state(self.world)
+        self.params = controller_params(scenarios)
+        self.state = initial_controller_state(n)
+        self.output = np.zeros(n, STEP_OUTPUT)
+        self.draws = sensing_draws(scenarios, first_trial)
+        self.traces = np.zeros((n, self.n_rec), TRACE_ROW)
+        self.summary = np.zeros(n, SUMMARY_ROW)
+        self.done = 0
+
+    def run(self, k1: int) -> None:
+        """Simulate up to (not including) step k1."""
+        sim, d = self.simulation, self.draws
+        _run_steps(self.done, k1, self.dt, self.n_steps, sim.substeps,
+                   sim.hold == "continuous", self.stride, self.world, self.world_state,
+                   self.state, self.params, self.output, self.waypoints, d.dropped, d.noise,
+                   d.outlier, d.offset, d.hidden, self.traces, self.summary)
+        self.done = k1
+
+    def step_around(self, cameras: Mapping[int, Any],
+                    controller: "LoopController | None") -> None:
+        """Simulate the next step with cameras and/or an outside controller in Python.
+
+        The same phases as `run`, with each camera's detection in place of the exact features
+        of its trial (a miss is a dropped frame; an outlier still replaces it), and the
+        commands of `controller` (all trials) in place of the onboard controller's.
+        """
+        if self.done == 0:
+            self._compile_phases()
+        k, dt, sim, d = self.done, self.dt, self.simulation, self.draws
+        ws, out = self.world_state, self.output
+        _sense_batch(k, dt, self.world, ws, self.waypoints, d.noise, d.outlier, d.offset)
+        for i, eye in cameras.items():
+            w = ws[i]
+            box = eye.see(k * dt, k, (float(w["rz"]), float(w["rx"]), float(w["th"]),
+                                      float(w["phi"])), w["target"].copy(), int(out[i]["mode"]))
+            w["detected"] = box is not None
+            if box is not None and not d.outlier[i, k]:
+                shift = self.world[i]["shift"]
+                w["captured"] = (box[0] + shift[0], box[1] + shift[1], box[2])
+            elif box is not None:
+                w["captured"] = w["wrong"]
+        _deliver_batch(k, dt, self.world, ws, d.dropped, d.hidden)
+        if controller is None:
+            _control_batch(k, dt, self.world, ws, self.state, self.params, out)
+        else:
+            answer = controller.step(
+                k * dt, dt, Delivery(ws["z"].copy(), ws["delivered"].copy(), ws["t_cap"].copy(),
+                                     ws["cap_pose"].copy()),
+                np.stack([ws["oz"], ws["ox"], ws["oth"]], axis=1), ws["phi"].copy(),
+                ws["target"][:, 3:6].copy())
+            out[:] = answer
+        _actuate_batch(k, dt, self.n_steps, sim.substeps, sim.hold == "continuous", self.stride,
+                       self.world, ws, self.params, out, self.waypoints, self.traces,
+                       self.summary)
+        self.done = k + 1
+
+    def _compile_phases(self) -> None:
+        """Compile (or load) the phase kernels on copies of the state: a loop paced by the wall
+        clock (the ROS 2 simulator node) must not wait for the compiler after its first step."""
+        sim, d, ws, out = self.simulation, self.draws, self.world_state.copy(), self.output.copy()
+        _sense_batch(0, self.dt, self.world, ws, self.waypoints, d.noise, d.outlier, d.offset)
+        _deliver_batch(0, self.dt, self.world, ws, d.dropped, d.hidden)
+        _control_batch(0, self.dt, self.world, ws, self.state.copy(), self.params, out)
+        _actuate_batch(0, self.dt, self.n_steps, sim.substeps, False, self.stride, self.world,
+                       ws, self.params, out, self.waypoints, self.traces.copy(),
+                       self.summary.copy())
+
+    def result(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(traces, summary) as float arrays of the steps done (`layout` columns)."""
+        n_rows = 0 if self.n_rec == 0 else -(-self.done // self.stride)
+        traces = self.traces.view(np.float64).reshape(
+            self.n_trials, self.n_rec, len(L.TRACE_COLUMNS))[:, :n_rows]
+        if self.done == self.n_steps:
+            summary = self.summary.view(np.float64).reshape(self.n_trials,
+                                                            len(L.SUMMARY_COLUMNS))
+            return traces, summary.copy()
+        return traces, _partial_summary(traces, self.world, self.world_state)
+
+
+def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
+             cameras: Mapping[int, Any] | None = None,
+             controller: "LoopController | None" = None,
+             progress: Callable[[int], None] | None = None
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Simulate trials of the one loop; returns their traces and summaries.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        One per trial; they share the [simulation] settings (trial i draws its faults from the
+        seed sequence (seed, i)).
+    record_stride : int or None
+        Keep every `record_stride`-th row; None keeps no trace (summaries only). A batch
+        without traces runs in blocks of trials, so that its pre-drawn faults stay under
+        256 MB whatever its size.
+    cameras : mapping of trial index to camera, optional
+        Cameras (`tiltrack.vision.camera`) that replace the exact features of those trials by
+        detections: by default a `RenderedCamera` for each trial with a [vision] detector; a
+        `VideoCamera` runs the controller on a real video (live mode), the plant then being
+        dead reckoning of the commands.
+    controller : LoopController, optional
+        What turns each period's delivery, odometry and tilt into commands instead of the
+        onboard controller (`tiltrack.control.controller`): the ROS 2 simulator node passes one
+        that sends them over DDS to a controller node.
+    progress : callable, optional
+        Called with the number of steps done after each chunk of steps.
+
+    Returns
+    -------
+    traces : ndarray, shape (n_trials, ceil(n_steps / record_stride), len(TRACE_COLUMNS))
+    summary : ndarray, shape (n_trials, len(SUMMARY_COLUMNS))
+        Final errors, minimum SI, stopped steps, final command.
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C after the first chunk: its `partial` is (traces, summary) of the steps done.
+    """
+    if not scenarios:
+        raise ParameterError("batch: must hold at least one scenario (got 0)")
+    sim = scenarios[0].simulation
+    for s in scenarios[1:]:
+        if s.simulation != sim:
+            raise ParameterError("batch: all trials must share the [simulation] settings")
+    n, n_steps = len(scenarios), sim.n_steps
+    eyes = _cameras(scenarios) if cameras is None else dict(cameras)
+    if sim.hold != "zoh" and (eyes or controller is not None):
+        raise ParameterError("simulation.hold: a loop through a camera or an outside "
+                             "controller runs under the zero-order hold (got 'continuous')")
+    block = n
+    if record_stride is None and not eyes and controller is None:
+        block = max(1, min(n, _DRAW_BYTES // (n_steps * _DRAWN_PER_STEP)))
+    summaries: list[NDArray[np.float64]] = []
+    for first in range(0, n, block):
+        loop = ClosedLoop(scenarios[first:first + block], record_stride, first)
+        around = bool(eyes) or controller is not None
+        chunk = 1 if around else (n_steps if progress is None else _chunk_steps(loop.n_trials))
+        try:
+            while loop.done < n_steps:
+                if around:
+                    loop.step_around(eyes, controller)
+                else:
+                    loop.run(min(n_steps, loop.done + chunk))
+                if progress is not None:
+                    progress((first * n_steps + loop.done * loop.n_trials) // n)
+        except KeyboardInterrupt:
+            if loop.done == 0 and first == 0:
+                raise
+            traces, summary = loop.result()
+            rest = np.full((n - first - loop.n_trials, summary.shape[1]), np.nan)
+            raise RunInterrupted((traces, np.concatenate([*summaries, summary, rest])),
+                                 loop.done, n_steps) from None
+        if block == n:
+            return loop.result()
+        summaries.append(loop.result()[1])
+    return np.zeros((n, 0, len(L.TRACE_COLUMNS))), np.concatenate(summaries)
+
+
+def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
+    """The trials that see through pixels, with their rendering cameras."""
+    if all(s.vision.detector == "none" for s in scenarios):
+        return {}
+    try:
+        from tiltrack.vision.camera import RenderedCamera, camera_seed
+    except ImportError as exc:
+        raise ParameterError(f"vision.detector: needs the vision extra "
+                             f"({install_hint('vision')}): {exc}") from exc
+
+    return {i: RenderedCamera(s, camera_seed(s, i)) for i, s in enumerate(scenarios)
+            if s.vision.detector != "none"}
+
+
+def _partial_summary(traces: NDArray[np.float64], wp: NDArray[np.void], ws: NDArray[np.void]
+                     ) -> NDArray[np.float64]:
+    """The summary of an interrupted run: from its last recorded row and the steps done."""
+    flat = np.zeros((traces.shape[0], len(L.SUMMARY_COLUMNS)))
+    col = L.COL
+    if traces.shape[1]:
+        last = traces[:, -1]
+        flat[:, 0:3] = wp["desired"] - last[:, [col["x_i"], col["y_i"], col["d_x"]]]
+        flat[:, 5:8] = last[:, [col["v"], col["w"], col["w_t"]]]
+    flat[:, 3], flat[:, 4] = ws["min_si"], ws["stopped"]
+    return flat
