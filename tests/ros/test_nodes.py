@@ -24,12 +24,7 @@ from tests.ros.support import Probe, fresh_domain, start, stop, wait_for_line
 
 require_extra("rclpy")
 
-from tiltrack.control.step import (  # noqa: E402
-    Delivery,
-    controller_params,
-    controller_step,
-    initial_controller_state,
-)
+from tiltrack.control.controller import ControllerStepper  # noqa: E402
 from tiltrack.ros.settings import NodeSettings, apply_parameters, belief_scenario  # noqa: E402
 from tiltrack.ros.sim_node import ros_world  # noqa: E402
 from tiltrack.scenario import load_builtin  # noqa: E402
@@ -238,12 +233,10 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
     belief, _ = apply_parameters(belief_scenario(load_builtin("paper")), NodeSettings(),
                                  {"rho": [0.125, 0.25, 0.125]})
     f = features_from_roi(roi, 160.0, 120.0)
-    pose = np.array([[0.0, 0.0, 0.0, 0.1]])
-    out, _ = controller_step(controller_params([belief]), initial_controller_state(1), 1.0,
-                             1 / 30, Delivery(f[None, :], np.array([True]), np.array([1.0]),
-                                              pose), pose[:, :3], pose[:, 3])
-    assert math.isclose(answer.linear.x, out.command[0, 0], rel_tol=1e-9)
-    assert math.isclose(answer.angular.z, out.command[0, 1], rel_tol=1e-9)
+    pose = (0.0, 0.0, 0.0, 0.1)
+    out = ControllerStepper(belief).step(1.0, 1 / 30, f, 1.0, pose, pose[:3], pose[3])
+    assert math.isclose(answer.linear.x, out["command"][0], rel_tol=1e-9)
+    assert math.isclose(answer.angular.z, out["command"][1], rel_tol=1e-9)
 
 
 @pytest.mark.parametrize(("args", "reason"), [

@@ -21,7 +21,6 @@ the log and the diagnostics. Every parameter of `tiltrack.ros.settings` is a ROS
 validated on every change; a refused change keeps the old value and gives the reason.
 """
 
-import dataclasses
 import math
 import time
 from collections import deque
@@ -42,17 +41,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState, RegionOfInterest
 from std_msgs.msg import Float64
 
-from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING
-from tiltrack.control.step import (
-    ControllerParams,
-    ControllerState,
-    Delivery,
-    StepOutput,
-    controller_params,
-    controller_step,
-    initial_controller_state,
-)
-from tiltrack.control.tsai_song import STATUS_OK
+from tiltrack.control.controller import ControllerStepper
+from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING, STATUS_OK
 from tiltrack.geometry import ros_from_paper
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
@@ -176,8 +166,7 @@ class ControllerNode(Node):
         overrides = {name: p.value for name, p in self._parameter_overrides.items()
                      if name not in builtin}
         self.belief, self.settings = apply_parameters(belief, defaults, overrides)
-        self.params: ControllerParams = controller_params([self.belief])
-        self.state: ControllerState = initial_controller_state(1)
+        self.controller = ControllerStepper(self.belief)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._odom: deque[tuple[float, float, float, float]] = deque(maxlen=_HISTORY)
@@ -189,7 +178,7 @@ class ControllerNode(Node):
         self._missing_warned = False
         self.step_seconds: deque[float] = deque(maxlen=10_000)  # box arrival to commands sent
         self.steps = 0
-        self.last_output: StepOutput | None = None
+        self.last_output: np.void | None = None
 
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
         self.tilt_pub = self.create_publisher(Float64, "tilt/velocity", 10)
@@ -229,7 +218,7 @@ class ControllerNode(Node):
             self.get_logger().warning(f"parameter refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         self.belief, self.settings = belief, settings
-        self.params = controller_params([belief])
+        self.controller.set_scenario(belief)
         if "watchdog_timeout" in changes:
             self._watchdog_timer.cancel()
             self.destroy_timer(self._watchdog_timer)
@@ -299,14 +288,8 @@ class ControllerNode(Node):
         z, x, theta = interpolate_history(self._odom, capture, angle=2)
         (phi_cap,) = interpolate_history(self._tilt, capture)
         valid = features is not None and bool(np.all(np.isfinite(features)))
-        delivery = Delivery(
-            features=(np.asarray(features, float) if valid else np.zeros(3))[None, :],
-            valid=np.array([valid]), capture_time=np.array([capture]),
-            capture_pose=np.array([[z, x, theta, phi_cap]]))
-        odometry = np.array([self._odom[-1][1:]])
-        tilt = np.array([self._tilt[-1][1]])
-        out, self.state = controller_step(self.params, self.state, t, dt, delivery, odometry,
-                                          tilt)
+        out = self.controller.step(t, dt, features, capture, (z, x, theta, phi_cap),
+                                   self._odom[-1][1:], self._tilt[-1][1])
         self._t_last = t
         self.steps += 1
         self.last_output = out
@@ -315,7 +298,7 @@ class ControllerNode(Node):
         reason = self._watchdog_reason()
         if reason:
             self._stopped_by_watchdog()
-        v, w, w_t = (0.0, 0.0, 0.0) if reason else (float(c) for c in out.command[0])
+        v, w, w_t = (0.0, 0.0, 0.0) if reason else (float(c) for c in out["command"])
         self._publish(v, w, w_t)
         self.step_seconds.append(time.perf_counter() - arrived)
         self._publish_diagnostics(t, out, reason)
@@ -359,22 +342,22 @@ class ControllerNode(Node):
 
     def _stopped_by_watchdog(self) -> None:
         # The robot got zeros: the acceleration limit starts from them when tracking resumes.
-        self.state = dataclasses.replace(self.state, u_prev=np.zeros_like(self.state.u_prev))
+        self.controller.reset_command()
 
-    def _publish_diagnostics(self, t: float, out: StepOutput | None, reason: str | None) -> None:
+    def _publish_diagnostics(self, t: float, out: np.void | None, reason: str | None) -> None:
         status = DiagnosticStatus(name=f"{self.get_name()}: tracking", hardware_id="tiltrack")
         values: dict[str, str] = {"steps": str(self.steps)}
         if out is not None:
-            mode = int(out.mode[0])
-            errors = np.asarray(self.belief.controller.desired) - out.features[0]
-            velocity = ros_from_paper(out.velocity[0])
+            mode = int(out["mode"])
+            errors = np.asarray(self.belief.controller.desired) - out["features"]
+            velocity = ros_from_paper(out["velocity"])
             values.update({
-                "mode": MODE_NAMES[mode], "stopped": str(int(out.status[0]) != STATUS_OK),
-                "si_px": f"{out.si[0]:.6g}", "det_b": f"{out.det_b[0]:.6g}",
+                "mode": MODE_NAMES[mode], "stopped": str(int(out["status"]) != STATUS_OK),
+                "si_px": f"{out['si']:.6g}", "det_b": f"{out['det_b']:.6g}",
                 "x_e_px": f"{errors[0]:.6g}", "y_e_px": f"{errors[1]:.6g}",
                 "d_e_px": f"{errors[2]:.6g}",
-                "v": f"{out.command[0, 0]:.9g}", "w": f"{out.command[0, 1]:.9g}",
-                "w_t": f"{out.command[0, 2]:.9g}",
+                "v": f"{out['command'][0]:.9g}", "w": f"{out['command'][1]:.9g}",
+                "w_t": f"{out['command'][2]:.9g}",
                 "target_velocity_x": f"{velocity[0]:.6g}",
                 "target_velocity_y": f"{velocity[1]:.6g}",
                 "target_velocity_z": f"{velocity[2]:.6g}",
@@ -383,7 +366,7 @@ class ControllerNode(Node):
                 values["step_ms"] = f"{1e3 * self.step_seconds[-1]:.3f}"
             level, message = (DiagnosticStatus.OK, MODE_NAMES[mode]) if mode == MODE_TRACKING \
                 else (DiagnosticStatus.WARN, MODE_NAMES[mode])
-            if int(out.status[0]) != STATUS_OK:
+            if int(out["status"]) != STATUS_OK:
                 level, message = DiagnosticStatus.ERROR, "the law was refused: stopped"
         else:
             level, message = DiagnosticStatus.WARN, "waiting for inputs"

@@ -41,8 +41,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState, RegionOfInterest
 from std_msgs.msg import Float64
 
+from tiltrack.control.controller import STEP_OUTPUT
 from tiltrack.control.modes import MODE_NAMES
-from tiltrack.control.step import Delivery, StepOutput
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
     command_from_twist,
@@ -52,7 +52,7 @@ from tiltrack.ros.convert import (
     roi_message,
     time_from_seconds,
 )
-from tiltrack.sim.loop import run_loop
+from tiltrack.sim.loop import Delivery, run_loop
 from tiltrack.sim.result import RunInterrupted, SimulationResult
 
 __all__ = ["SimulatorNode", "ros_world"]
@@ -184,7 +184,7 @@ class SimulatorNode(Node):
         self._frame = info
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
-             tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> StepOutput:
+             tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
         """Publish the period's measurements and return the commands that came back.
 
         Parameters
@@ -202,7 +202,7 @@ class SimulatorNode(Node):
 
         Returns
         -------
-        StepOutput
+        ndarray of STEP_OUTPUT, shape (1,)
             The commands received; mode and SI from the controller's diagnostics.
         """
         if self._wall0 is None:
@@ -233,11 +233,11 @@ class SimulatorNode(Node):
                 self.missed_answers += 1
         else:
             self._spin_until(lambda: False, self._wall0 + (t + dt) / self.rate_factor)
-        nan3 = np.full((1, 3), np.nan)
-        return StepOutput(command=self.command[None, :].copy(), status=np.zeros(1, np.int64),
-                          mode=np.array([self.mode], np.int64), features=nan3,
-                          si=np.array([self.si]), det_b=np.full(1, np.nan), velocity=nan3,
-                          accepted=np.array([bool(delivery.valid[0])]))
+        out = np.zeros(1, STEP_OUTPUT)
+        out["command"], out["mode"], out["si"] = self.command, self.mode, self.si
+        out["features"], out["det_b"], out["velocity"] = np.nan, np.nan, np.nan
+        out["accepted"] = bool(delivery.valid[0])
+        return out
 
     def wait_for_controller(self, timeout: float) -> bool:
         """Spin until a controller listens to the boxes (or frames) and publishes `cmd_vel`.
