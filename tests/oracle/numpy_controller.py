@@ -1,20 +1,6 @@
-"""The whole controller of a real robot, one step at a time, over a leading trial axis.
-
-What the controller does with each delivered measurement (design notes, sec. 4): the estimator
-reconstructs the target's position from the features and the odometry at capture time and
-filters its velocity (`tiltrack.estimation`); the supervisor picks the mode (tracking, PID
-fallback near the singular set of eq. 10-11, lost, searching; `tiltrack.control.supervisor`);
-the law of eq. 12 (`tiltrack.control.tsai_song`), the fallback (`tiltrack.control.pid`), the
-integral action (`tiltrack.control.integral`), the stop ramp or the search give the command,
-and the robot's limits bound it whatever the mode (`tiltrack.control.limits`).
-The controller only sees its nominal parameters, its odometry, its tilt joint and its
-measurements.
-
-`controller_step` is a pure function of the parameters, the state and the step's inputs; it
-returns the command and the next state. The simulator (`tiltrack.sim.loop`) calls it once per
-control period for a batch of trials; the ROS 2 node (`tiltrack.ros`) once per received box for
-one robot.
-"""
+"""The test oracle: the numpy controller step that `tiltrack.control.controller` was compiled
+from (issue 10), one step at a time over a leading trial axis, with its state in a dataclass of
+arrays. `tests/oracle/numpy_loop.py` runs it."""
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass

@@ -1,19 +1,10 @@
-"""The full loop of a real robot, one control step at a time, vectorised over trials.
+"""The test oracle: the numpy loop that `tiltrack.sim.loop` was compiled from (issue 10).
 
-Per step (design notes, sec. 4): the world (true parameters) gives the exact features; sensing
-adds noise, drops, outliers, occlusions and latency; the estimator reconstructs the target's
-position from the delivered features and the odometry and filters its velocity; the supervisor
-picks the mode (tracking, PID fallback near the singular set, lost, searching); the command goes
-through the differential drive and the tilt joint; the plant moves. The controller never sees
-the truth: it uses the nominal parameters, its odometry and its measurements.
-
-Each stage is a pure function over arrays with a leading trial axis (`tiltrack.sensing`,
-`tiltrack.actuation`, and the whole controller, `tiltrack.control.step.controller_step`); this
-module holds the world's state between steps. The controller is reached through a
-`LoopController`: by default the `OnboardController`, in `tiltrack ros sim` a controller node
-over DDS. It is numpy, not compiled: a run of 3600 steps takes about a second
-and a batch of hundreds of trials hardly longer. An ideal scenario (`Scenario.is_ideal`) gives
-the same trace as the compiled kernel of `tiltrack.sim.engine`, which a test checks.
+It is the loop as it was before the port, vectorised over trials with a Python loop over steps
+(about a thousand steps a second), calling the numpy controller step of
+`tests.oracle.numpy_controller`. `tests/regression/test_one_loop.py` holds the compiled loop
+to it at every step. Changes since the port: the target's motion comes from
+`layout.target_motion`, and the turn-rate filter's Jacobian is in closed form (both loops).
 """
 
 from collections.abc import Callable, Mapping, Sequence
@@ -149,10 +140,9 @@ def _target_trajectories(scenarios: Sequence[Scenario], times: NDArray[np.float6
     """(n_trials, n_steps, 6): each target's closed-form state at the control instants."""
     out = np.empty((len(scenarios), times.size, 6))
     for i, s in enumerate(scenarios):
-        row = L.pack_scenario(s)
-        out[i] = target_states(times, MOTION_CODES[s.target.motion],
-                               row[L.TARGET_START:L.TARGET_START + 4],
-                               row[L.TARGET_MOTION:L.TARGET_MOTION + 5], L.waypoint_table(s.target))
+        start, motion = L.target_motion(s.target)
+        out[i] = target_states(times, MOTION_CODES[s.target.motion], start, motion,
+                               L.waypoint_table(s.target))
     return out
 
 

@@ -1,15 +1,19 @@
-"""Metrics of a run: decay rates against eq. 9, final errors, SI, steady state."""
+"""Metrics of a run, one definition each: decay rates against eq. 9, final errors, SI, steady
+state, RMS error, settling time, time lost, the fallback's share. The summaries, the studies
+and the figures all use these."""
 
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
 from tiltrack.model.steady_state import steady_state
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["ERROR_NAMES", "feature_statistics", "fitted_decay_rate", "robustness_metrics",
-           "settling_time", "summarize", "velocity_error"]
+__all__ = ["ERROR_NAMES", "fallback_entries", "feature_statistics", "fitted_decay_rate",
+           "mode_switches", "rms", "robustness_metrics", "settling_time", "summarize",
+           "time_in_fallback", "time_lost", "velocity_error"]
 
 ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
@@ -63,9 +67,87 @@ def velocity_error(result: SimulationResult) -> NDArray[np.float64]:
     return np.asarray(np.linalg.norm(est - true, axis=1), dtype=np.float64)
 
 
-def _rms(values: NDArray[np.float64]) -> float | None:
+def rms(values: NDArray[np.float64]) -> float | None:
+    """Root mean square over the finite samples (NaN: not seen, left out).
+
+    Parameters
+    ----------
+    values : ndarray
+        Samples.
+
+    Returns
+    -------
+    float or None
+        None when no sample is finite.
+    """
     finite = values[np.isfinite(values)]
     return float(np.sqrt(np.mean(finite**2))) if finite.size else None
+
+
+def time_lost(result: SimulationResult) -> float:
+    """Seconds the controller spent without the target: lost (stop ramp) or searching.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    float
+        [s].
+    """
+    mode = result["mode"].astype(int)
+    return float(np.count_nonzero((mode == MODE_LOST) | (mode == MODE_SEARCHING))
+                 * result.scenario.simulation.dt)
+
+
+def time_in_fallback(result: SimulationResult) -> float:
+    """Seconds the PID fallback drove the robot (near the singular set, eq. 10-11).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    float
+        [s].
+    """
+    return float(np.count_nonzero(result["mode"].astype(int) == MODE_FALLBACK)
+                 * result.scenario.simulation.dt)
+
+
+def fallback_entries(result: SimulationResult) -> int:
+    """How often the supervisor handed over to the fallback.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    int
+    """
+    mode = result["mode"].astype(int)
+    return int(np.count_nonzero((mode[1:] == MODE_FALLBACK) & (mode[:-1] != MODE_FALLBACK)))
+
+
+def mode_switches(result: SimulationResult) -> int:
+    """How often the mode changed.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    int
+    """
+    return int(np.count_nonzero(np.diff(result["mode"].astype(int)) != 0))
 
 
 def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
@@ -84,16 +166,12 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
         mode_switches and fallback_entries, and the estimate's RMS error [m/s] (whole run
         and second half, where a velocity was used).
     """
-    from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
-
     t, errors = result["t"], result.errors
     half = t >= t[-1] / 2
-    mode = result["mode"].astype(int)
-    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
     speed_error = velocity_error(result)
     return {
         "rms_image_error_px": {
-            name: {"all": _rms(errors[:, i]), "second_half": _rms(errors[half, i])}
+            name: {"all": rms(errors[:, i]), "second_half": rms(errors[half, i])}
             for i, name in enumerate(ERROR_NAMES)},
         "settling_time_s": {name: settling_time(t, errors[:, i])
                             for i, name in enumerate(ERROR_NAMES)},
@@ -101,13 +179,11 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
                             for name in ("v", "w", "w_t")},
         "max_abs_wheel_speed": float(np.max(np.abs(np.concatenate([result["wheel_r"],
                                                                     result["wheel_l"]])))),
-        "time_lost_s": float(np.count_nonzero((mode == MODE_LOST) | (mode == MODE_SEARCHING))
-                             * dt),
-        "mode_switches": int(np.count_nonzero(np.diff(mode) != 0)),
-        "fallback_entries": int(np.count_nonzero((mode[1:] == MODE_FALLBACK)
-                                                 & (mode[:-1] != MODE_FALLBACK))),
-        "velocity_estimate_rms_error": {"all": _rms(speed_error),
-                                        "second_half": _rms(speed_error[half])},
+        "time_lost_s": time_lost(result),
+        "mode_switches": mode_switches(result),
+        "fallback_entries": fallback_entries(result),
+        "velocity_estimate_rms_error": {"all": rms(speed_error),
+                                        "second_half": rms(speed_error[half])},
         **feature_statistics(result),
     }
 

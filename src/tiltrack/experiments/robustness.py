@@ -18,8 +18,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
-from tiltrack.experiments.metrics import velocity_error
+from tiltrack.control.modes import MODE_LOST, MODE_TRACKING
+from tiltrack.experiments.metrics import (
+    fallback_entries,
+    rms,
+    time_in_fallback,
+    time_lost,
+    velocity_error,
+)
 from tiltrack.experiments.theorem2 import (
     MapData,
     MismatchRates,
@@ -82,21 +88,21 @@ def estimator_study() -> EstimatorStudy:
     late = t >= t[-1] - 60.0
     err = velocity_error(kalman)
 
-    def rms(r: SimulationResult) -> list[float]:
+    def steady_rms(r: SimulationResult) -> list[float | None]:
         e = steady_errors(r, 60.0)
-        return [float(np.sqrt(np.nanmean(e[:, i] ** 2))) for i in range(3)]
+        return [rms(e[:, i]) for i in range(3)]
 
     metrics = {
         "scenario": "noisy",
-        "velocity_error_rms_last_60s_m_s": float(np.sqrt(np.mean(err[late] ** 2))),
+        "velocity_error_rms_last_60s_m_s": rms(err[late]),
         "velocity_error_max_last_60s_m_s": float(np.max(err[late])),
         "mean_velocity_error_vector_last_60s_m_s": np.mean(
             np.stack([kalman[f"target_v{c}_est"] - kalman[f"target_v{c}"] for c in "xyz"],
                      axis=1)[late], axis=0).tolist(),
         "target_speed_m_s": float(np.mean(np.hypot(kalman["target_vx"], kalman["target_vz"]))),
-        "image_error_rms_last_60s_px": {"kalman": rms(kalman), "true_velocity": rms(true)},
-        "time_lost_s": float(np.count_nonzero(kalman["mode"] != MODE_TRACKING)
-                             * noisy.simulation.dt),
+        "image_error_rms_last_60s_px": {"kalman": steady_rms(kalman),
+                                        "true_velocity": steady_rms(true)},
+        "time_lost_s": time_lost(kalman),
         "detections_delivered": float(np.mean(np.isfinite(kalman["x_i_meas"]))),
     }
     return EstimatorStudy(kalman, true, metrics)
@@ -169,14 +175,11 @@ def singularity_study() -> SingularityStudy:
     unsupervised = simulate(_with(base, "supervisor", enabled=False))
 
     def summary(r: SimulationResult) -> dict[str, Any]:
-        mode = r["mode"].astype(int)
         final = r.errors[-1]
         return {"min_si_px": float(np.nanmin(r["si"])),
-                "fallback_entries": int(np.count_nonzero((mode[1:] == MODE_FALLBACK)
-                                                         & (mode[:-1] != MODE_FALLBACK))),
-                "time_in_fallback_s": float(np.count_nonzero(mode == MODE_FALLBACK)
-                                            * base.simulation.dt),
-                "time_lost_s": float(np.count_nonzero(mode >= MODE_LOST) * base.simulation.dt),
+                "fallback_entries": fallback_entries(r),
+                "time_in_fallback_s": time_in_fallback(r),
+                "time_lost_s": time_lost(r),
                 "max_abs_command": np.max(np.abs(r.commands), axis=0).tolist(),
                 "commands_finite": bool(np.all(np.isfinite(r.commands))),
                 "final_errors_px": [float(v) if np.isfinite(v) else None for v in final]}

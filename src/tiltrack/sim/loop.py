@@ -150,10 +150,8 @@ def world_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         w["max_tilt_rate"], w["tilt_min"], w["tilt_max"] = (act.max_tilt_rate, act.tilt_min,
                                                             act.tilt_max)
         w["start"] = (s.robot.z, s.robot.x, s.robot.theta, s.robot.tilt)
-        row = L.pack_scenario(s)
         w["motion"] = MOTION_CODES[s.target.motion]
-        w["target_start"] = row[L.TARGET_START:L.TARGET_START + 4]
-        w["target_motion"] = row[L.TARGET_MOTION:L.TARGET_MOTION + 5]
+        w["target_start"], w["target_motion"] = L.target_motion(s.target)
         w["n_waypoints"] = L.waypoint_table(s.target).shape[0]
         w["desired"] = s.controller.desired
     return out
