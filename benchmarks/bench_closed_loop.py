@@ -29,7 +29,7 @@ from tiltrack.params import Scenario, Simulation
 from tiltrack.scenario import load_builtin
 from tiltrack.sim import simulate, simulate_batch
 from tiltrack.sim.batch import random_trials
-from tiltrack.sim.layout import pack_scenario
+from tiltrack.sim.layout import target_motion
 
 REPEATS = 3
 
@@ -41,13 +41,14 @@ def best_of(run: Callable[[], int], repeats: int = REPEATS) -> tuple[int, float]
 
 def numpy_loop(scenarios: list[Scenario], n_steps: int) -> np.ndarray:
     """The naive reference: a Python loop over steps, numpy over the trials (a batch axis)."""
-    rows = np.stack([pack_scenario(s) for s in scenarios])
     s0 = scenarios[0]
     assert all(s.target.motion == "diff_drive" for s in scenarios)
     cam, ctl, dt = s0.camera, s0.controller, s0.simulation.dt
-    z, x, th, phi = (rows[:, i].copy() for i in (15, 16, 17, 18))
-    tx0, ty0, tz0, th0 = (rows[:, 20 + i] for i in range(4))
-    tv, tw = rows[:, 24], rows[:, 25]
+    z, x, th, phi = (np.array([getattr(s.robot, f) for s in scenarios])
+                     for f in ("z", "x", "theta", "tilt"))
+    starts, motions = zip(*(target_motion(s.target) for s in scenarios), strict=True)
+    tx0, ty0, tz0, th0 = np.stack(starts, axis=1)
+    tv, tw = np.stack(motions, axis=1)[:2]
     desired, rates = np.array(ctl.desired), np.array(ctl.rates)
     for k in range(n_steps):
         t = k * dt

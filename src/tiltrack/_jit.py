@@ -7,6 +7,7 @@ hold the two equal.
 """
 
 import hashlib
+import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -54,7 +55,8 @@ def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F
 
     numba's on-disk cache checks only the file that defines a kernel, not the files of the
     math it compiles in; keying the cache folder on every source involved means an edit to any
-    of them compiles the kernel afresh instead of loading stale machine code.
+    of them compiles the kernel afresh instead of loading stale machine code. The folders live
+    in the package's __pycache__, or under $TILTRACK_KERNEL_CACHE when it is set.
 
     Parameters
     ----------
@@ -66,7 +68,8 @@ def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F
     digest = hashlib.sha256(Path(__file__).read_bytes())  # how the math is compiled counts too
     for module in sources:
         digest.update(Path(str(module.__file__)).read_bytes())
-    folder = Path(__file__).parent / "__pycache__" / f"kernels-{digest.hexdigest()[:16]}"
+    root = os.environ.get("TILTRACK_KERNEL_CACHE") or Path(__file__).parent / "__pycache__"
+    folder = Path(root) / f"kernels-{digest.hexdigest()[:16]}"
 
     def decorate(function: F) -> F:
         with _numba_cache_dir(folder):

@@ -140,3 +140,18 @@ def test_where_the_features_run_out_the_robot_follows_the_policy(
     if after > lost_at and not measured[lost_at:after + 1].any():
         assert np.all(mode[lost_at:after] == MODE_LOST), case
         assert mode[after] == MODE_SEARCHING and u[after, 0] == 0.0, case
+
+
+def test_a_metrics_only_batch_in_blocks_is_the_whole_batch(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    # Blocks of two trials (the memory bound shrunk to fit two): the same seeds, the same
+    # summaries as the batch run whole with its traces.
+    from tiltrack.sim import loop
+
+    trials = [with_simulation(load_builtin("noisy"), duration=5.0)] * 5
+    whole = run_loop(trials, 1)[1]
+    monkeypatch.setattr(loop, "_DRAW_BYTES", 2 * trials[0].simulation.n_steps
+                        * loop._DRAWN_PER_STEP)
+    traces, blocked = run_loop(trials, None)
+    assert traces.shape == (5, 0, len(COL))
+    np.testing.assert_array_equal(blocked, whole)

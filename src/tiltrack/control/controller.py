@@ -119,7 +119,7 @@ STEP_OUTPUT = np.dtype([
 """What a controller step gives."""
 
 SOURCES = (tracker, turn_rate, supervision, laws, actuators, actuation, modes, tsai_song, image_model,
-           kinematics, projection)
+           kinematics, projection, sys.modules[__name__])
 """The modules whose functions `controller_step` compiles in (for the kernels' cache key)."""
 
 
@@ -396,7 +396,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     out.accepted = accepted
 
 
-_step_kernel = compiled_kernel(*SOURCES, sys.modules[__name__])
+_step_kernel = compiled_kernel(*SOURCES)
 
 
 @_step_kernel
@@ -420,6 +420,7 @@ class ControllerStepper:
         self.params = controller_params([scenario])
         self.state = initial_controller_state(1)
         self.output = np.zeros(1, STEP_OUTPUT)
+        self._inputs = (np.zeros(3), np.zeros(4), np.zeros(3))  # reused: no allocation a step
         # Compile (or load from the cache) now, on a throwaway state: a node's first box must
         # not wait for the compiler.
         _step_one(initial_controller_state(1), self.params, 0.0, 0.1, np.ones(3), False, 0.0,
@@ -460,10 +461,11 @@ class ControllerStepper:
         numpy.void
             A `STEP_OUTPUT` record (a copy).
         """
+        z, pose, velocity = self._inputs
         valid = features is not None and bool(np.all(np.isfinite(features)))
-        z = np.asarray(features, float) if valid else np.zeros(3)
+        z[:] = features if valid else 0.0
+        pose[:], velocity[:] = capture_pose, true_velocity
         oz, ox, oth = (float(v) for v in odometry)
         _step_one(self.state, self.params, float(t), float(dt), z, valid, float(capture_time),
-                  np.asarray(capture_pose, float), oz, ox, oth, float(tilt),
-                  np.asarray(true_velocity, float), self.output)
+                  pose, oz, ox, oth, float(tilt), velocity, self.output)
         return cast(np.void, self.output[0].copy())
