@@ -121,8 +121,10 @@ def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
         return tuple(history[-1][1:])
     if t <= history[0][0]:
         return tuple(history[0][1:])
-    times = [h[0] for h in history]
-    i = int(np.searchsorted(times, t))
+    # From the newest sample back: a capture is usually a frame or two old.
+    i = len(history) - 1
+    while history[i - 1][0] >= t:
+        i -= 1
     (t0, *a), (t1, *b) = history[i - 1], history[i]
     if t1 <= t0:
         return tuple(b)
