@@ -34,7 +34,7 @@ test: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py
-	$(BIN)/python benchmarks/bench_full_loop.py
+	$(BIN)/python benchmarks/bench_one_loop.py
 
 bench-ros: $(VENV)/.installed-test
 	$(BIN)/python benchmarks/bench_ros.py

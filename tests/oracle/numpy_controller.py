@@ -11,7 +11,14 @@ from numpy.typing import NDArray
 
 from tiltrack.control.integral import integral_correction
 from tiltrack.control.limits import limit_command
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
+from tiltrack.control.modes import (
+    MODE_FALLBACK,
+    MODE_LOST,
+    MODE_SEARCHING,
+    MODE_TRACKING,
+    STATUS_OK,
+    STATUS_STOPPED,
+)
 from tiltrack.control.pid import fallback_errors, pid_command
 from tiltrack.control.supervisor import (
     loss_detected,
@@ -19,7 +26,7 @@ from tiltrack.control.supervisor import (
     singularity_switch,
     stop_ramp,
 )
-from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_law
+from tiltrack.control.tsai_song import tsai_song_law
 from tiltrack.estimation.kalman import (
     kalman_predict,
     kalman_update,

@@ -23,7 +23,7 @@ from tests.oracle.numpy_controller import (
     initial_controller_state,
 )
 from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
-from tiltrack.control.tsai_song import STATUS_OK
+from tiltrack.control.modes import STATUS_OK
 from tiltrack.extras import install_hint
 from tiltrack.model.kinematics import (
     MOTION_CODES,

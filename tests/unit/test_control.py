@@ -7,7 +7,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.strategies import cameras, reals, states, target_from, velocities
-from tiltrack.control.tsai_song import STATUS_OK, STATUS_STOPPED, tsai_song_command
+from tiltrack.control.modes import STATUS_OK, STATUS_STOPPED
+from tiltrack.control.tsai_song import tsai_song_command
 from tiltrack.model.image_model import error_rate, image_model_matrices
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 

@@ -65,6 +65,7 @@ from tiltrack.control.supervision import (
     singularity_switch,
     stop_ramp,
 )
+from tiltrack.control.tsai_song import law_accepted
 from tiltrack.estimation import tracker, turn_rate
 from tiltrack.estimation.tracker import (
     TRACKER_PARAMS,
@@ -310,8 +311,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     desired = scratch.x
     integral_setpoint(law, prm.law, errors, integ, dt, desired)
     v, w, w_t, det = law_command(safe, phi, oth, (vff0, vff1, vff2), desired, prm.law, nom)
-    law_ok = (math.isfinite(v) and math.isfinite(w) and math.isfinite(w_t)
-              and si >= prm.law.min_si)
+    law_ok = law_accepted(v, w, w_t, si, prm.law.min_si)
     at_stop = 1.0 if phi >= lim.tilt_max else (-1.0 if phi <= lim.tilt_min else 0.0)
     pid_u = scratch.cx
     in_fallback = sup.mode == MODE_FALLBACK and have

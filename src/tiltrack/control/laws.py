@@ -124,7 +124,7 @@ def fallback_command(law: Record, prm: Record, feats: Vector, phi: float, nomina
     return nxt0, nxt1, nxt2
 
 
-@register_jitable
+@register_jitable(inline="always")
 def law_command(feats: Vector, phi: float, heading: float, v_ff: Vector, desired: Vector,
                 prm: Record, nominal: Record) -> Any:
     """Eq. 12 at the features: (v, w, w_t, det B_i); not finite where det B_i = 0."""

@@ -13,7 +13,7 @@ from tiltrack._jit import Real, kernel_math
 from tiltrack.control.modes import STATUS_OK, STATUS_STOPPED
 from tiltrack.model.image_model import image_model_entries, singularity_index
 
-__all__ = ["STATUS_OK", "STATUS_STOPPED", "LawOutput", "tsai_song_command", "tsai_song_law"]
+__all__ = ["LawOutput", "law_accepted", "tsai_song_command", "tsai_song_law"]
 
 
 
@@ -83,6 +83,29 @@ def tsai_song_law(
     return v, w, w_t, det, si
 
 
+
+
+@kernel_math
+def law_accepted(v: Real, w: Real, w_t: Real, si: Real, min_si: Real) -> Real:
+    """The safe-stop rule: the law's command is used only where it is finite and SI >= min_si.
+
+    Everywhere else the robot is stopped (`STATUS_STOPPED`): the one rule of the controller
+    (`tiltrack.control.controller`), the ideal loop's continuous hold and `tsai_song_command`.
+
+    Parameters
+    ----------
+    v, w, w_t : float or ndarray
+        The law's command (eq. 12).
+    si : float or ndarray
+        SI of eq. 11 [px]; NaN (no features) refuses.
+    min_si : float or ndarray
+        The threshold [px].
+
+    Returns
+    -------
+    bool or ndarray of bool
+    """
+    return np.isfinite(v) & np.isfinite(w) & np.isfinite(w_t) & (si >= min_si)
 
 
 @dataclass(frozen=True)
@@ -156,7 +179,7 @@ def tsai_song_command(
             xf[..., 0], xf[..., 1], xf[..., 2], k[..., 0], k[..., 1], k[..., 2], fx, fy, width, dy,
         )
     u = np.stack(np.broadcast_arrays(v, w, w_t), axis=-1)
-    ok = np.all(np.isfinite(u), axis=-1) & (np.asarray(si) >= min_si)
+    ok = np.broadcast_to(law_accepted(v, w, w_t, np.asarray(si), min_si), u.shape[:-1])
     u = np.where(ok[..., None], u, 0.0)
     status = np.where(ok, STATUS_OK, STATUS_STOPPED).astype(np.int64)
     return LawOutput(u, np.asarray(det, float), np.asarray(si, float), status)

@@ -36,7 +36,7 @@ from tiltrack.control.controller import (
     initial_controller_state,
 )
 from tiltrack.control.modes import STATUS_OK
-from tiltrack.control.tsai_song import tsai_song_law
+from tiltrack.control.tsai_song import law_accepted, tsai_song_law
 from tiltrack.extras import install_hint
 from tiltrack.model.kinematics import (
     MOTION_CODES,
@@ -263,7 +263,7 @@ def _ideal_rates(t: float, wp: Record, cp: Record, waypoints: Vector, rz: float,
     v, w, w_t, _, si = tsai_song_law(
         x_i, y_i, d_x, phi, th, tvx, tvy, tvz, law.desired[0], law.desired[1], law.desired[2],
         law.rates[0], law.rates[1], law.rates[2], nom.fx, nom.fy, nom.width, nom.dy)
-    if not (np.isfinite(v) and np.isfinite(w) and np.isfinite(w_t) and si >= law.min_si):
+    if not law_accepted(v, w, w_t, si, law.min_si):
         return 0.0, 0.0, 0.0
     return v, w, w_t
 
@@ -367,8 +367,9 @@ def _steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous:
     """Steps k0 .. k1 - 1 of one trial."""
     for k in range(k0, k1):
         t = k * dt
-        _sense_world(k, t, wp, ws, waypoints, noise[k], outlier[k], offset[k])
-        _deliver(k, t, dt, wp, ws, dropped[k], hidden[k])
+        j = k if dropped.shape[0] > 1 else 0  # a batch without faults has one row of zeros
+        _sense_world(k, t, wp, ws, waypoints, noise[j], outlier[j], offset[j])
+        _deliver(k, t, dt, wp, ws, dropped[j], hidden[j])
         _control(t, dt, wp, ws, cs, cp, out)
         _actuate(k, t, dt, n_steps, substeps, continuous, stride, wp, ws, cp, out, waypoints,
                  trace, summary)
@@ -394,14 +395,16 @@ def _run_steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continu
 def _sense_batch(k: int, dt: float, wp: Any, ws: Any, waypoints: Any, noise: Any, outlier: Any,
                  offset: Any) -> None:
     for i in range(wp.shape[0]):
-        _sense_world(k, k * dt, wp[i], ws[i], waypoints[i, :wp[i].n_waypoints], noise[i, k],
-                     outlier[i, k], offset[i, k])
+        j = k if noise.shape[1] > 1 else 0
+        _sense_world(k, k * dt, wp[i], ws[i], waypoints[i, :wp[i].n_waypoints], noise[i, j],
+                     outlier[i, j], offset[i, j])
 
 
 @_kernel
 def _deliver_batch(k: int, dt: float, wp: Any, ws: Any, dropped: Any, hidden: Any) -> None:
     for i in range(wp.shape[0]):
-        _deliver(k, k * dt, dt, wp[i], ws[i], dropped[i, k], hidden[i, k])
+        j = k if dropped.shape[1] > 1 else 0
+        _deliver(k, k * dt, dt, wp[i], ws[i], dropped[i, j], hidden[i, j])
 
 
 @_kernel
@@ -441,16 +444,14 @@ class SensingDraws(NamedTuple):
 def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0) -> SensingDraws:
     """Each trial's faults from the seed sequence (seed, i), i its index in the whole batch.
 
-    A trial without random faults draws nothing (its draws would be all zeros), so an ideal
-    batch costs no memory for them.
+    A trial without random faults draws nothing (its draws would be all zeros); a batch of
+    such trials gets a single step of zeros, which the loop reads at every step.
     """
     sim = scenarios[0].simulation
     n, n_steps = len(scenarios), sim.n_steps
     if all(s.sensing.is_ideal for s in scenarios):
-        return SensingDraws(*(np.broadcast_to(np.zeros((), dtype), (n, n_steps, *shape))
-                              for dtype, shape in ((np.bool_, ()), (np.float64, (3,)),
-                                                   (np.bool_, ()), (np.float64, (3,)),
-                                                   (np.bool_, ()))))
+        return SensingDraws(np.zeros((n, 1), bool), np.zeros((n, 1, 3)), np.zeros((n, 1), bool),
+                            np.zeros((n, 1, 3)), np.zeros((n, 1), bool))
     out = SensingDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                        np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                        np.zeros((n, n_steps), bool))
@@ -526,7 +527,7 @@ class ClosedLoop:
             box = eye.see(k * dt, k, (float(w["rz"]), float(w["rx"]), float(w["th"]),
                                       float(w["phi"])), w["target"].copy(), int(out[i]["mode"]))
             w["detected"] = box is not None
-            if box is not None and not d.outlier[i, k]:
+            if box is not None and not d.outlier[i, min(k, d.outlier.shape[1] - 1)]:
                 shift = self.world[i]["shift"]
                 w["captured"] = (box[0] + shift[0], box[1] + shift[1], box[2])
             elif box is not None:
