@@ -6,6 +6,7 @@ pure function of its scenario and seed. Latency is applied by the loop (it delay
 
 import sys
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -14,8 +15,8 @@ from tiltrack._jit import compiled_kernel
 from tiltrack.model.projection import box_from_features, features_from_box
 from tiltrack.params import Sensing
 
-__all__ = ["SensingDraws", "draw_sensing", "drop_chain", "occluded", "round_to_whole_pixels",
-           "whole_pixel_box"]
+__all__ = ["SensingDraws", "draw_sensing", "draw_sensing_into", "drop_chain", "occluded",
+           "round_to_whole_pixels", "whole_pixel_box"]
 
 
 @dataclass(frozen=True)
@@ -80,32 +81,62 @@ def draw_sensing(sensing: Sensing, n_steps: int, rng: np.random.Generator) -> Se
     -------
     SensingDraws
     """
+    draws = SensingDraws(np.zeros(n_steps, bool), np.zeros((n_steps, 3)),
+                         np.zeros(n_steps, bool), np.zeros((n_steps, 3)))
+    draw_sensing_into(sensing, rng, draws)
+    return draws
+
+
+def draw_sensing_into(sensing: Sensing, rng: np.random.Generator, out: SensingDraws) -> None:
+    """`draw_sensing` into preallocated arrays (a batch's rows); the same draws, bit for bit.
+
+    Parameters
+    ----------
+    sensing : Sensing
+        The fault settings.
+    rng : numpy.random.Generator
+        The trial's generator.
+    out : SensingDraws
+        Arrays of one row per control step, written.
+    """
     p_start, p_stay = drop_chain(sensing.drop_probability, sensing.drop_burst)
-    dropped = _drop_states(rng.random(n_steps), p_start, p_stay)
-    edges = rng.standard_normal((n_steps, 4)) * sensing.noise_px
-    if sensing.noise_model == "corners":
-        # Left, right, top, bottom edges: the centre is their mean, the width their difference.
-        noise = np.stack([0.5 * (edges[:, 0] + edges[:, 1]), 0.5 * (edges[:, 2] + edges[:, 3]),
-                          edges[:, 1] - edges[:, 0]], axis=1)
-    else:
-        noise = edges[:, :3]
-    outlier = rng.random(n_steps) < sensing.outlier_probability
-    angle = rng.uniform(0.0, 2.0 * np.pi, n_steps)
-    factor = rng.uniform(0.5, 1.5, n_steps)
-    offset = np.stack([sensing.outlier_px * np.cos(angle), sensing.outlier_px * np.sin(angle),
-                       factor], axis=1)
-    return SensingDraws(dropped, noise, outlier, offset)
+    _draw(rng, p_start, p_stay, sensing.noise_px, sensing.noise_model == "corners",
+          sensing.outlier_probability, sensing.outlier_px, out.dropped, out.noise, out.outlier,
+          out.outlier_offset)
 
 
 @compiled_kernel(sys.modules[__name__])
-def _drop_states(u: NDArray[np.float64], p_start: float, p_stay: float) -> NDArray[np.bool_]:
-    """The drop chain's states from uniform draws: a Markov chain, each frame after the last."""
-    dropped = np.zeros(u.shape[0], np.bool_)
+def _draw(rng: Any, p_start: float, p_stay: float, noise_px: float, corners: bool,
+          outlier_probability: float, outlier_px: float, dropped: NDArray[np.bool_],
+          noise: NDArray[np.float64], outlier: NDArray[np.bool_],
+          offset: NDArray[np.float64]) -> None:
+    """The draws, in numba (whose Generator gives numpy's streams bit for bit), in this order:
+    the drop chain's uniforms, four edge normals a step, the outliers' uniforms, their angles and
+    their width factors."""
+    n = dropped.shape[0]
+    u = rng.random(n)
     state = False
-    for k in range(u.shape[0]):
+    for k in range(n):  # a Markov chain: each frame depends on the previous one
         state = u[k] < (p_stay if state else p_start)
         dropped[k] = state
-    return dropped
+    edges = rng.standard_normal((n, 4))
+    for k in range(n):
+        e0, e1 = edges[k, 0] * noise_px, edges[k, 1] * noise_px
+        e2, e3 = edges[k, 2] * noise_px, edges[k, 3] * noise_px
+        if corners:
+            # Left, right, top, bottom edges: the centre is their mean, the width their
+            # difference.
+            noise[k, 0], noise[k, 1], noise[k, 2] = 0.5 * (e0 + e1), 0.5 * (e2 + e3), e1 - e0
+        else:
+            noise[k, 0], noise[k, 1], noise[k, 2] = e0, e1, e2
+    o = rng.random(n)
+    angle = rng.uniform(0.0, 2.0 * np.pi, n)
+    factor = rng.uniform(0.5, 1.5, n)
+    for k in range(n):
+        outlier[k] = o[k] < outlier_probability
+        offset[k, 0] = outlier_px * np.cos(angle[k])
+        offset[k, 1] = outlier_px * np.sin(angle[k])
+        offset[k, 2] = factor[k]
 
 
 def occluded(sensing: Sensing, times: NDArray[np.float64]) -> NDArray[np.bool_]:

@@ -321,17 +321,18 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     # Bumpless transfer both ways: the gap between the last command and the new controller's
     # first one decays with the blend time. Into the fallback the last command counts only up
     # to the fallback's limits (near the singular set the law's commands grow large).
-    u_law = (v, w, w_t)
     if to_law or found:
-        for i in range(3):
-            law.blend[i] = u_prev[i] - (u_law[i] if math.isfinite(u_law[i]) else 0.0)
+        law.blend[0] = u_prev[0] - (v if math.isfinite(v) else 0.0)
+        law.blend[1] = u_prev[1] - (w if math.isfinite(w) else 0.0)
+        law.blend[2] = u_prev[2] - (w_t if math.isfinite(w_t) else 0.0)
     if to_fallback:
         for i in range(3):
             lim_i = prm.law.pid_limits[i]
             law.blend[i] = min(max(u_prev[i], -lim_i), lim_i) - pid_u[i]
     if to_law or found or to_fallback:
         law.t_blend = t
-    fade = blend_fade(law, prm.law, t)
+    gap = law.blend[0] != 0.0 or law.blend[1] != 0.0 or law.blend[2] != 0.0
+    fade = blend_fade(law, prm.law, t) if gap else 0.0  # (no gap: nothing to fade)
     if in_fallback:
         law.pid_i[0], law.pid_i[1], law.pid_i[2] = n0, n1, n2
     # Lost: ramp down; then search toward where the target was last seen.
@@ -362,18 +363,22 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     u = out.command
     track_now = sup.mode == MODE_TRACKING and have
     stop = track_now and not law_ok
-    for i in range(3):
-        if sup.mode == MODE_SEARCHING:
-            u[i] = (0.0, search_w, search_wt)[i]
-        elif sup.mode == MODE_LOST:
+    if sup.mode == MODE_SEARCHING:
+        u[0], u[1], u[2] = 0.0, search_w, search_wt
+    elif sup.mode == MODE_LOST:
+        for i in range(3):
             u[i] = sup.lost_u[i] * ramp
-        elif in_fallback:
+    elif in_fallback:
+        for i in range(3):
             u[i] = pid_u[i] + law.blend[i] * fade
-        elif stop:
-            u[i] = 0.0
-        elif track_now:
-            u[i] = u_law[i] + law.blend[i] * fade
-        else:
+    elif stop:
+        u[0], u[1], u[2] = 0.0, 0.0, 0.0
+    elif track_now:
+        u[0] = v + law.blend[0] * fade
+        u[1] = w + law.blend[1] * fade
+        u[2] = w_t + law.blend[2] * fade
+    else:
+        for i in range(3):
             u[i] = u_prev[i]  # no features (a drop without a filter): hold the last command
     if not (math.isfinite(u[0]) and math.isfinite(u[1]) and math.isfinite(u[2])):
         u[0], u[1], u[2] = 0.0, 0.0, 0.0
@@ -388,7 +393,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
             law.e_sum[i] = law.e_sum[i] + errors[i] * dt
     for i in range(3):
         u_prev[i] = u[i]
-        out.velocity[i] = (vff0, vff1, vff2)[i]
+    out.velocity[0], out.velocity[1], out.velocity[2] = vff0, vff1, vff2
     out.status = status
     out.mode = sup.mode
     out.si = si

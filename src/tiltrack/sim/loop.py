@@ -47,7 +47,7 @@ from tiltrack.model.kinematics import (
 )
 from tiltrack.model.projection import MIN_DEPTH, camera_coordinates, features_from_camera
 from tiltrack.params import MAX_LATENCY_FRAMES, ParameterError, Scenario
-from tiltrack.sensing import draw_sensing, occluded
+from tiltrack.sensing import draw_sensing_into, occluded
 from tiltrack.sim import layout as L  # noqa: N812
 from tiltrack.sim.result import RunInterrupted
 
@@ -427,7 +427,9 @@ def _chunk_steps(n_trials: int) -> int:
     return max(1, min(100_000, 2_000_000 // max(n_trials, 1)))
 
 
-_DRAW_BYTES = 256 * 2**20  # a batch's pre-drawn sensing faults take at most this much memory
+# A metrics-only batch's pre-drawn sensing faults take at most this much memory, reused from
+# block to block of trials (first touching fresh memory costs as much as drawing into it).
+_DRAW_BYTES = 32 * 2**20
 _DRAWN_PER_STEP = 9 * 8  # [bytes]: drop, noise (3), outlier, offset (3), occlusion
 
 
@@ -441,28 +443,38 @@ class SensingDraws(NamedTuple):
     hidden: NDArray[np.bool_]
 
 
-def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0) -> SensingDraws:
+def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
+                  reuse: SensingDraws | None = None) -> SensingDraws:
     """Each trial's faults from the seed sequence (seed, i), i its index in the whole batch.
 
-    A trial without random faults draws nothing (its draws would be all zeros); a batch of
-    such trials gets a single step of zeros, which the loop reads at every step.
+    A trial without random faults draws nothing (its draws are all zeros); a batch of such
+    trials gets a single step of zeros, which the loop reads at every step. `reuse`: arrays of
+    an earlier block to draw into (at least as many trials; memory touched once for a batch).
     """
     sim = scenarios[0].simulation
     n, n_steps = len(scenarios), sim.n_steps
     if all(s.sensing.is_ideal for s in scenarios):
         return SensingDraws(np.zeros((n, 1), bool), np.zeros((n, 1, 3)), np.zeros((n, 1), bool),
                             np.zeros((n, 1, 3)), np.zeros((n, 1), bool))
-    out = SensingDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
-                       np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
-                       np.zeros((n, n_steps), bool))
+    if reuse is not None and reuse.dropped.shape[0] >= n and reuse.dropped.shape[1] == n_steps:
+        out = SensingDraws(reuse.dropped[:n], reuse.noise[:n], reuse.outlier[:n],
+                           reuse.offset[:n], reuse.hidden[:n])
+    else:
+        out = SensingDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
+                           np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
+                           np.zeros((n, n_steps), bool))
     times = np.arange(n_steps, dtype=np.float64) * sim.dt
     for i, s in enumerate(scenarios):
         if s.sensing.is_ideal:
+            for a in out:
+                a[i] = 0
             continue
+        out.hidden[i] = False
         rng = np.random.default_rng(np.random.SeedSequence([sim.seed, first_trial + i]))
-        d = draw_sensing(s.sensing, n_steps, rng)
-        out.dropped[i], out.noise[i], out.outlier[i] = d.dropped, d.noise, d.outlier
-        out.offset[i], out.hidden[i] = d.outlier_offset, occluded(s.sensing, times)
+        draw_sensing_into(s.sensing, rng, sensing.SensingDraws(out.dropped[i], out.noise[i],
+                                                                out.outlier[i], out.offset[i]))
+        if s.sensing.occlusions:
+            out.hidden[i] = occluded(s.sensing, times)
     return out
 
 
@@ -477,10 +489,12 @@ class ClosedLoop:
         Keep every `record_stride`-th trace row; None keeps none.
     first_trial : int
         Index of the first of them in a larger batch (picks their seeds).
+    reuse : SensingDraws, optional
+        The draws' arrays of the batch's previous block, to draw into.
     """
 
     def __init__(self, scenarios: Sequence[Scenario], record_stride: int | None = 1,
-                 first_trial: int = 0) -> None:
+                 first_trial: int = 0, reuse: SensingDraws | None = None) -> None:
         tables = [L.waypoint_table(s.target) for s in scenarios]
         self.waypoints = np.zeros((len(scenarios), max(t.shape[0] for t in tables), 4))
         for i, table in enumerate(tables):
@@ -495,7 +509,7 @@ class ClosedLoop:
         self.params = controller_params(scenarios)
         self.state = initial_controller_state(n)
         self.output = np.zeros(n, STEP_OUTPUT)
-        self.draws = sensing_draws(scenarios, first_trial)
+        self.draws = sensing_draws(scenarios, first_trial, reuse)
         self.traces = np.zeros((n, self.n_rec), TRACE_ROW)
         self.summary = np.zeros(n, SUMMARY_ROW)
         self.done = 0
@@ -624,8 +638,10 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     if record_stride is None and not eyes and controller is None:
         block = max(1, min(n, _DRAW_BYTES // (n_steps * _DRAWN_PER_STEP)))
     summaries: list[NDArray[np.float64]] = []
+    draws = None
     for first in range(0, n, block):
-        loop = ClosedLoop(scenarios[first:first + block], record_stride, first)
+        loop = ClosedLoop(scenarios[first:first + block], record_stride, first, draws)
+        draws = loop.draws
         around = bool(eyes) or controller is not None
         chunk = 1 if around else (n_steps if progress is None else _chunk_steps(loop.n_trials))
         try:
