@@ -72,7 +72,10 @@ def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F
     folder = Path(root) / f"kernels-{digest.hexdigest()[:16]}"
 
     def decorate(function: F) -> F:
+        # error_model="numpy": a division by zero gives inf or NaN, as in numpy, which the
+        # controller's safe stop then refuses; numba's default would raise inside the kernel.
         with _numba_cache_dir(folder):
-            return cast(F, njit(cache=True, nogil=True, parallel=parallel)(function))
+            return cast(F, njit(cache=True, nogil=True, parallel=parallel, error_model="numpy")(
+                function))
 
     return decorate

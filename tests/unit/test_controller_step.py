@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 
 from tiltrack.control.controller import ControllerStepper
+from tiltrack.control.modes import STATUS_STOPPED
 from tiltrack.params import Simulation
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.loop import run_loop
@@ -43,3 +44,14 @@ def test_no_detection_holds_no_features_and_a_finite_command() -> None:
     out = stepper.step(1 / 30, 1 / 30, None, 1 / 30, pose, pose[:3], pose[3])
     assert not out["accepted"]
     assert np.all(np.isfinite(out["command"]))
+
+
+def test_a_degenerate_box_stops_the_robot_instead_of_raising() -> None:
+    # A box of zero width: every division by d_x is a division by zero. The compiled step
+    # follows IEEE arithmetic (inf, NaN), the gate rejects, the law is refused: a stop.
+    stepper = ControllerStepper(load_builtin("noisy"))
+    pose = (0.0, 0.0, 0.0, 0.0)
+    out = stepper.step(0.0, 1 / 30, np.array([10.0, 5.0, 0.0]), 0.0, pose, pose[:3], pose[3])
+    assert np.all(np.isfinite(out["command"]))
+    np.testing.assert_array_equal(out["command"], 0.0)
+    assert out["status"] == STATUS_STOPPED

@@ -599,7 +599,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     record_stride : int or None
         Keep every `record_stride`-th row; None keeps no trace (summaries only). A batch
         without traces runs in blocks of trials, so that its pre-drawn faults stay under
-        256 MB whatever its size.
+        32 MB whatever its size.
     cameras : mapping of trial index to camera, optional
         Cameras (`tiltrack.vision.camera`) that replace the exact features of those trials by
         detections: by default a `RenderedCamera` for each trial with a [vision] detector; a
