@@ -42,3 +42,32 @@ def test_commands_and_wheels_stay_finite(case: dict) -> None:
     for name in ("v", "w", "w_t", "wheel_r", "wheel_l", "robot_z", "robot_x", "tilt",
                  "target_vx_est", "target_vy_est", "target_vz_est"):
         assert np.all(np.isfinite(r[name])), name
+
+
+boxes = st.one_of(st.none(), st.tuples(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
+                                       st.floats(-1e3, 1e6)))
+
+
+@settings(max_examples=200)
+@given(st.sampled_from(["noisy", "paper", "singular", "lost"]),
+       st.lists(st.tuples(boxes, reals(-3.0, 3.0), reals(0.0, 0.5)), min_size=1, max_size=12))
+def test_the_compiled_step_gives_finite_commands_within_the_limits_for_any_box(
+        name: str, steps: list) -> None:
+    # Any box (zero or negative widths, far outside the image, none at all), any tilt, any
+    # latency: a finite command, within the controller's limits, whatever the mode.
+    from tiltrack.control.controller import ControllerStepper
+
+    scenario = load_builtin(name)
+    limits = scenario.nominal.resolve_limits(scenario.actuators)
+    stepper = ControllerStepper(scenario)
+    dt = scenario.simulation.dt
+    for k, (box, tilt, latency) in enumerate(steps):
+        t = k * dt
+        features = None if box is None else np.array(box)
+        out = stepper.step(t, dt, features, t - latency, (0.0, 0.0, 0.0, tilt), (0.0, 0.0, 0.0),
+                           tilt)
+        u = out["command"]
+        assert np.all(np.isfinite(u)), (k, box)
+        half = 0.5 * scenario.robot.wheel_base * abs(u[1])
+        assert abs(u[0]) + half <= limits["max_wheel_speed"] * (1 + 1e-12)
+        assert abs(u[2]) <= limits["max_tilt_rate"] * (1 + 1e-12)
