@@ -766,8 +766,8 @@ class Scenario:
         """True when the paper's ideal loop describes the run exactly.
 
         Exact parameters, features and actuators (within the tilt limits), the true target
-        velocity, no integral action and no supervisor. Such a run goes through the compiled
-        ideal kernel; any other goes through the full loop (`tiltrack.sim.loop`).
+        velocity, no integral action and no supervisor: the one loop (`tiltrack.sim.loop`) with
+        every effect off, the only kind of run that may use the continuous hold.
         """
         return (self.nominal.is_exact and self.sensing.is_ideal and self.actuators.is_ideal
                 and self.estimator.kind == "true" and self.estimator.velocity_scale == 1.0

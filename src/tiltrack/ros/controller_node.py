@@ -1,4 +1,5 @@
-"""`tiltrack ros controller`: the controller of `tiltrack.control.step` as a ROS 2 node.
+"""`tiltrack ros controller`: the compiled controller step (`tiltrack.control.controller`) as a
+ROS 2 node.
 
 Topics (relative names, so a namespace or a remapping points it at a robot):
 
