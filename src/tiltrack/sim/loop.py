@@ -12,7 +12,9 @@ Per trial and control step k (t = k dt), design notes sec. 4:
    the zero-order hold, or RK4 with the law of eq. 12 at every stage ('continuous', ideal runs).
 The ideal loop is this loop with every effect off. Trials run in parallel (numba prange); their
 state is kept in structured records between calls, so the loop can run in chunks of steps
-(progress, Ctrl-C) and step by step around a camera in Python (`step_*` kernels).
+(progress, Ctrl-C), and step by step around a camera or an outside controller in Python
+(`ClosedLoop.step_around`: the same phases, compiled as `_sense_batch`, `_deliver_batch`,
+`_control_batch` and `_actuate_batch`).
 """
 
 import sys
