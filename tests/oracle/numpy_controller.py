@@ -47,6 +47,7 @@ from tiltrack.model.projection import (
     features_in_image,
 )
 from tiltrack.params import Scenario
+from tiltrack.sim.loop import Delivery
 
 __all__ = [
     "ControllerParams",
@@ -146,28 +147,6 @@ def controller_params(scenarios: Sequence[Scenario]) -> ControllerParams:
     limits = [s.nominal.resolve_limits(s.actuators) for s in scenarios]
     values |= {k: np.array([lim[k] for lim in limits], dtype=float) for k in limits[0]}
     return ControllerParams(nominal, values)
-
-
-@dataclass(frozen=True)
-class Delivery:
-    """The measurement that reaches the controller at a step, per trial.
-
-    Attributes
-    ----------
-    features : ndarray, shape (n, 3)
-        Measured (x_i, y_i, d_x) in the controller's pixel convention [px].
-    valid : ndarray of bool, shape (n,)
-        A detection arrived (False: a dropped frame, a miss, nothing yet).
-    capture_time : ndarray, shape (n,)
-        When its frame was captured [s]; earlier than the step's time under latency.
-    capture_pose : ndarray, shape (n, 4)
-        Odometry (z, x, theta) and tilt at the capture time.
-    """
-
-    features: Array
-    valid: Mask
-    capture_time: Array
-    capture_pose: Array
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,6 @@ from tests.oracle.numpy_controller import (
 )
 from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tiltrack.control.modes import STATUS_OK
-from tiltrack.extras import install_hint
 from tiltrack.model.kinematics import (
     MOTION_CODES,
     target_states,
@@ -41,6 +40,7 @@ from tiltrack.model.projection import (
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.sensing import draw_sensing, occluded, round_to_whole_pixels
 from tiltrack.sim import layout as L  # noqa: N812
+from tiltrack.sim.loop import _cameras
 from tiltrack.sim.result import RunInterrupted
 
 __all__ = ["LoopController", "OnboardController", "run_loop"]
@@ -149,20 +149,6 @@ def _target_trajectories(scenarios: Sequence[Scenario], times: NDArray[np.float6
 def _where3(mask: NDArray[np.bool_], a: NDArray[np.float64], b: NDArray[np.float64]
             ) -> NDArray[np.float64]:
     return np.where(mask[:, None], a, b)
-
-
-def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
-    """The trials that see through pixels, with their rendering cameras."""
-    if all(s.vision.detector == "none" for s in scenarios):
-        return {}
-    try:
-        from tiltrack.vision.camera import RenderedCamera, camera_seed
-    except ImportError as exc:
-        raise ParameterError(f"vision.detector: needs the vision extra "
-                             f"({install_hint('vision')}): {exc}") from exc
-
-    return {i: RenderedCamera(s, camera_seed(s, i)) for i, s in enumerate(scenarios)
-            if s.vision.detector != "none"}
 
 
 def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,

@@ -100,10 +100,19 @@ CONTROLLER_PARAMS = np.dtype([
 ])
 """Everything the controller knows, one record per trial."""
 
+CONTROLLER_WORK = np.dtype([
+    ("features", "f8", (3,)),   # the law's features, 1.0 where there are none (finite arithmetic)
+    ("errors", "f8", (3,)),     # X_e = X_f - those features (eq. 6)
+    ("desired", "f8", (3,)),    # the law's set point (the integral action's shift included)
+    ("pid_u", "f8", (3,)),      # the fallback's command
+])
+"""Work arrays of one controller step (so that a step allocates nothing)."""
+
 CONTROLLER_STATE = np.dtype([
     ("tracker", TRACKER_STATE), ("supervisor", SUPERVISOR_STATE), ("law", LAW_STATE),
     ("u_prev", "f8", (3,)),     # the last command (v, w, w_t), after the limits
     ("scratch", TRACKER_SCRATCH),
+    ("work", CONTROLLER_WORK),
 ])
 """Everything the controller carries from one step to the next, one record per trial."""
 
@@ -257,8 +266,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     # Loss: too long without an accepted detection, repeated rejections, or the predicted box
     # outside the image.
     outside = (not accepted and have
-               and not in_image(feats[0] if have else -1e9, feats[1] if have else -1e9,
-                                feats[2] if have else -1e9, nom.cx, nom.cy,
+               and not in_image(feats[0], feats[1], feats[2], nom.cx, nom.cy,
                                 prm.supervisor.image_w, prm.supervisor.image_h))
     if tracking and loss_detected(t, trk.last_accept, trk.rejections, outside, prm.supervisor):
         # The side a search turns to: where the filter says the target is heading in the image.
@@ -293,13 +301,13 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     f0 = feats[0] if math.isfinite(feats[0]) else 1.0
     f1 = feats[1] if math.isfinite(feats[1]) else 1.0
     f2 = feats[2] if math.isfinite(feats[2]) else 1.0
-    safe = scratch.a  # the features with 1.0 where there are none (finite arithmetic)
+    safe = state.work.features
     safe[0], safe[1], safe[2] = f0, f1, f2
     signed_si = (signed_singularity_index(f1, f2, phi, nom.fx, nom.fy, nom.width, nom.dy)
                  if have else np.nan)
     si = abs(signed_si)
     to_fallback, to_law = singularity_switch(sup, signed_si, have, prm.supervisor)
-    errors = scratch.b
+    errors = state.work.errors
     for i in range(3):
         errors[i] = prm.law.desired[i] - safe[i]
     if to_fallback:
@@ -308,12 +316,12 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
 
     # The law (eq. 12) with the integral action's set-point shift.
     integ = prm.law.integral and sup.mode == MODE_TRACKING and have
-    desired = scratch.x
+    desired = state.work.desired
     integral_setpoint(law, prm.law, errors, integ, dt, desired)
     v, w, w_t, det = law_command(safe, phi, oth, (vff0, vff1, vff2), desired, prm.law, nom)
     law_ok = law_accepted(v, w, w_t, si, prm.law.min_si)
     at_stop = 1.0 if phi >= lim.tilt_max else (-1.0 if phi <= lim.tilt_min else 0.0)
-    pid_u = scratch.cx
+    pid_u = state.work.pid_u
     in_fallback = sup.mode == MODE_FALLBACK and have
     n0, n1, n2 = 0.0, 0.0, 0.0
     if in_fallback or to_fallback:

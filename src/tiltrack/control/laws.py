@@ -101,27 +101,23 @@ def fallback_command(law: Record, prm: Record, feats: Vector, phi: float, nomina
     fx, fy = nominal.fx, nominal.fy
     z_c = fx * nominal.width / feats[2]
     signed = signed_singularity_index(feats[1], feats[2], phi, fx, fy, nominal.width, nominal.dy)
-    e0 = (signed - prm.si_goal) * z_c / fy
-    e1 = prm.desired[0] - feats[0]
-    e2 = prm.desired[1] - feats[1]
-    nxt0, nxt1, nxt2 = 0.0, 0.0, 0.0
-    for i in range(3):
-        e = e0 if i == 0 else (e1 if i == 1 else e2)
-        scale = 1.0 if i == 0 else (1.0 / fx if i == 1 else -1.0 / fy)
-        raw = scale * (prm.kp[i] * e + prm.ki[i] * law.pid_i[i])
-        lim = prm.pid_limits[i]
-        out[i] = min(max(raw, -lim), lim)
-        held = abs(raw) > lim and np.sign(scale * e) == np.sign(raw)
-        blocked = at_stop if i == 2 else 0.0
-        held = held or (blocked != 0 and np.sign(raw) == blocked)
-        nxt = law.pid_i[i] if held else law.pid_i[i] + e * dt
-        if i == 0:
-            nxt0 = nxt
-        elif i == 1:
-            nxt1 = nxt
-        else:
-            nxt2 = nxt
-    return nxt0, nxt1, nxt2
+    out[0], next_v = _pid_channel((signed - prm.si_goal) * z_c / fy, 1.0, law, prm, 0, 0.0, dt)
+    out[1], next_w = _pid_channel(prm.desired[0] - feats[0], 1.0 / fx, law, prm, 1, 0.0, dt)
+    out[2], next_wt = _pid_channel(prm.desired[1] - feats[1], -1.0 / fy, law, prm, 2, at_stop,
+                                   dt)
+    return next_v, next_w, next_wt
+
+
+@register_jitable
+def _pid_channel(error: float, scale: float, law: Record, prm: Record, i: int, blocked: float,
+                 dt: float) -> Any:
+    """One channel of the fallback: (output, next integrator); the integrator is held where the
+    output saturates in the direction of its error or pushes into a blocked direction."""
+    raw = scale * (prm.kp[i] * error + prm.ki[i] * law.pid_i[i])
+    lim = prm.pid_limits[i]
+    held = abs(raw) > lim and np.sign(scale * error) == np.sign(raw)
+    held = held or (blocked != 0 and np.sign(raw) == blocked)
+    return min(max(raw, -lim), lim), law.pid_i[i] if held else law.pid_i[i] + error * dt
 
 
 @register_jitable(inline="always")

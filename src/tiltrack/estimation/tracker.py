@@ -70,7 +70,7 @@ TRACKER_SCRATCH = np.dtype([
     ("cx", "f8", (CT,)), ("cp", "f8", (CT, CT)),
     ("tx", "f8", (CT,)), ("tp", "f8", (CT, CT)), ("ux", "f8", (CT,)), ("up", "f8", (CT, CT)),
     ("gain", "f8", (CT, 3)), ("tmp", "f8", (CT, CT)), ("jac", "f8", (CT, CT)),
-    ("a", "f8", (CT,)), ("b", "f8", (CT,)), ("s_inv", "f8", (3, 3)),
+    ("s_inv", "f8", (3, 3)),
 ])
 """Work arrays of one tracker step (so that a step allocates nothing)."""
 

@@ -31,6 +31,7 @@ from tiltrack import actuation, sensing
 from tiltrack._jit import Record, Vector, compiled_kernel
 from tiltrack.actuation import limit_wheels, quantize_speed, tilt_after
 from tiltrack.control.controller import (
+    NOMINAL,
     SOURCES,
     STEP_OUTPUT,
     controller_params,
@@ -101,7 +102,7 @@ WORLD_PARAMS = np.dtype([
     ("fx", "f8"), ("fy", "f8"), ("cx", "f8"), ("cy", "f8"), ("width", "f8"), ("dy", "f8"),
     ("wheel_base", "f8"),              # the truth
     ("shift", "f8", (2,)),             # the controller's principal point minus the true one
-    ("nominal", "f8", (6,)),           # the controller's (cx, cy, fx, fy, wheel_base, unused)
+    ("nominal", NOMINAL),              # what the controller believes (boxes, odometry)
     ("image_w", "f8"), ("image_h", "f8"),
     ("latency", "i8"),                 # [frames]
     ("whole_pixel", "?"),              # boxes with edges on whole pixels
@@ -144,7 +145,8 @@ def world_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         w["fx"], w["fy"], w["cx"], w["cy"], w["dy"] = cam.fx, cam.fy, cam.cx, cam.cy, cam.dy
         w["width"], w["wheel_base"] = s.target.width, s.robot.wheel_base
         w["shift"] = (cam.cx - nom["cx"], nom["cy"] - cam.cy)
-        w["nominal"] = (nom["cx"], nom["cy"], nom["fx"], nom["fy"], nom["wheel_base"], 0.0)
+        for name, value in nom.items():
+            w["nominal"][name] = value
         w["image_w"], w["image_h"] = cam.image_width, cam.image_height
         w["latency"], w["whole_pixel"] = s.sensing.latency_frames, s.sensing.whole_pixel_box
         w["max_wheel_speed"], w["max_wheel_accel"] = act.max_wheel_speed, act.max_wheel_accel
@@ -174,7 +176,8 @@ def initial_world_state(params: NDArray[np.void]) -> NDArray[np.void]:
 @register_jitable
 def _whole_pixel_features(f: Vector, wp: Record) -> Any:
     """`sensing.round_to_whole_pixels` for one box, in place (the controller's camera)."""
-    cx, cy, fx, fy = wp.nominal[0], wp.nominal[1], wp.nominal[2], wp.nominal[3]
+    nom = wp.nominal
+    cx, cy, fx, fy = nom.cx, nom.cy, nom.fx, nom.fy
     height = f[2] * fy / fx
     left0 = cx + f[0] - 0.5 * f[2]
     top0 = cy - f[1] - 0.5 * height
@@ -211,7 +214,7 @@ def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, no
     c = ws.captured
     c[0] = g0 + wp.shift[0] + noise[0]
     c[1] = g1 + wp.shift[1] + noise[1]
-    c[2] = g2 + 0.0 + noise[2]
+    c[2] = g2 + noise[2]
     ws.wrong[0], ws.wrong[1], ws.wrong[2] = c[0] + offset[0], c[1] + offset[1], g2 * offset[2]
     if outlier:
         c[0], c[1], c[2] = ws.wrong[0], ws.wrong[1], ws.wrong[2]
@@ -300,7 +303,7 @@ def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuou
              trace: Vector, summary: Record) -> Any:
     """Steps 4-5: wheels, the trace row, the plant and the odometry over the period."""
     u = out.command
-    right, left = wheels_from_unicycle(u[0], u[1], wp.nominal[4])
+    right, left = wheels_from_unicycle(u[0], u[1], wp.nominal.wheel_base)
     right, left = limit_wheels(right, left, ws.wheels[0], ws.wheels[1], wp.max_wheel_speed,
                                wp.max_wheel_accel, dt)
     ws.wheels[0], ws.wheels[1] = right, left
@@ -308,7 +311,7 @@ def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuou
                                              wp.error_feedback)
     left_q, ws.residual[1] = quantize_speed(left, wp.quantum, ws.residual[1], wp.error_feedback)
     v_true, w_true = unicycle_from_wheels(right_q, left_q, wp.wheel_base)
-    v_odo, w_odo = unicycle_from_wheels(right_q, left_q, wp.nominal[4])
+    v_odo, w_odo = unicycle_from_wheels(right_q, left_q, wp.nominal.wheel_base)
     ws.min_si = np.fmin(ws.min_si, out.si)
     if out.status != STATUS_OK:
         ws.stopped += 1.0
@@ -432,11 +435,13 @@ def _chunk_steps(n_trials: int) -> int:
 # A metrics-only batch's pre-drawn sensing faults take at most this much memory, reused from
 # block to block of trials (first touching fresh memory costs as much as drawing into it).
 _DRAW_BYTES = 32 * 2**20
-_DRAWN_PER_STEP = 9 * 8  # [bytes]: drop, noise (3), outlier, offset (3), occlusion
+# [bytes] a trial-step: drop, outlier and occlusion flags, noise and outlier offset (3 each)
+_DRAWN_PER_STEP = 3 * np.dtype(np.bool_).itemsize + 6 * np.dtype(np.float64).itemsize
 
 
-class SensingDraws(NamedTuple):
-    """The pre-drawn sensing of a batch, (n_trials, n_steps, ...) each."""
+class BatchDraws(NamedTuple):
+    """The pre-drawn sensing of a batch, (n_trials, n_steps, ...) each: a trial's
+    `sensing.SensingDraws` and its occlusions."""
 
     dropped: NDArray[np.bool_]
     noise: NDArray[np.float64]
@@ -446,7 +451,7 @@ class SensingDraws(NamedTuple):
 
 
 def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
-                  reuse: SensingDraws | None = None) -> SensingDraws:
+                  reuse: BatchDraws | None = None) -> BatchDraws:
     """Each trial's faults from the seed sequence (seed, i), i its index in the whole batch.
 
     A trial without random faults draws nothing (its draws are all zeros); a batch of such
@@ -456,13 +461,13 @@ def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
     sim = scenarios[0].simulation
     n, n_steps = len(scenarios), sim.n_steps
     if all(s.sensing.is_ideal for s in scenarios):
-        return SensingDraws(np.zeros((n, 1), bool), np.zeros((n, 1, 3)), np.zeros((n, 1), bool),
+        return BatchDraws(np.zeros((n, 1), bool), np.zeros((n, 1, 3)), np.zeros((n, 1), bool),
                             np.zeros((n, 1, 3)), np.zeros((n, 1), bool))
     if reuse is not None and reuse.dropped.shape[0] >= n and reuse.dropped.shape[1] == n_steps:
-        out = SensingDraws(reuse.dropped[:n], reuse.noise[:n], reuse.outlier[:n],
+        out = BatchDraws(reuse.dropped[:n], reuse.noise[:n], reuse.outlier[:n],
                            reuse.offset[:n], reuse.hidden[:n])
     else:
-        out = SensingDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
+        out = BatchDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                            np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                            np.zeros((n, n_steps), bool))
     times = np.arange(n_steps, dtype=np.float64) * sim.dt
@@ -491,12 +496,12 @@ class ClosedLoop:
         Keep every `record_stride`-th trace row; None keeps none.
     first_trial : int
         Index of the first of them in a larger batch (picks their seeds).
-    reuse : SensingDraws, optional
+    reuse : BatchDraws, optional
         The draws' arrays of the batch's previous block, to draw into.
     """
 
     def __init__(self, scenarios: Sequence[Scenario], record_stride: int | None = 1,
-                 first_trial: int = 0, reuse: SensingDraws | None = None) -> None:
+                 first_trial: int = 0, reuse: BatchDraws | None = None) -> None:
         tables = [L.waypoint_table(s.target) for s in scenarios]
         self.waypoints = np.zeros((len(scenarios), max(t.shape[0] for t in tables), 4))
         for i, table in enumerate(tables):
