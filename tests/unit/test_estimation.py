@@ -22,7 +22,7 @@ from tiltrack.estimation.turn_rate import (
     turn_rate_propagate,
     turn_rate_velocity,
 )
-from tiltrack.model.kinematics import MOTION_CODES, target_states
+from tiltrack.model.kinematics import MOTION_CODES, diff_drive_motion, target_states
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 
 
@@ -102,7 +102,7 @@ def test_turn_rate_model_follows_the_targets_circle_exactly() -> None:
     v, w = 0.105, 0.075
     times = np.linspace(0.0, 60.0, 7)
     truth = target_states(times, MOTION_CODES["diff_drive"], np.array([0.3, 0.2, 1.4, math.pi]),
-                          np.array([v, w, 0, 0, 0]), np.zeros((1, 4)))
+                          diff_drive_motion(v, w, math.pi), np.zeros((1, 4)))
     state = np.array([0.3, 0.2, 1.4, 0.0, math.pi, v, w])
     for k, t in enumerate(times):
         moved = turn_rate_propagate(state[None], np.array([t]))[0]

@@ -3,15 +3,18 @@
 import math
 
 import numpy as np
-from hypothesis import given
+from hypothesis import example, given
 from scipy.integrate import solve_ivp
 
 from tests.strategies import reals
 from tiltrack.model.kinematics import (
     MOTION_CODES,
+    SERIES_BELOW,
+    diff_drive_motion,
     target_state,
     target_states,
     unicycle_arc,
+    unicycle_arc_turned,
     unicycle_from_wheels,
     wheels_from_unicycle,
 )
@@ -26,6 +29,19 @@ def test_arc_matches_ode_solution(z: float, x: float, th: float, v: float, w: fl
     sol = solve_ivp(lambda _t, s: [v * math.cos(s[2]), v * math.sin(s[2]), w], (0.0, dt),
                     [z, x, th], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(unicycle_arc(z, x, th, v, w, dt), sol.y[:, -1], atol=1e-9)
+
+
+@given(reals(-2, 2), reals(-2, 2), reals(-math.pi, math.pi), reals(-1, 1), reals(-20, 20),
+       reals(0.0, 0.5))
+@example(0.3, -0.2, 1.0, 0.5, 0.0, 0.1)                        # no turn: the series at h = 0
+@example(0.3, -0.2, 1.0, 0.5, 2 * SERIES_BELOW / 0.1, 0.1)     # h at the threshold
+@example(0.3, -0.2, 1.0, 0.5, 2 * SERIES_BELOW / 0.1 * (1 - 1e-12), 0.1)  # just below it
+def test_arc_from_the_headings_trig_is_the_arc(z: float, x: float, th: float, v: float,
+                                               w: float, dt: float) -> None:
+    # The loop's plant: the same arc from the heading's sine and cosine, the half turn's from
+    # its series below SERIES_BELOW.
+    turned = unicycle_arc_turned(z, x, th, math.sin(th), math.cos(th), v, w, dt)
+    np.testing.assert_allclose(turned, unicycle_arc(z, x, th, v, w, dt), rtol=0, atol=2e-15)
 
 
 def test_arc_straight_and_quarter_circle_by_hand() -> None:
@@ -43,7 +59,7 @@ def test_wheel_speeds_by_hand_and_round_trip() -> None:
 
 def test_paper_target_circle() -> None:
     start = np.array([0.3, 0.2, 1.4, math.pi])
-    params = np.array([0.105, 0.075, 0, 0, 0.0])
+    params = diff_drive_motion(0.105, 0.075, math.pi)
     times = np.linspace(0, 200, 2001)
     s = target_states(times, MOTION_CODES["diff_drive"], start, params, np.zeros((1, 4)))
     # Radius v / w = 1.4 m about (x, z) = (-1.1, 1.4): the centre is to the target's left.

@@ -80,8 +80,8 @@ from tiltrack.estimation.tracker import (
     turn_active,
 )
 from tiltrack.model import image_model, kinematics, projection
-from tiltrack.model.image_model import signed_singularity_index
-from tiltrack.model.projection import MIN_DEPTH, camera_coordinates
+from tiltrack.model.image_model import signed_singularity_index_rotated
+from tiltrack.model.projection import MIN_DEPTH, camera_coordinates_rotated
 from tiltrack.params import Scenario
 
 __all__ = ["CONTROLLER_PARAMS", "CONTROLLER_STATE", "NOMINAL", "SOURCES", "STEP_OUTPUT",
@@ -203,6 +203,7 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
 @register_jitable
 def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, valid: bool,
                     t_cap: float, pose: Vector, oz: float, ox: float, oth: float, phi: float,
+                    sin_oth: float, cos_oth: float, sin_phi: float, cos_phi: float,
                     true_velocity: Vector, out: Record) -> Any:
     """One control step of one trial: estimate, supervise, command (eq. 8/12 with its
     safeguards); the state is updated in place and the result written into `out`.
@@ -224,6 +225,9 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
         Odometry (z, x, theta) and tilt at the capture time.
     oz, ox, oth, phi : float
         Odometry and tilt now.
+    sin_oth, cos_oth, sin_phi, cos_phi : float
+        The sines and cosines of oth and phi (a caller that holds them passes them: every
+        equation of the step shares them).
     true_velocity : ndarray, shape (3,)
         The target's true velocity (fed forward by the estimator 'true' only).
     out : STEP_OUTPUT record
@@ -251,7 +255,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     fresh = accepted and t_cap >= t
     p0, p1, p2, depth = 0.0, 0.0, 0.0, -np.inf
     if kalman_on:
-        p0, p1, p2, depth = predicted_features(trk, use_turn, t, oz, ox, oth, phi, nom)
+        p0, p1, p2, depth = predicted_features(trk, use_turn, t, oz, ox, sin_oth, cos_oth,
+                                               sin_phi, cos_phi, nom)
     can_predict = kalman_on and depth > MIN_DEPTH
     stale = accepted and not fresh and not prm.tracker.kalman  # delayed, no filter: as is
     feats = out.features
@@ -271,7 +276,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     if tracking and loss_detected(t, trk.last_accept, trk.rejections, outside, prm.supervisor):
         # The side a search turns to: where the filter says the target is heading in the image.
         ax, ay, az = filter_position(trk, use_turn, t + SEARCH_LOOKAHEAD)
-        ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ax, ay, az, nom.dy)
+        ax_c, _, az_c = camera_coordinates_rotated(oz, ox, sin_oth, cos_oth, sin_phi, cos_phi,
+                                                   ax, ay, az, nom.dy)
         drift = -nom.fx * ax_c / (az_c if az_c > MIN_DEPTH else 1.0) - p0
         moving = can_predict and az_c > MIN_DEPTH and abs(drift) > 1.0
         declare_lost(sup, t, u_prev, search_side(drift, moving, trk.seen[0]))
@@ -303,8 +309,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     f2 = feats[2] if math.isfinite(feats[2]) else 1.0
     safe = state.work.features
     safe[0], safe[1], safe[2] = f0, f1, f2
-    signed_si = (signed_singularity_index(f1, f2, phi, nom.fx, nom.fy, nom.width, nom.dy)
-                 if have else np.nan)
+    signed_si = (signed_singularity_index_rotated(f1, f2, sin_phi, cos_phi, nom.fx, nom.fy,
+                                                  nom.width, nom.dy) if have else np.nan)
     si = abs(signed_si)
     to_fallback, to_law = singularity_switch(sup, signed_si, have, prm.supervisor)
     errors = state.work.errors
@@ -318,14 +324,16 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     integ = prm.law.integral and sup.mode == MODE_TRACKING and have
     desired = state.work.desired
     integral_setpoint(law, prm.law, errors, integ, dt, desired)
-    v, w, w_t, det = law_command(safe, phi, oth, (vff0, vff1, vff2), desired, prm.law, nom)
+    v, w, w_t, det = law_command(safe, sin_phi, cos_phi, sin_oth, cos_oth, (vff0, vff1, vff2),
+                                 desired, prm.law, nom)
     law_ok = law_accepted(v, w, w_t, si, prm.law.min_si)
     at_stop = 1.0 if phi >= lim.tilt_max else (-1.0 if phi <= lim.tilt_min else 0.0)
     pid_u = state.work.pid_u
     in_fallback = sup.mode == MODE_FALLBACK and have
     n0, n1, n2 = 0.0, 0.0, 0.0
     if in_fallback or to_fallback:
-        n0, n1, n2 = fallback_command(law, prm.law, safe, phi, nom, at_stop, dt, pid_u)
+        n0, n1, n2 = fallback_command(law, prm.law, safe, sin_phi, cos_phi, nom, at_stop, dt,
+                                      pid_u)
     # Bumpless transfer both ways: the gap between the last command and the new controller's
     # first one decays with the blend time. Into the fallback the last command counts only up
     # to the fallback's limits (near the singular set the law's commands grow large).
@@ -417,7 +425,8 @@ def _step_one(state: Any, prm: Any, t: float, dt: float, z: Any, valid: bool, t_
               pose: Any, oz: float, ox: float, oth: float, phi: float, true_velocity: Any,
               out: Any) -> None:
     controller_step(state[0], prm[0], t, dt, z, valid, t_cap, pose, oz, ox, oth, phi,
-                    true_velocity, out[0])
+                    math.sin(oth), math.cos(oth), math.sin(phi), math.cos(phi), true_velocity,
+                    out[0])
 
 
 class ControllerStepper:

@@ -18,8 +18,8 @@ import numpy as np
 from numba.extending import register_jitable
 
 from tiltrack._jit import Record, Vector
-from tiltrack.control.tsai_song import tsai_song_law
-from tiltrack.model.image_model import signed_singularity_index
+from tiltrack.control.tsai_song import tsai_song_law_rotated
+from tiltrack.model.image_model import signed_singularity_index_rotated
 
 __all__ = ["LAW_PARAMS", "LAW_STATE", "initial_law_state"]
 
@@ -90,8 +90,8 @@ def integral_setpoint(law: Record, prm: Record, errors: Vector, integ: bool, dt:
 
 
 @register_jitable
-def fallback_command(law: Record, prm: Record, feats: Vector, phi: float, nominal: Record,
-                     at_stop: float, dt: float, out: Record) -> Any:
+def fallback_command(law: Record, prm: Record, feats: Vector, sin_phi: float, cos_phi: float,
+                     nominal: Record, at_stop: float, dt: float, out: Record) -> Any:
     """The PID fallback's command into `out`; returns its next integrators (e0, e1, e2 step).
 
     Errors ((SI - SI*) z_c / f_y [m], x_e, y_e [px]) times (1, 1 / f_x, -1 / f_y) drive (v, w,
@@ -100,7 +100,8 @@ def fallback_command(law: Record, prm: Record, feats: Vector, phi: float, nomina
     """
     fx, fy = nominal.fx, nominal.fy
     z_c = fx * nominal.width / feats[2]
-    signed = signed_singularity_index(feats[1], feats[2], phi, fx, fy, nominal.width, nominal.dy)
+    signed = signed_singularity_index_rotated(feats[1], feats[2], sin_phi, cos_phi, fx, fy,
+                                              nominal.width, nominal.dy)
     out[0], next_v = _pid_channel((signed - prm.si_goal) * z_c / fy, 1.0, law, prm, 0, 0.0, dt)
     out[1], next_w = _pid_channel(prm.desired[0] - feats[0], 1.0 / fx, law, prm, 1, 0.0, dt)
     out[2], next_wt = _pid_channel(prm.desired[1] - feats[1], -1.0 / fy, law, prm, 2, at_stop,
@@ -121,11 +122,14 @@ def _pid_channel(error: float, scale: float, law: Record, prm: Record, i: int, b
 
 
 @register_jitable(inline="always")
-def law_command(feats: Vector, phi: float, heading: float, v_ff: Vector, desired: Vector,
-                prm: Record, nominal: Record) -> Any:
-    """Eq. 12 at the features: (v, w, w_t, det B_i); not finite where det B_i = 0."""
-    v, w, w_t, det, _ = tsai_song_law(
-        feats[0], feats[1], feats[2], phi, heading, v_ff[0], v_ff[1], v_ff[2], desired[0],
+def law_command(feats: Vector, sin_phi: float, cos_phi: float, sin_heading: float,
+                cos_heading: float, v_ff: Vector, desired: Vector, prm: Record,
+                nominal: Record) -> Any:
+    """Eq. 12 at the features, from the tilt's and the heading's sines and cosines: (v, w, w_t,
+    det B_i); not finite where det B_i = 0."""
+    v, w, w_t, det, _ = tsai_song_law_rotated(
+        feats[0], feats[1], feats[2], sin_phi, cos_phi, sin_heading, cos_heading, v_ff[0],
+        v_ff[1], v_ff[2], desired[0],
         desired[1], desired[2], prm.rates[0], prm.rates[1], prm.rates[2], nominal.fx,
         nominal.fy, nominal.width, nominal.dy)
     return v, w, w_t, det

@@ -11,9 +11,13 @@ from numpy.typing import NDArray
 
 from tiltrack._jit import Real, kernel_math
 from tiltrack.control.modes import STATUS_OK, STATUS_STOPPED
-from tiltrack.model.image_model import image_model_entries, singularity_index
+from tiltrack.model.image_model import (
+    image_model_entries_rotated,
+    signed_singularity_index_rotated,
+)
 
-__all__ = ["LawOutput", "law_accepted", "tsai_song_command", "tsai_song_law"]
+__all__ = ["LawOutput", "law_accepted", "tsai_song_command", "tsai_song_law",
+           "tsai_song_law_rotated"]
 
 
 
@@ -64,9 +68,60 @@ def tsai_song_law(
     si : float or ndarray
         Singularity index [px] (eq. 11).
     """
-    a1, a2, b11, b12, b13, b21, b22, b23, b31, b32, b33, c1, c2, c3 = image_model_entries(
-        x_i, y_i, d_x, tilt, heading, target_vx, target_vy, target_vz, fx, fy, width, dy
-    )
+    return tsai_song_law_rotated(x_i, y_i, d_x, np.sin(tilt), np.cos(tilt), np.sin(heading),
+                                 np.cos(heading), target_vx, target_vy, target_vz, desired_x,
+                                 desired_y, desired_d, rate_x, rate_y, rate_d, fx, fy, width, dy)
+
+
+@kernel_math
+def tsai_song_law_rotated(
+    x_i: Real,
+    y_i: Real,
+    d_x: Real,
+    sin_tilt: Real,
+    cos_tilt: Real,
+    sin_heading: Real,
+    cos_heading: Real,
+    target_vx: Real,
+    target_vy: Real,
+    target_vz: Real,
+    desired_x: Real,
+    desired_y: Real,
+    desired_d: Real,
+    rate_x: Real,
+    rate_y: Real,
+    rate_d: Real,
+    fx: Real,
+    fy: Real,
+    width: Real,
+    dy: Real,
+) -> tuple[Real, Real, Real, Real, Real]:
+    """`tsai_song_law` (eq. 12) from the sines and cosines of phi and theta (the controller
+    step's, computed once for all its equations).
+
+    Parameters
+    ----------
+    x_i, y_i, d_x : float or ndarray
+        Measured features [px].
+    sin_tilt, cos_tilt, sin_heading, cos_heading : float or ndarray
+        sin phi, cos phi, sin theta, cos theta.
+    target_vx, target_vy, target_vz : float or ndarray
+        Target velocity (world frame) used as feed-forward [m/s].
+    desired_x, desired_y, desired_d : float or ndarray
+        Desired features X_f [px].
+    rate_x, rate_y, rate_d : float or ndarray
+        Closed-loop decay rates rho_i beta_i [1/s] (eq. 9).
+    fx, fy, width, dy : float or ndarray
+        The controller's camera and target parameters.
+
+    Returns
+    -------
+    v, w, w_t, det, si : float or ndarray
+        As `tsai_song_law`.
+    """
+    a1, a2, b11, b12, b13, b21, b22, b23, b31, b32, b33, c1, c2, c3 = image_model_entries_rotated(
+        x_i, y_i, d_x, sin_tilt, cos_tilt, sin_heading, cos_heading, target_vx, target_vy,
+        target_vz, fx, fy, width, dy)
     e_x, e_y, e_d = desired_x - x_i, desired_y - y_i, desired_d - d_x  # eq. 6
     r1 = (rate_x + a1) * e_x - a1 * desired_x - c1
     r2 = (rate_y + a2) * e_y - a2 * desired_y - c2
@@ -79,7 +134,8 @@ def tsai_song_law(
     v = (r1 * m11 + b12 * (b23 * r3 - r2 * b33) + b13 * (r2 * b32 - b22 * r3)) / det
     w = (b11 * (r2 * b33 - b23 * r3) + r1 * m12 + b13 * (b21 * r3 - r2 * b31)) / det
     w_t = (b11 * (b22 * r3 - r2 * b32) + b12 * (r2 * b31 - b21 * r3) + r1 * m13) / det
-    si = singularity_index(y_i, d_x, tilt, fx, fy, width, dy)
+    si = np.abs(signed_singularity_index_rotated(y_i, d_x, sin_tilt, cos_tilt, fx, fy, width,
+                                                 dy))
     return v, w, w_t, det, si
 
 

@@ -21,9 +21,8 @@ import numpy as np
 from numba.extending import register_jitable
 
 from tiltrack._jit import Record, Vector
-from tiltrack.estimation.turn_rate import SERIES_BELOW
-from tiltrack.model.kinematics import unicycle_arc
-from tiltrack.model.projection import MIN_DEPTH, camera_coordinates, features_from_camera
+from tiltrack.model.kinematics import SERIES_BELOW, unicycle_arc
+from tiltrack.model.projection import MIN_DEPTH, camera_coordinates_rotated, features_from_camera
 
 __all__ = ["TRACKER_PARAMS", "TRACKER_SCRATCH", "TRACKER_STATE", "initial_tracker_state"]
 
@@ -473,15 +472,18 @@ def filter_velocity(st: Record, use_turn: bool, at: float) -> Any:
 
 
 @register_jitable
-def predicted_features(st: Record, use_turn: bool, at: float, oz: float, ox: float, oth: float,
-                       phi: float, nominal: Record) -> Any:
-    """The filter's target re-projected (eq. 2) from the odometry: (x_i, y_i, d_x, depth).
+def predicted_features(st: Record, use_turn: bool, at: float, oz: float, ox: float,
+                       sin_oth: float, cos_oth: float, sin_phi: float, cos_phi: float,
+                       nominal: Record) -> Any:
+    """The filter's target re-projected (eq. 2) from the odometry (its position, and its
+    heading's and the tilt's sines and cosines): (x_i, y_i, d_x, depth).
 
     The features are computed at depth 1 m where the depth is below `MIN_DEPTH` (the caller
     checks the depth).
     """
     px, py, pz = filter_position(st, use_turn, at)
-    x_c, y_c, z_c = camera_coordinates(oz, ox, oth, phi, px, py, pz, nominal.dy)
+    x_c, y_c, z_c = camera_coordinates_rotated(oz, ox, sin_oth, cos_oth, sin_phi, cos_phi, px,
+                                               py, pz, nominal.dy)
     x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c if z_c > MIN_DEPTH else 1.0, nominal.fx,
                                          nominal.fy, nominal.width)
     return x_i, y_i, d_x, z_c

@@ -17,12 +17,11 @@ reconstructed position, the update `kalman_update`. All functions take a leading
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.model.kinematics import unicycle_arc
+from tiltrack.model.kinematics import SERIES_BELOW, unicycle_arc
 
 __all__ = ["turn_rate_from_constant_velocity", "turn_rate_jacobian", "turn_rate_predict",
            "turn_rate_propagate", "turn_rate_velocity"]
 
-SERIES_BELOW = 0.1  # below this |w dt / 2|, d(sin h / h)/dh by its series (the closed form cancels)
 
 
 def turn_rate_propagate(state: NDArray[np.float64], dt: NDArray[np.float64]

@@ -16,8 +16,10 @@ __all__ = [
     "det_b",
     "error_rate",
     "image_model_entries",
+    "image_model_entries_rotated",
     "image_model_matrices",
     "signed_singularity_index",
+    "signed_singularity_index_rotated",
     "singularity_index",
 ]
 
@@ -62,10 +64,50 @@ def image_model_entries(
         (A1, A2, B11, B12, B13, B21, B22, B23, B31, B32, B33, C1, C2, C3); B columns act on
         u = (v, w, w_t). Units: A [1/s]; B [px/m], [px/rad], [px/rad]; C [px/s].
     """
+    return image_model_entries_rotated(x_i, y_i, d_x, np.sin(tilt), np.cos(tilt), np.sin(heading),
+                                       np.cos(heading), target_vx, target_vy, target_vz, fx, fy,
+                                       width, dy)
+
+
+@kernel_math
+def image_model_entries_rotated(
+    x_i: Real,
+    y_i: Real,
+    d_x: Real,
+    sin_tilt: Real,
+    cos_tilt: Real,
+    sin_heading: Real,
+    cos_heading: Real,
+    target_vx: Real,
+    target_vy: Real,
+    target_vz: Real,
+    fx: Real,
+    fy: Real,
+    width: Real,
+    dy: Real,
+) -> ModelEntries:
+    """`image_model_entries` (eq. 5) from the sines and cosines of phi and theta, for a caller
+    that holds them (the controller step computes each once for all its equations).
+
+    Parameters
+    ----------
+    x_i, y_i, d_x : float or ndarray
+        Features [px].
+    sin_tilt, cos_tilt, sin_heading, cos_heading : float or ndarray
+        sin phi, cos phi, sin theta, cos theta.
+    target_vx, target_vy, target_vz : float or ndarray
+        Target velocity V_f^t in the world frame [m/s].
+    fx, fy, width, dy : float or ndarray
+        Camera and target parameters.
+
+    Returns
+    -------
+    tuple
+        As `image_model_entries`.
+    """
     k_x = d_x / width
     k_y = fy * d_x / (fx * width)
-    sp, cp = np.sin(tilt), np.cos(tilt)
-    st, ct = np.sin(heading), np.cos(heading)
+    sp, cp, st, ct = sin_tilt, cos_tilt, sin_heading, cos_heading
     # Target velocity along the optical axis (third row of R(phi, theta)).
     axial = target_vx * cp * st + target_vy * sp + target_vz * cp * ct
     a1 = -k_x / fx * axial
@@ -134,9 +176,32 @@ def signed_singularity_index(y_i: Real, d_x: Real, tilt: Real, fx: Real, fy: Rea
     float or ndarray
         [px].
     """
+    return signed_singularity_index_rotated(y_i, d_x, np.sin(tilt), np.cos(tilt), fx, fy, width,
+                                            dy)
+
+
+@kernel_math
+def signed_singularity_index_rotated(y_i: Real, d_x: Real, sin_tilt: Real, cos_tilt: Real,
+                                     fx: Real, fy: Real, width: Real, dy: Real) -> Real:
+    """`signed_singularity_index` (eq. 11 before its absolute value) from phi's sine and cosine.
+
+    Parameters
+    ----------
+    y_i, d_x : float or ndarray
+        Features [px].
+    sin_tilt, cos_tilt : float or ndarray
+        sin phi and cos phi.
+    fx, fy, width, dy : float or ndarray
+        Camera and target parameters.
+
+    Returns
+    -------
+    float or ndarray
+        [px].
+    """
     s = fy * dy / (fx * width)
-    # tan phi as sin / cos: the kernels already hold both, so no third trigonometric call.
-    return fy - (y_i + s * d_x) * np.sin(tilt) / np.cos(tilt)
+    # tan phi as sin / cos: the callers already hold both, so no third trigonometric call.
+    return fy - (y_i + s * d_x) * sin_tilt / cos_tilt
 
 
 @kernel_math

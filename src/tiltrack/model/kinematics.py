@@ -7,18 +7,23 @@ Robot: dz/dt = v cos theta, dx/dt = v sin theta, dtheta/dt = w, dphi/dt = w_t; w
 Target motions are closed-form functions of time, so the plant is integrated exactly.
 """
 
+import math
 import sys
+from typing import Any
 
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import NDArray
 
 from tiltrack._jit import Real, compiled_kernel, kernel_math
 
 __all__ = [
     "MOTION_CODES",
+    "diff_drive_motion",
     "target_state",
     "target_states",
     "unicycle_arc",
+    "unicycle_arc_turned",
     "unicycle_from_wheels",
     "wheels_from_unicycle",
 ]
@@ -75,6 +80,57 @@ def unicycle_from_wheels(v_right: Real, v_left: Real, wheel_base: Real) -> tuple
     return 0.5 * (v_right + v_left), (v_right - v_left) / wheel_base
 
 
+SERIES_BELOW = 0.1
+"""Below this half turn |w dt / 2| [rad], its functions come from their Taylor series: the sine
+and cosine of `unicycle_arc_turned` (exact to rounding there: the first terms left out are
+below 1e-18 of the value) and the turn-rate filter's derivative of sin h / h (whose closed form
+cancels)."""
+
+
+@register_jitable
+def unicycle_arc_turned(z: float, x: float, heading: float, sin_heading: float,
+                        cos_heading: float, v: float, w: float, dt: float) -> Any:
+    """`unicycle_arc` (eq. 1) for one pose whose heading's sine and cosine are known.
+
+    The mid-arc direction is the heading turned by the half turn h = w dt / 2 (angle addition),
+    so a loop that holds the heading's sine and cosine (the plant's, from the camera's
+    rotation) needs only h's, from a short series while |h| < `SERIES_BELOW`: no
+    trigonometric call at all on the usual period.
+
+    Parameters
+    ----------
+    z, x : float
+        Position on the ground plane [m].
+    heading : float
+        theta [rad].
+    sin_heading, cos_heading : float
+        Its sine and cosine.
+    v, w : float
+        Linear [m/s] and angular [rad/s] velocity, held over `dt`.
+    dt : float
+        Duration [s].
+
+    Returns
+    -------
+    z, x, heading : float
+        The new pose.
+    """
+    h = 0.5 * w * dt
+    if abs(h) < SERIES_BELOW:
+        h2 = h * h
+        sin_h = h * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0))))
+        cos_h = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * (
+            1.0 - h2 / 90.0))))
+        sinc = sin_h / h if h != 0.0 else 1.0
+    else:
+        sin_h, cos_h = math.sin(h), math.cos(h)
+        sinc = sin_h / h
+    chord = v * dt * sinc
+    sin_mid = sin_heading * cos_h + cos_heading * sin_h
+    cos_mid = cos_heading * cos_h - sin_heading * sin_h
+    return z + chord * cos_mid, x + chord * sin_mid, heading + w * dt
+
+
 @kernel_math
 def wheels_from_unicycle(v: Real, w: Real, wheel_base: Real) -> tuple[Real, Real]:
     """Wheel speeds (v_r, v_l) = (v + w D / 2, v - w D / 2), the inverse of `unicycle_from_wheels`.
@@ -92,6 +148,24 @@ def wheels_from_unicycle(v: Real, w: Real, wheel_base: Real) -> tuple[Real, Real
         Wheel rim speeds [m/s].
     """
     return v + 0.5 * w * wheel_base, v - 0.5 * w * wheel_base
+
+
+def diff_drive_motion(v: float, w: float, heading: float) -> NDArray[np.float64]:
+    """The motion parameters `target_state` takes for a differential-drive target.
+
+    Parameters
+    ----------
+    v, w : float
+        Its linear [m/s] and angular [rad/s] velocity.
+    heading : float
+        Its heading at the start [rad].
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        (v, w, sin heading, cos heading, 0): the start's sine and cosine once, not per call.
+    """
+    return np.array([v, w, math.sin(heading), math.cos(heading), 0.0])
 
 
 @kernel_math
@@ -113,8 +187,8 @@ def target_state(
     start : ndarray, shape (4,)
         Initial (x, y, z, heading) [m, m, m, rad].
     motion_params : ndarray, shape (5,)
-        constant_velocity: (v_x, v_y, v_z, -, -); diff_drive: (v, w, -, -, -) from the wheel
-        speeds; waypoints: (speed, loop, -, -, -). Unused for static.
+        constant_velocity: (v_x, v_y, v_z, -, -); diff_drive: (v, w, sin heading, cos heading,
+        -) from `diff_drive_motion`; waypoints: (speed, loop, -, -, -). Unused for static.
     waypoints : ndarray, shape (m, 4)
         Rows (z, x, y, cumulative path length) of the path, its first row at the start; a
         looping path ends with the start again.
@@ -138,8 +212,8 @@ def target_state(
         else:
             # The circle about its centre, 'radius' to the left of the start: one sin/cos pair.
             radius = v / w
-            z = z0 + radius * (sh - np.sin(heading0))
-            x = x0 - radius * (ch - np.cos(heading0))
+            z = z0 + radius * (sh - motion_params[2])
+            x = x0 - radius * (ch - motion_params[3])
         return x, y0, z, v * sh, 0.0, v * ch
     if motion == 3:
         speed, loop = motion_params[0], motion_params[1]

@@ -14,6 +14,7 @@ __all__ = [
     "MIN_DEPTH",
     "box_from_features",
     "camera_coordinates",
+    "camera_coordinates_rotated",
     "camera_from_features",
     "features_from_box",
     "features_from_camera",
@@ -56,11 +57,49 @@ def camera_coordinates(
     x_c, y_c, z_c : ndarray
         Camera-frame coordinates [m]; z_c is the depth along the optical axis.
     """
+    return camera_coordinates_rotated(robot_z, robot_x, np.sin(heading), np.cos(heading),
+                                      np.sin(tilt), np.cos(tilt), target_x, target_y, target_z,
+                                      dy)
+
+
+@kernel_math
+def camera_coordinates_rotated(
+    robot_z: Real,
+    robot_x: Real,
+    sin_heading: Real,
+    cos_heading: Real,
+    sin_tilt: Real,
+    cos_tilt: Real,
+    target_x: Real,
+    target_y: Real,
+    target_z: Real,
+    dy: Real,
+) -> tuple[Real, Real, Real]:
+    """`camera_coordinates` (eq. 2) from the sines and cosines of theta and phi, for a caller
+    that holds them already (the loop's plant reuses its heading's for the arc).
+
+    Parameters
+    ----------
+    robot_z, robot_x : float or ndarray
+        Robot head-centre position on the ground plane [m].
+    sin_heading, cos_heading : float or ndarray
+        sin theta and cos theta.
+    sin_tilt, cos_tilt : float or ndarray
+        sin phi and cos phi.
+    target_x, target_y, target_z : float or ndarray
+        Target centre in the world frame [m].
+    dy : float or ndarray
+        Head-centre-to-camera distance delta y [m].
+
+    Returns
+    -------
+    x_c, y_c, z_c : ndarray
+        Camera-frame coordinates [m].
+    """
     rel_x = target_x - robot_x
     rel_y = target_y
     rel_z = target_z - robot_z
-    st, ct = np.sin(heading), np.cos(heading)
-    sp, cp = np.sin(tilt), np.cos(tilt)
+    st, ct, sp, cp = sin_heading, cos_heading, sin_tilt, cos_tilt
     x_c = ct * rel_x - st * rel_z
     y_c = -sp * st * rel_x + cp * rel_y - sp * ct * rel_z - dy
     z_c = cp * st * rel_x + sp * rel_y + cp * ct * rel_z

@@ -4,7 +4,7 @@ compiled loop reads it."""
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.model.kinematics import unicycle_from_wheels
+from tiltrack.model.kinematics import diff_drive_motion, unicycle_from_wheels
 from tiltrack.params import Target
 
 TRACE_COLUMNS = (
@@ -50,16 +50,16 @@ def target_motion(target: Target) -> tuple[NDArray[np.float64], NDArray[np.float
     -------
     start : ndarray, shape (4,)
     motion : ndarray, shape (5,)
-        constant_velocity: (v_x, v_y, v_z, 0, 0); diff_drive: (v, w, 0, 0, 0) from the wheel
-        speeds; waypoints: (speed, loop, 0, 0, 0); static: zeros.
+        constant_velocity: (v_x, v_y, v_z, 0, 0); diff_drive: `diff_drive_motion` of
+        the wheel speeds' (v, w); waypoints: (speed, loop, 0, 0, 0); static: zeros.
     """
     start = np.array([target.x, target.y, target.z, target.heading])
     motion = np.zeros(5)
     if target.motion == "constant_velocity":
         motion[:3] = target.velocity
     elif target.motion == "diff_drive":
-        motion[:2] = unicycle_from_wheels(target.wheel_right, target.wheel_left,
-                                          target.wheel_base)
+        v, w = unicycle_from_wheels(target.wheel_right, target.wheel_left, target.wheel_base)
+        motion = diff_drive_motion(v, w, target.heading)
     elif target.motion == "waypoints":
         motion[:2] = target.speed, float(target.loop)
     return start, motion

@@ -17,6 +17,7 @@ state is kept in structured records between calls, so the loop can run in chunks
 `_control_batch` and `_actuate_batch`).
 """
 
+import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -45,10 +46,16 @@ from tiltrack.model.kinematics import (
     MOTION_CODES,
     target_state,
     unicycle_arc,
+    unicycle_arc_turned,
     unicycle_from_wheels,
     wheels_from_unicycle,
 )
-from tiltrack.model.projection import MIN_DEPTH, camera_coordinates, features_from_camera
+from tiltrack.model.projection import (
+    MIN_DEPTH,
+    camera_coordinates,
+    camera_coordinates_rotated,
+    features_from_camera,
+)
 from tiltrack.params import MAX_LATENCY_FRAMES, ParameterError, Scenario
 from tiltrack.sensing import draw_sensing_into, occluded
 from tiltrack.sim import layout as L  # noqa: N812
@@ -118,6 +125,7 @@ WORLD_PARAMS = np.dtype([
 
 WORLD_STATE = np.dtype([
     ("rz", "f8"), ("rx", "f8"), ("th", "f8"), ("phi", "f8"),  # the plant
+    ("sin_th", "f8"), ("cos_th", "f8"), ("sin_phi", "f8"), ("cos_phi", "f8"),  # this step's
     ("oz", "f8"), ("ox", "f8"), ("oth", "f8"),                # the odometry
     ("wheels", "f8", (2,)),            # the speeds applied last period (right, left)
     ("residual", "f8", (2,)),          # the quantizer's carried error
@@ -197,8 +205,12 @@ def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, no
     tgt = ws.target
     tgt[0], tgt[1], tgt[2], tgt[3], tgt[4], tgt[5] = target_state(
         t, wp.motion, wp.target_start, wp.target_motion, waypoints)
-    x_c, y_c, z_c = camera_coordinates(ws.rz, ws.rx, ws.th, ws.phi, tgt[0], tgt[1], tgt[2],
-                                       wp.dy)
+    # Kept for the plant's arc and the controller (its tilt is this one; its heading too while
+    # the odometry is exact).
+    ws.sin_th, ws.cos_th = math.sin(ws.th), math.cos(ws.th)
+    ws.sin_phi, ws.cos_phi = math.sin(ws.phi), math.cos(ws.phi)
+    x_c, y_c, z_c = camera_coordinates_rotated(ws.rz, ws.rx, ws.sin_th, ws.cos_th, ws.sin_phi,
+                                               ws.cos_phi, tgt[0], tgt[1], tgt[2], wp.dy)
     ahead = z_c > MIN_DEPTH
     f0, f1, f2 = features_from_camera(x_c, y_c, z_c if ahead else 1.0, wp.fx, wp.fy, wp.width)
     tf = ws.true_f
@@ -249,8 +261,13 @@ def _deliver(k: int, t: float, dt: float, wp: Record, ws: Record, dropped: Vecto
 def _control(t: float, dt: float, wp: Record, ws: Record, cs: Record, cp: Record,
              out: Record) -> Any:
     """Step 3: the controller, from the delivery, the odometry and the tilt."""
+    if ws.oth == ws.th:
+        sin_oth, cos_oth = ws.sin_th, ws.cos_th
+    else:
+        sin_oth, cos_oth = math.sin(ws.oth), math.cos(ws.oth)
     controller_step(cs, cp, t, dt, ws.z, ws.delivered, ws.t_cap, ws.cap_pose, ws.oz, ws.ox,
-                    ws.oth, ws.phi, ws.target[3:6], out)
+                    ws.oth, ws.phi, sin_oth, cos_oth, ws.sin_phi, ws.cos_phi, ws.target[3:6],
+                    out)
 
 
 @register_jitable
@@ -325,7 +342,8 @@ def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuou
         ws.oz, ws.ox, ws.oth = ws.rz, ws.rx, ws.th
     else:
         rz, rx, th = ws.rz, ws.rx, ws.th
-        ws.rz, ws.rx, ws.th = unicycle_arc(rz, rx, th, v_true, w_true, dt)
+        ws.rz, ws.rx, ws.th = unicycle_arc_turned(rz, rx, th, ws.sin_th, ws.cos_th, v_true,
+                                                  w_true, dt)
         ws.phi = tilt_after(ws.phi, u[2], wp.max_tilt_rate, wp.tilt_min, wp.tilt_max, dt)
         if (v_odo == v_true and w_odo == w_true and ws.oz == rz and ws.ox == rx
                 and ws.oth == th):
@@ -502,18 +520,23 @@ class ClosedLoop:
 
     def __init__(self, scenarios: Sequence[Scenario], record_stride: int | None = 1,
                  first_trial: int = 0, reuse: BatchDraws | None = None) -> None:
-        tables = [L.waypoint_table(s.target) for s in scenarios]
-        self.waypoints = np.zeros((len(scenarios), max(t.shape[0] for t in tables), 4))
+        # The records are built once per distinct scenario object ([s] * 10_000 is one).
+        first: dict[int, int] = {}
+        index = np.array([first.setdefault(id(s), len(first)) for s in scenarios])
+        distinct = [scenarios[int(i)] for i in np.unique(index, return_index=True)[1]]
+        tables = [L.waypoint_table(s.target) for s in distinct]
+        self.waypoints = np.zeros((len(distinct), max(t.shape[0] for t in tables), 4))
         for i, table in enumerate(tables):
             self.waypoints[i, :table.shape[0]] = table
+        self.waypoints = self.waypoints[index]
         sim = self.simulation = scenarios[0].simulation
         n, n_steps = len(scenarios), sim.n_steps
         self.n_trials, self.n_steps, self.dt = n, n_steps, sim.dt
         self.stride = n_steps if record_stride is None else int(record_stride)
         self.n_rec = 0 if record_stride is None else -(-n_steps // self.stride)
-        self.world = world_params(scenarios)
+        self.world = world_params(distinct)[index]
         self.world_state = initial_world_state(self.world)
-        self.params = controller_params(scenarios)
+        self.params = controller_params(distinct)[index]
         self.state = initial_controller_state(n)
         self.output = np.zeros(n, STEP_OUTPUT)
         self.draws = sensing_draws(scenarios, first_trial, reuse)
