@@ -21,7 +21,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from tiltrack._jit import Record, Vector
-from tiltrack.model.kinematics import SERIES_BELOW, unicycle_arc
+from tiltrack.model.kinematics import SERIES_BELOW, half_turn
 from tiltrack.model.projection import MIN_DEPTH, camera_coordinates_rotated, features_from_camera
 
 __all__ = ["TRACKER_PARAMS", "TRACKER_SCRATCH", "TRACKER_STATE", "initial_tracker_state"]
@@ -68,8 +68,7 @@ TRACKER_SCRATCH = np.dtype([
     ("x", "f8", (CT,)), ("p", "f8", (CT, CT)),
     ("cx", "f8", (CT,)), ("cp", "f8", (CT, CT)),
     ("tx", "f8", (CT,)), ("tp", "f8", (CT, CT)), ("ux", "f8", (CT,)), ("up", "f8", (CT, CT)),
-    ("gain", "f8", (CT, 3)), ("tmp", "f8", (CT, CT)), ("jac", "f8", (CT, CT)),
-    ("s_inv", "f8", (3, 3)),
+    ("gain", "f8", (CT, 3)), ("tmp", "f8", (CT, CT)),
 ])
 """Work arrays of one tracker step (so that a step allocates nothing)."""
 
@@ -109,10 +108,17 @@ def detection_position(z: Vector, pose: Vector, fx: float, fy: float, width: flo
     X_t = X_m + R(phi, theta)^T (X_c + [0, dy, 0]^T), X_c = (-x_i W / d, y_i z_c / f_y, f_x W /
     d); `pose` is the odometry (z, x, theta) and tilt at capture time.
     """
+    return _position_from(z, pose, _rotation(pose), fx, fy, width, dy)
+
+
+@register_jitable
+def _position_from(z: Vector, pose: Vector, rotation: Any, fx: float, fy: float, width: float,
+                   dy: float) -> Any:
+    """`detection_position` with the pose's rotation (`_rotation`) given."""
     x_i, y_i, d = z[0], z[1], z[2]
     z_c = fx * width / d
     cam0, cam1, cam2 = -x_i * width / d, y_i * z_c / fy + dy, z_c
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(pose)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     return (r00 * cam0 + r10 * cam1 + r20 * cam2 + pose[1],
             r01 * cam0 + r11 * cam1 + r21 * cam2,
             r02 * cam0 + r12 * cam1 + r22 * cam2 + pose[0])
@@ -125,9 +131,10 @@ def reconstruct(z: Vector, pose: Vector, fx: float, fy: float, width: float, dy:
 
     R = (R^T J) diag(sigma^2) (R^T J)^T, J = d X_c / d (x_i, y_i, d_x).
     """
-    pos[0], pos[1], pos[2] = detection_position(z, pose, fx, fy, width, dy)
+    rotation = _rotation(pose)
+    pos[0], pos[1], pos[2] = _position_from(z, pose, rotation, fx, fy, width, dy)
     x_i, y_i, d = z[0], z[1], z[2]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(pose)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
     j00, j01, j02 = -width / d, 0.0, x_i * width / d**2
     j10, j11, j12 = 0.0, fx * width / (fy * d), -y_i * fx * width / (fy * d**2)
     j20, j21, j22 = 0.0, 0.0, -fx * width / d**2
@@ -173,7 +180,7 @@ def cv_predict(x: Vector, p: Vector, dt: float, accel_std: float, out_x: Vector,
         out_p[i + 3, i + 3] += q22
 
 
-@register_jitable
+@register_jitable(inline="always")
 def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: float,
                  scratch: Record, out_x: Vector, out_p: Vector) -> Any:
     """Kalman update of an m-state filter whose first three entries are the position.
@@ -181,123 +188,133 @@ def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: flo
     Writes the updated state and covariance (Joseph form) and returns whether the innovation
     passes the chi-square gate (the caller keeps the prediction where it fails).
     """
-    s_inv, gain, tmp = scratch.s_inv, scratch.gain, scratch.tmp
+    gain, tmp = scratch.gain, scratch.tmp
+    # S = H P H^T + R and its inverse by cofactors (both symmetric: six entries each).
     s00, s01, s02 = p[0, 0] + r[0, 0], p[0, 1] + r[0, 1], p[0, 2] + r[0, 2]
-    s10, s11, s12 = p[1, 0] + r[1, 0], p[1, 1] + r[1, 1], p[1, 2] + r[1, 2]
-    s20, s21, s22 = p[2, 0] + r[2, 0], p[2, 1] + r[2, 1], p[2, 2] + r[2, 2]
-    c00, c01, c02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
-    c10, c11, c12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
-    c20, c21, c22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
-    det = s00 * c00 + s01 * c10 + s02 * c20
-    s_inv[0, 0], s_inv[0, 1], s_inv[0, 2] = c00 / det, c01 / det, c02 / det
-    s_inv[1, 0], s_inv[1, 1], s_inv[1, 2] = c10 / det, c11 / det, c12 / det
-    s_inv[2, 0], s_inv[2, 1], s_inv[2, 2] = c20 / det, c21 / det, c22 / det
+    s11, s12, s22 = p[1, 1] + r[1, 1], p[1, 2] + r[1, 2], p[2, 2] + r[2, 2]
+    c00, c01, c02 = s11 * s22 - s12 * s12, s02 * s12 - s01 * s22, s01 * s12 - s02 * s11
+    c11, c12, c22 = s00 * s22 - s02 * s02, s02 * s01 - s00 * s12, s00 * s11 - s01 * s01
+    det = s00 * c00 + s01 * c01 + s02 * c02
+    i00, i01, i02, i11, i12, i22 = c00 / det, c01 / det, c02 / det, c11 / det, c12 / det, c22 / det
     e0, e1, e2 = pos[0] - x[0], pos[1] - x[1], pos[2] - x[2]
-    distance2 = 0.0
-    for i in range(3):
-        distance2 += (e0 * s_inv[0, i] + e1 * s_inv[1, i] + e2 * s_inv[2, i]) * (
-            e0 if i == 0 else (e1 if i == 1 else e2))
+    distance2 = (e0 * (i00 * e0 + i01 * e1 + i02 * e2) + e1 * (i01 * e0 + i11 * e1 + i12 * e2)
+                 + e2 * (i02 * e0 + i12 * e1 + i22 * e2))
     for i in range(m):  # K = P H^T S^-1
-        for j in range(3):
-            gain[i, j] = p[i, 0] * s_inv[0, j] + p[i, 1] * s_inv[1, j] + p[i, 2] * s_inv[2, j]
-        out_x[i] = x[i] + gain[i, 0] * e0 + gain[i, 1] * e1 + gain[i, 2] * e2
-    # Joseph form: (I - K H) P (I - K H)^T + K R K^T keeps P symmetric positive definite.
+        p0, p1, p2 = p[i, 0], p[i, 1], p[i, 2]
+        g0 = p0 * i00 + p1 * i01 + p2 * i02
+        g1 = p0 * i01 + p1 * i11 + p2 * i12
+        g2 = p0 * i02 + p1 * i12 + p2 * i22
+        gain[i, 0], gain[i, 1], gain[i, 2] = g0, g1, g2
+        out_x[i] = x[i] + g0 * e0 + g1 * e1 + g2 * e2
+        for j in range(m):  # (I - K H) P
+            tmp[i, j] = p[i, j] - (g0 * p[0, j] + g1 * p[1, j] + g2 * p[2, j])
+    # Joseph form: (I - K H) P (I - K H)^T + K R K^T keeps P symmetric positive definite; it
+    # is symmetric, so its upper triangle is computed and mirrored.
     for i in range(m):
-        for j in range(m):
-            tmp[i, j] = p[i, j] - (gain[i, 0] * p[0, j] + gain[i, 1] * p[1, j]
-                                   + gain[i, 2] * p[2, j])
-    for i in range(m):
-        kr0 = gain[i, 0] * r[0, 0] + gain[i, 1] * r[1, 0] + gain[i, 2] * r[2, 0]
-        kr1 = gain[i, 0] * r[0, 1] + gain[i, 1] * r[1, 1] + gain[i, 2] * r[2, 1]
-        kr2 = gain[i, 0] * r[0, 2] + gain[i, 1] * r[1, 2] + gain[i, 2] * r[2, 2]
-        for j in range(m):
-            out_p[i, j] = (tmp[i, j] - (tmp[i, 0] * gain[j, 0] + tmp[i, 1] * gain[j, 1]
-                                        + tmp[i, 2] * gain[j, 2])
-                           + kr0 * gain[j, 0] + kr1 * gain[j, 1] + kr2 * gain[j, 2])
+        g0, g1, g2 = gain[i, 0], gain[i, 1], gain[i, 2]
+        kr0 = g0 * r[0, 0] + g1 * r[1, 0] + g2 * r[2, 0]
+        kr1 = g0 * r[0, 1] + g1 * r[1, 1] + g2 * r[2, 1]
+        kr2 = g0 * r[0, 2] + g1 * r[1, 2] + g2 * r[2, 2]
+        t0, t1, t2 = tmp[i, 0] - kr0, tmp[i, 1] - kr1, tmp[i, 2] - kr2
+        for j in range(i, m):
+            value = tmp[i, j] - (t0 * gain[j, 0] + t1 * gain[j, 1] + t2 * gain[j, 2])
+            out_p[i, j] = value
+            out_p[j, i] = value
     return distance2 <= gate  # NaN fails too
 
 
 @register_jitable
-def ct_propagate(x: Vector, dt: float, out: Record) -> Any:
-    """The turn-rate state after dt without noise: the unicycle arc, constant v_y."""
-    z1, x1, psi1 = unicycle_arc(x[2], x[0], x[4], x[5], x[6], dt)
-    out[0], out[1], out[2] = x1, x[1] + x[3] * dt, z1
-    out[3], out[4], out[5], out[6] = x[3], psi1, x[5], x[6]
-
-
-@register_jitable
-def ct_position(x: Vector, dt: float) -> Any:
-    """(x, y, z) of the turn-rate state after dt."""
-    z1, x1, _ = unicycle_arc(x[2], x[0], x[4], x[5], x[6], dt)
-    return x1, x[1] + x[3] * dt, z1
-
-
-@register_jitable
-def ct_jacobian(x: Vector, dt: float, jac: Vector) -> Any:
-    """d ct_propagate / d state in closed form (`turn_rate.turn_rate_jacobian`), into `jac`."""
+def ct_arc(x: Vector, dt: float) -> Any:
+    """The turn-rate state's arc over dt: (h, sin h, cos h, sinc h, sin, cos of the mid-arc
+    heading psi + h), h = w dt / 2; one sine and cosine pair (`kinematics.half_turn`)."""
     h = 0.5 * x[6] * dt
-    sinc = np.sinc(h / np.pi)
+    sin_h, cos_h, sinc = half_turn(h)
+    mid = x[4] + h
+    return h, sin_h, cos_h, sinc, math.sin(mid), math.cos(mid)
+
+
+@register_jitable
+def ct_at(x: Vector, dt: float) -> Any:
+    """Position (x, y, z) and velocity (v_x, v_y, v_z) of the turn-rate state after dt, without
+    noise (the arc of eq. 1, constant v_y; `turn_rate.turn_rate_propagate`)."""
+    _, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
+    chord = x[5] * dt * sinc
+    # The heading at the end is the mid-arc one turned by h again.
+    s_end, c_end = sm * cos_h + cm * sin_h, cm * cos_h - sm * sin_h
+    return (x[0] + chord * sm, x[1] + x[3] * dt, x[2] + chord * cm, x[5] * s_end, x[3],
+            x[5] * c_end)
+
+
+@register_jitable
+def ct_jacobian(x: Vector, dt: float) -> Any:
+    """The turn-rate arc over dt and its Jacobian d(state after dt)/d state in closed form
+    (`turn_rate.turn_rate_jacobian`). The Jacobian is the identity but for J[1, 3] = J[4, 6] =
+    dt and six entries, returned with `ct_arc`'s values the prediction shares: (sin h, cos h,
+    sinc h, sin mid, cos mid, J[0, 4], J[0, 5], J[0, 6], J[2, 4], J[2, 5], J[2, 6])."""
+    h, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
     if abs(h) < SERIES_BELOW:
         h2 = h * h
         dsinc = h * (-1.0 / 3.0 + h2 * (1.0 / 30.0 + h2 * (-1.0 / 840.0 + h2 / 45360.0)))
     else:
-        dsinc = (h * math.cos(h) - math.sin(h)) / (h * h)
+        dsinc = (h * cos_h - sin_h) / (h * h)
     chord = x[5] * dt * sinc
     d_chord_ds = dt * sinc
     d_chord_dw = x[5] * dt * dsinc * 0.5 * dt
-    sm, cm = math.sin(x[4] + h), math.cos(x[4] + h)
-    for i in range(CT):
-        for j in range(CT):
-            jac[i, j] = 1.0 if i == j else 0.0
-    jac[1, 3] = dt
-    jac[0, 4], jac[2, 4] = chord * cm, -chord * sm
-    jac[0, 5], jac[2, 5] = d_chord_ds * sm, d_chord_ds * cm
-    jac[0, 6] = d_chord_dw * sm + chord * cm * 0.5 * dt
-    jac[2, 6] = d_chord_dw * cm - chord * sm * 0.5 * dt
-    jac[4, 6] = dt
+    return (sin_h, cos_h, sinc, sm, cm, chord * cm, d_chord_ds * sm,
+            d_chord_dw * sm + chord * cm * 0.5 * dt, -chord * sm, d_chord_ds * cm,
+            d_chord_dw * cm - chord * sm * 0.5 * dt)
+
+
+@register_jitable
+def _add_outer(out: Vector, i0: int, i1: int, i2: int, g0: float, g1: float, g2: float,
+               scale: float) -> Any:
+    """out += scale g g^T for a g whose only entries are g0, g1, g2 at i0, i1, i2 (a zero
+    entry may repeat an index)."""
+    out[i0, i0] += scale * g0 * g0
+    out[i0, i1] += scale * g0 * g1
+    out[i0, i2] += scale * g0 * g2
+    out[i1, i0] += scale * g1 * g0
+    out[i1, i1] += scale * g1 * g1
+    out[i1, i2] += scale * g1 * g2
+    out[i2, i0] += scale * g2 * g0
+    out[i2, i1] += scale * g2 * g1
+    out[i2, i2] += scale * g2 * g2
 
 
 @register_jitable
 def ct_predict(x: Vector, p: Vector, dt: float, accel_std: float, turn_accel_std: float,
                scratch: Record, out_x: Vector, out_p: Vector) -> Any:
     """EKF prediction over dt >= 0: the state on the arc, the covariance through its Jacobian."""
-    jac, tmp = scratch.jac, scratch.tmp
-    ct_propagate(x, dt, out_x)
-    ct_jacobian(x, dt, jac)
-    # J P J^T with J = I + the arc's few off-diagonal entries (`ct_jacobian`): rows 0, 1, 2
-    # and 4 of J P gain terms, then the same columns of (J P) J^T.
-    for i in range(CT):
-        for j in range(CT):
-            tmp[i, j] = p[i, j]
+    tmp = scratch.tmp
+    sin_h, cos_h, sinc, sm, cm, j04, j05, j06, j24, j25, j26 = ct_jacobian(x, dt)
+    chord = x[5] * dt * sinc
+    out_x[0], out_x[1], out_x[2] = x[0] + chord * sm, x[1] + x[3] * dt, x[2] + chord * cm
+    out_x[3], out_x[4], out_x[5], out_x[6] = x[3], x[4] + x[6] * dt, x[5], x[6]
+    # J P J^T with J = I + the arc's few off-diagonal entries: rows 0, 1, 2 and 4 of J P gain
+    # terms, then the same columns of (J P) J^T.
     for j in range(CT):
-        tmp[0, j] = p[0, j] + jac[0, 4] * p[4, j] + jac[0, 5] * p[5, j] + jac[0, 6] * p[6, j]
-        tmp[1, j] = p[1, j] + jac[1, 3] * p[3, j]
-        tmp[2, j] = p[2, j] + jac[2, 4] * p[4, j] + jac[2, 5] * p[5, j] + jac[2, 6] * p[6, j]
-        tmp[4, j] = p[4, j] + jac[4, 6] * p[6, j]
-    half = 0.5 * dt * dt
-    sp, cp = math.sin(x[4]), math.cos(x[4])
-    a2, t2 = accel_std * accel_std, turn_accel_std * turn_accel_std
-    # Noise inputs: along-path, turn and vertical accelerations; gamma rows per state entry.
-    g_along = (half * sp, 0.0, half * cp, 0.0, 0.0, dt, 0.0)
-    g_turn = (0.0, 0.0, 0.0, 0.0, half, 0.0, dt)
-    g_vert = (0.0, half, 0.0, dt, 0.0, 0.0, 0.0)
+        p4, p5, p6 = p[4, j], p[5, j], p[6, j]
+        tmp[0, j] = p[0, j] + j04 * p4 + j05 * p5 + j06 * p6
+        tmp[1, j] = p[1, j] + dt * p[3, j]
+        tmp[2, j] = p[2, j] + j24 * p4 + j25 * p5 + j26 * p6
+        tmp[3, j] = p[3, j]
+        tmp[4, j] = p4 + dt * p6
+        tmp[5, j], tmp[6, j] = p5, p6
     for i in range(CT):
-        row0 = tmp[i, 0] + tmp[i, 4] * jac[0, 4] + tmp[i, 5] * jac[0, 5] + tmp[i, 6] * jac[0, 6]
-        row1 = tmp[i, 1] + tmp[i, 3] * jac[1, 3]
-        row2 = tmp[i, 2] + tmp[i, 4] * jac[2, 4] + tmp[i, 5] * jac[2, 5] + tmp[i, 6] * jac[2, 6]
-        row4 = tmp[i, 4] + tmp[i, 6] * jac[4, 6]
-        for j in range(CT):
-            jpj = tmp[i, j]
-            if j == 0:
-                jpj = row0
-            elif j == 1:
-                jpj = row1
-            elif j == 2:
-                jpj = row2
-            elif j == 4:
-                jpj = row4
-            out_p[i, j] = jpj + (g_along[i] * a2 * g_along[j] + g_turn[i] * t2 * g_turn[j]
-                                 + g_vert[i] * a2 * g_vert[j])
+        t3, t4, t5, t6 = tmp[i, 3], tmp[i, 4], tmp[i, 5], tmp[i, 6]
+        out_p[i, 0] = tmp[i, 0] + t4 * j04 + t5 * j05 + t6 * j06
+        out_p[i, 1] = tmp[i, 1] + t3 * dt
+        out_p[i, 2] = tmp[i, 2] + t4 * j24 + t5 * j25 + t6 * j26
+        out_p[i, 3] = t3
+        out_p[i, 4] = t4 + t6 * dt
+        out_p[i, 5], out_p[i, 6] = t5, t6
+    # Noise inputs: along-path, turn and vertical accelerations (their gamma vectors' entries).
+    half = 0.5 * dt * dt
+    sp, cp = sm * cos_h - cm * sin_h, cm * cos_h + sm * sin_h  # the start's heading: mid - h
+    a2 = accel_std * accel_std
+    _add_outer(out_p, 0, 2, 5, half * sp, half * cp, dt, a2)
+    _add_outer(out_p, 4, 6, 6, half, dt, 0.0, turn_accel_std * turn_accel_std)
+    _add_outer(out_p, 1, 3, 3, half, dt, 0.0, a2)
 
 
 @register_jitable
@@ -453,35 +470,32 @@ def turn_active(st: Record, prm: Record) -> Any:
 
 
 @register_jitable
+def filter_state(st: Record, use_turn: bool, at: float) -> Any:
+    """The filter's predicted target position and velocity (x, y, z, v_x, v_y, v_z) at `at`."""
+    if use_turn:
+        return ct_at(st.ct_x, at - st.ct_t)
+    d = at - st.kf_t
+    x = st.kf_x
+    return x[0] + x[3] * d, x[1] + x[4] * d, x[2] + x[5] * d, x[3], x[4], x[5]
+
+
+@register_jitable
 def filter_position(st: Record, use_turn: bool, at: float) -> Any:
     """The filter's predicted target position (x, y, z) at time `at`."""
-    if use_turn:
-        return ct_position(st.ct_x, at - st.ct_t)
-    d = at - st.kf_t
-    return st.kf_x[0] + st.kf_x[3] * d, st.kf_x[1] + st.kf_x[4] * d, st.kf_x[2] + st.kf_x[5] * d
+    px, py, pz, _, _, _ = filter_state(st, use_turn, at)
+    return px, py, pz
 
 
 @register_jitable
-def filter_velocity(st: Record, use_turn: bool, at: float) -> Any:
-    """The filter's target velocity (v_x, v_y, v_z) at time `at`."""
-    if use_turn:
-        x = st.ct_x
-        _, _, psi = unicycle_arc(x[2], x[0], x[4], x[5], x[6], at - st.ct_t)
-        return x[5] * math.sin(psi), x[3], x[5] * math.cos(psi)
-    return st.kf_x[3], st.kf_x[4], st.kf_x[5]
-
-
-@register_jitable
-def predicted_features(st: Record, use_turn: bool, at: float, oz: float, ox: float,
+def predicted_features(px: float, py: float, pz: float, oz: float, ox: float,
                        sin_oth: float, cos_oth: float, sin_phi: float, cos_phi: float,
                        nominal: Record) -> Any:
-    """The filter's target re-projected (eq. 2) from the odometry (its position, and its
-    heading's and the tilt's sines and cosines): (x_i, y_i, d_x, depth).
+    """A predicted target position re-projected (eq. 2) from the odometry (its position, and
+    its heading's and the tilt's sines and cosines): (x_i, y_i, d_x, depth).
 
     The features are computed at depth 1 m where the depth is below `MIN_DEPTH` (the caller
     checks the depth).
     """
-    px, py, pz = filter_position(st, use_turn, at)
     x_c, y_c, z_c = camera_coordinates_rotated(oz, ox, sin_oth, cos_oth, sin_phi, cos_phi, px,
                                                py, pz, nominal.dy)
     x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c if z_c > MIN_DEPTH else 1.0, nominal.fx,

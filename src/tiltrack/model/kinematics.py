@@ -20,6 +20,7 @@ from tiltrack._jit import Real, compiled_kernel, kernel_math
 __all__ = [
     "MOTION_CODES",
     "diff_drive_motion",
+    "half_turn",
     "target_state",
     "target_states",
     "unicycle_arc",
@@ -88,6 +89,20 @@ cancels)."""
 
 
 @register_jitable
+def half_turn(h: float) -> Any:
+    """(sin h, cos h, sin h / h) of a half turn h [rad]: by their Taylor series while |h| <
+    `SERIES_BELOW` (no trigonometric call on a usual control period), else from libm."""
+    if abs(h) < SERIES_BELOW:
+        h2 = h * h
+        sin_h = h * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0))))
+        cos_h = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * (
+            1.0 - h2 / 90.0))))
+        return sin_h, cos_h, (sin_h / h if h != 0.0 else 1.0)
+    sin_h = math.sin(h)
+    return sin_h, math.cos(h), sin_h / h
+
+
+@register_jitable
 def unicycle_arc_turned(z: float, x: float, heading: float, sin_heading: float,
                         cos_heading: float, v: float, w: float, dt: float) -> Any:
     """`unicycle_arc` (eq. 1) for one pose whose heading's sine and cosine are known.
@@ -116,15 +131,7 @@ def unicycle_arc_turned(z: float, x: float, heading: float, sin_heading: float,
         The new pose.
     """
     h = 0.5 * w * dt
-    if abs(h) < SERIES_BELOW:
-        h2 = h * h
-        sin_h = h * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0))))
-        cos_h = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0 * (
-            1.0 - h2 / 90.0))))
-        sinc = sin_h / h if h != 0.0 else 1.0
-    else:
-        sin_h, cos_h = math.sin(h), math.cos(h)
-        sinc = sin_h / h
+    sin_h, cos_h, sinc = half_turn(h)
     chord = v * dt * sinc
     sin_mid = sin_heading * cos_h + cos_heading * sin_h
     cos_mid = cos_heading * cos_h - sin_heading * sin_h
