@@ -481,13 +481,21 @@ class ControllerStepper:
         Returns
         -------
         numpy.void
-            A `STEP_OUTPUT` record (a copy).
+            A `STEP_OUTPUT` record (a read-only copy).
         """
+        # Element by element, with Python floats: a box's whole step takes a few microseconds
+        # (numpy calls on three numbers cost more than the compiled step).
         z, pose, velocity = self._inputs
-        valid = features is not None and bool(np.all(np.isfinite(features)))
-        z[:] = features if valid else 0.0
-        pose[:], velocity[:] = capture_pose, true_velocity
-        oz, ox, oth = (float(v) for v in odometry)
+        valid = features is not None
+        if features is not None:
+            z[0], z[1], z[2] = float(features[0]), float(features[1]), float(features[2])
+            valid = math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2])
+        if not valid:
+            z[0] = z[1] = z[2] = 0.0
+        pose[0], pose[1], pose[2], pose[3] = capture_pose
+        velocity[0], velocity[1], velocity[2] = true_velocity
+        oz, ox, oth = odometry
         _step_one(self.state, self.params, float(t), float(dt), z, valid, float(capture_time),
-                  pose, oz, ox, oth, float(tilt), velocity, self.output)
-        return cast(np.void, self.output[0].copy())
+                  pose, float(oz), float(ox), float(oth), float(tilt), velocity, self.output)
+        # A read-only copy through bytes (a structured array's own copy is ten times slower).
+        return cast(np.void, np.frombuffer(self.output.tobytes(), STEP_OUTPUT)[0])

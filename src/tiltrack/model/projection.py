@@ -17,6 +17,7 @@ __all__ = [
     "camera_coordinates_rotated",
     "camera_from_features",
     "features_from_box",
+    "features_from_box_edges",
     "features_from_camera",
     "features_in_image",
     "pixel_from_features",
@@ -224,6 +225,26 @@ def box_from_features(features: NDArray[np.float64], cx: ArrayLike, cy: ArrayLik
     return np.stack([left, top, f[..., 2], height], axis=-1)
 
 
+@kernel_math
+def features_from_box_edges(left: Real, top: Real, width: Real, height: Real, cx: Real,
+                            cy: Real) -> tuple[Real, Real, Real]:
+    """(x_i, y_i, d_x) of a bounding box given by its edges: its centre in the paper's
+    convention (x right, y up from the principal point) and its width.
+
+    Parameters
+    ----------
+    left, top, width, height : float or ndarray
+        The box [px].
+    cx, cy : float or ndarray
+        Principal point [px].
+
+    Returns
+    -------
+    x_i, y_i, d_x : float or ndarray
+    """
+    return left + 0.5 * width - cx, cy - (top + 0.5 * height), width
+
+
 def features_from_box(box: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike
                       ) -> NDArray[np.float64]:
     """(x_i, y_i, d_x) of a bounding box: its centre in the paper's convention and its width.
@@ -241,5 +262,5 @@ def features_from_box(box: NDArray[np.float64], cx: ArrayLike, cy: ArrayLike
     """
     b = np.asarray(box, float)
     cx_, cy_ = np.asarray(cx, float), np.asarray(cy, float)
-    return np.stack([b[..., 0] + 0.5 * b[..., 2] - cx_, cy_ - (b[..., 1] + 0.5 * b[..., 3]),
-                     b[..., 2]], axis=-1)
+    return np.stack(np.broadcast_arrays(*features_from_box_edges(
+        b[..., 0], b[..., 1], b[..., 2], b[..., 3], cx_, cy_)), axis=-1)

@@ -24,7 +24,7 @@ from tiltrack.geometry import (
     ros_pose_from_paper,
     yaw_from_quaternion,
 )
-from tiltrack.model.projection import features_from_box
+from tiltrack.model.projection import features_from_box_edges
 from tiltrack.sensing import whole_pixel_box
 
 __all__ = [
@@ -115,8 +115,8 @@ def features_from_roi(roi: Any, cx: float, cy: float) -> NDArray[np.float64] | N
     """
     if roi.width == 0 or roi.height == 0:
         return None
-    box = np.array([roi.x_offset, roi.y_offset, roi.width, roi.height], dtype=float)
-    return features_from_box(box, cx, cy)
+    return np.array(features_from_box_edges(float(roi.x_offset), float(roi.y_offset),
+                                            float(roi.width), float(roi.height), cx, cy))
 
 
 def odometry_message(z: float, x: float, theta: float, v: float, w: float, stamp: Time,
