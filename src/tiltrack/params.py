@@ -253,7 +253,7 @@ class Controller:
         supervisor's switch to the PID fallback happens well above it.
     integral : bool
         Add integral action: a set-point shift that cancels a constant model mismatch and is
-        exactly zero when the model is exact (see `control.integral`).
+        exactly zero when the model is exact (see `tiltrack.control.laws`).
     integral_rate : float
         Rate k_I [1/s] at which the integral action's estimate of the mismatch converges.
     """
@@ -354,7 +354,7 @@ class Nominal:
     fx_error, fy_error, width_error, dy_error, wheel_base_error : float
         Relative errors, in [-0.9, 2].
     max_wheel_speed, max_wheel_accel, max_tilt_rate, tilt_min, tilt_max : float or None
-        The limits the controller applies to its own commands (`tiltrack.control.limits`)
+        The limits the controller applies to its own commands (`tiltrack.control.actuators`)
         [m/s, m/s^2, rad/s, rad, rad]; each is the robot's (`[actuators]`) unless given here,
         so a controller that misjudges its robot can be simulated.
     """
@@ -617,7 +617,7 @@ class Supervisor:
     kp, ki : tuple of 3 float
         Proportional [1/s] and integral [1/s^2] gains of the fallback's channels: the forward
         distance to the target (driven by v), x_e (by w) and y_e (by w_t); see
-        `tiltrack.control.pid`.
+        `tiltrack.control.laws`.
     max_speed, max_turn_rate, max_tilt_rate : float
         Output limits of the fallback [m/s, rad/s, rad/s].
     blend_time : float

@@ -9,8 +9,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.integral import integral_correction
-from tiltrack.control.limits import limit_command
+from tests.oracle.integral import integral_correction
+from tests.oracle.kalman import (
+    kalman_predict,
+    kalman_update,
+    position_covariance,
+    target_position_from_features,
+)
+from tests.oracle.limits import limit_command
+from tests.oracle.pid import fallback_errors, pid_command
+from tests.oracle.supervisor import (
+    loss_detected,
+    search_command,
+    singularity_switch,
+    stop_ramp,
+)
+from tests.oracle.turn_rate import (
+    turn_rate_from_constant_velocity,
+    turn_rate_predict,
+    turn_rate_propagate,
+    turn_rate_velocity,
+)
 from tiltrack.control.modes import (
     MODE_FALLBACK,
     MODE_LOST,
@@ -19,26 +38,8 @@ from tiltrack.control.modes import (
     STATUS_OK,
     STATUS_STOPPED,
 )
-from tiltrack.control.pid import fallback_errors, pid_command
-from tiltrack.control.supervisor import (
-    loss_detected,
-    search_command,
-    singularity_switch,
-    stop_ramp,
-)
+from tiltrack.control.supervision import AIMED, SEARCH_LOOKAHEAD
 from tiltrack.control.tsai_song import tsai_song_law
-from tiltrack.estimation.kalman import (
-    kalman_predict,
-    kalman_update,
-    position_covariance,
-    target_position_from_features,
-)
-from tiltrack.estimation.turn_rate import (
-    turn_rate_from_constant_velocity,
-    turn_rate_predict,
-    turn_rate_propagate,
-    turn_rate_velocity,
-)
 from tiltrack.model.image_model import signed_singularity_index
 from tiltrack.model.projection import (
     MIN_DEPTH,
@@ -59,8 +60,6 @@ __all__ = [
     "initial_controller_state",
 ]
 
-_AIMED = 0.05  # [rad]: facing the aim this closely, a search that has not found it sweeps
-_SEARCH_LOOKAHEAD = 0.5  # [s]: how far ahead the filter's prediction picks the search's side
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -142,7 +141,7 @@ def controller_params(scenarios: Sequence[Scenario]) -> ControllerParams:
     resolved = [s.nominal.resolve(s.camera, s.robot, s.target) for s in scenarios]
     nominal = {k: np.array([r[k] for r in resolved], dtype=float) for k in resolved[0]}
     values = {k: _per_trial(scenarios, f) for k, f in (_SCALARS | _TRIPLES).items()}
-    # The command limits it applies (tiltrack.control.limits), the robot's unless [nominal]
+    # The command limits it applies (tests/oracle/limits.py), the robot's unless [nominal]
     # says otherwise.
     limits = [s.nominal.resolve_limits(s.actuators) for s in scenarios]
     values |= {k: np.array([lim[k] for lim in limits], dtype=float) for k in limits[0]}
@@ -181,7 +180,7 @@ class ControllerState:
     sweeping, side : ndarray
         The search sweeps, and to which side (+1 left, -1 right).
     sigma0, sigma, e_ref, e_sum, integ_on : ndarray
-        Integral action (`tiltrack.control.integral`).
+        Integral action (`tests.oracle.integral`).
     """
 
     kf_x: Array
@@ -252,7 +251,7 @@ class StepOutput:
     ----------
     command : ndarray, shape (n, 3)
         (v [m/s], w [rad/s], w_t [rad/s]); always finite and within the controller's limits
-        (`tiltrack.control.limits.limit_command`).
+        (`tests.oracle.limits.limit_command`).
     status : ndarray of int, shape (n,)
         `STATUS_OK`, or `STATUS_STOPPED` where the law's command was refused and the robot
         stopped.
@@ -437,7 +436,7 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
     if np.any(lose):
         # The side a search turns to: where the target was heading in the image (x_i
         # growing: it went right, so turn right), else where it was last seen.
-        ahead = _filter_position(np.full(n, t + _SEARCH_LOOKAHEAD), kf_x, kf_t, ct_x, ct_t,
+        ahead = _filter_position(np.full(n, t + SEARCH_LOOKAHEAD), kf_x, kf_t, ct_x, ct_t,
                                  ct_active)
         ax_c, _, az_c = camera_coordinates(oz, ox, oth, phi, ahead[:, 0], ahead[:, 1],
                                            ahead[:, 2], nom["dy"])
@@ -547,7 +546,7 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
                                           val["search_turn"], val["search_tilt"],
                                           val["tilt_min"], val["tilt_max"])
     past_horizon = (mode == MODE_SEARCHING) & (t - t_mode >= val["horizon"])
-    start_sweep = past_horizon & ~sweeping & (np.abs(turn_error) < _AIMED)
+    start_sweep = past_horizon & ~sweeping & (np.abs(turn_error) < AIMED)
     if np.any(start_sweep):  # from now on sweep; this step too
         sweeping = sweeping | start_sweep
         search_u, _ = search_command(aim, oz, ox, oth, phi, sweeping, side, val["search_turn"],

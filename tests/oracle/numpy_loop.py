@@ -14,6 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from tests.oracle.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tests.oracle.numpy_controller import (
     ControllerState,
     Delivery,
@@ -22,7 +23,6 @@ from tests.oracle.numpy_controller import (
     controller_step,
     initial_controller_state,
 )
-from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
 from tiltrack.control.modes import STATUS_OK
 from tiltrack.model.kinematics import (
     MOTION_CODES,

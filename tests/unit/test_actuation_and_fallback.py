@@ -5,10 +5,10 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.oracle.actuation import integrate_tilt, limit_wheel_speeds, quantize
+from tests.oracle.integral import integral_correction, sampled_rates
+from tests.oracle.pid import fallback_errors, pid_command
 from tests.strategies import reals
-from tiltrack.actuation import integrate_tilt, limit_wheel_speeds, quantize
-from tiltrack.control.integral import integral_correction, sampled_rates
-from tiltrack.control.pid import fallback_errors, pid_command
 from tiltrack.model.image_model import image_model_matrices, signed_singularity_index
 
 

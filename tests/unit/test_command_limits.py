@@ -1,11 +1,11 @@
-"""The controller's own command limits (tiltrack.control.limits): hand cases and properties."""
+"""The controller's own command limits (tests/oracle/limits.py): hand cases and properties."""
 
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tiltrack.actuation import limit_wheel_speeds
-from tiltrack.control.limits import limit_command
+from tests.oracle.actuation import limit_wheel_speeds
+from tests.oracle.limits import limit_command
 
 INF = np.array([np.inf])
 

@@ -8,20 +8,20 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from tests.strategies import cameras, states, target_from
-from tiltrack.estimation.kalman import (
+from tests.oracle.kalman import (
     kalman_predict,
     kalman_update,
     position_covariance,
     target_position_from_features,
 )
-from tiltrack.estimation.turn_rate import (
+from tests.oracle.turn_rate import (
     turn_rate_from_constant_velocity,
     turn_rate_jacobian,
     turn_rate_predict,
     turn_rate_propagate,
     turn_rate_velocity,
 )
+from tests.strategies import cameras, states, target_from
 from tiltrack.model.kinematics import MOTION_CODES, diff_drive_motion, target_states
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 

@@ -5,13 +5,13 @@ import math
 
 import numpy as np
 
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
-from tiltrack.control.supervisor import (
+from tests.oracle.supervisor import (
     loss_detected,
     search_command,
     singularity_switch,
     stop_ramp,
 )
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
 
 
 def test_switch_has_hysteresis() -> None:

@@ -4,7 +4,7 @@ One command of one trial at a time (numba), with a `LIMIT_PARAMS` record. The li
 drive and the tilt joint are applied in the controller to every command whatever the mode (the
 law, the fallback, the stop ramp, the search), so a switch between modes goes through the
 acceleration limit too. The simulated robot applies its own limits again (`tiltrack.actuation`),
-which may differ from the controller's belief (`[nominal]`). `tiltrack.control.limits` is the
+which may differ from the controller's belief (`[nominal]`). `tests/oracle/limits.py` is the
 numpy version, the tests' oracle.
 """
 

@@ -66,7 +66,7 @@ from tiltrack.control.supervision import (
     stop_ramp,
 )
 from tiltrack.control.tsai_song import law_accepted
-from tiltrack.estimation import tracker, turn_rate
+from tiltrack.estimation import tracker
 from tiltrack.estimation.tracker import (
     TRACKER_PARAMS,
     TRACKER_SCRATCH,
@@ -128,7 +128,7 @@ STEP_OUTPUT = np.dtype([
 ])
 """What a controller step gives."""
 
-SOURCES = (tracker, turn_rate, supervision, laws, actuators, actuation, modes, tsai_song, image_model,
+SOURCES = (tracker, supervision, laws, actuators, actuation, modes, tsai_song, image_model,
            kinematics, projection, sys.modules[__name__])
 """The modules whose functions `controller_step` compiles in (for the kernels' cache key)."""
 

@@ -3,12 +3,13 @@
 One trial at a time (numba), on a `LAW_STATE` record with a `LAW_PARAMS` record:
 - the law of eq. 12 (`tiltrack.control.tsai_song.tsai_song_law`) with the integral action's
   set-point shift X_f - sigma / (rho_i beta_i), which leaves eq. 9 untouched when the model is
-  exact (`tiltrack.control.integral`);
-- the PID fallback near the singular set (`tiltrack.control.pid`): v on the signed SI's margin,
+  exact;
+- the PID fallback near the singular set: v on the signed SI's margin,
   w on x_e, w_t on y_e, with anti-windup at saturation and at the tilt's end stops;
 - the bumpless transfer: the gap between the last command and a new controller's first one
   decays with `blend_time`.
-The numpy functions of those modules are the tests' oracle.
+Their numpy versions over batches (`tests/oracle/integral.py`, `tests/oracle/pid.py`) are the
+tests' oracle.
 """
 
 import math

@@ -10,7 +10,7 @@ The modes are those of `tiltrack.control.modes`:
   toward where the target was (the filter's prediction up to `predict_horizon`), then sweep
   toward the side it went;
 - lost or searching -> tracking after `confirm_frames` detections in a row.
-The numpy functions of `tiltrack.control.supervisor` are the tests' oracle.
+Its numpy version over batches, `tests/oracle/supervisor.py`, is the tests' oracle.
 """
 
 import math

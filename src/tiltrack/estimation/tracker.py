@@ -6,7 +6,7 @@ diffeomorphism and the odometry at capture time (eq. 2 inverted), with its covar
 through that map's Jacobian; a constant-velocity Kalman filter (and, for targets that drive like
 robots, a turn-rate EKF started from it) filters it; a detection whose innovation fails a
 chi-square gate is rejected, and a track is tentative for its first `confirm_frames` updates.
-The math is that of `tiltrack.estimation.kalman` and `tiltrack.estimation.turn_rate`, written
+The math is that of the tests' numpy oracle (`tests/oracle/kalman.py`, `turn_rate.py`), written
 as fixed-size loops over preallocated arrays (design notes, sec. 5: 20x faster than small numpy
 matrices inside numba); the numpy versions are the tests' oracle.
 
@@ -236,7 +236,7 @@ def ct_arc(x: Vector, dt: float) -> Any:
 @register_jitable
 def ct_at(x: Vector, dt: float) -> Any:
     """Position (x, y, z) and velocity (v_x, v_y, v_z) of the turn-rate state after dt, without
-    noise (the arc of eq. 1, constant v_y; `turn_rate.turn_rate_propagate`)."""
+    noise (the arc of eq. 1, constant v_y)."""
     _, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
     chord = x[5] * dt * sinc
     # The heading at the end is the mid-arc one turned by h again.
@@ -248,7 +248,7 @@ def ct_at(x: Vector, dt: float) -> Any:
 @register_jitable
 def ct_jacobian(x: Vector, dt: float) -> Any:
     """The turn-rate arc over dt and its Jacobian d(state after dt)/d state in closed form
-    (`turn_rate.turn_rate_jacobian`). The Jacobian is the identity but for J[1, 3] = J[4, 6] =
+    (the oracle's `turn_rate_jacobian`). The Jacobian is the identity but for J[1, 3] = J[4, 6] =
     dt and six entries, returned with `ct_arc`'s values the prediction shares: (sin h, cos h,
     sinc h, sin mid, cos mid, J[0, 4], J[0, 5], J[0, 6], J[2, 4], J[2, 5], J[2, 6])."""
     h, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)

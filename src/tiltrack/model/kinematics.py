@@ -90,8 +90,18 @@ cancels)."""
 
 @register_jitable
 def half_turn(h: float) -> Any:
-    """(sin h, cos h, sin h / h) of a half turn h [rad]: by their Taylor series while |h| <
-    `SERIES_BELOW` (no trigonometric call on a usual control period), else from libm."""
+    """(sin h, cos h, sin h / h) of a half turn: by their Taylor series while |h| <
+    `SERIES_BELOW` (no trigonometric call on a usual control period), else from libm.
+
+    Parameters
+    ----------
+    h : float
+        The half turn w dt / 2 [rad].
+
+    Returns
+    -------
+    sin_h, cos_h, sinc_h : float
+    """
     if abs(h) < SERIES_BELOW:
         h2 = h * h
         sin_h = h * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0))))

@@ -12,6 +12,8 @@ at -rho_i beta_i and -k_I.
 Under the zero-order hold the sampled errors decay as a^k, a = exp(-rho_i beta_i dt), so the
 sampled residual uses (1 - a) / dt in place of rho_i beta_i; it stays at the O(dt^2) level of
 the hold's own gap when the model is exact.
+
+The tests' numpy oracle of the compiled `tiltrack.control.laws` (design notes, sec. 5).
 """
 
 import numpy as np

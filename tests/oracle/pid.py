@@ -17,6 +17,8 @@ channel is well conditioned. Integrators start at zero (the loop blends the comm
 bumpless switch) and are held (anti-windup) while an output saturates or pushes a joint into
 its end stop. All functions take a leading batch axis; channels are in the order
 of the inputs they drive: (l, x_e, y_e) -> (v, w, w_t).
+
+The tests' numpy oracle of the compiled `tiltrack.control.laws` (design notes, sec. 5).
 """
 
 import numpy as np

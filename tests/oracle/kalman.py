@@ -8,6 +8,8 @@ the reconstruction's Jacobian, so depth (from d_x) is trusted less than bearing.
 whose innovation fails a chi-square gate is rejected as an outlier.
 
 All functions take a leading batch axis (one filter per trial).
+
+The tests' numpy oracle of the compiled `tiltrack.estimation.tracker` (design notes, sec. 5).
 """
 
 import numpy as np

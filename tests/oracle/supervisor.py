@@ -2,16 +2,17 @@
 
 Pure functions over arrays with a leading trial axis; the loop (`tiltrack.sim.loop`) holds
 the state between steps. Mode codes are those of `tiltrack.control.modes`.
+
+The tests' numpy oracle of the compiled `tiltrack.control.supervision` (design notes, sec. 5).
 """
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.control.modes import MODE_FALLBACK, MODE_TRACKING
+from tiltrack.control.supervision import SEARCH_GAIN
 
 __all__ = ["loss_detected", "search_command", "singularity_switch", "stop_ramp"]
-
-SEARCH_GAIN = 2.0  # [1/s]: the search's turn and tilt servo toward its aim
 
 
 def singularity_switch(

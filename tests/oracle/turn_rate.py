@@ -12,6 +12,8 @@ Noise enters as piecewise-constant accelerations along the path and of the turn 
 started from a converged constant-velocity filter (`turn_rate_from_constant_velocity`), since
 the heading is undefined until the target has been seen moving. The measurement is the
 reconstructed position, the update `kalman_update`. All functions take a leading batch axis.
+
+The tests' numpy oracle of the compiled `tiltrack.estimation.tracker` (design notes, sec. 5).
 """
 
 import numpy as np

@@ -5,12 +5,14 @@ the drive and the tilt joint are applied here, in the controller, to every comma
 mode (the law, the fallback, the stop ramp, the search): a switch between modes goes through the
 acceleration limit too. The simulated robot applies its own limits again
 (`tiltrack.actuation`), which may differ from the controller's belief (`[nominal]`).
+
+The tests' numpy oracle of the compiled `tiltrack.control.actuators` (design notes, sec. 5).
 """
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.actuation import limit_wheel_speeds
+from tests.oracle.actuation import limit_wheel_speeds
 from tiltrack.model.kinematics import unicycle_from_wheels, wheels_from_unicycle
 
 __all__ = ["limit_command"]
