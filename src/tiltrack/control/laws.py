@@ -87,7 +87,7 @@ def integral_setpoint(law: Record, prm: Record, errors: Vector, integ: bool, dt:
             law.sigma[i] = law.sigma0[i] - prm.k_i * residual
     law.integ_on = integ
     for i in range(3):
-        out[i] = prm.desired[i] - (law.sigma[i] if integ else 0.0) / prm.rates[i]
+        out[i] = prm.desired[i] - law.sigma[i] / prm.rates[i] if integ else prm.desired[i]
 
 
 @register_jitable

@@ -200,8 +200,9 @@ def _whole_pixel_features(f: Vector, wp: Record) -> Any:
 
 @register_jitable
 def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, noise: Vector,
-                 outlier: Vector, offset: Vector) -> Any:
-    """Steps 1-2 up to the sensor: the target, the exact features, the captured box."""
+                 outlier: Vector, offset: Vector, j: int) -> Any:
+    """Steps 1-2 up to the sensor: the target, the exact features, the captured box (with row j
+    of the trial's drawn faults; rows, not views of them, so that a step makes no array)."""
     tgt = ws.target
     tgt[0], tgt[1], tgt[2], tgt[3], tgt[4], tgt[5] = target_state(
         t, wp.motion, wp.target_start, wp.target_motion, waypoints)
@@ -224,11 +225,13 @@ def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, no
     # The detection in the controller's pixel convention (its own principal point).
     g0, g1, g2 = (f0, f1, f2) if ahead else (0.0, 0.0, 0.0)
     c = ws.captured
-    c[0] = g0 + wp.shift[0] + noise[0]
-    c[1] = g1 + wp.shift[1] + noise[1]
-    c[2] = g2 + noise[2]
-    ws.wrong[0], ws.wrong[1], ws.wrong[2] = c[0] + offset[0], c[1] + offset[1], g2 * offset[2]
-    if outlier:
+    c[0] = g0 + wp.shift[0] + noise[j, 0]
+    c[1] = g1 + wp.shift[1] + noise[j, 1]
+    c[2] = g2 + noise[j, 2]
+    ws.wrong[0] = c[0] + offset[j, 0]
+    ws.wrong[1] = c[1] + offset[j, 1]
+    ws.wrong[2] = g2 * offset[j, 2]
+    if outlier[j]:
         c[0], c[1], c[2] = ws.wrong[0], ws.wrong[1], ws.wrong[2]
     c[2] = max(c[2], 1.0)  # a box is at least a pixel wide
 
@@ -391,7 +394,7 @@ def _steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous:
     for k in range(k0, k1):
         t = k * dt
         j = k if dropped.shape[0] > 1 else 0  # a batch without faults has one row of zeros
-        _sense_world(k, t, wp, ws, waypoints, noise[j], outlier[j], offset[j])
+        _sense_world(k, t, wp, ws, waypoints, noise, outlier, offset, j)
         _deliver(k, t, dt, wp, ws, dropped[j], hidden[j])
         _control(t, dt, wp, ws, cs, cp, out)
         _actuate(k, t, dt, n_steps, substeps, continuous, stride, wp, ws, cp, out, waypoints,
@@ -419,8 +422,8 @@ def _sense_batch(k: int, dt: float, wp: Any, ws: Any, waypoints: Any, noise: Any
                  offset: Any) -> None:
     for i in range(wp.shape[0]):
         j = k if noise.shape[1] > 1 else 0
-        _sense_world(k, k * dt, wp[i], ws[i], waypoints[i, :wp[i].n_waypoints], noise[i, j],
-                     outlier[i, j], offset[i, j])
+        _sense_world(k, k * dt, wp[i], ws[i], waypoints[i, :wp[i].n_waypoints], noise[i],
+                     outlier[i], offset[i], j)
 
 
 @_kernel
