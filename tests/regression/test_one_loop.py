@@ -155,3 +155,20 @@ def test_a_metrics_only_batch_in_blocks_is_the_whole_batch(monkeypatch: pytest.M
     traces, blocked = run_loop(trials, None)
     assert traces.shape == (5, 0, len(COL))
     np.testing.assert_array_equal(blocked, whole)
+
+
+def test_faults_drawn_side_by_side_are_those_drawn_one_by_one(monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    # A batch big enough for several drawing threads, mixing trials with random faults, with an
+    # occlusion and with none: each trial's rows are those of its own seed drawn alone.
+    from tiltrack.sim import loop
+
+    kinds = [load_builtin("noisy"), load_builtin("occluded"), load_builtin("paper")]
+    trials = [with_simulation(kinds[i % 3], duration=42.0)
+              for i in range(4 * loop._DRAWS_PER_WORKER)]
+    side_by_side = loop.sensing_draws(trials, first_trial=7)
+    monkeypatch.setattr(loop, "_DRAWS_PER_WORKER", len(trials) + 1)  # one thread
+    one_by_one = loop.sensing_draws(trials, first_trial=7)
+    for a, b in zip(side_by_side, one_by_one, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert side_by_side.dropped[::3].any() and side_by_side.hidden[1::3].any()

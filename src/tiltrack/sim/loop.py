@@ -20,9 +20,11 @@ state is kept in structured records between calls, so the loop can run in chunks
 import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
+import numba
 import numpy as np
 from numba import prange
 from numba.extending import register_jitable
@@ -458,6 +460,7 @@ def _chunk_steps(n_trials: int) -> int:
 _DRAW_BYTES = 32 * 2**20
 # [bytes] a trial-step: drop, outlier and occlusion flags, noise and outlier offset (3 each)
 _DRAWN_PER_STEP = 3 * np.dtype(np.bool_).itemsize + 6 * np.dtype(np.float64).itemsize
+_DRAWS_PER_WORKER = 16  # trials a drawing thread takes at a time (fewer: drawn in this thread)
 
 
 class BatchDraws(NamedTuple):
@@ -492,17 +495,29 @@ def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
                            np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                            np.zeros((n, n_steps), bool))
     times = np.arange(n_steps, dtype=np.float64) * sim.dt
-    for i, s in enumerate(scenarios):
+
+    def draw(i: int) -> None:
+        s = scenarios[i]
         if s.sensing.is_ideal:
             for a in out:
                 a[i] = 0
-            continue
+            return
         out.hidden[i] = False
         rng = np.random.default_rng(np.random.SeedSequence([sim.seed, first_trial + i]))
         draw_sensing_into(s.sensing, rng, sensing.SensingDraws(out.dropped[i], out.noise[i],
                                                                 out.outlier[i], out.offset[i]))
         if s.sensing.occlusions:
             out.hidden[i] = occluded(s.sensing, times)
+
+    # Each trial draws from its own generator into its own rows, so the trials can draw side by
+    # side: the compiled draws release the GIL (numba's threads, one per core, are idle now).
+    workers = min(numba.get_num_threads(), max(1, n // _DRAWS_PER_WORKER))
+    if workers == 1:
+        for i in range(n):
+            draw(i)
+    else:
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(draw, range(n), chunksize=_DRAWS_PER_WORKER))
     return out
 
 
