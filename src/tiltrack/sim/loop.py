@@ -146,10 +146,12 @@ WORLD_STATE = np.dtype([
 """What the world carries between steps, one record per trial."""
 
 
-def world_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
-    """The world of each scenario (its true parameters and sensing settings)."""
+def world_params(scenarios: Sequence[Scenario], tables: Sequence[NDArray[np.float64]]
+                 ) -> NDArray[np.void]:
+    """The world of each scenario (its true parameters and sensing settings), with its target's
+    waypoint table (`layout.waypoint_table`)."""
     out = np.zeros(len(scenarios), WORLD_PARAMS)
-    for i, s in enumerate(scenarios):
+    for i, (s, table) in enumerate(zip(scenarios, tables, strict=True)):
         w, cam, act = out[i], s.camera, s.actuators
         nom = s.nominal.resolve(s.camera, s.robot, s.target)
         w["fx"], w["fy"], w["cx"], w["cy"], w["dy"] = cam.fx, cam.fy, cam.cx, cam.cy, cam.dy
@@ -166,7 +168,7 @@ def world_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         w["start"] = (s.robot.z, s.robot.x, s.robot.theta, s.robot.tilt)
         w["motion"] = MOTION_CODES[s.target.motion]
         w["target_start"], w["target_motion"] = L.target_motion(s.target)
-        w["n_waypoints"] = L.waypoint_table(s.target).shape[0]
+        w["n_waypoints"] = table.shape[0]
         w["desired"] = s.controller.desired
     return out
 
@@ -546,15 +548,16 @@ class ClosedLoop:
         self.waypoints = np.zeros((len(distinct), max(t.shape[0] for t in tables), 4))
         for i, table in enumerate(tables):
             self.waypoints[i, :table.shape[0]] = table
-        self.waypoints = self.waypoints[index]
+        world, params = world_params(distinct, tables), controller_params(distinct)
+        if len(distinct) < len(scenarios):  # (copies of structured records take time)
+            self.waypoints, world, params = self.waypoints[index], world[index], params[index]
         sim = self.simulation = scenarios[0].simulation
         n, n_steps = len(scenarios), sim.n_steps
         self.n_trials, self.n_steps, self.dt = n, n_steps, sim.dt
         self.stride = n_steps if record_stride is None else int(record_stride)
         self.n_rec = 0 if record_stride is None else -(-n_steps // self.stride)
-        self.world = world_params(distinct)[index]
+        self.world, self.params = world, params
         self.world_state = initial_world_state(self.world)
-        self.params = controller_params(distinct)[index]
         self.state = initial_controller_state(n)
         self.output = np.zeros(n, STEP_OUTPUT)
         self.draws = sensing_draws(scenarios, first_trial, reuse)
