@@ -44,7 +44,10 @@ def scale_wheels(right: float, left: float, max_speed: float) -> tuple[float, fl
 @register_jitable
 def limit_wheels(right: float, left: float, previous_right: float, previous_left: float,
                  max_speed: float, max_accel: float, dt: float) -> tuple[float, float]:
-    """`limit_wheel_speeds` for one pair of wheels.
+    """Saturate a pair of wheel speeds: both scaled together to the speed limit (the curvature is
+    kept), then each moved toward its command by at most max_accel dt from the previous applied
+    speed; a previous speed above the limit (a limit lowered meanwhile) never keeps a wheel
+    above it.
 
     Parameters
     ----------
@@ -71,7 +74,8 @@ def limit_wheels(right: float, left: float, previous_right: float, previous_left
 @register_jitable
 def quantize_speed(value: float, quantum: float, residual: float, error_feedback: bool
                    ) -> tuple[float, float]:
-    """`quantize` for one speed.
+    """One wheel speed applied as a multiple of the resolution q; with error feedback, the
+    rounding error is carried into the next period's command.
 
     Parameters
     ----------
@@ -98,7 +102,8 @@ def quantize_speed(value: float, quantum: float, residual: float, error_feedback
 @register_jitable
 def tilt_after(tilt: float, tilt_rate: float, max_rate: float, tilt_min: float, tilt_max: float,
                dt: float) -> float:
-    """`integrate_tilt` for one joint: phi after the period.
+    """The tilt joint after one period: the commanded rate clipped to the rate limit, phi to its
+    end stops.
 
     Parameters
     ----------
