@@ -243,19 +243,20 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     kalman_on = prm.tracker.kalman and trk.kf_on
 
     # Feed-forward velocity: the truth (a simulation's 'true'), else the filter's, else none.
-    fx0, fx1, fx2, fv0, fv1, fv2 = (filter_state(trk, use_turn, t) if kalman_on
-                                    else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    # The target now as the filter has it: position and velocity.
+    tx, ty, tz, tvx, tvy, tvz = (filter_state(trk, use_turn, t) if kalman_on
+                                 else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     if prm.use_true:
         vff0 = true_velocity[0] * prm.velocity_scale
         vff1 = true_velocity[1] * prm.velocity_scale
         vff2 = true_velocity[2] * prm.velocity_scale
     else:
-        vff0, vff1, vff2 = fv0, fv1, fv2
+        vff0, vff1, vff2 = tvx, tvy, tvz
     # Features for the law: a fresh measurement, else the filter's prediction re-projected.
     fresh = accepted and t_cap >= t
     p0, p1, p2, depth = 0.0, 0.0, 0.0, -np.inf
     if kalman_on:
-        p0, p1, p2, depth = predicted_features(fx0, fx1, fx2, oz, ox, sin_oth, cos_oth, sin_phi,
+        p0, p1, p2, depth = predicted_features(tx, ty, tz, oz, ox, sin_oth, cos_oth, sin_phi,
                                                cos_phi, nom)
     can_predict = kalman_on and depth > MIN_DEPTH
     stale = accepted and not fresh and not prm.tracker.kalman  # delayed, no filter: as is

@@ -180,6 +180,7 @@ def cv_predict(x: Vector, p: Vector, dt: float, accel_std: float, out_x: Vector,
         out_p[i + 3, i + 3] += q22
 
 
+# Inlined: its callers pass m as a constant (CV or CT), so the compiler knows the loops' sizes.
 @register_jitable(inline="always")
 def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: float,
                  scratch: Record, out_x: Vector, out_p: Vector) -> Any:

@@ -462,7 +462,7 @@ def _chunk_steps(n_trials: int) -> int:
 _DRAW_BYTES = 32 * 2**20
 # [bytes] a trial-step: drop, outlier and occlusion flags, noise and outlier offset (3 each)
 _DRAWN_PER_STEP = 3 * np.dtype(np.bool_).itemsize + 6 * np.dtype(np.float64).itemsize
-_DRAWS_PER_WORKER = 16  # trials a drawing thread takes at a time (fewer: drawn in this thread)
+_DRAWS_PER_WORKER = 16  # trials for each extra drawing thread (a smaller batch draws in this one)
 
 
 class BatchDraws(NamedTuple):
@@ -519,7 +519,7 @@ def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
             draw(i)
     else:
         with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(draw, range(n), chunksize=_DRAWS_PER_WORKER))
+            list(pool.map(draw, range(n)))
     return out
 
 
