@@ -40,7 +40,7 @@ from tiltrack.model.projection import (
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.sensing import draw_sensing, occluded, round_to_whole_pixels
 from tiltrack.sim import layout as L  # noqa: N812
-from tiltrack.sim.loop import _cameras
+from tiltrack.sim.loop import _cameras, batch_simulation
 from tiltrack.sim.result import RunInterrupted
 
 __all__ = ["LoopController", "OnboardController", "run_loop"]
@@ -188,12 +188,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     RunInterrupted
         On Ctrl-C after the first step: its `partial` is (traces, summary) of the steps done.
     """
-    if not scenarios:
-        raise ParameterError("batch: must hold at least one scenario (got 0)")
-    sim = scenarios[0].simulation
-    for s in scenarios[1:]:
-        if s.simulation != sim:
-            raise ParameterError("batch: all trials must share the [simulation] settings")
+    sim = batch_simulation(scenarios)
     if sim.hold != "zoh":
         raise ParameterError("simulation.hold: the full loop runs under the zero-order hold "
                              "(got 'continuous')")

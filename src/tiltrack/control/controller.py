@@ -242,10 +242,10 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     use_turn = turn_active(trk, prm.tracker)
     kalman_on = prm.tracker.kalman and trk.kf_on
 
-    # Feed-forward velocity: the truth (a simulation's 'true'), else the filter's, else none.
     # The target now as the filter has it: position and velocity.
     tx, ty, tz, tvx, tvy, tvz = (filter_state(trk, use_turn, t) if kalman_on
                                  else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    # Feed-forward velocity: the truth (a simulation's 'true'), else the filter's, else none.
     if prm.use_true:
         vff0 = true_velocity[0] * prm.velocity_scale
         vff1 = true_velocity[1] * prm.velocity_scale

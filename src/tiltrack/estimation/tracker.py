@@ -21,7 +21,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from tiltrack._jit import Record, Vector
-from tiltrack.model.kinematics import SERIES_BELOW, half_turn
+from tiltrack.model.kinematics import SERIES_BELOW, arc_turn
 from tiltrack.model.projection import MIN_DEPTH, camera_coordinates_rotated, features_from_camera
 
 __all__ = ["TRACKER_PARAMS", "TRACKER_SCRATCH", "TRACKER_STATE", "initial_tracker_state"]
@@ -226,19 +226,18 @@ def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: flo
 
 @register_jitable
 def ct_arc(x: Vector, dt: float) -> Any:
-    """The turn-rate state's arc over dt: (h, sin h, cos h, sinc h, sin, cos of the mid-arc
-    heading psi + h), h = w dt / 2; one sine and cosine pair (`kinematics.half_turn`)."""
-    h = 0.5 * x[6] * dt
-    sin_h, cos_h, sinc = half_turn(h)
-    mid = x[4] + h
-    return h, sin_h, cos_h, sinc, math.sin(mid), math.cos(mid)
+    """The turn-rate state's arc over dt: (sin psi, cos psi, then `kinematics.arc_turn`'s sin h,
+    cos h, sinc h, sin and cos of the mid-arc heading), h = w dt / 2; one sine and cosine pair."""
+    sin_psi, cos_psi = math.sin(x[4]), math.cos(x[4])
+    sin_h, cos_h, sinc, sin_mid, cos_mid = arc_turn(sin_psi, cos_psi, x[6], dt)
+    return sin_psi, cos_psi, sin_h, cos_h, sinc, sin_mid, cos_mid
 
 
 @register_jitable
 def ct_at(x: Vector, dt: float) -> Any:
     """Position (x, y, z) and velocity (v_x, v_y, v_z) of the turn-rate state after dt, without
     noise (the arc of eq. 1, constant v_y)."""
-    _, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
+    _, _, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
     chord = x[5] * dt * sinc
     # The heading at the end is the mid-arc one turned by h again.
     s_end, c_end = sm * cos_h + cm * sin_h, cm * cos_h - sm * sin_h
@@ -250,9 +249,10 @@ def ct_at(x: Vector, dt: float) -> Any:
 def ct_jacobian(x: Vector, dt: float) -> Any:
     """The turn-rate arc over dt and its Jacobian d(state after dt)/d state in closed form
     (the oracle's `turn_rate_jacobian`). The Jacobian is the identity but for J[1, 3] = J[4, 6] =
-    dt and six entries, returned with `ct_arc`'s values the prediction shares: (sin h, cos h,
+    dt and six entries, returned with `ct_arc`'s values the prediction shares: (sin psi, cos psi,
     sinc h, sin mid, cos mid, J[0, 4], J[0, 5], J[0, 6], J[2, 4], J[2, 5], J[2, 6])."""
-    h, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
+    sin_psi, cos_psi, sin_h, cos_h, sinc, sm, cm = ct_arc(x, dt)
+    h = 0.5 * x[6] * dt
     if abs(h) < SERIES_BELOW:
         h2 = h * h
         dsinc = h * (-1.0 / 3.0 + h2 * (1.0 / 30.0 + h2 * (-1.0 / 840.0 + h2 / 45360.0)))
@@ -261,7 +261,7 @@ def ct_jacobian(x: Vector, dt: float) -> Any:
     chord = x[5] * dt * sinc
     d_chord_ds = dt * sinc
     d_chord_dw = x[5] * dt * dsinc * 0.5 * dt
-    return (sin_h, cos_h, sinc, sm, cm, chord * cm, d_chord_ds * sm,
+    return (sin_psi, cos_psi, sinc, sm, cm, chord * cm, d_chord_ds * sm,
             d_chord_dw * sm + chord * cm * 0.5 * dt, -chord * sm, d_chord_ds * cm,
             d_chord_dw * cm - chord * sm * 0.5 * dt)
 
@@ -287,7 +287,7 @@ def ct_predict(x: Vector, p: Vector, dt: float, accel_std: float, turn_accel_std
                scratch: Record, out_x: Vector, out_p: Vector) -> Any:
     """EKF prediction over dt >= 0: the state on the arc, the covariance through its Jacobian."""
     tmp = scratch.tmp
-    sin_h, cos_h, sinc, sm, cm, j04, j05, j06, j24, j25, j26 = ct_jacobian(x, dt)
+    sp, cp, sinc, sm, cm, j04, j05, j06, j24, j25, j26 = ct_jacobian(x, dt)
     chord = x[5] * dt * sinc
     out_x[0], out_x[1], out_x[2] = x[0] + chord * sm, x[1] + x[3] * dt, x[2] + chord * cm
     out_x[3], out_x[4], out_x[5], out_x[6] = x[3], x[4] + x[6] * dt, x[5], x[6]
@@ -311,7 +311,6 @@ def ct_predict(x: Vector, p: Vector, dt: float, accel_std: float, turn_accel_std
         out_p[i, 5], out_p[i, 6] = t5, t6
     # Noise inputs: along-path, turn and vertical accelerations (their gamma vectors' entries).
     half = 0.5 * dt * dt
-    sp, cp = sm * cos_h - cm * sin_h, cm * cos_h + sm * sin_h  # the start's heading: mid - h
     a2 = accel_std * accel_std
     _add_outer(out_p, 0, 2, 5, half * sp, half * cp, dt, a2)
     _add_outer(out_p, 4, 6, 6, half, dt, 0.0, turn_accel_std * turn_accel_std)

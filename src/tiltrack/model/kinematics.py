@@ -19,6 +19,7 @@ from tiltrack._jit import Real, compiled_kernel, kernel_math
 
 __all__ = [
     "MOTION_CODES",
+    "arc_turn",
     "diff_drive_motion",
     "half_turn",
     "target_state",
@@ -113,6 +114,32 @@ def half_turn(h: float) -> Any:
 
 
 @register_jitable
+def arc_turn(sin_heading: float, cos_heading: float, w: float, dt: float) -> Any:
+    """The turn of the unicycle arc over dt (eq. 1) from a heading's sine and cosine.
+
+    The arc's chord is v dt sin h / h long, along the mid-arc heading: the heading turned by the
+    half turn h = w dt / 2 (angle addition, so no trigonometric call on a usual period).
+
+    Parameters
+    ----------
+    sin_heading, cos_heading : float
+        The heading's sine and cosine at the start.
+    w : float
+        Angular velocity [rad/s], held over `dt`.
+    dt : float
+        Duration [s].
+
+    Returns
+    -------
+    sin_h, cos_h, sinc_h, sin_mid, cos_mid : float
+        `half_turn(h)` and the mid-arc heading's sine and cosine.
+    """
+    sin_h, cos_h, sinc = half_turn(0.5 * w * dt)
+    return (sin_h, cos_h, sinc, sin_heading * cos_h + cos_heading * sin_h,
+            cos_heading * cos_h - sin_heading * sin_h)
+
+
+@register_jitable
 def unicycle_arc_turned(z: float, x: float, heading: float, sin_heading: float,
                         cos_heading: float, v: float, w: float, dt: float) -> Any:
     """`unicycle_arc` (eq. 1) for one pose whose heading's sine and cosine are known.
@@ -140,11 +167,8 @@ def unicycle_arc_turned(z: float, x: float, heading: float, sin_heading: float,
     z, x, heading : float
         The new pose.
     """
-    h = 0.5 * w * dt
-    sin_h, cos_h, sinc = half_turn(h)
+    _, _, sinc, sin_mid, cos_mid = arc_turn(sin_heading, cos_heading, w, dt)
     chord = v * dt * sinc
-    sin_mid = sin_heading * cos_h + cos_heading * sin_h
-    cos_mid = cos_heading * cos_h - sin_heading * sin_h
     return z + chord * cos_mid, x + chord * sin_mid, heading + w * dt
 
 

@@ -58,7 +58,7 @@ from tiltrack.model.projection import (
     camera_coordinates_rotated,
     features_from_camera,
 )
-from tiltrack.params import MAX_LATENCY_FRAMES, ParameterError, Scenario
+from tiltrack.params import MAX_LATENCY_FRAMES, ParameterError, Scenario, Simulation
 from tiltrack.sensing import draw_sensing_into, occluded
 from tiltrack.sim import layout as L  # noqa: N812
 from tiltrack.sim.result import RunInterrupted
@@ -541,9 +541,10 @@ class ClosedLoop:
     def __init__(self, scenarios: Sequence[Scenario], record_stride: int | None = 1,
                  first_trial: int = 0, reuse: BatchDraws | None = None) -> None:
         # The records are built once per distinct scenario object ([s] * 10_000 is one).
-        first: dict[int, int] = {}
-        index = np.array([first.setdefault(id(s), len(first)) for s in scenarios])
-        distinct = [scenarios[int(i)] for i in np.unique(index, return_index=True)[1]]
+        by_id = {id(s): s for s in scenarios}  # in the order they first appear
+        slot = {key: i for i, key in enumerate(by_id)}
+        index = np.array([slot[id(s)] for s in scenarios])
+        distinct = list(by_id.values())
         tables = [L.waypoint_table(s.target) for s in distinct]
         self.waypoints = np.zeros((len(distinct), max(t.shape[0] for t in tables), 4))
         for i, table in enumerate(tables):
@@ -635,6 +636,22 @@ class ClosedLoop:
         return traces, _partial_summary(traces, self.world, self.world_state)
 
 
+def batch_simulation(scenarios: Sequence[Scenario]) -> Simulation:
+    """The `[simulation]` settings a batch's trials share.
+
+    Raises
+    ------
+    ParameterError
+        For an empty batch, or trials whose settings differ.
+    """
+    if not scenarios:
+        raise ParameterError("batch: must hold at least one scenario (got 0)")
+    sim = scenarios[0].simulation
+    if any(s.simulation != sim for s in scenarios[1:]):
+        raise ParameterError("batch: all trials must share the [simulation] settings")
+    return sim
+
+
 def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
              cameras: Mapping[int, Any] | None = None,
              controller: "LoopController | None" = None,
@@ -674,12 +691,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     RunInterrupted
         On Ctrl-C after the first chunk: its `partial` is (traces, summary) of the steps done.
     """
-    if not scenarios:
-        raise ParameterError("batch: must hold at least one scenario (got 0)")
-    sim = scenarios[0].simulation
-    for s in scenarios[1:]:
-        if s.simulation != sim:
-            raise ParameterError("batch: all trials must share the [simulation] settings")
+    sim = batch_simulation(scenarios)
     n, n_steps = len(scenarios), sim.n_steps
     eyes = _cameras(scenarios) if cameras is None else dict(cameras)
     if sim.hold != "zoh" and (eyes or controller is not None):
