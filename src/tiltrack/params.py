@@ -42,6 +42,7 @@ ESTIMATORS = ("kalman", "turn_rate", "true", "none")
 NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
 VISION_DETECTORS = ("none", "blob", "aruco", "face")
+SEARCH_PATTERNS = ("predicted", "last_seen")
 MAX_STEPS = 20_000_000
 MAX_LATENCY_FRAMES = 30  # a detection may arrive up to this many frames late
 
@@ -510,7 +511,8 @@ class Estimator:
     process_noise : float
         Standard deviation of the target's acceleration the filter allows [m/s^2].
     measurement_noise_px : float
-        Pixel noise the filter assumes on each feature [px].
+        Pixel noise the filter assumes on each feature [px]; with `adaptive_noise`, the least
+        it assumes (it estimates a larger noise online).
     initial_velocity_std : float
         Prior standard deviation of the target's velocity [m/s].
     gate : float
@@ -524,6 +526,17 @@ class Estimator:
         Time the constant-velocity filter runs before the turn-rate one starts from it [s].
     turn_min_speed : float
         Speed the target must show before the turn-rate filter starts [m/s].
+    adaptive_noise : bool
+        Estimate the detector's pixel noise online from the innovations, starting from
+        `measurement_noise_px` and never below it (a median tracker of the normalized
+        innovation; see `tiltrack.estimation.tracker`); False: trust `measurement_noise_px`.
+    robust_after : int
+        Rejections in a row after which a detection that fails the gate, but not the gross
+        gate, updates the filter with a Huber weight instead of being rejected (so rejections
+        never starve the track); 0: never.
+    gross_gate : float
+        Squared Mahalanobis distance beyond which a detection is always rejected (a gross
+        outlier), in [gate, 1e6].
     """
 
     kind: str = "kalman"
@@ -536,6 +549,9 @@ class Estimator:
     initial_turn_rate_std: float = 0.3
     turn_warmup: float = 2.0
     turn_min_speed: float = 0.03
+    adaptive_noise: bool = True
+    robust_after: int = 2
+    gross_gate: float = 400.0
 
     def __post_init__(self) -> None:
         _require(self.kind in ESTIMATORS, "estimator.kind", f"one of {', '.join(ESTIMATORS)}",
@@ -552,6 +568,8 @@ class Estimator:
                   "rad/s")
         _in_range("estimator.turn_warmup", self.turn_warmup, 0.0, 600.0, "s")
         _in_range("estimator.turn_min_speed", self.turn_min_speed, 0.0, 100.0, "m/s")
+        _count("estimator.robust_after", self.robust_after, 0, 1000)
+        _in_range("estimator.gross_gate", self.gross_gate, self.gate, 1e6)
 
 
 @dataclass(frozen=True)
@@ -658,22 +676,36 @@ class Loss:
     Attributes
     ----------
     timeout : float
-        Time without an accepted detection after which the target counts as lost [s].
+        Time without an accepted detection after which the controller stops trusting its last
+        detection [s]: it coasts on the estimator's prediction if that is still trustworthy
+        (`coast_horizon`, `coast_spread`), else the target counts as lost.
     reject_limit : int
         Consecutive rejections by the estimator after which it counts as lost.
     stop_time : float
         Time in which the commands ramp down to zero once lost [s].
     search_turn_rate : float
-        Largest turn rate of the search [rad/s]. The search turns and tilts toward where the
-        target was last seen, as the estimator predicts it for `predict_horizon` seconds after
-        the loss; then, facing that point without a detection, it sweeps toward the side the
-        target was going.
+        Largest turn rate of the search [rad/s].
     search_tilt_rate : float
         Largest tilt rate of the search [rad/s].
     predict_horizon : float
-        How long after the loss the search follows the estimator's prediction [s].
+        How long after the loss the search follows the estimator's prediction before it
+        sweeps [s].
     confirm_frames : int
-        Consecutive detections needed to resume tracking.
+        Consecutive detections needed to resume tracking after a loss (a detection that passes
+        the estimator's gate against its prediction resumes at once while the prediction is
+        within `coast_horizon`).
+    coast_horizon : float
+        Longest time after the last accepted detection for which the law may run on the
+        estimator's prediction (the mode 'coasting') [s]; 0: never coast.
+    coast_spread : float
+        Largest one-sigma spread of the predicted box centre, carried from the estimator's
+        covariance into the image, for which the prediction is trusted, as a fraction of the
+        image's half-width (x) and half-height (y), in (0, 10].
+    search : str
+        'predicted': the search turns the way and at the rate the target's bearing was
+        changing, and tilts toward its predicted height, then sweeps on that way; 'last_seen':
+        it turns and tilts toward the estimator's predicted position, then sweeps toward the
+        side the target went in the image.
     """
 
     timeout: float = 0.5
@@ -683,6 +715,9 @@ class Loss:
     search_tilt_rate: float = 0.3
     predict_horizon: float = 2.0
     confirm_frames: int = 2
+    coast_horizon: float = 8.0
+    coast_spread: float = 1.0
+    search: str = "predicted"
 
     def __post_init__(self) -> None:
         _in_range("loss.timeout", self.timeout, 0.0, 3600.0, "s")
@@ -692,6 +727,10 @@ class Loss:
         _in_range("loss.search_tilt_rate", self.search_tilt_rate, 0.0, 10.0, "rad/s")
         _in_range("loss.predict_horizon", self.predict_horizon, 0.0, 60.0, "s")
         _count("loss.confirm_frames", self.confirm_frames, 1, 1000)
+        _in_range("loss.coast_horizon", self.coast_horizon, 0.0, 600.0, "s")
+        _in_range("loss.coast_spread", self.coast_spread, 1e-3, 10.0)
+        _require(self.search in SEARCH_PATTERNS, "loss.search",
+                 f"one of {', '.join(SEARCH_PATTERNS)}", self.search)
 
 
 @dataclass(frozen=True)

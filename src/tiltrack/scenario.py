@@ -43,6 +43,7 @@ __all__ = [
     "builtin_names",
     "convert_field",
     "idealized",
+    "legacy_tracking",
     "load_builtin",
     "load_scenario",
     "scenario_from_dict",
@@ -330,3 +331,27 @@ def idealized(scenario: Scenario) -> Scenario:
         controller=dataclasses.replace(scenario.controller, integral=False),
         vision=Vision(),
     )
+
+
+def legacy_tracking(scenario: Scenario) -> Scenario:
+    """A copy with the tracker as it was before coasting and the noise estimate: the prediction
+    is never coasted on (nor gated against after a loss), the search aims at the last
+    prediction and sweeps toward the side the target went, the filter trusts its configured
+    pixel noise and rejects whatever fails its gate.
+
+    The 'before' of the studies that measure those additions, and the policy the tests' numpy
+    oracle holds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Any scenario.
+
+    Returns
+    -------
+    Scenario
+    """
+    return dataclasses.replace(
+        scenario,
+        loss=dataclasses.replace(scenario.loss, coast_horizon=0.0, search="last_seen"),
+        estimator=dataclasses.replace(scenario.estimator, adaptive_noise=False, robust_after=0))

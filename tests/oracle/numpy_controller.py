@@ -1,6 +1,12 @@
 """The test oracle: the numpy controller step that `tiltrack.control.controller` was compiled
 from (issue 10), one step at a time over a leading trial axis, with its state in a dataclass of
-arrays. `tests/oracle/numpy_loop.py` runs it."""
+arrays. `tests/oracle/numpy_loop.py` runs it.
+
+It holds the policy without what issue 16 added (coasting, the reacquisition by the gate, the
+'predicted' search, the noise estimate and the Huber-weighted updates):
+`tiltrack.scenario.legacy_tracking` turns those off in a scenario, and `controller_params`
+refuses a scenario that has them on. What issue 16 kept
+in every case, the law's features from the filter where one runs, it holds too."""
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -126,6 +132,11 @@ _TRIPLES: dict[str, Callable[[Scenario], Any]] = {
 }
 
 
+def _is_legacy(s: Scenario) -> bool:
+    return (s.loss.coast_horizon == 0 and s.loss.search == "last_seen"
+            and not s.estimator.adaptive_noise and s.estimator.robust_after == 0)
+
+
 def controller_params(scenarios: Sequence[Scenario]) -> ControllerParams:
     """The controller's side of each scenario: nominal parameters and settings.
 
@@ -138,6 +149,9 @@ def controller_params(scenarios: Sequence[Scenario]) -> ControllerParams:
     -------
     ControllerParams
     """
+    if not all(_is_legacy(s) for s in scenarios):
+        raise ValueError("the oracle holds the policy without coasting, the noise estimate and "
+                         "the Huber updates: pass legacy_tracking(scenario)")
     resolved = [s.nominal.resolve(s.camera, s.robot, s.target) for s in scenarios]
     nominal = {k: np.array([r[k] for r in resolved], dtype=float) for k in resolved[0]}
     values = {k: _per_trial(scenarios, f) for k, f in (_SCALARS | _TRIPLES).items()}
@@ -268,6 +282,8 @@ class StepOutput:
         The target velocity fed forward (v_x, v_y, v_z) [m/s].
     accepted : ndarray of bool, shape (n,)
         The delivered detection passed the gate.
+    noise_px : ndarray, shape (n,)
+        The pixel noise the filter assumes (the configured one); NaN without a filter.
     """
 
     command: Array
@@ -278,6 +294,7 @@ class StepOutput:
     det_b: Array
     velocity: Array
     accepted: Mask
+    noise_px: Array
 
 
 def _where3(mask: Mask, a: Array, b: Array) -> Array:
@@ -413,8 +430,8 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
                            v_filter)
     v_ff = np.where(val["use_true"][:, None] > 0, v_true,
                     np.where((kalman & kf_on)[:, None], v_filter, 0.0))
-    # Features for the law: a fresh measurement, else the filter's prediction re-projected.
-    fresh = accepted & (t_cap >= t)
+    # Features for the law: the filter's estimate re-projected where a filter runs, else the
+    # detection as it is (without a filter, or a fresh one the filter could not use).
     now_pos = _filter_position(np.full(n, t), kf_x, kf_t, ct_x, ct_t, ct_active)
     px_c, py_c, pz_c = camera_coordinates(oz, ox, oth, phi, now_pos[:, 0], now_pos[:, 1],
                                           now_pos[:, 2], nom["dy"])
@@ -422,9 +439,9 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
     predicted = np.stack(features_from_camera(px_c, py_c, pz_safe, nom["fx"], nom["fy"],
                                               nom["width"]), axis=1)
     can_predict = kalman & kf_on & (pz_c > MIN_DEPTH)
-    stale = accepted & ~fresh & ~kalman  # delayed measurement and no filter: use it as is
-    feats = _where3(fresh | stale, z_meas, _where3(can_predict, predicted, nan3))
-    have = fresh | stale | can_predict
+    direct = accepted & (~kalman | (t_cap >= t))
+    feats = _where3(can_predict, predicted, _where3(direct, z_meas, nan3))
+    have = can_predict | direct
 
     # Loss: too long without an accepted detection, repeated rejections, or the predicted
     # box outside the image.
@@ -572,7 +589,8 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
     e_sum = np.where(integ_on[:, None], e_sum + errors * dt, e_sum)
 
     output = StepOutput(command=u, status=status, mode=mode, features=feats, si=si,
-                        det_b=np.where(have, det, np.nan), velocity=v_ff, accepted=accepted)
+                        det_b=np.where(have, det, np.nan), velocity=v_ff, accepted=accepted,
+                        noise_px=np.where(kalman, val["meas_px"], np.nan))
     new_state = ControllerState(
         kf_x=kf_x, kf_p=kf_p, kf_on=kf_on, kf_t=kf_t, kf_since=kf_since, kf_count=kf_count,
         ct_x=ct_x, ct_p=ct_p, ct_on=ct_on, ct_t=ct_t, aim_ct=aim_ct, rejections=rejections,

@@ -139,7 +139,11 @@ def test_trace_columns_of_the_issue_exist(paper_zoh_40s: SimulationResult) -> No
     wanted = ("t robot_z robot_x robot_theta tilt target_x target_y target_z target_vx "
               "target_vy target_vz x_i y_i d_x v w w_t si").split()
     assert set(wanted) <= set(paper_zoh_40s.columns)
-    assert np.all(np.isfinite(paper_zoh_40s.trace))
+    # Every column is finite but the filter's noise estimate: the paper feeds the true
+    # velocity forward, and no filter runs.
+    filtered = [k for k, name in enumerate(paper_zoh_40s.columns) if name != "noise_px_est"]
+    assert np.all(np.isfinite(paper_zoh_40s.trace[:, filtered]))
+    assert np.all(np.isnan(paper_zoh_40s["noise_px_est"]))
     np.testing.assert_allclose(np.diff(paper_zoh_40s["t"]), 1 / 30, rtol=1e-9)
 
 

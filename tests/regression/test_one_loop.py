@@ -2,11 +2,13 @@
 
 The oracle (tests/oracle) is the numpy loop and controller step the compiled ones were ported
 from; the compiled loop must give its numbers at every step, in every built-in scenario and
-where the target leaves the view or passes behind the camera. The policy (one home:
-`tiltrack.control.controller`): without features the last command is held until the loss rule
-declares the target lost (no accepted detection for `loss.timeout`), then it ramps to a stop
-over `loss.stop_time` and the search begins; a refused law (not finite, SI < min_si) stops the
-robot with STATUS_STOPPED; a target nearer than MIN_DEPTH gives no features.
+where the target leaves the view or passes behind the camera, with issue 16's additions off
+(`legacy_tracking`: they have their own tests in tests/regression/test_real_world_tracking.py).
+The policy (one home: `tiltrack.control.controller`), without coasting: without features the
+last command is held until the loss rule declares the target lost (no accepted detection for
+`loss.timeout`), then it ramps to a stop over `loss.stop_time` and the search begins; a refused
+law (not finite, SI < min_si) stops the robot with STATUS_STOPPED; a target nearer than
+MIN_DEPTH gives no features.
 """
 
 import dataclasses
@@ -26,7 +28,13 @@ from tiltrack.control.modes import (
 )
 from tiltrack.model.projection import MIN_DEPTH, camera_coordinates
 from tiltrack.params import Scenario
-from tiltrack.scenario import builtin_names, idealized, load_builtin, scenario_from_dict
+from tiltrack.scenario import (
+    builtin_names,
+    idealized,
+    legacy_tracking,
+    load_builtin,
+    scenario_from_dict,
+)
 from tiltrack.sim.layout import COL
 from tiltrack.sim.loop import run_loop
 
@@ -41,7 +49,7 @@ def assert_same_traces(compiled: np.ndarray, oracle: np.ndarray, what: str) -> N
 @pytest.mark.parametrize("name", [n for n in builtin_names()
                                   if load_builtin(n).vision.detector == "none"])
 def test_the_compiled_loop_is_the_numpy_oracle_step_by_step(name: str) -> None:
-    scenario = with_simulation(load_builtin(name), duration=SECONDS)
+    scenario = legacy_tracking(with_simulation(load_builtin(name), duration=SECONDS))
     trials = [scenario] * 3  # trial i draws from (seed, i)
     compiled, summary = run_loop(trials, 1)
     oracle, oracle_summary = numpy_loop.run_loop(trials, 1)
@@ -76,12 +84,12 @@ CASES = {"singular": singular, "leaving the view": leaving_the_view,
 
 
 def every_effect_off(s: Scenario) -> Scenario:
-    return idealized(s)
+    return legacy_tracking(idealized(s))
 
 
 def supervisor_on(s: Scenario) -> Scenario:
-    return dataclasses.replace(idealized(s), supervisor=dataclasses.replace(
-        s.supervisor, enabled=True))
+    return legacy_tracking(dataclasses.replace(idealized(s), supervisor=dataclasses.replace(
+        s.supervisor, enabled=True)))
 
 
 @pytest.mark.parametrize("variant", [every_effect_off, supervisor_on])

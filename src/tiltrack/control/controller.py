@@ -15,10 +15,13 @@ measurements. Its state and parameters are numpy structured records (`CONTROLLER
 and `ControllerStepper` calls it for one robot from Python (the ROS 2 controller node).
 
 The policy when there are no features, and when the law is refused (one home,
-`tiltrack.control.modes`): without features (no detection and no prediction, a target closer
-than `MIN_DEPTH` included) the last command is held until the loss rule declares the target
-lost, then the stop ramp and the search take over; where the law's command is not finite or SI
-is below `min_si`, the command is zero and the status `STATUS_STOPPED`.
+`tiltrack.control.modes`): where a filter runs, the law's features are its estimate
+re-projected, and past `loss.timeout` without a detection the law coasts on them while the
+prediction is trustworthy (`supervision.coast_trusted`); without features (no detection and no
+prediction, a target closer than `MIN_DEPTH` included) the last command is held until the loss
+rule declares the target lost, then the stop ramp and the search take over; where the law's
+command is not finite or SI is below `min_si`, the command is zero and the status
+`STATUS_STOPPED`.
 """
 
 import math
@@ -43,6 +46,7 @@ from tiltrack.control.laws import (
     law_command,
 )
 from tiltrack.control.modes import (
+    MODE_COASTING,
     MODE_FALLBACK,
     MODE_LOST,
     MODE_SEARCHING,
@@ -55,8 +59,11 @@ from tiltrack.control.supervision import (
     SEARCH_LOOKAHEAD,
     SUPERVISOR_PARAMS,
     SUPERVISOR_STATE,
+    bearing_and_rate,
+    coast_trusted,
     declare_lost,
     in_image,
+    is_hunting,
     is_tracking,
     loss_detected,
     reacquired,
@@ -64,6 +71,7 @@ from tiltrack.control.supervision import (
     search_side,
     singularity_switch,
     stop_ramp,
+    sweep_offset,
 )
 from tiltrack.control.tsai_song import law_accepted
 from tiltrack.estimation import tracker
@@ -71,9 +79,11 @@ from tiltrack.estimation.tracker import (
     TRACKER_PARAMS,
     TRACKER_SCRATCH,
     TRACKER_STATE,
+    assumed_noise_px,
     filter_position,
     filter_state,
     predicted_features,
+    predicted_spread,
     seen_position,
     start_track,
     track,
@@ -125,6 +135,7 @@ STEP_OUTPUT = np.dtype([
     ("det_b", "f8"),            # det B_i of eq. 10; NaN without features
     ("velocity", "f8", (3,)),   # the target velocity fed forward [m/s]
     ("accepted", "?"),          # the delivered detection passed the gate
+    ("noise_px", "f8"),         # the pixel noise the filter assumes now [px]; NaN: no filter
 ])
 """What a controller step gives."""
 
@@ -178,6 +189,10 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         trk["turn_min_speed"], trk["meas_px"] = est.turn_min_speed, est.measurement_noise_px
         trk["vel_std"], trk["gate"], trk["confirm"] = (est.initial_velocity_std, est.gate,
                                                        loss.confirm_frames)
+        trk["adaptive"], trk["robust_after"] = est.adaptive_noise, est.robust_after
+        trk["gross_gate"] = est.gross_gate
+        trk["noise_log_max"] = 2.0 * math.log(max(tracker.NOISE_CEILING_PX
+                                                  / est.measurement_noise_px, 1.0))
         spv = p["supervisor"]
         spv["supervised"], spv["si_enter"] = sup.enabled, sup.si_threshold
         spv["si_leave"] = sup.si_threshold + sup.hysteresis
@@ -186,6 +201,8 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         spv["search_tilt"], spv["horizon"] = loss.search_tilt_rate, loss.predict_horizon
         spv["confirm"] = loss.confirm_frames
         spv["image_w"], spv["image_h"] = s.camera.image_width, s.camera.image_height
+        spv["coast_horizon"], spv["coast_spread"] = loss.coast_horizon, loss.coast_spread
+        spv["search_predicted"] = loss.search == "predicted"
         law = p["law"]
         law["desired"], law["rates"], law["min_si"] = ctl.desired, ctl.rates, ctl.min_si
         law["integral"], law["k_i"] = ctl.integral, ctl.integral_rate
@@ -198,6 +215,44 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         limits["wheel_base"] = p["nominal"]["wheel_base"]
         p["use_true"], p["velocity_scale"] = est.kind == "true", est.velocity_scale
     return out
+
+
+@register_jitable
+def _search_rates(state: Record, prm: Record, t: float, oz: float, ox: float, oth: float,
+                  phi: float) -> Any:
+    """The search's turn and tilt rates (v = 0), from the odometry and tilt now.
+
+    The aim: the filter's prediction up to the horizon after the loss (it follows a target
+    that went on moving, or hides), else the last detection's position; with the 'predicted'
+    search, turned to the bearing extrapolated at the rate it was changing. Facing the aim after
+    the horizon without a detection, it sweeps on: back and forth about the bearing
+    ('predicted'), or one way round ('last_seen').
+    """
+    trk, sup = state.tracker, state.supervisor
+    spv, lim, nom = prm.supervisor, prm.limits, prm.nominal
+    predicted = spv.search_predicted and sup.aim_kf
+    if sup.aim_kf:
+        aim_x, aim_y, aim_z = filter_position(trk, sup.aim_ct, min(t, sup.t_mode + spv.horizon))
+    else:
+        aim_x, aim_y, aim_z = seen_position(trk, nom)
+    if predicted:
+        bearing = sup.bearing + sup.bearing_rate * (t - sup.t_mode)
+        if sup.sweeping:
+            bearing += sweep_offset(t - sup.t_sweep, spv.search_turn,
+                                    math.atan2(0.5 * spv.image_w, nom.fx), sup.side)
+        reach = math.hypot(aim_x - ox, aim_z - oz)
+        aim_x, aim_z = ox + reach * math.sin(bearing), oz + reach * math.cos(bearing)
+    search_w, search_wt, turn_error = search_command(
+        aim_x, aim_y, aim_z, oz, ox, oth, phi, sup.sweeping and not predicted, sup.side,
+        spv.search_turn, spv.search_tilt, lim.tilt_min, lim.tilt_max)
+    if t - sup.t_mode >= spv.horizon and not sup.sweeping and abs(turn_error) < AIMED:
+        sup.sweeping = True  # from now on sweep (the 'last_seen' search: this step too)
+        sup.t_sweep = t
+        if not predicted:
+            search_w, search_wt, _ = search_command(
+                aim_x, aim_y, aim_z, oz, ox, oth, phi, True, sup.side, spv.search_turn,
+                spv.search_tilt, lim.tilt_min, lim.tilt_max)
+    return search_w, search_wt
 
 
 @register_jitable
@@ -234,11 +289,24 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
         Written.
     """
     trk, sup, law = state.tracker, state.supervisor, state.law
-    nom, lim = prm.nominal, prm.limits
+    nom, lim, spv = prm.nominal, prm.limits, prm.supervisor
     scratch = state.scratch
     u_prev = state.u_prev
     tracking = is_tracking(sup)
-    accepted = track(trk, prm.tracker, z, valid, t_cap, pose, tracking, nom, scratch)
+    coasting = sup.mode == MODE_COASTING
+    # Lost or searching, a detection is checked against the kept prediction while that is
+    # within the coasting horizon (of a confirmed track): passing the gate, it resumes at once.
+    against_kept = (is_hunting(sup) and valid and sup.aim_kf and spv.coast_horizon > 0
+              and trk.kf_count >= prm.tracker.confirm
+              and t_cap - trk.last_accept <= spv.coast_horizon)
+    if against_kept:
+        trk.kf_on = True
+        trk.ct_on = sup.aim_ct
+    accepted, weighted = track(trk, prm.tracker, z, valid, t_cap, pose,
+                               tracking or coasting or against_kept, nom, scratch)
+    if against_kept and not accepted:
+        trk.kf_on = False
+        trk.ct_on = False
     use_turn = turn_active(trk, prm.tracker)
     kalman_on = prm.tracker.kalman and trk.kf_on
 
@@ -252,47 +320,76 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
         vff2 = true_velocity[2] * prm.velocity_scale
     else:
         vff0, vff1, vff2 = tvx, tvy, tvz
-    # Features for the law: a fresh measurement, else the filter's prediction re-projected.
-    fresh = accepted and t_cap >= t
+    # Features for the law: the filter's estimate re-projected where a filter runs (it weighs
+    # a detection by its noise, and bridges drops and latency), else the detection as it is
+    # (without a filter; or a fresh one the filter could not use, a degenerate box).
     p0, p1, p2, depth = 0.0, 0.0, 0.0, -np.inf
     if kalman_on:
         p0, p1, p2, depth = predicted_features(tx, ty, tz, oz, ox, sin_oth, cos_oth, sin_phi,
                                                cos_phi, nom)
     can_predict = kalman_on and depth > MIN_DEPTH
-    stale = accepted and not fresh and not prm.tracker.kalman  # delayed, no filter: as is
+    direct = accepted and (not prm.tracker.kalman or (not weighted and t_cap >= t))
     feats = out.features
-    if fresh or stale:
-        feats[0], feats[1], feats[2] = z[0], z[1], z[2]
-    elif can_predict:
+    if can_predict:
         feats[0], feats[1], feats[2] = p0, p1, p2
+    elif direct:
+        feats[0], feats[1], feats[2] = z[0], z[1], z[2]
     else:
         feats[0], feats[1], feats[2] = np.nan, np.nan, np.nan
-    have = fresh or stale or can_predict
+    have = can_predict or direct
 
     # Loss: too long without an accepted detection, repeated rejections, or the predicted box
-    # outside the image.
+    # outside the image. Past the timeout a trustworthy prediction is coasted on instead.
     outside = (not accepted and have
-               and not in_image(feats[0], feats[1], feats[2], nom.cx, nom.cy,
-                                prm.supervisor.image_w, prm.supervisor.image_h))
-    if tracking and loss_detected(t, trk.last_accept, trk.rejections, outside, prm.supervisor):
-        # The side a search turns to: where the filter says the target is heading in the image.
+               and not in_image(feats[0], feats[1], feats[2], nom.cx, nom.cy, spv.image_w,
+                                spv.image_h))
+    lose = False
+    if coasting and accepted:
+        sup.mode = MODE_TRACKING  # a detection within the gate: tracking again, at once
+    elif (tracking or coasting) and loss_detected(t, trk.last_accept, trk.rejections, outside,
+                                                 spv):
+        # (Not out of the fallback, nor on a tentative track or after rejections.)
+        trusted = False
+        if ((coasting or sup.mode == MODE_TRACKING) and can_predict and spv.coast_horizon > 0
+                and trk.kf_count >= prm.tracker.confirm and trk.rejections < spv.reject_limit):
+            spread_x, spread_y = predicted_spread(trk, prm.tracker, use_turn, t, oz, ox,
+                                                  sin_oth, cos_oth, sin_phi, cos_phi, nom,
+                                                  scratch)
+            trusted = coast_trusted(t - trk.last_accept, not outside, spread_x, spread_y, spv)
+        if trusted:
+            sup.mode = MODE_COASTING
+        else:
+            lose = True
+    if lose:
+        # The side a search turns to: where the filter says the target is heading in the image
+        # ('last_seen'), or the way its bearing was turning ('predicted').
         ax, ay, az = filter_position(trk, use_turn, t + SEARCH_LOOKAHEAD)
         ax_c, _, az_c = camera_coordinates_rotated(oz, ox, sin_oth, cos_oth, sin_phi, cos_phi,
                                                    ax, ay, az, nom.dy)
         drift = -nom.fx * ax_c / (az_c if az_c > MIN_DEPTH else 1.0) - p0
         moving = can_predict and az_c > MIN_DEPTH and abs(drift) > 1.0
-        declare_lost(sup, t, u_prev, search_side(drift, moving, trk.seen[0]))
+        side = search_side(drift, moving, trk.seen[0])
+        bearing, bearing_rate = bearing_and_rate(tx, tz, tvx, tvz, oz, ox)
+        if spv.search_predicted and kalman_on and bearing_rate != 0.0:
+            side = 1.0 if bearing_rate > 0 else -1.0
+        declare_lost(sup, t, u_prev, side)
+        sup.bearing, sup.bearing_rate = bearing, bearing_rate
         sup.aim_kf = trk.kf_on
         # The turn-rate filter keeps its state for the search's aim, flagged inactive for use.
         sup.aim_ct = use_turn
         trk.kf_on = False
         trk.ct_on = False
         law.integ_on = False
-    # Reacquisition: consecutive detections while lost or searching restart the track.
-    found = reacquired(sup, valid, prm.supervisor)
+    # Reacquisition: a detection within the gate of the kept prediction resumes at once;
+    # otherwise consecutive detections while lost or searching restart the track.
+    regained = against_kept and accepted
+    if regained:
+        sup.mode = MODE_TRACKING
+        sup.aim_ct = False
+    found = reacquired(sup, valid, spv)
     if found:
-        tracker.reconstruct(z, pose, nom.fx, nom.fy, nom.width, nom.dy, prm.tracker.meas_px,
-                            scratch.pos, scratch.r)
+        tracker.reconstruct(z, pose, nom.fx, nom.fy, nom.width, nom.dy,
+                            assumed_noise_px(trk, prm.tracker), scratch.pos, scratch.r)
         start_track(trk, scratch.pos, scratch.r, prm.tracker.vel_std, t_cap)
         if prm.tracker.kalman:
             trk.kf_on = True
@@ -303,6 +400,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
             trk.seen[i] = z[i]
             feats[i] = z[i]
         have = True
+    found = found or regained
 
     # Supervisor: the signed SI of eq. 11 from the features and the nominal parameters.
     f0 = feats[0] if math.isfinite(feats[0]) else 1.0
@@ -313,7 +411,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     signed_si = (signed_singularity_index_rotated(f1, f2, sin_phi, cos_phi, nom.fx, nom.fy,
                                                   nom.width, nom.dy) if have else np.nan)
     si = abs(signed_si)
-    to_fallback, to_law = singularity_switch(sup, signed_si, have, prm.supervisor)
+    to_fallback, to_law = singularity_switch(sup, signed_si, have, spv)
     errors = state.work.errors
     for i in range(3):
         errors[i] = prm.law.desired[i] - safe[i]
@@ -324,7 +422,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     # The law (eq. 12) with the integral action's set-point shift.
     integ = prm.law.integral and sup.mode == MODE_TRACKING and have
     desired = state.work.desired
-    integral_setpoint(law, prm.law, errors, integ, dt, desired)
+    hold = prm.law.integral and sup.mode == MODE_COASTING
+    integral_setpoint(law, prm.law, errors, integ, hold, dt, desired)
     v, w, w_t, det = law_command(safe, sin_phi, cos_phi, sin_oth, cos_oth, (vff0, vff1, vff2),
                                  desired, prm.law, nom)
     law_ok = law_accepted(v, w, w_t, si, prm.law.min_si)
@@ -352,33 +451,18 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     fade = blend_fade(law, prm.law, t) if gap else 0.0  # (no gap: nothing to fade)
     if in_fallback:
         law.pid_i[0], law.pid_i[1], law.pid_i[2] = n0, n1, n2
-    # Lost: ramp down; then search toward where the target was last seen.
-    ramp = stop_ramp(t, sup.t_mode, prm.supervisor.stop_time)
+    # Lost: ramp down; then search.
+    ramp = stop_ramp(t, sup.t_mode, spv.stop_time)
     if sup.mode == MODE_LOST and ramp <= 0.0:
         sup.mode = MODE_SEARCHING
     search_w, search_wt = 0.0, 0.0
     if sup.mode == MODE_SEARCHING:
-        # The aim: the filter's prediction up to the horizon after the loss (it follows a
-        # target that went on moving, or hides), else the last detection's position. Facing
-        # the aim after the horizon without a detection, sweep toward the side it went.
-        if sup.aim_kf:
-            aim_x, aim_y, aim_z = filter_position(trk, sup.aim_ct,
-                                                  min(t, sup.t_mode + prm.supervisor.horizon))
-        else:
-            aim_x, aim_y, aim_z = seen_position(trk, nom)
-        spv = prm.supervisor
-        search_w, search_wt, turn_error = search_command(
-            aim_x, aim_y, aim_z, oz, ox, oth, phi, sup.sweeping, sup.side, spv.search_turn,
-            spv.search_tilt, lim.tilt_min, lim.tilt_max)
-        if (t - sup.t_mode >= spv.horizon and not sup.sweeping and abs(turn_error) < AIMED):
-            sup.sweeping = True  # from now on sweep; this step too
-            search_w, search_wt, _ = search_command(
-                aim_x, aim_y, aim_z, oz, ox, oth, phi, True, sup.side, spv.search_turn,
-                spv.search_tilt, lim.tilt_min, lim.tilt_max)
+        search_w, search_wt = _search_rates(state, prm, t, oz, ox, oth, phi)
 
     status = STATUS_OK
     u = out.command
-    track_now = sup.mode == MODE_TRACKING and have
+    # Coasting, the law runs on the predicted features with the same safeguards.
+    track_now = (sup.mode == MODE_TRACKING or sup.mode == MODE_COASTING) and have
     stop = track_now and not law_ok
     if sup.mode == MODE_SEARCHING:
         u[0], u[1], u[2] = 0.0, search_w, search_wt
@@ -416,6 +500,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     out.si = si
     out.det_b = det if have else np.nan
     out.accepted = accepted
+    out.noise_px = assumed_noise_px(trk, prm.tracker) if prm.tracker.kalman else np.nan
 
 
 _step_kernel = compiled_kernel(*SOURCES)

@@ -67,13 +67,14 @@ def initial_law_state(n: int) -> np.ndarray:
 
 
 @register_jitable
-def integral_setpoint(law: Record, prm: Record, errors: Vector, integ: bool, dt: float,
-                      out: Record) -> Any:
+def integral_setpoint(law: Record, prm: Record, errors: Vector, integ: bool, hold: bool,
+                      dt: float, out: Record) -> Any:
     """The integral action's set point X_f - sigma / (rho_i beta_i), written into `out`.
 
     sigma = sigma0 - k_I (X_e - X_e(t0) + Lambda_dt sum X_e dt), Lambda_dt = (1 - exp(-rho_i
     beta_i dt)) / dt (the sampled decay of eq. 9). `integ` says the action runs this step; a
-    (re)start keeps sigma and measures from here.
+    (re)start keeps sigma and measures from here. `hold` keeps the shift of the last sigma
+    without integrating (coasting on a prediction).
     """
     if integ and not law.integ_on:
         for i in range(3):
@@ -87,7 +88,8 @@ def integral_setpoint(law: Record, prm: Record, errors: Vector, integ: bool, dt:
             law.sigma[i] = law.sigma0[i] - prm.k_i * residual
     law.integ_on = integ
     for i in range(3):
-        out[i] = prm.desired[i] - law.sigma[i] / prm.rates[i] if integ else prm.desired[i]
+        out[i] = (prm.desired[i] - law.sigma[i] / prm.rates[i] if integ or hold
+                  else prm.desired[i])
 
 
 @register_jitable

@@ -1,7 +1,7 @@
 """The controller's modes and statuses, as recorded in the trace's `mode` and `status` columns."""
 
-__all__ = ["MODE_FALLBACK", "MODE_LOST", "MODE_NAMES", "MODE_SEARCHING", "MODE_TRACKING",
-           "STATUS_OK", "STATUS_STOPPED"]
+__all__ = ["MODE_COASTING", "MODE_FALLBACK", "MODE_LOST", "MODE_NAMES", "MODE_SEARCHING",
+           "MODE_TRACKING", "STATUS_OK", "STATUS_STOPPED"]
 
 MODE_TRACKING = 0
 """The law of eq. 12 (with the blend out of the fallback) drives the robot."""
@@ -10,8 +10,11 @@ MODE_FALLBACK = 1
 MODE_LOST = 2
 """The target is lost: the commands ramp down to a stop."""
 MODE_SEARCHING = 3
-"""Stopped after a loss: turning and tilting toward where the target was last seen."""
-MODE_NAMES = ("tracking", "fallback", "lost", "searching")
+"""Stopped after a loss: turning and tilting where the target is expected (`loss.search`)."""
+MODE_COASTING = 4
+"""No detection for `loss.timeout`, but the estimator's prediction is still trustworthy: the law
+runs on the predicted features (between tracking and lost)."""
+MODE_NAMES = ("tracking", "fallback", "lost", "searching", "coasting")
 
 STATUS_OK = 0
 """The command was the mode's own (the law's, the fallback's, the ramp's, the search's, or

@@ -1,16 +1,24 @@
-"""The supervisor, compiled: the mode automaton, target loss, reacquisition, stop ramp and search.
+"""The supervisor, compiled: the mode automaton, target loss, coasting, reacquisition, stop ramp
+and search.
 
 One trial at a time (numba), on a `SUPERVISOR_STATE` record with a `SUPERVISOR_PARAMS` record.
 The modes are those of `tiltrack.control.modes`:
 - tracking <-> fallback on the signed singularity index of eq. 11, with hysteresis (the PID
   fallback near det B_i = 0, eq. 10);
-- tracking or fallback -> lost when no detection was accepted for `timeout`, after
-  `reject_limit` rejections in a row, or when the predicted box leaves the image;
-- lost: the last command ramps down to a stop over `stop_time`; then searching: turn and tilt
-  toward where the target was (the filter's prediction up to `predict_horizon`), then sweep
-  toward the side it went;
-- lost or searching -> tracking after `confirm_frames` detections in a row.
-Its numpy version over batches, `tests/oracle/supervisor.py`, is the tests' oracle.
+- tracking -> coasting when no detection was accepted for `timeout` but the filter's prediction
+  is trustworthy (`coast_trusted`): the law runs on the predicted features; coasting ->
+  tracking at the first detection that passes the filter's gate;
+- tracking, fallback or coasting -> lost when no detection was accepted for `timeout` and the
+  prediction is not trustworthy (or it no longer is), after `reject_limit` rejections in a row,
+  or when the predicted box leaves the image;
+- lost: the last command ramps down to a stop over `stop_time`; then searching (`search`):
+  along the target's predicted bearing ('predicted') or toward the filter's predicted position
+  ('last_seen'), up to `predict_horizon`, then a sweep;
+- lost or searching -> tracking at once on a detection that passes the gate against the kept
+  prediction (within `coast_horizon` of the last detection), else after `confirm_frames`
+  detections in a row.
+Its numpy version over batches, `tests/oracle/supervisor.py`, is the tests' oracle (of the
+policy without coasting: `coast_horizon = 0`, `search = 'last_seen'`).
 """
 
 import math
@@ -37,6 +45,9 @@ SUPERVISOR_STATE = np.dtype([
     ("aim_ct", "?"),           # with the turn-rate filter's
     ("sweeping", "?"),         # the search sweeps
     ("side", "f8"),            # toward +1 (left) or -1 (right)
+    ("bearing", "f8"),         # the target's predicted bearing from the robot at the loss [rad]
+    ("bearing_rate", "f8"),    # and its rate of change [rad/s]
+    ("t_sweep", "f8"),         # when the sweep began [s]
 ])
 """What the supervisor carries between steps, one record per trial."""
 
@@ -53,6 +64,9 @@ SUPERVISOR_PARAMS = np.dtype([
     ("confirm", "f8"),         # detections in a row that reacquire
     ("image_w", "f8"),         # image size [px]: a predicted box outside it is a loss
     ("image_h", "f8"),
+    ("coast_horizon", "f8"),   # [s] after the last detection the law may run on the prediction
+    ("coast_spread", "f8"),    # the prediction's largest spread, a fraction of the half-image
+    ("search_predicted", "?"),  # the search follows the predicted bearing (else 'last_seen')
 ])
 """The supervisor's settings, one record per trial (`tiltrack.params.Supervisor`, `Loss`)."""
 
@@ -79,6 +93,12 @@ def initial_supervisor_state(n: int) -> np.ndarray:
 def is_tracking(sup: Record) -> Any:
     """Tracking or in the fallback: the modes in which the target can be lost."""
     return sup.mode == MODE_TRACKING or sup.mode == MODE_FALLBACK
+
+
+@register_jitable
+def is_hunting(sup: Record) -> Any:
+    """Lost or searching: the modes a detection ends."""
+    return sup.mode == MODE_LOST or sup.mode == MODE_SEARCHING
 
 
 @register_jitable
@@ -110,6 +130,47 @@ def declare_lost(sup: Record, t: float, u_prev: Vector, side: float) -> Any:
 
 
 @register_jitable
+def coast_trusted(since_detection: float, predicted_in_image: bool, spread_x: float,
+                  spread_y: float, prm: Record) -> Any:
+    """The prediction may stand in for detections: within `coast_horizon` of the last one, the
+    predicted box in the image, and its one-sigma spread within `coast_spread` of the half-image
+    (in x and in y)."""
+    return (prm.coast_horizon > 0 and since_detection <= prm.coast_horizon and predicted_in_image
+            and spread_x <= prm.coast_spread * 0.5 * prm.image_w
+            and spread_y <= prm.coast_spread * 0.5 * prm.image_h)
+
+
+@register_jitable
+def bearing_and_rate(px: float, pz: float, pvx: float, pvz: float, oz: float, ox: float) -> Any:
+    """Bearing of a target at (px, pz) moving at (pvx, pvz), seen from (ox, oz), in the heading's
+    convention (atan2(dx, dz), growing with a left turn), and its rate of change [rad/s] with
+    the robot still."""
+    dx, dz = px - ox, pz - oz
+    r2 = dx * dx + dz * dz
+    rate = (dz * pvx - dx * pvz) / r2 if r2 > 0 else 0.0
+    return math.atan2(dx, dz), rate
+
+
+@register_jitable
+def sweep_offset(elapsed: float, rate: float, step: float, side: float) -> Any:
+    """The 'predicted' search's sweep about the predicted bearing: back and forth at `rate`,
+    first toward `side`, each swing reaching one `step` further (up to half a turn to either
+    side), so that the arc looked at widens as the prediction grows old. Returns the offset
+    [rad] after `elapsed` seconds."""
+    travelled = rate * elapsed
+    start = 0.0
+    for k in range(1, 1_000_000):
+        reach = min(k * step, math.pi)
+        end = reach if k % 2 == 1 else -reach
+        leg = abs(end - start)
+        if travelled <= leg:
+            return side * (start + math.copysign(travelled, end - start))
+        travelled -= leg
+        start = end
+    return side * start
+
+
+@register_jitable
 def search_side(drift: float, moving: bool, seen_x: float) -> Any:
     """Where a search turns: where the target was heading in the image (x_i growing: it went
     right, so turn right), else where it was last seen."""
@@ -121,7 +182,7 @@ def search_side(drift: float, moving: bool, seen_x: float) -> Any:
 @register_jitable
 def reacquired(sup: Record, valid: bool, prm: Record) -> Any:
     """Count detections while lost or searching; True once `confirm` came in a row."""
-    hunting = sup.mode == MODE_LOST or sup.mode == MODE_SEARCHING
+    hunting = is_hunting(sup)
     sup.confirm = sup.confirm + 1.0 if (hunting and valid) else 0.0
     if hunting and sup.confirm >= prm.confirm:
         sup.mode = MODE_TRACKING

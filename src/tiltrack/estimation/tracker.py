@@ -6,6 +6,10 @@ diffeomorphism and the odometry at capture time (eq. 2 inverted), with its covar
 through that map's Jacobian; a constant-velocity Kalman filter (and, for targets that drive like
 robots, a turn-rate EKF started from it) filters it; a detection whose innovation fails a
 chi-square gate is rejected, and a track is tentative for its first `confirm_frames` updates.
+Nothing here depends on being told the detector's noise: the assumed pixel noise is estimated
+online from the innovations (`adapt_noise`), and after `robust_after` rejections in a row a
+detection within the gross gate updates the filter with a Huber weight instead of being
+rejected (`track`), so rejections never starve the track while gross outliers stay out.
 The math is that of the tests' numpy oracle (`tests/oracle/kalman.py`, `turn_rate.py`), written
 as fixed-size loops over preallocated arrays (design notes, sec. 5: 20x faster than small numpy
 matrices inside numba); the numpy versions are the tests' oracle.
@@ -29,6 +33,22 @@ __all__ = ["TRACKER_PARAMS", "TRACKER_SCRATCH", "TRACKER_STATE", "initial_tracke
 CV = 6  # constant-velocity state: (x, y, z, v_x, v_y, v_z)
 CT = 7  # turn-rate state: (x, y, z, v_y, psi, s, omega)
 
+# The noise estimate: a median tracker. Where the assumed noise is right, the squared
+# Mahalanobis distance of an innovation is chi-square with 3 degrees of freedom, above its
+# median half the time; each innovation moves the log of the assumed variance up or down by a
+# step that grows with a run of the same sign (fast from a wrong start, fine once right). A
+# median has a 50 % breakdown point: outliers move it by their count, not their size.
+CHI2_3_MEDIAN = 2.365973884375338  # scipy.stats.chi2.ppf(0.5, 3)
+NOISE_STEP = 0.01        # the log-variance step of a single innovation
+NOISE_RUN_MAX = 50.0     # a run of the same sign multiplies it up to this
+# The estimate never goes below the configured noise: a filter that assumes more noise than
+# there is only smooths more, while detections' errors are seldom white (a box rounded to
+# whole pixels errs alike for many frames), and trusting them more tracks that error.
+NOISE_CEILING_PX = 100.0  # nor above this [px]
+# A track restarts where the estimate has risen 4x in variance over the one it started with:
+# its covariance and velocity came from too small an R.
+NOISE_RESTART = math.log(4.0)
+
 TRACKER_STATE = np.dtype([
     ("kf_x", "f8", (CV,)),     # constant-velocity filter's state
     ("kf_p", "f8", (CV, CV)),  # and covariance
@@ -45,6 +65,10 @@ TRACKER_STATE = np.dtype([
     ("seen", "f8", (3,)),      # features of the last accepted (or reacquiring) detection [px]
     ("seen_z", "f8", (3,)),    # the last accepted detection, for its world position
     ("seen_pose", "f8", (4,)),  # (`seen_position`): features and capture pose
+    ("noise_log", "f8"),       # log of the assumed pixel variance over the configured one
+    ("noise_scale", "f8"),     # the assumed pixel noise over the configured one: its exp(1/2)
+    ("noise_run", "f8"),       # innovations in a row on the same side of the median (+ above)
+    ("noise_at_start", "f8"),  # noise_log when the track started
 ])
 """What the tracker carries between steps, one record per trial."""
 
@@ -60,6 +84,10 @@ TRACKER_PARAMS = np.dtype([
     ("vel_std", "f8"),         # prior velocity standard deviation [m/s]
     ("gate", "f8"),            # largest accepted squared Mahalanobis distance
     ("confirm", "f8"),         # updates a track is tentative for
+    ("adaptive", "?"),         # estimate the pixel noise online
+    ("robust_after", "f8"),    # rejections in a row before a Huber-weighted update (0: never)
+    ("gross_gate", "f8"),      # squared Mahalanobis distance always rejected above
+    ("noise_log_max", "f8"),   # noise_log at NOISE_CEILING_PX
 ])
 """The tracker's settings, one record per trial (`tiltrack.params.Estimator`, `Loss`)."""
 
@@ -89,15 +117,22 @@ def initial_tracker_state(n: int) -> np.ndarray:
     state["kf_p"] = np.eye(CV)
     state["ct_p"] = np.eye(CT)
     state["seen"][:, 2] = 1.0
+    state["noise_scale"] = 1.0
     return state
 
 
 @register_jitable
-def _rotation(pose: Vector) -> Any:
-    """Rows of R(phi, theta) (`tiltrack.geometry.rotation_world_to_camera`) at a pose."""
-    sp, cp = math.sin(pose[3]), math.cos(pose[3])
-    st, ct = math.sin(pose[2]), math.cos(pose[2])
+def _rotation_of(st: float, ct: float, sp: float, cp: float) -> Any:
+    """Rows of R(phi, theta) (`tiltrack.geometry.rotation_world_to_camera`) from the sines and
+    cosines of theta and phi."""
     return ct, 0.0, -st, -sp * st, cp, -sp * ct, cp * st, sp, cp * ct
+
+
+@register_jitable
+def _rotation(pose: Vector) -> Any:
+    """Rows of R(phi, theta) at a pose (odometry z, x, theta and tilt)."""
+    return _rotation_of(math.sin(pose[2]), math.cos(pose[2]), math.sin(pose[3]),
+                        math.cos(pose[3]))
 
 
 @register_jitable
@@ -182,12 +217,12 @@ def cv_predict(x: Vector, p: Vector, dt: float, accel_std: float, out_x: Vector,
 
 # Inlined: its callers pass m as a constant (CV or CT), so the compiler knows the loops' sizes.
 @register_jitable(inline="always")
-def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: float,
-                 scratch: Record, out_x: Vector, out_p: Vector) -> Any:
+def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, scratch: Record,
+                 out_x: Vector, out_p: Vector) -> Any:
     """Kalman update of an m-state filter whose first three entries are the position.
 
-    Writes the updated state and covariance (Joseph form) and returns whether the innovation
-    passes the chi-square gate (the caller keeps the prediction where it fails).
+    Writes the updated state and covariance (Joseph form) and returns the innovation's squared
+    Mahalanobis distance (the caller gates on it and keeps the prediction where it fails).
     """
     gain, tmp = scratch.gain, scratch.tmp
     # S = H P H^T + R and its inverse by cofactors (both symmetric: six entries each).
@@ -221,7 +256,7 @@ def gated_update(x: Vector, p: Vector, m: int, pos: Vector, r: Vector, gate: flo
             value = tmp[i, j] - (t0 * gain[j, 0] + t1 * gain[j, 1] + t2 * gain[j, 2])
             out_p[i, j] = value
             out_p[j, i] = value
-    return distance2 <= gate  # NaN fails too
+    return distance2
 
 
 @register_jitable
@@ -375,6 +410,36 @@ def start_track(st: Record, pos: Vector, r: Vector, vel_std: float, t_cap: float
     st.kf_t = t_cap
     st.kf_since = t_cap
     st.kf_count = 1.0
+    st.noise_at_start = st.noise_log
+
+
+@register_jitable
+def assumed_noise_px(st: Record, prm: Record) -> Any:
+    """The pixel noise the filter assumes now: the configured one, or its online estimate."""
+    return prm.meas_px * st.noise_scale
+
+
+@register_jitable
+def adapt_noise(st: Record, prm: Record, distance2: float) -> Any:
+    """Move the noise estimate by one innovation's squared Mahalanobis distance (the median
+    tracker of `CHI2_3_MEDIAN`), within [the configured noise, NOISE_CEILING_PX]."""
+    if not math.isfinite(distance2):
+        return
+    above = distance2 > CHI2_3_MEDIAN
+    if (st.noise_run > 0) == above:
+        st.noise_run = st.noise_run + 1.0 if above else st.noise_run - 1.0
+    else:
+        st.noise_run = 1.0 if above else -1.0
+    step = NOISE_STEP * min(abs(st.noise_run), NOISE_RUN_MAX)
+    st.noise_log = min(max(st.noise_log + (step if above else -step), 0.0), prm.noise_log_max)
+    st.noise_scale = math.exp(0.5 * st.noise_log)
+
+
+@register_jitable
+def _scale_square(a: Vector, m: int, factor: float) -> Any:
+    for i in range(m):
+        for j in range(m):
+            a[i, j] *= factor
 
 
 @register_jitable
@@ -384,45 +449,77 @@ def track(st: Record, prm: Record, z: Vector, valid: bool, t_cap: float, pose: V
 
     Parameters are one `TRACKER_STATE` record (updated), one `TRACKER_PARAMS` record, the
     delivered features `z` (3), whether they are a detection, their capture time and pose
-    (odometry z, x, theta and tilt), whether the supervisor is tracking (tracking or fallback:
-    only then does the filter update), the `nominal` record and a `TRACKER_SCRATCH` record.
+    (odometry z, x, theta and tilt), whether the filter may update (the controller is
+    tracking, or checks a detection against its prediction), the `nominal` record and a
+    `TRACKER_SCRATCH` record.
+
+    A detection is gated on its innovation's squared Mahalanobis distance d2. Within `gate` it
+    updates the filter; beyond it, it is rejected, unless `robust_after` rejections came in a
+    row and d2 is within `gross_gate`: then it updates the filter with a Huber weight (its
+    covariance times d2 / gate, so that it sits on the gate) and the rejections do not grow.
+    Every innovation within the gross gate moves the noise estimate (`adapt_noise`); one that
+    raises it `NOISE_RESTART` over the track's start restarts the track there.
 
     Returns
     -------
     accepted : bool
-        The detection passed the gate (or started a track; without a filter: any detection
-        while tracking).
+        The detection passed the gate, was weighted in, or started a track (without a filter:
+        any detection while tracking).
+    weighted : bool
+        It was weighted in (the law should not take it as it is).
     """
     pos, r = scratch.pos, scratch.r
     use_kf = prm.kalman and valid and tracking
     if use_kf:
-        reconstruct(z, pose, nominal.fx, nominal.fy, nominal.width, nominal.dy, prm.meas_px,
-                    pos, r)
+        reconstruct(z, pose, nominal.fx, nominal.fy, nominal.width, nominal.dy,
+                    assumed_noise_px(st, prm), pos, r)
     start_kf = use_kf and not st.kf_on
     step_kf = use_kf and st.kf_on
     ok = False
+    weighted = False
+    outgrown = False  # the noise estimate outgrew the one the track started with
     if step_kf:
+        use_ct = prm.turn and st.ct_on
         cv_predict(st.kf_x, st.kf_p, max(t_cap - st.kf_t, 0.0), prm.accel_std, scratch.x,
                    scratch.p)
-        ok = gated_update(scratch.x, scratch.p, CV, pos, r, prm.gate, scratch, scratch.cx,
-                          scratch.cp)
-        if prm.turn and st.ct_on:
+        distance2 = gated_update(scratch.x, scratch.p, CV, pos, r, scratch, scratch.cx,
+                                 scratch.cp)
+        if use_ct:
             # The turn-rate filter, once started, decides on outliers for both.
             ct_predict(st.ct_x, st.ct_p, max(t_cap - st.ct_t, 0.0), prm.accel_std,
                        prm.turn_accel_std, scratch, scratch.tx, scratch.tp)
-            ok = gated_update(scratch.tx, scratch.tp, CT, pos, r, prm.gate, scratch, scratch.ux,
-                              scratch.up)
-            _copy(scratch.ux if ok else scratch.tx, scratch.up if ok else scratch.tp, CT,
-                  st.ct_x, st.ct_p)
+            distance2 = gated_update(scratch.tx, scratch.tp, CT, pos, r, scratch, scratch.ux,
+                                     scratch.up)
+        ok = distance2 <= prm.gate  # NaN fails too
+        weighted = (not ok and prm.robust_after > 0 and st.rejections >= prm.robust_after
+                    and distance2 <= prm.gross_gate)
+        if weighted:
+            # Huber: beyond the gate the weight is sqrt(gate / d2), i.e. R / weight^2.
+            _scale_square(r, 3, distance2 / prm.gate)
+            gated_update(scratch.x, scratch.p, CV, pos, r, scratch, scratch.cx, scratch.cp)
+            if use_ct:
+                gated_update(scratch.tx, scratch.tp, CT, pos, r, scratch, scratch.ux,
+                             scratch.up)
+        updated = ok or weighted
+        if use_ct:
+            _copy(scratch.ux if updated else scratch.tx, scratch.up if updated else scratch.tp,
+                  CT, st.ct_x, st.ct_p)
             st.ct_t = t_cap
-        _copy(scratch.cx if ok else scratch.x, scratch.cp if ok else scratch.p, CV, st.kf_x,
-              st.kf_p)
+        _copy(scratch.cx if updated else scratch.x, scratch.cp if updated else scratch.p, CV,
+              st.kf_x, st.kf_p)
+        if prm.adaptive and distance2 <= prm.gross_gate:  # (a gross outlier tells nothing)
+            old_log = st.noise_log
+            adapt_noise(st, prm, distance2)
+            outgrown = st.noise_log > st.noise_at_start + NOISE_RESTART
+            if outgrown:  # it restarts here: R under the new estimate (and without the weight)
+                _scale_square(r, 3, math.exp(st.noise_log - old_log) * (
+                    prm.gate / distance2 if weighted else 1.0))
     # Tentative for its first `confirm` updates: a detection it would reject restarts it there
     # (the first detection may have been the outlier).
-    restart = step_kf and not ok and st.kf_count < prm.confirm
+    restart = (step_kf and not ok and not weighted and st.kf_count < prm.confirm) or outgrown
     begin = start_kf or restart
     if prm.kalman:
-        accepted = (step_kf and ok) or begin
+        accepted = (step_kf and (ok or weighted)) or begin
     else:
         accepted = valid and tracking
     if use_kf:
@@ -442,9 +539,9 @@ def track(st: Record, prm: Record, z: Vector, valid: bool, t_cap: float, pose: V
         ct_from_cv(st.kf_x, st.kf_p, prm.turn_rate_std, st.ct_x, st.ct_p)
         st.ct_t = st.kf_t
         st.ct_on = True
-    if step_kf and not ok and not restart:
+    if step_kf and not ok and not weighted and not restart:
         st.rejections += 1.0
-    elif accepted:
+    elif accepted and not weighted:
         st.rejections = 0.0
     if accepted:
         st.last_accept = t_cap
@@ -453,7 +550,7 @@ def track(st: Record, prm: Record, z: Vector, valid: bool, t_cap: float, pose: V
             st.seen_z[i] = z[i]
         for i in range(4):
             st.seen_pose[i] = pose[i]
-    return accepted
+    return accepted, weighted
 
 
 @register_jitable
@@ -501,3 +598,39 @@ def predicted_features(px: float, py: float, pz: float, oz: float, ox: float,
     x_i, y_i, d_x = features_from_camera(x_c, y_c, z_c if z_c > MIN_DEPTH else 1.0, nominal.fx,
                                          nominal.fy, nominal.width)
     return x_i, y_i, d_x, z_c
+
+
+@register_jitable
+def predicted_spread(st: Record, prm: Record, use_turn: bool, at: float, oz: float, ox: float,
+                     sin_oth: float, cos_oth: float, sin_phi: float, cos_phi: float,
+                     nominal: Record, scratch: Record) -> Any:
+    """One-sigma spread (sigma_x, sigma_y) [px] of the predicted box centre at `at`: the active
+    filter's position covariance predicted to then, carried into the image through the
+    Jacobian of (x_i, y_i) (eq. 2) at the predicted position; inf behind the camera."""
+    if use_turn:
+        ct_predict(st.ct_x, st.ct_p, max(at - st.ct_t, 0.0), prm.accel_std, prm.turn_accel_std,
+                   scratch, scratch.tx, scratch.tp)
+        x, p = scratch.tx, scratch.tp
+    else:
+        cv_predict(st.kf_x, st.kf_p, max(at - st.kf_t, 0.0), prm.accel_std, scratch.x,
+                   scratch.p)
+        x, p = scratch.x, scratch.p
+    x_c, y_c, z_c = camera_coordinates_rotated(oz, ox, sin_oth, cos_oth, sin_phi, cos_phi, x[0],
+                                               x[1], x[2], nominal.dy)
+    if not z_c > MIN_DEPTH:
+        return np.inf, np.inf
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation_of(sin_oth, cos_oth, sin_phi,
+                                                               cos_phi)
+    # d x_i / d X_c = (-f_x / z_c, 0, f_x x_c / z_c^2), d y_i / d X_c = (0, f_y / z_c,
+    # -f_y y_c / z_c^2); through R to the world: g = R^T a.
+    a0, a2 = -nominal.fx / z_c, nominal.fx * x_c / (z_c * z_c)
+    b1, b2 = nominal.fy / z_c, -nominal.fy * y_c / (z_c * z_c)
+    g0, g1, g2 = a0 * r00 + a2 * r20, a0 * r01 + a2 * r21, a0 * r02 + a2 * r22
+    h0, h1, h2 = b1 * r10 + b2 * r20, b1 * r11 + b2 * r21, b1 * r12 + b2 * r22
+    var_x = (g0 * (p[0, 0] * g0 + p[0, 1] * g1 + p[0, 2] * g2)
+             + g1 * (p[1, 0] * g0 + p[1, 1] * g1 + p[1, 2] * g2)
+             + g2 * (p[2, 0] * g0 + p[2, 1] * g1 + p[2, 2] * g2))
+    var_y = (h0 * (p[0, 0] * h0 + p[0, 1] * h1 + p[0, 2] * h2)
+             + h1 * (p[1, 0] * h0 + p[1, 1] * h1 + p[1, 2] * h2)
+             + h2 * (p[2, 0] * h0 + p[2, 1] * h1 + p[2, 2] * h2))
+    return math.sqrt(max(var_x, 0.0)), math.sqrt(max(var_y, 0.0))

@@ -12,12 +12,13 @@ TRACE_COLUMNS = (
     "target_x", "target_y", "target_z", "target_vx", "target_vy", "target_vz",
     "x_i", "y_i", "d_x", "v", "w", "w_t", "si", "det_b",
     "target_vx_est", "target_vy_est", "target_vz_est", "x_i_meas", "y_i_meas", "d_x_meas",
-    "wheel_r", "wheel_l", "status", "mode",
+    "wheel_r", "wheel_l", "status", "mode", "noise_px_est",
 )
 """Columns of a trace row: the true state at the control step and the exact features there; the
 command (v, w, w_t) the controller computed, held until the next step, with the SI and det B_i
 it saw; the target velocity it used as feed-forward; the features as it measured them (NaN when
-no detection arrived); the wheel speeds actually applied; the status and the mode."""
+no detection arrived); the wheel speeds actually applied; the status and the mode; the pixel
+noise its filter assumed (its online estimate; NaN without a filter)."""
 INTEGER_COLUMNS = ("status", "mode")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
 

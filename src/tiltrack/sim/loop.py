@@ -376,6 +376,7 @@ def _record(row: Record, t: float, ws: Record, out: Record, wheel_r: float, whee
     row.d_x_meas = ws.z[2] if ws.delivered else np.nan
     row.wheel_r, row.wheel_l = wheel_r, wheel_l
     row.status, row.mode = float(out.status), float(out.mode)
+    row.noise_px_est = out.noise_px
 
 
 @register_jitable
