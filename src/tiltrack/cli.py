@@ -144,8 +144,12 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         print(f"  RMS image error, second half [px]: {rms}")
         est = m["velocity_estimate_rms_error"]["second_half"]
         print(f"  target velocity estimate: RMS error {est:.3g} m/s (second half)")
-        print(f"  time lost {m['time_lost_s']:.2f} s, mode switches {m['mode_switches']}, "
-              f"fallback entries {m['fallback_entries']}")
+        print(f"  time lost {m['time_lost_s']:.2f} s, coasting {m['time_coasting_s']:.2f} s, "
+              f"mode switches {m['mode_switches']}, fallback entries {m['fallback_entries']}")
+        noise = m["noise_estimate"]
+        if noise["final_px"] is not None:
+            print(f"  detector noise estimate: {noise['median_second_half_px']:.3g} px "
+                  f"(median, second half; configured {noise['configured_px']:g} px)")
         if scenario.vision.detector != "none" and m["detection_rate"] is not None:
             fe = m["feature_error_px"]
             errs = ", ".join(f"{k} {v['rms']:.2f}" for k, v in fe.items() if v is not None)
@@ -212,7 +216,8 @@ def _robustness(out: Path, trials: int) -> None:
 
     writers: dict[str, Any] = {}
     numbers: dict[str, Any] = {}
-    names = ("estimator", "quantization", "singularity", "loss", "theorem2")
+    names = ("estimator", "noise", "quantization", "singularity", "loss", "occlusion",
+             "theorem2")
     with progress_bar(len(names), "robustness", unit="study") as progress:
         for done, name in enumerate(names, 1):
             run = getattr(studies, f"{name}_study")
@@ -234,6 +239,15 @@ def _robustness(out: Path, trials: int) -> None:
     e = numbers["estimator"]
     print(f"estimator: velocity RMS error {e['velocity_error_rms_last_60s_m_s']:.3g} m/s "
           f"(target speed {e['target_speed_m_s']:.3g} m/s)")
+    o = numbers["occlusion"]["return_delay_s"]
+    short = [i for i, n in enumerate(numbers["occlusion"]["lengths_s"]) if n <= 6.0]
+    print("occlusion: tracking again, 1-6 s hidden, at most "
+          f"{max(max(row[i] for i in short) for row in o['before']):.2f} s before, "
+          f"{max(max(row[i] for i in short) for row in o['after']):.2f} s after")
+    n = numbers["noise"]
+    print("noise not told: tracking share at the worst noise "
+          f"{min(min(row) for row in n['tracking_share']['before']):.2f} before, "
+          f"{min(min(row) for row in n['tracking_share']['after']):.2f} after")
     t2 = numbers["theorem2"]["moving"]
     print(f"theorem 2: steady x_e offset {t2['steady_offset_px'][0]:.3g} px plain, "
           f"{t2['steady_offset_with_integral_px'][0]:.3g} px with integral action")

@@ -7,13 +7,20 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_NAMES, MODE_SEARCHING
+from tiltrack.control.modes import (
+    MODE_COASTING,
+    MODE_FALLBACK,
+    MODE_LOST,
+    MODE_NAMES,
+    MODE_SEARCHING,
+)
 from tiltrack.experiments.metrics import ERROR_NAMES
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["PANELS", "estimator_figure", "fig5", "integral_figure", "loss_figure",
-           "panel_commands", "panel_errors", "panel_paths", "panel_si", "quantization_figure",
-           "shade_modes", "single_panel", "singularity_figure", "theorem2_figure"]
+           "noise_figure", "occlusion_figure", "panel_commands", "panel_errors", "panel_paths",
+           "panel_si", "quantization_figure", "shade_modes", "single_panel",
+           "singularity_figure", "theorem2_figure"]
 
 
 def panel_paths(ax: Axes, result: SimulationResult) -> None:
@@ -66,11 +73,12 @@ def panel_commands(ax: Axes, result: SimulationResult) -> None:
     ax.grid(alpha=0.3)
 
 
-MODE_COLORS = {MODE_FALLBACK: "tab:orange", MODE_LOST: "tab:red", MODE_SEARCHING: "tab:gray"}
+MODE_COLORS = {MODE_FALLBACK: "tab:orange", MODE_LOST: "tab:red", MODE_SEARCHING: "tab:gray",
+               MODE_COASTING: "tab:cyan"}
 
 
 def shade_modes(ax: Axes, result: SimulationResult) -> None:
-    """Shade the intervals spent in the fallback, lost and searching modes."""
+    """Shade the intervals spent in the fallback, lost, searching and coasting modes."""
     t, mode = result["t"], result["mode"].astype(int)
     for code, color in MODE_COLORS.items():
         inside = np.concatenate([[False], mode == code, [False]])
@@ -228,6 +236,72 @@ def loss_figure(study: Any) -> Figure:
         shade_modes(axes[row, 1], r)
         _time_axes(axes[row, 1], f"({'bd'[row]}) '{name}': applied motion", "")
     fig.suptitle("Target loss: ramp to a stop, search, reacquire")
+    return fig
+
+
+def occlusion_figure(study: Any) -> Figure:
+    """Delay to tracking again against the occlusion's length, before and after coasting and
+    the predicted search; and the longest occlusion's run (after)."""
+    fig = Figure(figsize=(12, 4.2), layout="constrained")
+    axes = fig.subplots(1, 3)
+    ax = axes[0]
+    for variant, color, data in (("before", "tab:red", study.before),
+                                 ("after", "tab:blue", study.after)):
+        for k, (phase, marker) in enumerate(zip(study.phases, "o^s", strict=True)):
+            ax.plot(study.lengths, data[k], color=color, marker=marker, ms=4, lw=0.8,
+                    label=f"{variant}, hidden from {phase:g} s")
+    ax.axhline(1.0, color="k", lw=0.8, ls=":")
+    ax.set_xlabel("occlusion [s]")
+    ax.set_ylabel("tracking again after the target shows [s]")
+    ax.set_title("(a) 'occluded', one occlusion at three phases")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="x-small")
+    r = study.hidden
+    t = r["t"]
+    axes[1].plot(t, r["x_i"], color="k", lw=0.9, label="x_i (true)")
+    axes[1].plot(t, r["x_i_meas"], color="tab:blue", lw=0.9, ls="--", label="x_i measured")
+    half = r.scenario.camera.image_width / 2
+    axes[1].axhline(half, color="gray", lw=0.8)
+    axes[1].axhline(-half, color="gray", lw=0.8)
+    axes[1].set_ylim(-2.5 * half, 2.5 * half)
+    shade_modes(axes[1], r)
+    (start, end), = r.scenario.sensing.occlusions
+    for ax_ in axes[1:]:
+        ax_.set_xlim(start - 3.0, end + 6.0)
+    _time_axes(axes[1], f"(b) hidden {start:g}-{end:g} s: x_i", "[px]")
+    v = (r["wheel_r"] + r["wheel_l"]) / 2
+    w = (r["wheel_r"] - r["wheel_l"]) / r.scenario.robot.wheel_base
+    axes[2].plot(t, v, label="v applied [m/s]")
+    axes[2].plot(t, w, label="w applied [rad/s]")
+    shade_modes(axes[2], r)
+    _time_axes(axes[2], "(c) coast, stop, search", "")
+    fig.suptitle("Occlusions on the paper's circle: coasting on the prediction, then a search "
+                 "that looks where the target will be")
+    return fig
+
+
+def noise_figure(study: Any) -> Figure:
+    """Tracking share and RMS image error against the real pixel noise, the filter assuming
+    0.5 px: before, after (noise estimated online) and told the true noise."""
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    styles = {"before": ("tab:red", "-"), "after": ("tab:blue", "-"), "told": ("k", ":")}
+    for variant, (color, style) in styles.items():
+        for m, (model, marker) in enumerate(zip(study.models, "os", strict=True)):
+            label = f"{variant}, noise on the {model}"
+            axes[0].plot(study.levels, 100 * study.tracking[variant][m], color=color, ls=style,
+                         marker=marker, ms=4, label=label)
+            axes[1].semilogy(study.levels, study.rms_px[variant][m], color=color, ls=style,
+                             marker=marker, ms=4, label=label)
+    axes[0].set_ylabel("tracking after 5 s [%]")
+    axes[0].set_title("(a) time tracking")
+    axes[1].set_ylabel("RMS image error after 5 s [px]")
+    axes[1].set_title("(b) image error (lost runs: the target far off the image)")
+    for ax in axes:
+        ax.set_xlabel("real pixel noise [px] (the filter assumes 0.5 px)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize="x-small")
+    fig.suptitle("'noisy' with pixel noise only: the filter not told the detector's noise")
     return fig
 
 

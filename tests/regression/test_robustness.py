@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from tests.conftest import with_simulation
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
+from tiltrack.control.modes import (
+    MODE_COASTING,
+    MODE_FALLBACK,
+    MODE_LOST,
+    MODE_SEARCHING,
+    MODE_TRACKING,
+)
 from tiltrack.experiments import robustness as studies
 from tiltrack.model.image_model import signed_singularity_index
 from tiltrack.params import Scenario
@@ -55,14 +61,14 @@ def test_velocity_estimate_converges_on_the_circle_under_faults() -> None:
                                                                               kind=kind)))
         late = r["t"] >= 60.0
         err = studies.velocity_error(r)[late]
-        # Measured: turn_rate RMS 0.0039, max 0.012 m/s; kalman RMS 0.022, max 0.066 m/s
+        # Measured: turn_rate RMS 0.0038, max 0.012 m/s; kalman RMS 0.021, max 0.065 m/s
         # (the target moves at 0.105 m/s).
         assert np.sqrt(np.mean(err**2)) < rms_bound, kind
         assert np.max(err) < max_bound, kind
         assert np.all(r["mode"] == MODE_TRACKING)
     assert 0.85 < np.mean(np.isfinite(r["x_i_meas"])) < 0.91  # the drops were on (0.88)
     # The filter's gate keeps the 2 % outliers from the law: with the true velocity and raw
-    # detections the image error is larger (measured RMS x_e 0.13 against 0.43 px).
+    # detections the image error is larger (measured RMS x_e 0.12 against 0.43 px).
     filtered = simulate(noisy)
     raw = simulate(dataclasses.replace(noisy, estimator=dataclasses.replace(noisy.estimator,
                                                                             kind="true")))
@@ -140,7 +146,8 @@ def test_supervisor_keeps_commands_finite_and_bumpless_and_the_run_recovers(
 
 
 def test_lost_target_stops_in_time_and_the_search_finds_it(loss: studies.LossStudy) -> None:
-    for name, r in (("lost", loss.lost), ("occluded", loss.occluded)):
+    # (Occlusions long enough to stop: tests/regression/test_real_world_tracking.py.)
+    for name, r in (("lost", loss.lost),):
         s = r.scenario
         events = studies.loss_events(r)
         assert len(events) == 1, name
@@ -157,10 +164,18 @@ def test_lost_target_stops_in_time_and_the_search_finds_it(loss: studies.LossStu
         np.testing.assert_allclose(v[stopped], 0.0, atol=1e-12)
         assert np.any(r["mode"][stopped] == MODE_SEARCHING)
         assert np.max(np.abs(r.errors[-30:])) < 1.0, name
-    occ = loss.occluded.scenario.sensing.occlusions[0]
-    ev = studies.loss_events(loss.occluded)[0]
-    assert occ[0] + loss.occluded.scenario.loss.timeout <= ev["t_lost"] <= occ[0] + 0.6
-    assert occ[1] <= ev["t_found"] <= occ[1] + 1.0  # measured: 0.07 s after it shows again
+    # 'occluded' (3 s): past the timeout it coasts on the prediction, no loss, no stop, and
+    # tracks again at the first detection (measured: 0.03 s after the target shows again).
+    r = loss.occluded
+    (start, end), = r.scenario.sensing.occlusions
+    assert studies.loss_events(r) == []
+    mode, t = r["mode"].astype(int), r["t"]
+    coasting = np.flatnonzero(mode == MODE_COASTING)
+    assert start + r.scenario.loss.timeout <= t[coasting[0]] <= start + 0.6
+    assert end - 0.1 <= t[coasting[-1]] < end + 0.1
+    assert np.all(mode[~np.isin(np.arange(len(t)), coasting)] == MODE_TRACKING)
+    assert studies.return_delay(r, end) < 0.1
+    assert np.max(np.abs(r.errors[-30:])) < 1.0
 
 
 def test_box_leaving_the_image_counts_as_lost_at_once(loss: studies.LossStudy) -> None:

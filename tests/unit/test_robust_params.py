@@ -92,9 +92,12 @@ def test_run_of_a_real_robot_scenario_prints_its_robustness(tmp_path: Path,
     assert "time lost" in text and "target velocity estimate" in text
     metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
     for key in ("rms_image_error_px", "settling_time_s", "max_abs_command", "time_lost_s",
-                "mode_switches", "velocity_estimate_rms_error"):
+                "time_coasting_s", "mode_switches", "velocity_estimate_rms_error",
+                "noise_estimate"):
         assert key in metrics
-    assert 2.0 < metrics["time_lost_s"] < 4.0  # 3 s occlusion: lost after 0.5 s, found at the end
+    # 3 s occlusion: coasting on the prediction from 0.5 s on, tracking again at its end.
+    assert metrics["time_lost_s"] == 0.0 and 2.4 < metrics["time_coasting_s"] < 2.6
+    assert "coasting 2.5" in text and "detector noise estimate" in text
     header = (tmp_path / "trace.csv").read_text().splitlines()[0].split(",")
     for column in ("mode", "target_vx_est", "target_vy_est", "target_vz_est", "x_i_meas",
                    "y_i_meas", "d_x_meas", "wheel_r", "wheel_l"):
@@ -104,10 +107,11 @@ def test_run_of_a_real_robot_scenario_prints_its_robustness(tmp_path: Path,
 def test_robustness_command_writes_its_figures_and_numbers(tmp_path: Path) -> None:
     assert main(["robustness", "--out", str(tmp_path), "--trials", "1"]) == 0
     names = {p.name for p in tmp_path.iterdir()}
-    assert {"estimator.png", "quantization.png", "singularity.png", "loss.png", "theorem2.png",
-            "integral.png", "robustness.json"} <= names
+    studies = {"estimator", "noise", "quantization", "singularity", "loss", "occlusion",
+               "theorem2"}
+    assert {f"{name}.png" for name in studies} | {"integral.png", "robustness.json"} <= names
     numbers = json.loads((tmp_path / "robustness.json").read_text())
-    assert set(numbers) == {"estimator", "quantization", "singularity", "loss", "theorem2"}
+    assert set(numbers) == studies
     assert main(["robustness", "--out", str(tmp_path / "x"), "--trials", "0"]) == 2
 
 

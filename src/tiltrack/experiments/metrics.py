@@ -7,13 +7,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
+from tiltrack.control.modes import MODE_COASTING, MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
 from tiltrack.model.steady_state import steady_state
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["ERROR_NAMES", "fallback_entries", "feature_statistics", "fitted_decay_rate",
-           "mode_switches", "rms", "robustness_metrics", "settling_time", "summarize",
-           "time_in_fallback", "time_lost", "velocity_error"]
+           "mode_switches", "noise_estimate", "rms", "robustness_metrics", "settling_time",
+           "summarize", "time_coasting", "time_in_fallback", "time_lost", "velocity_error"]
 
 ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
@@ -102,6 +102,45 @@ def time_lost(result: SimulationResult) -> float:
                  * result.scenario.simulation.dt)
 
 
+def time_coasting(result: SimulationResult) -> float:
+    """Seconds the law ran on the estimator's prediction, the target unseen (coasting).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    float
+        [s].
+    """
+    return float(np.count_nonzero(result["mode"].astype(int) == MODE_COASTING)
+                 * result.scenario.simulation.dt)
+
+
+def noise_estimate(result: SimulationResult) -> dict[str, float | None]:
+    """The pixel noise the filter assumed: configured, at the end, and its median over the
+    run's second half (None without a filter).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    dict
+        configured_px, final_px, median_second_half_px.
+    """
+    noise, t = result["noise_px_est"], result["t"]
+    if not np.any(np.isfinite(noise)):
+        return {"configured_px": None, "final_px": None, "median_second_half_px": None}
+    return {"configured_px": result.scenario.estimator.measurement_noise_px,
+            "final_px": float(noise[-1]),
+            "median_second_half_px": float(np.nanmedian(noise[t >= t[-1] / 2]))}
+
+
 def time_in_fallback(result: SimulationResult) -> float:
     """Seconds the PID fallback drove the robot (near the singular set, eq. 10-11).
 
@@ -163,8 +202,9 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
     dict
         rms_image_error_px (whole run and its second half, NaN samples left out),
         settling_time_s, max_abs_command (v, w, w_t), time_lost_s (lost or searching),
-        mode_switches and fallback_entries, and the estimate's RMS error [m/s] (whole run
-        and second half, where a velocity was used).
+        time_coasting_s, mode_switches and fallback_entries, the estimate's RMS error [m/s]
+        (whole run and second half, where a velocity was used) and the filter's noise
+        estimate (`noise_estimate`).
     """
     t, errors = result["t"], result.errors
     half = t >= t[-1] / 2
@@ -180,10 +220,12 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
         "max_abs_wheel_speed": float(np.max(np.abs(np.concatenate([result["wheel_r"],
                                                                     result["wheel_l"]])))),
         "time_lost_s": time_lost(result),
+        "time_coasting_s": time_coasting(result),
         "mode_switches": mode_switches(result),
         "fallback_entries": fallback_entries(result),
         "velocity_estimate_rms_error": {"all": rms(speed_error),
                                         "second_half": rms(speed_error[half])},
+        "noise_estimate": noise_estimate(result),
         **feature_statistics(result),
     }
 

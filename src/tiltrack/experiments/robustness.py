@@ -4,6 +4,10 @@
     quantization_study  quantized wheel speeds: the plain rounding against error feedback
     singularity_study   the supervisor's switch to the PID fallback and back
     loss_study          target loss: stop, search, reacquisition
+    occlusion_study     occlusions of 1 to 12 s on the paper's circle: the delay to tracking
+                        again, before and after coasting and the predicted search
+    noise_study         detector noise the filter was not told: tracking and image error,
+                        before and after the noise estimate and the Huber updates
     theorem2_study      delta f of eq. 16, the bounds of eq. 17, the robustness maps and
                         integral action
 
@@ -18,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_LOST, MODE_TRACKING
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
 from tiltrack.experiments.metrics import (
     fallback_entries,
     rms,
@@ -35,14 +39,15 @@ from tiltrack.experiments.theorem2 import (
     robustness_map,
 )
 from tiltrack.params import Scenario
-from tiltrack.scenario import load_builtin
-from tiltrack.sim.engine import simulate
+from tiltrack.scenario import legacy_tracking, load_builtin
+from tiltrack.sim.engine import simulate, simulate_batch
 from tiltrack.sim.result import SimulationResult
 
-__all__ = ["EstimatorStudy", "LossStudy", "QuantizationStudy", "SingularityStudy",
-           "Theorem2Study", "estimator_study", "loss_events", "loss_study",
-           "quantization_metrics", "quantization_study", "singularity_study", "steady_errors",
-           "theorem2_study", "velocity_error"]
+__all__ = ["EstimatorStudy", "LossStudy", "NoiseStudy", "OcclusionStudy", "QuantizationStudy",
+           "SingularityStudy", "Theorem2Study", "estimator_study", "loss_events", "loss_study",
+           "noise_study", "noise_trial", "occluded_at", "occlusion_study",
+           "quantization_metrics", "quantization_study", "return_delay", "singularity_study",
+           "steady_errors", "theorem2_study", "tracking_share", "velocity_error"]
 
 STEADY_S = 30.0  # [s]: the steady state is the last 30 s of a run
 
@@ -239,6 +244,185 @@ def loss_study() -> LossStudy:
                          "timeout_s": loss.timeout,
                          "final_errors_px": [float(v) for v in r.errors[-1]]}
     return LossStudy(lost, occluded, metrics)
+
+
+OCCLUSION_LENGTHS_S = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 12.0)
+OCCLUSION_PHASES_S = (37.0, 58.0, 77.0)  # three phases of the paper's circle (84 s a turn)
+AFTER_RETURN_S = 20.0  # [s] each occlusion run goes on after the target shows again
+
+
+def occluded_at(start: float, length: float) -> Scenario:
+    """The `occluded` scenario (the paper's circle, Kalman estimate) with one occlusion of
+    `length` seconds from `start`, run until `AFTER_RETURN_S` after it.
+
+    Parameters
+    ----------
+    start, length : float
+        [s].
+
+    Returns
+    -------
+    Scenario
+    """
+    s = _with(load_builtin("occluded"), "sensing", occlusions=((start, start + length),))
+    return _with(s, "simulation", duration=start + length + AFTER_RETURN_S)
+
+
+def return_delay(result: SimulationResult, back: float) -> float:
+    """Seconds from `back` (the target shows again) to the first step that tracks on a
+    detection (tracking or fallback, with one delivered); inf if none does.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+    back : float
+        [s].
+
+    Returns
+    -------
+    float
+        [s].
+    """
+    t, mode = result["t"], result["mode"].astype(int)
+    tracking = (t >= back) & np.isin(mode, (MODE_TRACKING, MODE_FALLBACK)) & \
+        np.isfinite(result["x_i_meas"])
+    return float(t[np.argmax(tracking)] - back) if np.any(tracking) else float("inf")
+
+
+@dataclass(frozen=True)
+class OcclusionStudy:
+    """Delay to tracking again against the occlusion's length and phase, before and after.
+
+    `before` and `after` have shape (phases, lengths) [s]; `hidden` is the longest occlusion
+    at the first phase, after (it stops and searches)."""
+
+    lengths: tuple[float, ...]
+    phases: tuple[float, ...]
+    before: NDArray[np.float64]
+    after: NDArray[np.float64]
+    hidden: SimulationResult
+    metrics: dict[str, Any]
+
+
+def occlusion_study() -> OcclusionStudy:
+    """Occlusions of `OCCLUSION_LENGTHS_S` at `OCCLUSION_PHASES_S` of the paper's circle,
+    with the tracker before (`legacy_tracking`) and after coasting and the predicted search."""
+    cases = [(p, n) for p in OCCLUSION_PHASES_S for n in OCCLUSION_LENGTHS_S]
+    delays = {}
+    hidden = None
+    for variant, change in (("before", legacy_tracking), ("after", lambda s: s)):
+        values = []
+        for p, n in cases:  # one batch per duration (a batch shares its simulation settings)
+            r = simulate(change(occluded_at(p, n)))
+            values.append(return_delay(r, p + n))
+            if variant == "after" and (p, n) == (OCCLUSION_PHASES_S[0], OCCLUSION_LENGTHS_S[-1]):
+                hidden = r
+        delays[variant] = np.array(values).reshape(len(OCCLUSION_PHASES_S), -1)
+    assert hidden is not None
+    metrics = {"lengths_s": list(OCCLUSION_LENGTHS_S), "phases_s": list(OCCLUSION_PHASES_S),
+               "return_delay_s": {k: v.tolist() for k, v in delays.items()},
+               "hidden_events": loss_events(hidden)}
+    return OcclusionStudy(OCCLUSION_LENGTHS_S, OCCLUSION_PHASES_S, delays["before"],
+                          delays["after"], hidden, metrics)
+
+
+NOISE_LEVELS_PX = (0.5, 1.0, 2.0, 3.0, 5.0)
+NOISE_MODELS = ("features", "corners")
+NOISE_SEEDS = 4
+NOISE_SETTLE_S = 5.0  # [s]: tracking and the image error are measured after this
+
+
+def noise_trial(noise_px: float, model: str, variant: str) -> Scenario:
+    """The `noisy` scenario (the paper's circle, turn-rate filter assuming 0.5 px) with pixel
+    noise only: `noise_px` on the features or on the box's corners.
+
+    Parameters
+    ----------
+    noise_px : float
+        The real noise [px].
+    model : str
+        'features' or 'corners'.
+    variant : str
+        'before' (`legacy_tracking`), 'after' (the filter's 0.5 px, estimated online) or
+        'told' (the filter told `noise_px`, and trusting it).
+
+    Returns
+    -------
+    Scenario
+    """
+    s = _with(load_builtin("noisy"), "sensing", noise_px=noise_px, noise_model=model,
+              drop_probability=0.0, latency_frames=0, outlier_probability=0.0)
+    if variant == "before":
+        return legacy_tracking(s)
+    if variant == "told":
+        return _with(s, "estimator", measurement_noise_px=noise_px, adaptive_noise=False)
+    return s
+
+
+def tracking_share(result: SimulationResult, after: float = NOISE_SETTLE_S) -> float:
+    """Share of the steps after `after` seconds spent tracking (or in the fallback).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+    after : float
+        [s].
+
+    Returns
+    -------
+    float
+    """
+    late = result["t"] >= after
+    return float(np.mean(np.isin(result["mode"][late].astype(int), (MODE_TRACKING,
+                                                                      MODE_FALLBACK))))
+
+
+@dataclass(frozen=True)
+class NoiseStudy:
+    """Tracking share and RMS image error against the real pixel noise, per noise model and
+    variant ('before', 'after', 'told'): arrays of shape (models, levels), means over seeds."""
+
+    levels: tuple[float, ...]
+    models: tuple[str, ...]
+    tracking: dict[str, NDArray[np.float64]]
+    rms_px: dict[str, NDArray[np.float64]]
+    metrics: dict[str, Any]
+
+
+def noise_study(seeds: int = NOISE_SEEDS) -> NoiseStudy:
+    """`noise_trial` over `NOISE_LEVELS_PX` and `NOISE_MODELS`, each variant.
+
+    Parameters
+    ----------
+    seeds : int
+        Trials per cell (trial i draws its noise from the seed sequence (seed, i)).
+
+    Returns
+    -------
+    NoiseStudy
+    """
+    tracking: dict[str, NDArray[np.float64]] = {}
+    errors: dict[str, NDArray[np.float64]] = {}
+    for variant in ("before", "after", "told"):
+        share = np.zeros((len(NOISE_MODELS), len(NOISE_LEVELS_PX)))
+        rms_px = np.zeros_like(share)
+        for m, model in enumerate(NOISE_MODELS):
+            for k, level in enumerate(NOISE_LEVELS_PX):
+                batch = simulate_batch([noise_trial(level, model, variant)] * seeds)
+                runs = [batch.trial(i) for i in range(seeds)]
+                share[m, k] = np.mean([tracking_share(r) for r in runs])
+                rms_px[m, k] = np.mean([
+                    float(np.sqrt(np.nanmean(r.errors[r["t"] >= NOISE_SETTLE_S] ** 2)))
+                    for r in runs])
+        tracking[variant], errors[variant] = share, rms_px
+    metrics = {"levels_px": list(NOISE_LEVELS_PX), "models": list(NOISE_MODELS),
+               "assumed_px": load_builtin("noisy").estimator.measurement_noise_px,
+               "seeds": seeds, "after_s": NOISE_SETTLE_S,
+               "tracking_share": {k: v.tolist() for k, v in tracking.items()},
+               "rms_image_error_px": {k: v.tolist() for k, v in errors.items()}}
+    return NoiseStudy(NOISE_LEVELS_PX, NOISE_MODELS, tracking, errors, metrics)
 
 
 @dataclass(frozen=True)
