@@ -152,6 +152,12 @@ def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> No
     stopped_at = next(t for t, v, w in after if v == 0.0 and w == 0.0)
     assert stopped_at - last_box <= limit + 0.25
     assert all(v == 0.0 and w == 0.0 for t, v, w in after if t >= stopped_at)
+    # While tracking, the diagnostics carry the detector noise the filter assumes: the
+    # configured 1 px (the boxes' whole-pixel rounding is less).
+    while_tracking = [{kv.key: kv.value for kv in s.values} for t, d in diagnostics
+                      if t <= last_box for s in d.status]
+    assert any(v.get("mode") == "tracking" and float(v["noise_px"]) == 1.0
+               for v in while_tracking)
     why = [s.message for t, d in diagnostics if t > last_box for s in d.status]
     assert any(m.startswith("watchdog: no detection for") and "watchdog_timeout 0.5 s" in m
                for m in why)

@@ -42,6 +42,8 @@ def test_every_parameter_has_a_value(paper: Scenario) -> None:
     ({"watchdog_timeout": 0.0}, "watchdog_timeout: must be in (0, 60] s (got 0.0)"),
     ({"detection_latency": 9.0}, "detection_latency: must be in [0, 5] s"),
     ({"tilt_joint": ""}, "tilt_joint: must be a non-empty joint name"),
+    ({"coast_horizon": -1.0}, "coast_horizon refused: loss.coast_horizon: must be in [0, 600] s"),
+    ({"search": "spiral"}, "search refused: loss.search: must be one of predicted, last_seen"),
 ])
 def test_bad_values_are_refused_with_the_reason(paper: Scenario, changes: dict[str, object],
                                                 reason: str) -> None:
@@ -54,8 +56,10 @@ def test_bad_values_are_refused_with_the_reason(paper: Scenario, changes: dict[s
 def test_a_good_change_is_applied_and_the_inputs_stay(paper: Scenario) -> None:
     belief, settings = belief_scenario(paper), NodeSettings()
     new, new_settings = apply_parameters(belief, settings, {
-        "rho": [0.1, 0.2, 0.3], "image_width": 640, "cx": 320.0, "watchdog_timeout": 2})
+        "rho": [0.1, 0.2, 0.3], "image_width": 640, "cx": 320.0, "watchdog_timeout": 2,
+        "coast_horizon": 3.0, "search": "last_seen"})
     assert new.controller.rho == (0.1, 0.2, 0.3) and new.camera.cx == 320.0
+    assert new.loss.coast_horizon == 3.0 and new.loss.search == "last_seen"
     assert new.camera.image_width == 640 and new_settings.watchdog_timeout == 2.0
     assert belief.controller.rho == paper.controller.rho and settings.watchdog_timeout == 1.0
 

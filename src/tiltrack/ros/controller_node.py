@@ -12,7 +12,7 @@ topic                  type                                  use
 ``joint_states``       sensor_msgs/JointState (in)           the tilt joint's angle phi
 ``cmd_vel``            geometry_msgs/Twist (out)             linear.x = v, angular.z = w
 ``tilt/velocity``      std_msgs/Float64 (out)                the tilt rate w_t [rad/s]
-``/diagnostics``       diagnostic_msgs/DiagnosticArray (out) mode, SI, image errors, watchdog
+``/diagnostics``       diagnostic_msgs/DiagnosticArray (out) mode, SI, image errors, noise, watchdog
 =====================  ====================================  ==================================
 
 One control step runs per box (or frame) received; a box with no time stamp was captured
@@ -364,6 +364,7 @@ class ControllerNode(Node):
                 "target_velocity_x": f"{velocity[0]:.6g}",
                 "target_velocity_y": f"{velocity[1]:.6g}",
                 "target_velocity_z": f"{velocity[2]:.6g}",
+                "noise_px": f"{out['noise_px']:.6g}",  # the detector noise the filter assumes
             })
             if self.step_seconds:
                 values["step_ms"] = f"{1e3 * self.step_seconds[-1]:.3f}"
