@@ -5,7 +5,9 @@ the same step (tests/oracle: the loop it was ported from), measured in the same 
 
 Rows (the table of issue 10): 'noisy', one trial with its trace; 'noisy', a batch of 1024
 trials keeping metrics only; 'paper', one trial; the ideal batch of 4096 trials (metrics only).
-The numpy reference runs fewer steps (its rate does not depend on the run's length). Then the
+The numpy reference runs fewer steps (its rate does not depend on the run's length), and holds
+the tracker without issue 16's additions (`legacy_tracking`): each row also gives the compiled
+loop with them off, so that their cost is a ratio measured in the same run. Then the
 cold compile of everything and the warm start of `tiltrack run noisy`, each in a fresh process
 (the cold one with an empty kernel cache, `TILTRACK_KERNEL_CACHE`), and the time and peak
 memory of 10,000 'noisy' trials of 120 s keeping metrics only. Each `time_*` function returns
@@ -31,7 +33,7 @@ from tests.oracle import numpy_loop
 
 import _timing as timing
 from tiltrack.params import Scenario
-from tiltrack.scenario import load_builtin
+from tiltrack.scenario import legacy_tracking, load_builtin
 from tiltrack.sim.loop import run_loop
 
 
@@ -101,12 +103,17 @@ def main() -> None:
     for label, scenario, trials, trace, repeats in rows:
         items, seconds = time_compiled(scenario, trials, trace, repeats)
         rate = items / seconds
-        ref_items, ref_seconds = time_numpy(_short(scenario, 2.0), min(trials, 256), trace)
+        old_items, old_seconds = time_compiled(legacy_tracking(scenario), trials, trace, repeats)
+        legacy = old_items / old_seconds
+        ref_items, ref_seconds = time_numpy(legacy_tracking(_short(scenario, 2.0)),
+                                            min(trials, 256), trace)
         ref = ref_items / ref_seconds
         key = label.split(",")[0].replace(" ", "_") + f"_{trials}_{'trace' if trace else 'metrics'}"
         results[key] = rate
+        results[key + "_legacy"] = legacy
         results[key + "_numpy"] = ref
-        print(f"{label}: {rate / 1e6:.2f} M trial-steps/s; numpy reference "
+        print(f"{label}: {rate / 1e6:.2f} M trial-steps/s (x{rate / legacy:.2f} the tracker "
+              f"without issue 16's additions, {legacy / 1e6:.2f} M); numpy reference "
               f"{ref / 1e3:.1f} k (x{rate / ref:,.0f})")
     if not quick:
         seconds, megabytes = time_big_batch()
