@@ -430,16 +430,18 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
                            v_filter)
     v_ff = np.where(val["use_true"][:, None] > 0, v_true,
                     np.where((kalman & kf_on)[:, None], v_filter, 0.0))
-    # Features for the law: the filter's estimate re-projected where a filter runs, else the
-    # detection as it is (without a filter, or a fresh one the filter could not use).
+    # Features for the law: the filter's estimate re-projected where a filter runs and its
+    # track is confirmed, else the detection as it is (without a filter, or a fresh one the
+    # filter could not use at all).
     now_pos = _filter_position(np.full(n, t), kf_x, kf_t, ct_x, ct_t, ct_active)
     px_c, py_c, pz_c = camera_coordinates(oz, ox, oth, phi, now_pos[:, 0], now_pos[:, 1],
                                           now_pos[:, 2], nom["dy"])
     pz_safe = np.where(pz_c > MIN_DEPTH, pz_c, 1.0)
     predicted = np.stack(features_from_camera(px_c, py_c, pz_safe, nom["fx"], nom["fy"],
                                               nom["width"]), axis=1)
-    can_predict = kalman & kf_on & (pz_c > MIN_DEPTH)
-    direct = accepted & (~kalman | (t_cap >= t))
+    usable = kalman & kf_on & (pz_c > MIN_DEPTH)
+    can_predict = usable & (kf_count >= val["confirm"])  # a tentative track: no features
+    direct = accepted & (~kalman | ((t_cap >= t) & ~usable))
     feats = _where3(can_predict, predicted, _where3(direct, z_meas, nan3))
     have = can_predict | direct
 

@@ -225,7 +225,7 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
         assert probe.spin_until(lambda: roi_pub.get_subscription_count() > 0, 30)
         roi = RegionOfInterest(x_offset=180, y_offset=90, width=30, height=32)
         stamp = time_from_seconds(time.time())
-        for _ in range(3):  # best effort on the controller's side: send until it answers
+        for _ in range(6):  # best effort on the controller's side: send until it answers
             odom_pub.publish(odometry_message(0.0, 0.0, 0.0, 0.0, 0.0, stamp))
             joint_pub.publish(joint_state_message("tilt_joint", 0.1, 0.0, stamp))
             probe.spin_until(lambda: False, 0.3)
@@ -240,7 +240,12 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
                                  {"rho": [0.125, 0.25, 0.125]})
     f = features_from_roi(roi, 160.0, 120.0)
     pose = (0.0, 0.0, 0.0, 0.1)
-    out = ControllerStepper(belief).step(1.0, 1 / 30, f, 1.0, pose, pose[:3], pose[3])
+    # (The first box starts a tentative track, which the law does not act on: zeros. The
+    # second, the same box, confirms it: the filter's estimate is the box again.)
+    stepper = ControllerStepper(belief)
+    first = stepper.step(1.0, 1 / 30, f, 1.0, pose, pose[:3], pose[3])
+    np.testing.assert_array_equal(first["command"], 0.0)
+    out = stepper.step(1.5, 1 / 30, f, 1.5, pose, pose[:3], pose[3])
     assert math.isclose(answer.linear.x, out["command"][0], rel_tol=1e-9)
     assert math.isclose(answer.angular.z, out["command"][1], rel_tol=1e-9)
 

@@ -234,3 +234,24 @@ def test_after_a_loss_a_detection_within_the_gate_resumes_at_once() -> None:
     far = f + np.array([60.0, 0.0, 0.0])
     modes = [int(feeder.step(far)["mode"]) for _ in range(s.loss.confirm_frames)]
     assert modes[-1] == MODE_TRACKING and MODE_TRACKING not in modes[:-1]
+
+
+def test_a_wild_first_detection_never_drives_the_law() -> None:
+    # A box 2 px wide where the target's is about 30: it starts a tentative track, which the
+    # law does not act on (the zero command is held). The next, true box confirms the track
+    # and, the wild one's depth being so uncertain, the estimate sits on it.
+    s = _static()
+    f = _true_features(s)
+    wild = f.copy()
+    wild[2] = 2.0
+    feeder, fresh = Feeder(s), Feeder(s)
+    first = feeder.step(wild)
+    assert first["accepted"] and np.all(np.isnan(first["features"]))
+    np.testing.assert_array_equal(first["command"], 0.0)
+    second = feeder.step(f)
+    np.testing.assert_allclose(second["features"], f, atol=0.5)
+    # Its command is that of two true boxes, to a few per cent (the raw wild box would have
+    # asked for the target 15 times farther away).
+    fresh.step(f)
+    true = fresh.step(f)
+    np.testing.assert_allclose(second["command"], true["command"], rtol=0.05, atol=1e-3)

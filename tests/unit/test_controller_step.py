@@ -30,8 +30,13 @@ def test_a_delayed_box_is_not_used_as_if_it_were_fresh() -> None:
     f = np.array([10.0, 5.0, 30.0])
     pose = (0.0, 0.0, 0.0, 0.0)
     out0 = stepper.step(0.0, 1 / 30, f, 0.0, pose, pose[:3], pose[3])
-    assert np.array_equal(out0["features"], f)  # fresh: captured at the step's time
-    out1 = stepper.step(0.2, 1 / 30, f, 0.1, pose, (0.05, 0.0, 0.0), pose[3])
+    # A first detection starts a tentative track: no features for the law, the (zero)
+    # command held; the second confirms it.
+    assert out0["accepted"] and np.all(np.isnan(out0["features"]))
+    np.testing.assert_array_equal(out0["command"], 0.0)
+    out0 = stepper.step(0.1, 1 / 30, f, 0.1, pose, pose[:3], pose[3])
+    np.testing.assert_allclose(out0["features"], f, atol=1e-9)  # fresh, at the step's time
+    out1 = stepper.step(0.3, 1 / 30, f, 0.2, pose, (0.05, 0.0, 0.0), pose[3])
     assert out1["accepted"] and not np.allclose(out1["features"], f)
     # Re-projected from the robot's new odometry: 5 cm closer, the box looks wider.
     assert out1["features"][2] > f[2]

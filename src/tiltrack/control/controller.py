@@ -321,14 +321,18 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     else:
         vff0, vff1, vff2 = tvx, tvy, tvz
     # Features for the law: the filter's estimate re-projected where a filter runs (it weighs
-    # a detection by its noise, and bridges drops and latency), else the detection as it is
-    # (without a filter; or a fresh one the filter could not use, a degenerate box).
+    # a detection by its noise, and bridges drops and latency) and its track is confirmed (a
+    # tentative one rests on a single detection, which may be wild: none, the last command
+    # is held), else the detection as it is (without a filter; or a fresh one the filter
+    # could not use at all, a degenerate box, which the law refuses).
     p0, p1, p2, depth = 0.0, 0.0, 0.0, -np.inf
     if kalman_on:
         p0, p1, p2, depth = predicted_features(tx, ty, tz, oz, ox, sin_oth, cos_oth, sin_phi,
                                                cos_phi, nom)
-    can_predict = kalman_on and depth > MIN_DEPTH
-    direct = accepted and (not prm.tracker.kalman or (not weighted and t_cap >= t))
+    usable = kalman_on and depth > MIN_DEPTH
+    can_predict = usable and trk.kf_count >= prm.tracker.confirm
+    direct = accepted and (not prm.tracker.kalman or (not weighted and t_cap >= t
+                                                      and not usable))
     feats = out.features
     if can_predict:
         feats[0], feats[1], feats[2] = p0, p1, p2
