@@ -158,7 +158,10 @@ def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> No
                       if t <= last_box for s in d.status]
     assert any(v.get("mode") == "tracking" and float(v["noise_px"]) == 1.0
                for v in while_tracking)
-    why = [s.message for t, d in diagnostics if t > last_box for s in d.status]
+    # (Over all the diagnostics: the probe stamps each message as its callback runs, and under
+    # load it may run the diagnostics' callback before the last box's, so receive times do not
+    # order messages of two topics. The watchdog's message comes only when it trips.)
+    why = [s.message for _, d in diagnostics for s in d.status]
     assert any(m.startswith("watchdog: no detection for") and "watchdog_timeout 0.5 s" in m
                for m in why)
     assert "watchdog: no detection for" in ctl_log.read_text()
