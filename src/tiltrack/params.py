@@ -43,6 +43,7 @@ NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
 VISION_DETECTORS = ("none", "blob", "aruco", "face")
 SEARCH_PATTERNS = ("predicted", "last_seen")
+CONTROLLER_KINDS = ("tsai_song", "ibvs", "pid", "pbvs")  # codes: tiltrack.control.baselines
 MAX_STEPS = 20_000_000
 MAX_LATENCY_FRAMES = 30  # a detection may arrive up to this many frames late
 
@@ -257,6 +258,20 @@ class Controller:
         exactly zero when the model is exact (see `tiltrack.control.laws`).
     integral_rate : float
         Rate k_I [1/s] at which the integral action's estimate of the mismatch converges.
+    kind : str
+        The law: 'tsai_song' (eq. 12, the paper's) or a baseline of
+        `tiltrack.control.baselines`: 'ibvs', 'pid' or 'pbvs'. Each runs with the same
+        estimator, supervisor and limits.
+    ibvs_gain : tuple of 3 float
+        lambda_i of 'ibvs' [1/s], > 0.
+    ibvs_damping : float
+        Its damped least-squares mu at SI = 0, fading to 0 at the supervisor's hand-back SI
+        (`si_threshold + hysteresis`), in [0, 1e4].
+    pid_kp, pid_ki, pid_kd : tuple of 3 float
+        'pid' gains of the v (range error, m), w (x_e / f_x) and w_t (-y_e / f_y) channels:
+        [1/s], [1/s^2], [1], each in [0, 100].
+    pbvs_gain : tuple of 3 float
+        'pbvs' gains on the range error, the bearing error and the tilt error [1/s], > 0.
     """
 
     rho: tuple[float, float, float] = (1 / 16, 1 / 8, 1 / 16)
@@ -265,8 +280,27 @@ class Controller:
     min_si: float = 1.0
     integral: bool = False
     integral_rate: float = 0.5
+    kind: str = "tsai_song"
+    ibvs_gain: tuple[float, float, float] = (0.3125, 0.75, 0.25)
+    ibvs_damping: float = 50.0
+    pid_kp: tuple[float, float, float] = (0.3, 0.5, 0.5)
+    pid_ki: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pid_kd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pbvs_gain: tuple[float, float, float] = (0.3, 0.8, 0.8)
 
     def __post_init__(self) -> None:
+        _require(self.kind in CONTROLLER_KINDS, "controller.kind",
+                 f"one of {', '.join(CONTROLLER_KINDS)}", self.kind)
+        for name in ("ibvs_gain", "pid_kp", "pid_ki", "pid_kd", "pbvs_gain"):
+            value = getattr(self, name)
+            _require(len(value) == 3, f"controller.{name}", "3 numbers", value)
+            for i in range(3):
+                _in_range(f"controller.{name}[{i}]", value[i], 0.0, 100.0)
+        for name in ("ibvs_gain", "pbvs_gain"):
+            for i in range(3):
+                _require(getattr(self, name)[i] > 0, f"controller.{name}[{i}]", "> 0",
+                         getattr(self, name)[i])
+        _in_range("controller.ibvs_damping", self.ibvs_damping, 0.0, 1e4)
         for name in ("rho", "beta", "desired"):
             value = getattr(self, name)
             _require(len(value) == 3, f"controller.{name}", "3 numbers", value)
@@ -818,6 +852,9 @@ class Scenario:
         _require(self.simulation.hold == "zoh" or self.is_ideal, "simulation.hold",
                  "'zoh' unless the loop is ideal ([estimator] kind = 'true', [supervisor] "
                  "enabled = false, no faults or errors)", self.simulation.hold)
+        _require(self.simulation.hold == "zoh" or self.controller.kind == "tsai_song",
+                 "simulation.hold", "'zoh' with a baseline controller (the continuous hold "
+                 "evaluates eq. 12 only)", self.simulation.hold)
         self.nominal.resolve_limits(self.actuators)  # the controller's tilt range is a range
         rob, act = self.robot, self.actuators
         _require(act.tilt_min <= rob.tilt <= act.tilt_max, "robot.tilt",

@@ -35,8 +35,9 @@ from numpy.typing import NDArray
 
 from tiltrack import actuation
 from tiltrack._jit import Record, Vector, compiled_kernel
-from tiltrack.control import actuators, laws, modes, supervision, tsai_song
+from tiltrack.control import actuators, baselines, laws, modes, supervision, tsai_song
 from tiltrack.control.actuators import LIMIT_PARAMS, limit_command
+from tiltrack.control.baselines import KIND_PID, KIND_TSAI_SONG, baseline_command, pid_advance
 from tiltrack.control.laws import (
     LAW_PARAMS,
     LAW_STATE,
@@ -92,7 +93,7 @@ from tiltrack.estimation.tracker import (
 from tiltrack.model import image_model, kinematics, projection
 from tiltrack.model.image_model import signed_singularity_index_rotated
 from tiltrack.model.projection import MIN_DEPTH, camera_coordinates_rotated
-from tiltrack.params import Scenario
+from tiltrack.params import CONTROLLER_KINDS, Scenario
 
 __all__ = ["CONTROLLER_PARAMS", "CONTROLLER_STATE", "NOMINAL", "SOURCES", "STEP_OUTPUT",
            "ControllerStepper", "controller_params", "controller_step",
@@ -139,8 +140,8 @@ STEP_OUTPUT = np.dtype([
 ])
 """What a controller step gives."""
 
-SOURCES = (tracker, supervision, laws, actuators, actuation, modes, tsai_song, image_model,
-           kinematics, projection, sys.modules[__name__])
+SOURCES = (tracker, supervision, laws, baselines, actuators, actuation, modes, tsai_song,
+           image_model, kinematics, projection, sys.modules[__name__])
 """The modules whose functions `controller_step` compiles in (for the kernels' cache key)."""
 
 
@@ -209,6 +210,10 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         law["kp"], law["ki"] = sup.kp, sup.ki
         law["pid_limits"] = (sup.max_speed, sup.max_turn_rate, sup.max_tilt_rate)
         law["si_goal"], law["blend_time"] = sup.si_threshold + sup.hysteresis, sup.blend_time
+        law["kind"] = CONTROLLER_KINDS.index(ctl.kind)
+        law["ibvs_gain"], law["ibvs_damping"] = ctl.ibvs_gain, ctl.ibvs_damping
+        law["pid_kp"], law["pid_ki"], law["pid_kd"] = ctl.pid_kp, ctl.pid_ki, ctl.pid_kd
+        law["pbvs_gain"] = ctl.pbvs_gain
         limits = p["limits"]
         for name, value in s.nominal.resolve_limits(s.actuators).items():
             limits[name] = value
@@ -428,8 +433,14 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     desired = state.work.desired
     hold = prm.law.integral and sup.mode == MODE_COASTING
     integral_setpoint(law, prm.law, errors, integ, hold, dt, desired)
-    v, w, w_t, det = law_command(safe, sin_phi, cos_phi, sin_oth, cos_oth, (vff0, vff1, vff2),
-                                 desired, prm.law, nom)
+    kind = prm.law.kind
+    if kind == KIND_TSAI_SONG:
+        v, w, w_t, det = law_command(safe, sin_phi, cos_phi, sin_oth, cos_oth,
+                                     (vff0, vff1, vff2), desired, prm.law, nom)
+    else:  # a baseline, through the same safeguards
+        v, w, w_t, det = baseline_command(kind, safe, oz, ox, oth, phi, sin_oth, cos_oth,
+                                          sin_phi, cos_phi, (vff0, vff1, vff2), desired, si,
+                                          law, prm.law, nom, dt)
     law_ok = law_accepted(v, w, w_t, si, prm.law.min_si)
     at_stop = 1.0 if phi >= lim.tilt_max else (-1.0 if phi <= lim.tilt_min else 0.0)
     pid_u = state.work.pid_u
@@ -496,6 +507,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     if law.integ_on:
         for i in range(3):
             law.e_sum[i] = law.e_sum[i] + errors[i] * dt
+    if kind == KIND_PID:
+        pid_advance(safe, desired, law, nom, dt, track_now and law_ok)
     for i in range(3):
         u_prev[i] = u[i]
     out.velocity[0], out.velocity[1], out.velocity[2] = vff0, vff1, vff2

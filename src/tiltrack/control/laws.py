@@ -33,6 +33,9 @@ LAW_STATE = np.dtype([
     ("e_ref", "f8", (3,)),     # X_e when it (re)started [px]
     ("e_sum", "f8", (3,)),     # sum of X_e dt since [px s]
     ("integ_on", "?"),         # it runs
+    ("base_i", "f8", (3,)),    # the PID baseline's integrators (tiltrack.control.baselines)
+    ("base_e", "f8", (3,)),    # and its last errors, for the derivative
+    ("base_on", "?"),          # it drove the robot at the last step
 ])
 """What the laws carry between steps, one record per trial."""
 
@@ -47,6 +50,13 @@ LAW_PARAMS = np.dtype([
     ("pid_limits", "f8", (3,)),  # |v|, |w|, |w_t| of the fallback
     ("si_goal", "f8"),         # the SI the fallback's v channel regulates to [px]
     ("blend_time", "f8"),      # [s]
+    ("kind", "i8"),            # the law: tiltrack.control.baselines.KIND_*
+    ("ibvs_gain", "f8", (3,)),  # the baselines' gains (tiltrack.params.Controller)
+    ("ibvs_damping", "f8"),
+    ("pid_kp", "f8", (3,)),
+    ("pid_ki", "f8", (3,)),
+    ("pid_kd", "f8", (3,)),
+    ("pbvs_gain", "f8", (3,)),
 ])
 """The laws' settings, one record per trial (`tiltrack.params.Controller`, `Supervisor`)."""
 
