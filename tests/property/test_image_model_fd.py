@@ -25,12 +25,12 @@ def moved(state: dict[str, float], target: tuple[float, float, float],
     """State after dt of eq. 1 at constant (u, V): exact arc for the robot."""
     v, w, w_t = u
     th = state["heading"]
-    # The exact arc, written out here independently of the package's kinematics.
-    if abs(w) > 1e-12:
-        dz = v / w * (math.sin(th + w * dt) - math.sin(th))
-        dx = -v / w * (math.cos(th + w * dt) - math.cos(th))
-    else:
-        dz, dx = v * dt * math.cos(th), v * dt * math.sin(th)
+    # The exact arc, written out here independently of the package's kinematics, in its
+    # half-angle form (v / w (sin(th + w dt) - sin th) loses every digit when w dt is tiny):
+    # the chord v dt sin(h) / h along the mid-arc heading th + h, h = w dt / 2.
+    h = 0.5 * w * dt
+    sinc = math.sin(h) / h if h != 0.0 else 1.0  # (no cancellation: sin h ~ h to the last bit)
+    dz, dx = v * dt * sinc * math.cos(th + h), v * dt * sinc * math.sin(th + h)
     new = dict(state, robot_z=state["robot_z"] + dz, robot_x=state["robot_x"] + dx,
                heading=th + w * dt, tilt=state["tilt"] + w_t * dt)
     return new, (target[0] + vel[0] * dt, target[1] + vel[1] * dt, target[2] + vel[2] * dt)

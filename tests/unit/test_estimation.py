@@ -58,7 +58,10 @@ def test_covariance_is_the_reconstruction_jacobian_squared(state: dict[str, floa
                      - target_position_from_features(f - step, *args)) / (2 * h)
     cov = position_covariance(f, np.array(state["heading"]), np.array(state["tilt"]), cam["fx"],
                               cam["fy"], cam["width"], np.array(0.7))
-    np.testing.assert_allclose(cov, 0.49 * jac @ jac.T, rtol=1e-5, atol=1e-12)
+    # (Absolute errors relative to the largest entry: central differences with steps of 1e-5
+    # of a feature round to about 1e-11 of it, and off-diagonal entries can be 1e-9 of it.)
+    expected = 0.49 * jac @ jac.T
+    np.testing.assert_allclose(cov, expected, rtol=1e-5, atol=1e-9 * np.max(np.abs(expected)))
 
 
 def test_constant_velocity_filter_recovers_a_straight_line_exactly() -> None:
