@@ -17,7 +17,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(BIN)/python -m pip install -e '.[test,vision,ros]'
+	$(BIN)/python -m pip install -e '.[test,vision,ros,studies]'
 	touch $@
 
 demo: $(VENV)/.installed

@@ -3,6 +3,8 @@
     tiltrack paper --out DIR            the paper's experiment (Table I, Fig. 5)
     tiltrack run FILE.toml --out DIR    any scenario file (or a built-in name)
     tiltrack robustness --out DIR       the robustness studies: figures and numbers
+    tiltrack suite [--controllers K ...] [--seeds N] --out DIR
+                                        every controller on the benchmark suite's scenarios
     tiltrack live --source VIDEO --detector blob|aruco|face --out DIR
                                         the detector and the controller on a real video
     tiltrack ros controller [--scenario S] [--detector D] [--ros-args ...]
@@ -254,6 +256,48 @@ def _robustness(out: Path, trials: int) -> None:
     print(f"wrote {len(written)} files to {out}")
 
 
+def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from tiltrack import plotting
+    from tiltrack.experiments import suite
+    from tiltrack.io import text_writer, write_atomically
+    from tiltrack.params import CONTROLLER_KINDS
+    from tiltrack.progress import progress_bar
+
+    kinds = list(CONTROLLER_KINDS if controllers is None else controllers)
+    for kind in kinds:
+        if kind not in CONTROLLER_KINDS:
+            raise ParameterError(f"--controllers: must be among {', '.join(CONTROLLER_KINDS)} "
+                                 f"(got {kind!r})")
+    if not 1 <= seeds <= 1000:
+        raise ParameterError(f"--seeds: must be in [1, 1000] (got {seeds})")
+    total = len(suite.SUITE) * len(kinds) * seeds
+    with progress_bar(total, "suite", unit="trial") as progress:
+        rows = suite.run_suite(kinds, seeds, progress=progress)
+    names, scenarios, mean, spread = suite.summary_table(rows)
+    writers: dict[str, Any] = {"suite.csv": text_writer(suite.rows_csv(rows)),
+                               "suite.md": text_writer(suite.markdown_report(rows))}
+    figures = {"suite_heatmap.png": plotting.suite_heatmap(names, scenarios, mean,
+                                                            "rms_error_px"),
+               "suite_bars.png": plotting.suite_bars(names, scenarios, mean, spread,
+                                                     "rms_error_px")}
+    for name, fig in figures.items():
+        writers[name] = (lambda f: lambda path: f.savefig(path, format="png", dpi=100))(fig)
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        print("suite: no Parquet table (needs pyarrow: pip install 'tiltrack[studies]')")
+    else:
+        table = pa.table(suite.rows_columns(rows))
+        writers["suite.parquet"] = lambda path: pq.write_table(table, path)
+    written = write_atomically(out, writers)
+    print(f"suite: {len(rows)} trials, {len(kinds)} controllers x {len(scenarios)} scenarios "
+          f"x {seeds} seeds; wrote {len(written)} files to {out}")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tiltrack", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -286,6 +330,12 @@ def _parser() -> argparse.ArgumentParser:
     rob.add_argument("--out", required=True, type=Path, help="output folder")
     rob.add_argument("--trials", type=int, default=8,
                      help="seeded trials per cell of the Theorem 2 maps (default 8)")
+    su = sub.add_parser("suite", help="every controller on the benchmark suite's scenarios")
+    su.add_argument("--controllers", nargs="+", default=None, metavar="KIND",
+                    help="controller kinds (default: all: tsai_song ibvs pid pbvs)")
+    su.add_argument("--seeds", type=int, default=4,
+                    help="seeded trials per controller and scenario (default 4)")
+    su.add_argument("--out", required=True, type=Path, help="output folder")
     ros = sub.add_parser("ros", help="ROS 2 nodes (the ros extra); ROS arguments follow "
                          "--ros-args")
     ros_sub = ros.add_subparsers(dest="node", required=True)
@@ -372,6 +422,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")
             _robustness(args.out, args.trials)
+        elif args.command == "suite":
+            _suite(args.out, args.controllers, args.seeds)
         elif args.command == "ros":
             return _ros(args, ros_args)
         elif args.command == "scenarios":

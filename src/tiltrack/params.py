@@ -281,12 +281,13 @@ class Controller:
     integral: bool = False
     integral_rate: float = 0.5
     kind: str = "tsai_song"
-    ibvs_gain: tuple[float, float, float] = (0.3125, 0.75, 0.25)
+    # The baselines' gains as `tiltrack.experiments.suite.tune` found them (README: Studies).
+    ibvs_gain: tuple[float, float, float] = (20.0, 48.0, 16.0)
     ibvs_damping: float = 50.0
-    pid_kp: tuple[float, float, float] = (0.3, 0.5, 0.5)
+    pid_kp: tuple[float, float, float] = (19.2, 32.0, 32.0)
     pid_ki: tuple[float, float, float] = (0.0, 0.0, 0.0)
     pid_kd: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    pbvs_gain: tuple[float, float, float] = (0.3, 0.8, 0.8)
+    pbvs_gain: tuple[float, float, float] = (9.6, 25.6, 25.6)
 
     def __post_init__(self) -> None:
         _require(self.kind in CONTROLLER_KINDS, "controller.kind",

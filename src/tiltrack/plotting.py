@@ -20,7 +20,7 @@ from tiltrack.sim.result import SimulationResult
 __all__ = ["PANELS", "estimator_figure", "fig5", "integral_figure", "loss_figure",
            "noise_figure", "occlusion_figure", "panel_commands", "panel_errors", "panel_paths",
            "panel_si", "quantization_figure", "shade_modes", "single_panel",
-           "singularity_figure", "theorem2_figure"]
+           "singularity_figure", "suite_bars", "suite_heatmap", "theorem2_figure"]
 
 
 def panel_paths(ax: Axes, result: SimulationResult) -> None:
@@ -368,4 +368,42 @@ def integral_figure(study: Any) -> Figure:
     _time_axes(axes[0], "(a) x_e", "[px]")
     _time_axes(axes[1], "(b) d_e", "[px]")
     fig.suptitle("The paper's circle with f_x and W 20 % too large")
+    return fig
+
+
+def suite_heatmap(controllers: list[str], scenarios: list[str], mean: NDArray[np.float64],
+                  metric: str) -> Figure:
+    """The suite's main metric, controller by scenario (log colour scale, values written)."""
+    fig = Figure(figsize=(max(6.0, 0.7 * len(scenarios) + 2.0), 0.6 * len(controllers) + 2.2),
+                 layout="constrained")
+    ax = fig.subplots()
+    shown = np.log10(np.maximum(mean, 1e-3))
+    image = ax.imshow(shown, aspect="auto", cmap="viridis_r")
+    ax.set_xticks(range(len(scenarios)), scenarios, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(len(controllers)), controllers)
+    for i in range(len(controllers)):
+        for j in range(len(scenarios)):
+            ax.text(j, i, f"{mean[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                    color="w" if shown[i, j] > np.nanmean(shown) else "k")
+    fig.colorbar(image, ax=ax, label=f"log10 {metric}")
+    ax.set_title(f"Suite: {metric}, mean over seeds (lower is better)")
+    return fig
+
+
+def suite_bars(controllers: list[str], scenarios: list[str], mean: NDArray[np.float64],
+               spread: NDArray[np.float64], metric: str) -> Figure:
+    """Per scenario, each controller's mean with its spread over seeds (log scale)."""
+    fig = Figure(figsize=(max(8.0, 0.9 * len(scenarios)), 4.2), layout="constrained")
+    ax = fig.subplots()
+    width = 0.8 / len(controllers)
+    x = np.arange(len(scenarios))
+    for i, name in enumerate(controllers):
+        ax.bar(x + (i - (len(controllers) - 1) / 2) * width, np.maximum(mean[i], 1e-3), width,
+               yerr=spread[i], capsize=2, label=name)
+    ax.set_yscale("log")
+    ax.set_xticks(x, scenarios, rotation=45, ha="right", fontsize=8)
+    ax.set_ylabel(metric)
+    ax.grid(alpha=0.3, axis="y", which="both")
+    ax.legend(fontsize="small")
+    ax.set_title("Suite: per scenario, mean and spread over seeds")
     return fig

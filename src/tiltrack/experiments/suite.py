@@ -1,0 +1,401 @@
+"""The benchmark suite: every controller (`[controller] kind`) on the same named scenarios,
+seeded trials each, and the metrics a researcher compares them by.
+
+`SUITE` names the scenarios; `run_suite` runs each controller on each through the one loop
+(the same estimator, supervisor and actuators for all) and returns one row per trial
+(`TrialRow`); `summary_table` reduces them per controller and scenario. `tiltrack suite`
+writes the rows (CSV, Parquet), a Markdown report and the figures (`tiltrack.plotting`).
+"""
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
+from tiltrack.experiments.metrics import settling_time, time_lost
+from tiltrack.params import CONTROLLER_KINDS, ParameterError, Scenario
+from tiltrack.scenario import load_builtin, scenario_from_dict
+from tiltrack.sim.batch import random_trials
+from tiltrack.sim.engine import simulate_batch
+from tiltrack.sim.result import SimulationResult
+
+__all__ = ["GAINS", "METRICS", "SUITE", "TUNING_SCALES", "TrialRow", "markdown_report",
+           "rows_columns", "rows_csv", "run_suite", "suite_scenario", "summary_table",
+           "trial_metrics", "tune", "tuning_scenario"]
+
+_CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
+           "heading": math.pi, "wheel_right": 0.12, "wheel_left": 0.09, "wheel_base": 0.40}
+
+
+def _static(z: float, x: float, y: float) -> dict[str, Any]:
+    return {"target": {"motion": "static", "z": z, "x": x, "y": y},
+            "simulation": {"duration": 40.0}}
+
+
+def _walk(seed: int, steps: int) -> list[list[float]]:
+    """A person-like random walk: turns of up to 60 degrees between legs of 0.5-1.2 m, kept
+    inside a 3 m square ahead of the robot (the suite's own seed: every run draws the same)."""
+    rng = np.random.default_rng(seed)
+    z, x, heading, points = 1.5, 0.0, 0.0, []
+    for _ in range(steps):
+        heading += rng.uniform(-math.pi / 3, math.pi / 3)
+        leg = rng.uniform(0.5, 1.2)
+        z = min(max(z + leg * math.cos(heading), 1.0), 4.0)
+        x = min(max(x + leg * math.sin(heading), -1.5), 1.5)
+        points.append([z, x])
+    return points
+
+
+def _figure_eight() -> list[list[float]]:
+    """Two loops of radius 0.6 m, 2.2 m ahead, as 24 waypoints (a lemniscate)."""
+    t = np.linspace(0.0, 2.0 * math.pi, 25)[1:]
+    return [[2.2 + 0.6 * math.sin(2 * a), 1.2 * math.sin(a)] for a in t]
+
+
+SUITE: dict[str, Callable[[], Scenario]] = {
+    "static_near": lambda: scenario_from_dict(_static(0.8, 0.1, 0.1)),
+    "static_far": lambda: scenario_from_dict(_static(3.5, 0.3, 0.2)),
+    "static_off_centre": lambda: scenario_from_dict(_static(1.6, 0.75, 0.2)),
+    # Steeply above the head: the camera starts tilted up, the target near the image's top.
+    "static_high": lambda: scenario_from_dict(_static(1.4, 0.0, 1.0) | {"robot": {"tilt": 0.35}}),
+    "crossing": lambda: scenario_from_dict({
+        "target": {"motion": "constant_velocity", "z": 1.6, "x": -0.8, "y": 0.2,
+                   "velocity": [0.1, 0.0, 0.0]},
+        "simulation": {"duration": 30.0}}),
+    "circle_left": lambda: scenario_from_dict({"target": _CIRCLE,
+                                               "simulation": {"duration": 90.0}}),
+    "circle_right": lambda: scenario_from_dict({
+        "target": _CIRCLE | {"x": -0.30, "wheel_right": 0.09, "wheel_left": 0.12},
+        "simulation": {"duration": 90.0}}),
+    "figure_eight": lambda: scenario_from_dict({
+        "target": {"motion": "waypoints", "z": 2.2, "x": 0.0, "y": 0.2,
+                   "waypoints": _figure_eight(), "speed": 0.1, "loop": True},
+        "simulation": {"duration": 90.0}}),
+    "square": lambda: load_builtin("square"),
+    "stop_and_go": lambda: scenario_from_dict({
+        # Forward and back along the view: the target stops at every reversal.
+        "target": {"motion": "waypoints", "z": 1.5, "x": 0.0, "y": 0.2,
+                   "waypoints": [[2.5, 0.3], [1.8, 0.3], [2.8, -0.3], [1.5, 0.0]],
+                   "speed": 0.15, "loop": True},
+        "simulation": {"duration": 90.0}}),
+    "random_walk": lambda: scenario_from_dict({
+        "target": {"motion": "waypoints", "z": 1.5, "x": 0.0, "y": 0.3,
+                   "waypoints": _walk(16, 20), "speed": 0.2, "loop": False},
+        "simulation": {"duration": 90.0}}),
+    "faster_than_wheels": lambda: scenario_from_dict({
+        "target": {"motion": "constant_velocity", "z": 1.2, "x": 0.0, "y": 0.2,
+                   "velocity": [0.0, 0.0, 0.25]},
+        "actuators": {"max_wheel_speed": 0.15},
+        "simulation": {"duration": 30.0}}),
+    "circle_faults": lambda: load_builtin("noisy"),
+    "circle_quantized": lambda: dataclasses.replace(
+        load_builtin("quantized"), estimator=load_builtin("occluded").estimator),
+    "circle_errors_20pc": lambda: dataclasses.replace(
+        load_builtin("mismatch"), estimator=load_builtin("occluded").estimator),
+    "circle_occluded": lambda: load_builtin("occluded"),
+}
+"""The suite's scenarios by name. Every one runs with a filter estimating the target's velocity
+(none of them is told it) and the supervisor on."""
+
+ROBOT_LIMITS = {"max_wheel_speed": 0.5, "max_wheel_accel": 2.0, "max_tilt_rate": 2.0}
+"""The limits of the suite's robot (m/s, m/s^2, rad/s) where a scenario sets none: every
+controller is tuned and compared on a robot that has them."""
+
+GAINS = {"tsai_song": ("rho",), "ibvs": ("ibvs_gain",), "pid": ("pid_kp", "pid_ki", "pid_kd"),
+         "pbvs": ("pbvs_gain",)}
+"""Each controller's gains (`[controller]` keys), scaled together by the tuning."""
+TUNING_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
+
+SUITE_SEED = 11  # the robot's perturbed starts (`run_suite`): the same for every controller
+START_SPREAD = (0.1, 0.1)  # [m], [rad]: their half-widths in position and heading
+
+METRICS = ("rms_error_px", "max_error_px", "in_view", "losses", "time_lost_s",
+           "settling_time_s", "effort_v_m", "effort_w_rad", "effort_wt_rad",
+           "max_wheel_speed", "failed")
+"""The columns of a trial's metrics (`trial_metrics`)."""
+
+
+def suite_scenario(name: str, kind: str) -> Scenario:
+    """A suite scenario with controller `kind`.
+
+    Parameters
+    ----------
+    name : str
+        A key of `SUITE`.
+    kind : str
+        One of `CONTROLLER_KINDS`.
+
+    Returns
+    -------
+    Scenario
+    """
+    return _with_kind(_limited(SUITE[name]()), kind, name)
+
+
+def _limited(s: Scenario) -> Scenario:
+    """The scenario with `ROBOT_LIMITS` where it has no limit of its own."""
+    act = s.actuators
+    limits: dict[str, Any] = {k: v for k, v in ROBOT_LIMITS.items()
+                              if math.isinf(getattr(act, k))}
+    return dataclasses.replace(s, actuators=dataclasses.replace(act, **limits))
+
+
+def _with_kind(s: Scenario, kind: str, name: str) -> Scenario:
+    """The scenario with controller `kind` (its default gains are the tuned ones: `tune`)."""
+    return dataclasses.replace(s, name=name, controller=dataclasses.replace(s.controller,
+                                                                            kind=kind))
+
+
+def trial_metrics(r: SimulationResult) -> dict[str, float]:
+    """The suite's metrics of one run.
+
+    Parameters
+    ----------
+    r : SimulationResult
+        A run.
+
+    Returns
+    -------
+    dict
+        rms_error_px and max_error_px: the image error's magnitude |X_f - X| over the run's
+        second half, while the target was in view; in_view: the share of steps with the target
+        in the image; losses and time_lost_s (lost or searching); settling_time_s: the latest
+        of the three errors' (`settling_time`; the run's length if one never settles);
+        effort_v_m, effort_w_rad, effort_wt_rad: the integrals of |v|, |w|, |w_t|;
+        max_wheel_speed [m/s]; failed: 1 when the run ends without tracking the target in view.
+    """
+    s, t = r.scenario, r["t"]
+    cam, dt = s.camera, s.simulation.dt
+    feats = r.features
+    u, v_px = cam.cx + feats[:, 0], cam.cy - feats[:, 1]
+    in_view = np.isfinite(u) & (u >= 0) & (u <= cam.image_width) & (v_px >= 0) & \
+        (v_px <= cam.image_height)
+    magnitude = np.linalg.norm(r.errors, axis=1)
+    late = (t >= t[-1] / 2) & in_view
+    mode = r["mode"].astype(int)
+    settle = [settling_time(t, np.where(in_view, r.errors[:, i], np.nan)) for i in range(3)]
+    final = slice(-round(1.0 / dt), None)  # the last second
+    failed = not (np.all(in_view[final])
+                  and np.all(np.isin(mode[final], (MODE_TRACKING, MODE_FALLBACK))))
+    return {
+        "rms_error_px": float(np.sqrt(np.mean(magnitude[late] ** 2))) if late.any() else np.nan,
+        "max_error_px": float(np.max(magnitude[late])) if late.any() else np.nan,
+        "in_view": float(np.mean(in_view)),
+        "losses": float(np.count_nonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST))),
+        "time_lost_s": time_lost(r),
+        "settling_time_s": float(t[-1]) if None in settle else float(max(x for x in settle
+                                                                           if x is not None)),
+        "effort_v_m": float(np.sum(np.abs(r["v"])) * dt),
+        "effort_w_rad": float(np.sum(np.abs(r["w"])) * dt),
+        "effort_wt_rad": float(np.sum(np.abs(r["w_t"])) * dt),
+        "max_wheel_speed": float(np.max(np.abs(np.concatenate([r["wheel_r"], r["wheel_l"]])))),
+        "failed": float(failed or not np.all(np.isfinite(r.commands))),
+    }
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    """One trial of the suite: which controller, scenario and seed, and its metrics."""
+
+    controller: str
+    scenario: str
+    trial: int
+    metrics: Mapping[str, float]
+
+
+def run_suite(controllers: Sequence[str] = CONTROLLER_KINDS, seeds: int = 4,
+              scenarios: Sequence[str] | None = None,
+              progress: Callable[[int], None] | None = None) -> list[TrialRow]:
+    """Every controller on every suite scenario, `seeds` seeded trials each: trial i starts the
+    robot from a pose drawn within `START_SPREAD` of the scenario's (`random_trials`, seeded
+    with `SUITE_SEED`) and draws its faults from the seed sequence (seed, i), so that every
+    controller meets the same starts and the same faults.
+
+    Parameters
+    ----------
+    controllers : sequence of str
+        Kinds of `CONTROLLER_KINDS`.
+    seeds : int
+        Trials per controller and scenario, >= 1.
+    scenarios : sequence of str, optional
+        Keys of `SUITE` (default: all).
+    progress : callable, optional
+        Called with the number of trials done so far.
+
+    Returns
+    -------
+    list of TrialRow
+    """
+    names = list(SUITE) if scenarios is None else list(scenarios)
+    rows: list[TrialRow] = []
+    for name in names:
+        for kind in controllers:
+            batch = simulate_batch(random_trials(suite_scenario(name, kind), seeds, SUITE_SEED,
+                                                 *START_SPREAD))
+            for i in range(seeds):
+                rows.append(TrialRow(kind, name, i, trial_metrics(batch.trial(i))))
+            if progress is not None:
+                progress(len(rows))
+    return rows
+
+
+def summary_table(rows: Sequence[TrialRow], metric: str = "rms_error_px"
+                  ) -> tuple[list[str], list[str], NDArray[np.float64], NDArray[np.float64]]:
+    """The mean and standard deviation over seeds of one metric, controller by scenario.
+
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+        From `run_suite`.
+    metric : str
+        One of `METRICS`.
+
+    Returns
+    -------
+    controllers, scenarios : list of str
+        In first-seen order.
+    mean, spread : ndarray, shape (controllers, scenarios)
+    """
+    controllers = list(dict.fromkeys(r.controller for r in rows))
+    scenarios = list(dict.fromkeys(r.scenario for r in rows))
+    mean = np.full((len(controllers), len(scenarios)), np.nan)
+    spread = np.full_like(mean, np.nan)
+    for i, c in enumerate(controllers):
+        for j, s in enumerate(scenarios):
+            values = np.array([r.metrics[metric] for r in rows
+                               if r.controller == c and r.scenario == s])
+            if values.size:
+                mean[i, j], spread[i, j] = np.mean(values), np.std(values)
+    return controllers, scenarios, mean, spread
+
+
+def rows_columns(rows: Sequence[TrialRow]) -> dict[str, list[Any]]:
+    """The rows as columns: controller, scenario, trial, then each of `METRICS`.
+
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+
+    Returns
+    -------
+    dict of str to list
+    """
+    columns: dict[str, list[Any]] = {"controller": [r.controller for r in rows],
+                                     "scenario": [r.scenario for r in rows],
+                                     "trial": [r.trial for r in rows]}
+    for name in METRICS:
+        columns[name] = [float(r.metrics[name]) for r in rows]
+    return columns
+
+
+def rows_csv(rows: Sequence[TrialRow]) -> str:
+    """The rows as CSV text, a trial a line (`nan` for a value that does not exist).
+
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+
+    Returns
+    -------
+    str
+    """
+    columns = rows_columns(rows)
+    lines = [",".join(columns)]
+    for k in range(len(rows)):
+        lines.append(",".join(v if isinstance(v, str) else f"{v:.9g}"
+                              for v in (columns[c][k] for c in columns)))
+    return "\n".join(lines) + "\n"
+
+
+def markdown_report(rows: Sequence[TrialRow]) -> str:
+    """The suite's report: per scenario, each controller's mean (and spread over seeds) of the
+    RMS image error, with its failures, time lost and wheel speed; the best in bold.
+
+    Parameters
+    ----------
+    rows : sequence of TrialRow
+
+    Returns
+    -------
+    str
+    """
+    controllers, scenarios, mean, spread = summary_table(rows)
+    failed = summary_table(rows, "failed")[2]
+    lost = summary_table(rows, "time_lost_s")[2]
+    seeds = len({r.trial for r in rows})
+    lines = [f"RMS image error |X_f - X| over each run's second half [px], mean +- spread over "
+             f"{seeds} seeds; `F` marks failures (the share of trials that ended without the "
+             "target tracked in view), `L` the mean time lost [s] where any.", "",
+             "| scenario | " + " | ".join(controllers) + " |",
+             "| --- |" + " --- |" * len(controllers)]
+    for j, name in enumerate(scenarios):
+        best = np.nanargmin(mean[:, j]) if np.any(np.isfinite(mean[:, j])) else -1
+        cells = []
+        for i in range(len(controllers)):
+            cell = f"{mean[i, j]:.3g} +- {spread[i, j]:.2g}"
+            if i == best:
+                cell = f"**{cell}**"
+            if failed[i, j] > 0:
+                cell += f" F {failed[i, j]:.0%}"
+            if lost[i, j] > 0:
+                cell += f" L {lost[i, j]:.2g}"
+            cells.append(cell)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+
+
+def tuning_scenario() -> Scenario:
+    """The scenario the controllers are tuned on, not in the suite: a target circling at 0.08
+    m/s on a 1 m radius to the right, seen with `noisy`'s faults, by the suite's robot
+    (`ROBOT_LIMITS`), for 60 s."""
+    noisy = load_builtin("noisy")
+    return _limited(dataclasses.replace(scenario_from_dict({
+        "target": _CIRCLE | {"x": -0.2, "wheel_right": 0.06, "wheel_left": 0.10},
+        "simulation": {"duration": 60.0, "seed": 5}}), sensing=noisy.sensing,
+        estimator=noisy.estimator, name="tuning"))
+
+
+def tune(kind: str, seeds: int = 2) -> tuple[float, dict[float, float]]:
+    """The scale on a controller's default gains that minimises its mean RMS image error on
+    `tuning_scenario` without a failure, over `TUNING_SCALES` (the same procedure for every
+    controller, the paper's law included: its scale is on rho).
+
+    Parameters
+    ----------
+    kind : str
+        A key of `GAINS`.
+    seeds : int
+        Trials per scale.
+
+    Returns
+    -------
+    best : float
+        The scale (1.0: the defaults are the tuned gains, as they are in
+        `tiltrack.params.Controller`).
+    errors : dict of float to float
+        Each scale's mean RMS image error [px] (inf where a trial failed; none where a gain
+        would leave its validated range).
+    """
+    base = tuning_scenario()
+    errors: dict[float, float] = {}
+    for scale in TUNING_SCALES:
+        ctl = base.controller
+        changes: dict[str, Any] = {"kind": kind}
+        for key in GAINS[kind]:
+            changes[key] = tuple(scale * g for g in getattr(ctl, key))
+        try:
+            s = dataclasses.replace(base, controller=dataclasses.replace(ctl, **changes))
+        except ParameterError:  # beyond the gains' validated range: not a candidate
+            continue
+        batch = simulate_batch(random_trials(s, seeds, SUITE_SEED, *START_SPREAD))
+        metrics = [trial_metrics(batch.trial(i)) for i in range(seeds)]
+        errors[scale] = (math.inf if any(m["failed"] for m in metrics)
+                         else float(np.mean([m["rms_error_px"] for m in metrics])))
+    return min(errors, key=lambda k: errors[k]), errors

@@ -1,0 +1,72 @@
+"""The benchmark suite (`tiltrack suite`) and the tuning of its controllers."""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import require_extra
+from tiltrack.cli import main
+from tiltrack.experiments import suite
+from tiltrack.params import CONTROLLER_KINDS
+from tiltrack.sim.engine import simulate
+
+
+@pytest.fixture(scope="module")
+def rows() -> list[suite.TrialRow]:
+    return suite.run_suite(seeds=2)
+
+
+def test_the_suite_has_every_cell(rows: list[suite.TrialRow]) -> None:
+    assert len(suite.SUITE) >= 12
+    assert len(rows) == len(suite.SUITE) * len(CONTROLLER_KINDS) * 2
+    controllers, scenarios, _, spread = suite.summary_table(rows)
+    assert controllers == list(CONTROLLER_KINDS) and scenarios == list(suite.SUITE)
+    for metric in suite.METRICS:
+        assert np.all(np.isfinite(suite.summary_table(rows, metric)[2])), metric
+    # The seeds differ (the robot's start is drawn per trial), the controllers meet the same.
+    assert np.any(spread > 0)
+    starts = {(r.scenario, r.trial) for r in rows}
+    assert len(starts) == len(suite.SUITE) * 2
+
+
+@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+def test_the_mirrored_circle_gives_the_mirrored_result(kind: str) -> None:
+    # circle_right is circle_left reflected in the plane x = 0 (the target's start and turn):
+    # from the same unperturbed start, every controller's metrics are the same.
+    left = suite.trial_metrics(simulate(suite.suite_scenario("circle_left", kind)))
+    right = suite.trial_metrics(simulate(suite.suite_scenario("circle_right", kind)))
+    for metric in suite.METRICS:
+        assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9), metric
+
+
+@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+def test_every_controller_s_defaults_are_its_tuned_gains(kind: str) -> None:
+    # The one procedure for all: the scale on the default gains that minimises the RMS image
+    # error on the tuning scenario without a failure is 1 (the defaults are the optimum).
+    best, errors = suite.tune(kind)
+    assert best == 1.0, errors
+    assert suite.tuning_scenario().name not in suite.SUITE
+
+
+def test_suite_command_writes_its_table_report_and_figures(tmp_path: Path) -> None:
+    require_extra("pyarrow")
+    import pyarrow.parquet as pq
+
+    assert main(["suite", "--controllers", "tsai_song", "pbvs", "--seeds", "1", "--out",
+                 str(tmp_path)]) == 0
+    names = {p.name for p in tmp_path.iterdir()}
+    assert names == {"suite.csv", "suite.md", "suite.parquet", "suite_heatmap.png",
+                     "suite_bars.png"}
+    with (tmp_path / "suite.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == 2 * len(suite.SUITE)
+    assert set(table[0]) == {"controller", "scenario", "trial", *suite.METRICS}
+    parquet = pq.read_table(tmp_path / "suite.parquet").to_pydict()
+    np.testing.assert_allclose(parquet["rms_error_px"],
+                               [float(r["rms_error_px"]) for r in table], rtol=1e-8)
+    report = (tmp_path / "suite.md").read_text()
+    assert all(name in report for name in suite.SUITE)
+    assert main(["suite", "--controllers", "lqr", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
