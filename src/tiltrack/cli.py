@@ -5,6 +5,8 @@
     tiltrack robustness --out DIR       the robustness studies: figures and numbers
     tiltrack suite [--controllers K ...] [--seeds N] --out DIR
                                         every controller on the benchmark suite's scenarios
+    tiltrack sweep SPEC.toml --out DIR [--scheduler ADDRESS | --workers N | --in-process]
+                                        a Monte Carlo sweep, on Dask (resumable)
     tiltrack live --source VIDEO --detector blob|aruco|face --out DIR
                                         the detector and the controller on a real video
     tiltrack ros controller [--scenario S] [--detector D] [--ros-args ...]
@@ -298,6 +300,58 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
           f"x {seeds} seeds; wrote {len(written)} files to {out}")
 
 
+def _sweep(args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from tiltrack import plotting
+    from tiltrack.experiments import sweep
+    from tiltrack.experiments.suite import METRICS
+    from tiltrack.io import text_writer, write_atomically
+    from tiltrack.progress import progress_bar
+
+    spec = sweep.load_spec(args.spec, _resolve)  # every point checked before any work
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise ParameterError(f"--workers: must be in [1, 1024] (got {args.workers})")
+    if not args.in_process:
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise ParameterError("sweep: needs Dask (pip install 'tiltrack[studies]'), or "
+                                 "--in-process") from None
+    total = len(sweep.sweep_points(spec)) * spec.trials
+    with progress_bar(total, "sweep", unit="trial") as progress:
+        rows = sweep.run_sweep(spec, args.out, args.scheduler, args.workers, args.in_process,
+                               progress)
+    points, mean, success = sweep.point_means(spec, rows, spec.metric)
+    names = [a.key for a in spec.axes]
+    lines = [",".join(["trial", "point", *names, *METRICS])]
+    for row in rows:
+        values = points[int(row[1])]
+        lines.append(",".join([f"{int(row[0])}", f"{int(row[1])}",
+                               *(f"{v:.9g}" for v in values), *(f"{v:.9g}" for v in row[2:])]))
+    fig = plotting.sweep_maps(spec, points, mean, success)
+    writers: dict[str, Any] = {
+        "trials.csv": text_writer("\n".join(lines) + "\n"),
+        "maps.png": lambda path: fig.savefig(path, format="png", dpi=100)}
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        pass
+    else:
+        columns: dict[str, Any] = {"trial": rows[:, 0].astype(int), "point": rows[:, 1].astype(int)}
+        for k, name in enumerate(names):
+            columns[name] = [points[int(p)][k] for p in rows[:, 1]]
+        for k, name in enumerate(METRICS):
+            columns[name] = rows[:, 2 + k]
+        table = pa.table(columns)
+        writers["trials.parquet"] = lambda path: pq.write_table(table, path)
+    written = write_atomically(args.out, writers)
+    print(f"sweep: {len(rows)} trials at {len(points)} points; success rate "
+          f"{np.mean(success):.3f}; wrote {len(written)} files to {args.out}")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tiltrack", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -336,6 +390,13 @@ def _parser() -> argparse.ArgumentParser:
     su.add_argument("--seeds", type=int, default=4,
                     help="seeded trials per controller and scenario (default 4)")
     su.add_argument("--out", required=True, type=Path, help="output folder")
+    sw = sub.add_parser("sweep", help="a Monte Carlo sweep over scenario keys, on Dask")
+    sw.add_argument("spec", help="the sweep spec (TOML)")
+    sw.add_argument("--out", required=True, type=Path, help="output folder (a rerun resumes)")
+    sw.add_argument("--scheduler", help="address of a running Dask scheduler (default: a "
+                    "local cluster, one worker per core)")
+    sw.add_argument("--workers", type=int, help="the local cluster's workers")
+    sw.add_argument("--in-process", action="store_true", help="no Dask: the chunks here")
     ros = sub.add_parser("ros", help="ROS 2 nodes (the ros extra); ROS arguments follow "
                          "--ros-args")
     ros_sub = ros.add_subparsers(dest="node", required=True)
@@ -424,6 +485,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _robustness(args.out, args.trials)
         elif args.command == "suite":
             _suite(args.out, args.controllers, args.seeds)
+        elif args.command == "sweep":
+            _sweep(args)
         elif args.command == "ros":
             return _ros(args, ros_args)
         elif args.command == "scenarios":

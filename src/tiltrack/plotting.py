@@ -20,7 +20,8 @@ from tiltrack.sim.result import SimulationResult
 __all__ = ["PANELS", "estimator_figure", "fig5", "integral_figure", "loss_figure",
            "noise_figure", "occlusion_figure", "panel_commands", "panel_errors", "panel_paths",
            "panel_si", "quantization_figure", "shade_modes", "single_panel",
-           "singularity_figure", "suite_bars", "suite_heatmap", "theorem2_figure"]
+           "singularity_figure", "suite_bars", "suite_heatmap", "sweep_maps",
+           "theorem2_figure"]
 
 
 def panel_paths(ax: Axes, result: SimulationResult) -> None:
@@ -406,4 +407,43 @@ def suite_bars(controllers: list[str], scenarios: list[str], mean: NDArray[np.fl
     ax.grid(alpha=0.3, axis="y", which="both")
     ax.legend(fontsize="small")
     ax.set_title("Suite: per scenario, mean and spread over seeds")
+    return fig
+
+
+def sweep_maps(spec: Any, points: list[tuple[float, ...]], mean: NDArray[np.float64],
+               success: NDArray[np.float64]) -> Figure:
+    """A sweep's metric and success rate over its first two axes (a grid's cells, averaged
+    over any further axes; the points of a random or Latin-hypercube layout)."""
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    axes = fig.subplots(1, 2)
+    names = [a.key + (" (x)" if a.scale else "") for a in spec.axes]
+    pts = np.array(points)
+    for ax, values, title, cmap in ((axes[0], mean, f"{spec.metric}, mean", "viridis_r"),
+                                    (axes[1], success, "success rate", "RdYlGn")):
+        if pts.shape[1] == 1:
+            ax.plot(pts[:, 0], values, marker="o")
+            ax.set_xlabel(names[0])
+        elif spec.layout == "grid":
+            xs, ys = sorted(set(pts[:, 0])), sorted(set(pts[:, 1]))
+            grid = np.full((len(xs), len(ys)), np.nan)
+            for i, x in enumerate(xs):
+                for j, y in enumerate(ys):
+                    here = (pts[:, 0] == x) & (pts[:, 1] == y)
+                    grid[i, j] = np.nanmean(values[here])
+            image = ax.imshow(grid, origin="lower", aspect="auto", cmap=cmap)
+            ax.set_yticks(range(len(xs)), [f"{v:g}" for v in xs])
+            ax.set_xticks(range(len(ys)), [f"{v:g}" for v in ys])
+            for i in range(len(xs)):
+                for j in range(len(ys)):
+                    ax.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=7)
+            ax.set_ylabel(names[0])
+            ax.set_xlabel(names[1])
+            fig.colorbar(image, ax=ax)
+        else:
+            image = ax.scatter(pts[:, 1], pts[:, 0], c=values, cmap=cmap, s=25)
+            ax.set_ylabel(names[0])
+            ax.set_xlabel(names[1])
+            fig.colorbar(image, ax=ax)
+        ax.set_title(title)
+    fig.suptitle(f"Sweep of '{spec.base.name}', {spec.trials} trials a point")
     return fig

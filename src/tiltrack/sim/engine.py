@@ -16,7 +16,8 @@ __all__ = ["simulate", "simulate_batch"]
 
 def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
                    cameras: Mapping[int, Any] | None = None,
-                   progress: Callable[[int], None] | None = None) -> BatchResult:
+                   progress: Callable[[int], None] | None = None,
+                   first_trial: int = 0) -> BatchResult:
     """Simulate many trials of the same simulation settings, in parallel.
 
     Parameters
@@ -31,6 +32,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         Cameras for the loop through pixels (see `tiltrack.sim.loop.run_loop`).
     progress : callable, optional
         Called with the steps done as the loop goes.
+    first_trial : int
+        The trials' place in a larger set run in parts (`tiltrack.sim.loop.run_loop`): trial i
+        draws from (seed, first_trial + i).
 
     Returns
     -------
@@ -45,7 +49,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     if stride < 1:
         raise ValueError(f"record_stride: must be >= 1 or None (got {record_stride!r})")
     try:
-        traces, summary = run_loop(scenarios, record_stride, cameras, progress=progress)
+        traces, summary = run_loop(scenarios, record_stride, cameras, progress=progress,
+                                   first_trial=first_trial)
     except RunInterrupted as stop:
         traces, summary = stop.partial
         raise stop.carrying(BatchResult(tuple(scenarios), traces, summary, stride)) from None

@@ -656,7 +656,7 @@ def batch_simulation(scenarios: Sequence[Scenario]) -> Simulation:
 def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
              cameras: Mapping[int, Any] | None = None,
              controller: "LoopController | None" = None,
-             progress: Callable[[int], None] | None = None
+             progress: Callable[[int], None] | None = None, first_trial: int = 0
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Simulate trials of the one loop; returns their traces and summaries.
 
@@ -680,6 +680,9 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         that sends them over DDS to a controller node.
     progress : callable, optional
         Called with the number of steps done after each chunk of steps.
+    first_trial : int
+        Index of the first trial in a larger set run in parts: trial i here draws its faults
+        from (seed, first_trial + i), so that the parts give the numbers of the whole.
 
     Returns
     -------
@@ -704,7 +707,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     summaries: list[NDArray[np.float64]] = []
     draws = None
     for first in range(0, n, block):
-        loop = ClosedLoop(scenarios[first:first + block], record_stride, first, draws)
+        loop = ClosedLoop(scenarios[first:first + block], record_stride, first_trial + first,
+                          draws)
         draws = loop.draws
         around = bool(eyes) or controller is not None
         chunk = 1 if around else (n_steps if progress is None else _chunk_steps(loop.n_trials))
