@@ -126,3 +126,32 @@ def test_sweep_command_writes_its_table_and_maps(tmp_path: Path) -> None:
     assert len(table["trial"]) == 18
     assert sorted(set(table["nominal.fx_error"])) == [-0.2, 0.0, 0.2]
     assert sorted(set(table["controller.rho"])) == [0.5, 1.0]
+
+
+def test_a_worker_killed_mid_sweep_changes_no_number(tmp_path: Path) -> None:
+    # On a cluster of two workers, one is killed as soon as the first chunk is in: Dask
+    # reschedules what it held (its nanny starts a new worker) and the sweep gives the numbers
+    # of the sweep run in-process.
+    require_extra("dask.distributed")
+    import os
+    import signal
+
+    from dask.distributed import LocalCluster
+
+    spec = sweep.load_spec(write_spec(tmp_path, chunk=2), _resolve)
+    here = sweep.run_sweep(spec, tmp_path / "here", in_process=True)
+    killed: list[int] = []  # the trials done when the worker was killed
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster:
+
+        def kill_one(done: int) -> None:
+            if done > 0 and not killed:  # SIGKILL, as a crash would: no goodbye to the scheduler
+                nanny = cluster.workers[sorted(cluster.workers)[0]]
+                process = nanny.process.process
+                killed.append(done)
+                os.kill(process.pid, signal.SIGKILL)
+
+        on_dask = sweep.run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address,
+                                  progress=kill_one)
+    assert killed and killed[0] < len(here)  # with chunks still to run
+    np.testing.assert_array_equal(here, on_dask)
