@@ -12,8 +12,9 @@ from tiltrack.model.steady_state import steady_state
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["ERROR_NAMES", "fallback_entries", "feature_statistics", "fitted_decay_rate",
-           "mode_switches", "noise_estimate", "rms", "robustness_metrics", "settling_time",
-           "summarize", "time_coasting", "time_in_fallback", "time_lost", "velocity_error"]
+           "in_view", "mode_switches", "noise_estimate", "rms", "robustness_metrics",
+           "settling_time", "summarize", "time_coasting", "time_in_fallback", "time_lost",
+           "velocity_error"]
 
 ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
@@ -230,6 +231,25 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
     }
 
 
+def in_view(result: SimulationResult) -> NDArray[np.bool_]:
+    """The steps at which the target (its exact box centre) was inside the image.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    cam = result.scenario.camera
+    exact = result.features
+    u, v = cam.cx + exact[:, 0], cam.cy - exact[:, 1]
+    return np.asarray(np.isfinite(u) & (u >= 0) & (u <= cam.image_width) & (v >= 0)
+                      & (v <= cam.image_height))
+
+
 def feature_statistics(result: SimulationResult) -> dict[str, Any]:
     """How the measured features compare with the exact ones, and how often a detection came.
 
@@ -246,21 +266,18 @@ def feature_statistics(result: SimulationResult) -> dict[str, Any]:
         exact, over the steps with both (in the controller's pixel convention: a wrong
         nominal principal point shows up here as a mean error).
     """
-    cam = result.scenario.camera
     exact = result.features
     measured = np.stack([result["x_i_meas"], result["y_i_meas"], result["d_x_meas"]], axis=1)
-    u, v = cam.cx + exact[:, 0], cam.cy - exact[:, 1]
-    in_view = np.isfinite(u) & (u >= 0) & (u <= cam.image_width) & (v >= 0) & \
-        (v <= cam.image_height)
+    seen = in_view(result)
     delivered = np.isfinite(measured[:, 0])
-    both = in_view & delivered
+    both = seen & delivered
     error = measured[both] - exact[both]
     stats = {}
     for i, name in enumerate(("x_i", "y_i", "d_x")):
         e = error[:, i]
         stats[name] = ({"mean": float(np.mean(e)), "rms": float(np.sqrt(np.mean(e**2))),
                         "max_abs": float(np.max(np.abs(e)))} if e.size else None)
-    rate = float(np.count_nonzero(both) / np.count_nonzero(in_view)) if np.any(in_view) else None
+    rate = float(np.count_nonzero(both) / np.count_nonzero(seen)) if np.any(seen) else None
     return {"detection_rate": rate, "feature_error_px": stats}
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
-from tiltrack.experiments.metrics import settling_time, time_lost
+from tiltrack.experiments.metrics import in_view, settling_time, time_lost
 from tiltrack.params import CONTROLLER_KINDS, ParameterError, Scenario
 from tiltrack.scenario import load_builtin, scenario_from_dict
 from tiltrack.sim.batch import random_trials
@@ -169,23 +169,19 @@ def trial_metrics(r: SimulationResult) -> dict[str, float]:
         effort_v_m, effort_w_rad, effort_wt_rad: the integrals of |v|, |w|, |w_t|;
         max_wheel_speed [m/s]; failed: 1 when the run ends without tracking the target in view.
     """
-    s, t = r.scenario, r["t"]
-    cam, dt = s.camera, s.simulation.dt
-    feats = r.features
-    u, v_px = cam.cx + feats[:, 0], cam.cy - feats[:, 1]
-    in_view = np.isfinite(u) & (u >= 0) & (u <= cam.image_width) & (v_px >= 0) & \
-        (v_px <= cam.image_height)
+    t, dt = r["t"], r.scenario.simulation.dt
+    seen = in_view(r)
     magnitude = np.linalg.norm(r.errors, axis=1)
-    late = (t >= t[-1] / 2) & in_view
+    late = (t >= t[-1] / 2) & seen
     mode = r["mode"].astype(int)
-    settle = [settling_time(t, np.where(in_view, r.errors[:, i], np.nan)) for i in range(3)]
+    settle = [settling_time(t, np.where(seen, r.errors[:, i], np.nan)) for i in range(3)]
     final = slice(-round(1.0 / dt), None)  # the last second
-    failed = not (np.all(in_view[final])
+    failed = not (np.all(seen[final])
                   and np.all(np.isin(mode[final], (MODE_TRACKING, MODE_FALLBACK))))
     return {
         "rms_error_px": float(np.sqrt(np.mean(magnitude[late] ** 2))) if late.any() else np.nan,
         "max_error_px": float(np.max(magnitude[late])) if late.any() else np.nan,
-        "in_view": float(np.mean(in_view)),
+        "in_view": float(np.mean(seen)),
         "losses": float(np.count_nonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST))),
         "time_lost_s": time_lost(r),
         "settling_time_s": float(t[-1]) if None in settle else float(max(x for x in settle
