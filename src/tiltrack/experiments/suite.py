@@ -310,7 +310,7 @@ def rows_csv(rows: Sequence[TrialRow]) -> str:
 
 def markdown_report(rows: Sequence[TrialRow]) -> str:
     """The suite's report: per scenario, each controller's mean (and spread over seeds) of the
-    RMS image error, with its failures, time lost and wheel speed; the best in bold.
+    RMS image error, with its failures and time lost where any; the best in bold.
 
     Parameters
     ----------
