@@ -264,7 +264,7 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
     matplotlib.use("Agg")
     from tiltrack import plotting
     from tiltrack.experiments import suite
-    from tiltrack.io import text_writer, write_atomically
+    from tiltrack.io import columns_csv, parquet_writer, text_writer, write_atomically
     from tiltrack.params import CONTROLLER_KINDS
     from tiltrack.progress import progress_bar
 
@@ -279,7 +279,8 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
     with progress_bar(total, "suite", unit="trial") as progress:
         rows = suite.run_suite(kinds, seeds, progress=progress)
     names, scenarios, mean, spread = suite.summary_table(rows)
-    writers: dict[str, Any] = {"suite.csv": text_writer(suite.rows_csv(rows)),
+    columns = suite.rows_columns(rows)
+    writers: dict[str, Any] = {"suite.csv": text_writer(columns_csv(columns)),
                                "suite.md": text_writer(suite.markdown_report(rows))}
     figures = {"suite_heatmap.png": plotting.suite_heatmap(names, scenarios, mean,
                                                             "rms_error_px"),
@@ -287,14 +288,11 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
                                                      "rms_error_px")}
     for name, fig in figures.items():
         writers[name] = (lambda f: lambda path: f.savefig(path, format="png", dpi=100))(fig)
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
+    parquet = parquet_writer(columns)
+    if parquet is None:
         print("suite: no Parquet table (needs pyarrow: pip install 'tiltrack[studies]')")
     else:
-        table = pa.table(suite.rows_columns(rows))
-        writers["suite.parquet"] = lambda path: pq.write_table(table, path)
+        writers["suite.parquet"] = parquet
     written = write_atomically(out, writers)
     print(f"suite: {len(rows)} trials, {len(kinds)} controllers x {len(scenarios)} scenarios "
           f"x {seeds} seeds; wrote {len(written)} files to {out}")
@@ -307,7 +305,7 @@ def _sweep(args: argparse.Namespace) -> None:
     from tiltrack import plotting
     from tiltrack.experiments import sweep
     from tiltrack.experiments.suite import METRICS
-    from tiltrack.io import text_writer, write_atomically
+    from tiltrack.io import columns_csv, parquet_writer, text_writer, write_atomically
     from tiltrack.progress import progress_bar
 
     spec = sweep.load_spec(args.spec, _resolve)  # every point checked before any work
@@ -324,29 +322,19 @@ def _sweep(args: argparse.Namespace) -> None:
         rows = sweep.run_sweep(spec, args.out, args.scheduler, args.workers, args.in_process,
                                progress)
     points, mean, success = sweep.point_means(spec, rows, spec.metric)
-    names = [a.key for a in spec.axes]
-    lines = [",".join(["trial", "point", *names, *METRICS])]
-    for row in rows:
-        values = points[int(row[1])]
-        lines.append(",".join([f"{int(row[0])}", f"{int(row[1])}",
-                               *(f"{v:.9g}" for v in values), *(f"{v:.9g}" for v in row[2:])]))
+    columns: dict[str, Any] = {"trial": rows[:, 0].astype(int).tolist(),
+                               "point": rows[:, 1].astype(int).tolist()}
+    for k, axis in enumerate(spec.axes):
+        columns[axis.key] = [points[int(p)][k] for p in rows[:, 1]]
+    for k, name in enumerate(METRICS):
+        columns[name] = rows[:, 2 + k].tolist()
     fig = plotting.sweep_maps(spec, points, mean, success)
     writers: dict[str, Any] = {
-        "trials.csv": text_writer("\n".join(lines) + "\n"),
+        "trials.csv": text_writer(columns_csv(columns)),
         "maps.png": lambda path: fig.savefig(path, format="png", dpi=100)}
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError:
-        pass
-    else:
-        columns: dict[str, Any] = {"trial": rows[:, 0].astype(int), "point": rows[:, 1].astype(int)}
-        for k, name in enumerate(names):
-            columns[name] = [points[int(p)][k] for p in rows[:, 1]]
-        for k, name in enumerate(METRICS):
-            columns[name] = rows[:, 2 + k]
-        table = pa.table(columns)
-        writers["trials.parquet"] = lambda path: pq.write_table(table, path)
+    parquet = parquet_writer(columns)
+    if parquet is not None:
+        writers["trials.parquet"] = parquet
     written = write_atomically(args.out, writers)
     print(f"sweep: {len(rows)} trials at {len(points)} points; success rate "
           f"{np.mean(success):.3f}; wrote {len(written)} files to {args.out}")

@@ -10,7 +10,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,8 @@ from tiltrack.scenario import scenario_to_dict
 from tiltrack.sim.layout import INTEGER_COLUMNS, TRACE_COLUMNS
 from tiltrack.sim.result import RunInterrupted, SimulationResult
 
-__all__ = ["json_safe", "json_writer", "summary_dict", "text_writer", "trace_csv", "write_atomically"]
+__all__ = ["columns_csv", "json_safe", "json_writer", "parquet_writer", "summary_dict",
+           "text_writer", "trace_csv", "write_atomically"]
 
 Writer = Callable[[Path], None]
 
@@ -109,6 +110,52 @@ def text_writer(text: str) -> Writer:
         path.write_text(text, encoding="utf-8")
 
     return write
+
+
+def columns_csv(columns: Mapping[str, Sequence[Any]]) -> str:
+    """A table of named columns as CSV text: a header, a row per entry; strings as they are,
+    integers as integers, other numbers to 9 significant digits (`nan` where none exists).
+
+    Parameters
+    ----------
+    columns : mapping of str to sequence
+        Columns of equal length.
+
+    Returns
+    -------
+    str
+    """
+    def cell(v: Any) -> str:
+        if isinstance(v, str):
+            return v
+        return str(int(v)) if isinstance(v, int | np.integer) else f"{float(v):.9g}"
+
+    names = list(columns)
+    n = len(columns[names[0]]) if names else 0
+    lines = [",".join(names)]
+    lines += [",".join(cell(columns[c][k]) for c in names) for k in range(n)]
+    return "\n".join(lines) + "\n"
+
+
+def parquet_writer(columns: Mapping[str, Sequence[Any]]) -> Writer | None:
+    """A writer of the table as Parquet, or None without pyarrow (the `studies` extra).
+
+    Parameters
+    ----------
+    columns : mapping of str to sequence
+        Columns of equal length.
+
+    Returns
+    -------
+    callable or None
+    """
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
+    table = pa.table({k: list(v) for k, v in columns.items()})
+    return lambda path: pq.write_table(table, path)
 
 
 def json_writer(data: Any) -> Writer:

@@ -313,7 +313,7 @@ def occlusion_study() -> OcclusionStudy:
     hidden = None
     for variant, change in (("before", legacy_tracking), ("after", lambda s: s)):
         values = []
-        for p, n in cases:  # one batch per duration (a batch shares its simulation settings)
+        for p, n in cases:  # one run each: every case has its own duration
             r = simulate(change(occluded_at(p, n)))
             values.append(return_delay(r, p + n))
             if variant == "after" and (p, n) == (OCCLUSION_PHASES_S[0], OCCLUSION_LENGTHS_S[-1]):

@@ -25,7 +25,7 @@ from tiltrack.sim.engine import simulate_batch
 from tiltrack.sim.result import SimulationResult
 
 __all__ = ["GAINS", "METRICS", "SUITE", "TUNING_SCALES", "TrialRow", "markdown_report",
-           "rows_columns", "rows_csv", "run_suite", "suite_scenario", "summary_table",
+           "rows_columns", "run_suite", "suite_scenario", "summary_table",
            "trial_metrics", "tune", "tuning_scenario"]
 
 _CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
@@ -287,25 +287,6 @@ def rows_columns(rows: Sequence[TrialRow]) -> dict[str, list[Any]]:
     for name in METRICS:
         columns[name] = [float(r.metrics[name]) for r in rows]
     return columns
-
-
-def rows_csv(rows: Sequence[TrialRow]) -> str:
-    """The rows as CSV text, a trial a line (`nan` for a value that does not exist).
-
-    Parameters
-    ----------
-    rows : sequence of TrialRow
-
-    Returns
-    -------
-    str
-    """
-    columns = rows_columns(rows)
-    lines = [",".join(columns)]
-    for k in range(len(rows)):
-        lines.append(",".join(v if isinstance(v, str) else f"{v:.9g}"
-                              for v in (columns[c][k] for c in columns)))
-    return "\n".join(lines) + "\n"
 
 
 def markdown_report(rows: Sequence[TrialRow]) -> str:

@@ -297,9 +297,11 @@ def run_chunk(spec: SweepSpec, first: int, count: int) -> NDArray[np.float64]:
     from tiltrack.sim.engine import simulate_batch
 
     points = sweep_points(spec)
-    scenarios = [sweep_scenario(spec, points[k // spec.trials])
-                 for k in range(first, first + count)]
-    batch = simulate_batch(scenarios, first_trial=first)
+    # Each point's scenario built once: its trials share it (and the loop its records).
+    at = {p: sweep_scenario(spec, points[p])
+          for p in range(first // spec.trials, (first + count - 1) // spec.trials + 1)}
+    batch = simulate_batch([at[k // spec.trials] for k in range(first, first + count)],
+                           first_trial=first)
     rows = np.empty((count, 2 + len(METRICS)))
     for i in range(count):
         metrics = trial_metrics(batch.trial(i))
