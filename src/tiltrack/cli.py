@@ -304,11 +304,13 @@ def _sweep(args: argparse.Namespace) -> None:
     matplotlib.use("Agg")
     from tiltrack import plotting
     from tiltrack.experiments import sweep
-    from tiltrack.experiments.suite import METRICS
     from tiltrack.io import columns_csv, parquet_writer, text_writer, write_atomically
     from tiltrack.progress import progress_bar
 
-    spec = sweep.load_spec(args.spec, _resolve)  # every point checked before any work
+    path = Path(args.spec)
+    if not path.exists() and path.suffix != ".toml" and "/" not in args.spec:
+        path = sweep.shipped_spec(args.spec)
+    spec = sweep.load_spec(path, _resolve)  # every point checked before any work
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ParameterError(f"--workers: must be in [1, 1024] (got {args.workers})")
     if not args.in_process:
@@ -322,12 +324,11 @@ def _sweep(args: argparse.Namespace) -> None:
         rows = sweep.run_sweep(spec, args.out, args.scheduler, args.workers, args.in_process,
                                progress)
     points, mean, success = sweep.point_means(spec, rows, spec.metric)
-    columns: dict[str, Any] = {"trial": rows[:, 0].astype(int).tolist(),
-                               "point": rows[:, 1].astype(int).tolist()}
+    columns: dict[str, Any] = {"trial": rows["trial"].tolist(), "point": rows["point"].tolist()}
     for k, axis in enumerate(spec.axes):
-        columns[axis.key] = [points[int(p)][k] for p in rows[:, 1]]
-    for k, name in enumerate(METRICS):
-        columns[name] = rows[:, 2 + k].tolist()
+        columns[axis.key] = [points[p][k] for p in rows["point"]]
+    for name in (rows.dtype.names or ())[2:]:  # the drawn errors, then the metrics
+        columns[name] = rows[name].tolist()
     fig = plotting.sweep_maps(spec, points, mean, success)
     writers: dict[str, Any] = {
         "trials.csv": text_writer(columns_csv(columns)),
@@ -379,7 +380,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="seeded trials per controller and scenario (default 4)")
     su.add_argument("--out", required=True, type=Path, help="output folder")
     sw = sub.add_parser("sweep", help="a Monte Carlo sweep over scenario keys, on Dask")
-    sw.add_argument("spec", help="the sweep spec (TOML)")
+    sw.add_argument("spec", help="the sweep spec (TOML), or the name of one that ships: "
+                    "gain_by_fx_error, theorem2_map, theorem2_map_integral")
     sw.add_argument("--out", required=True, type=Path, help="output folder (a rerun resumes)")
     sw.add_argument("--scheduler", help="address of a running Dask scheduler (default: a "
                     "local cluster, one worker per core)")

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tests.oracle.actuation import integrate_tilt, limit_wheel_speeds, quantize
+from tests.oracle.metrics import trial_metrics
 from tests.oracle.numpy_controller import (
     ControllerState,
     Delivery,
@@ -41,7 +42,7 @@ from tiltrack.params import ParameterError, Scenario
 from tiltrack.sensing import draw_sensing, occluded, round_to_whole_pixels
 from tiltrack.sim import layout as L  # noqa: N812
 from tiltrack.sim.loop import _cameras, batch_simulation
-from tiltrack.sim.result import RunInterrupted
+from tiltrack.sim.result import RunInterrupted, SimulationResult
 
 __all__ = ["LoopController", "OnboardController", "run_loop"]
 
@@ -332,15 +333,24 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         raise RunInterrupted((traces[:, :n_rows], _summary(val["desired"], done_rec, min_si,
                                                            stopped)),
                              steps_done, n_steps) from None
-    return traces, _summary(val["desired"], rec, min_si, stopped)
+    summary = _summary(val["desired"], rec, min_si, stopped)
+    if stride == 1 and n_rec:  # the metrics, from the whole trace (else NaN)
+        for i, s in enumerate(scenarios):
+            metrics = trial_metrics(SimulationResult(s, traces[i]))
+            for name in L.METRIC_COLUMNS:
+                summary[i, L.SUMMARY_COLUMNS.index(name)] = metrics[name]
+    return traces, summary
 
 
 def _summary(desired: NDArray[np.float64], rec: Mapping[str, NDArray[np.float64]],
              min_si: NDArray[np.float64], stopped: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The kernel's summary columns from the last recorded step."""
-    summary = np.zeros((len(desired), len(L.SUMMARY_COLUMNS)))
-    summary[:, 0:3] = desired - np.stack([rec["x_i"], rec["y_i"], rec["d_x"]], axis=1)
-    summary[:, 3] = min_si
-    summary[:, 4] = stopped
-    summary[:, 5:8] = np.stack([rec["v"], rec["w"], rec["w_t"]], axis=1)
+    """The kernel's summary columns from the last recorded step (the metrics NaN)."""
+    summary = np.full((len(desired), len(L.SUMMARY_COLUMNS)), np.nan)
+    column = L.SUMMARY_COLUMNS.index
+    for j, (name, feature) in enumerate((("e_x", "x_i"), ("e_y", "y_i"), ("e_d", "d_x"))):
+        summary[:, column(name)] = desired[:, j] - rec[feature]
+    summary[:, column("min_si")] = min_si
+    summary[:, column("stopped_steps")] = stopped
+    for name in ("v", "w", "w_t"):
+        summary[:, column(name)] = rec[name]
     return summary

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 from tests.conftest import require_extra
+from tests.oracle.metrics import trial_metrics
 from tiltrack.cli import main
 from tiltrack.experiments import suite
 from tiltrack.params import CONTROLLER_KINDS
-from tiltrack.sim.engine import simulate
+from tiltrack.sim.engine import simulate, simulate_batch
+from tiltrack.sim.layout import METRIC_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -35,10 +37,25 @@ def test_the_suite_has_every_cell(rows: list[suite.TrialRow]) -> None:
 def test_the_mirrored_circle_gives_the_mirrored_result(kind: str) -> None:
     # circle_right is circle_left reflected in the plane x = 0 (the target's start and turn):
     # from the same unperturbed start, every controller's metrics are the same.
-    left = suite.trial_metrics(simulate(suite.suite_scenario("circle_left", kind)))
-    right = suite.trial_metrics(simulate(suite.suite_scenario("circle_right", kind)))
+    left, right = (simulate_batch([suite.suite_scenario(name, kind)], record_stride=None
+                                  ).metrics(0) for name in ("circle_left", "circle_right"))
     for metric in suite.METRICS:
         assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9), metric
+
+
+@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+def test_the_loop_tallies_the_metrics_of_its_trace(kind: str) -> None:
+    # Kept without a trace, step by step in the compiled loop (`tiltrack.sim.tally`), the
+    # metrics are those numpy computes from the whole trace (tests/oracle/metrics.py), on every
+    # suite scenario: faults, occlusions, losses, a target out of reach, each controller.
+    for name in suite.SUITE:
+        scenario = suite.suite_scenario(name, kind)
+        tallied = simulate_batch([scenario], record_stride=None).metrics(0)
+        oracle = trial_metrics(simulate(scenario))
+        for metric in METRIC_COLUMNS:
+            np.testing.assert_allclose(tallied[metric], oracle[metric], rtol=1e-12, atol=0,
+                                       err_msg=f"{name}, {metric}")
+        assert tallied["converged"] + tallied["lost"] <= 1.0
 
 
 @pytest.mark.parametrize("kind", CONTROLLER_KINDS)

@@ -30,6 +30,7 @@ from tiltrack.experiments.metrics import (
     time_lost,
     velocity_error,
 )
+from tiltrack.experiments.sweep import load_spec, shipped_spec
 from tiltrack.experiments.theorem2 import (
     MapData,
     MismatchRates,
@@ -448,9 +449,9 @@ def theorem2_study(trials: int = 8, seed: int = 2) -> Theorem2Study:
     Parameters
     ----------
     trials : int
-        Trials per cell of the robustness maps.
+        Trials per cell of the robustness maps (the shipped specs' 8 by default).
     seed : int
-        Seed of the maps' draws.
+        Seed of the maps' draws (theirs, 2, by default).
 
     Returns
     -------
@@ -471,12 +472,10 @@ def theorem2_study(trials: int = 8, seed: int = 2) -> Theorem2Study:
     late = exact["t"] >= exact["t"][-1] - STEADY_S
     rates = np.asarray(moving.scenario.controller.rates)
     g_late = g[late].mean(axis=0)
-    # The paper's circle with the supervisor and loss handling of a real robot.
-    circle = dataclasses.replace(load_builtin("paper"), supervisor=load_builtin("noisy").supervisor)
-    scales = np.array([0.25, 0.5, 1.0, 2.0, 4.0])
-    levels = np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.4])
-    plain_map = robustness_map(circle, scales, levels, trials, seed)
-    integral_map = robustness_map(circle, scales, levels, trials, seed, integral=True)
+    # The maps are the sweeps that ship with the project (`tiltrack sweep theorem2_map`).
+    plain_map, integral_map = (robustness_map(dataclasses.replace(
+        load_spec(shipped_spec(name), load_builtin), trials=trials, seed=seed))
+        for name in ("theorem2_map", "theorem2_map_integral"))
     metrics = {
         "moving": {
             "steady_offset_px": np.mean(steady_errors(moving), axis=0).tolist(),

@@ -16,17 +16,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_TRACKING
-from tiltrack.experiments.metrics import in_view, settling_time, time_lost
 from tiltrack.params import CONTROLLER_KINDS, ParameterError, Scenario
 from tiltrack.scenario import load_builtin, scenario_from_dict
 from tiltrack.sim.batch import random_trials
 from tiltrack.sim.engine import simulate_batch
-from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.result import BatchResult
 
 __all__ = ["GAINS", "METRICS", "SUITE", "TUNING_SCALES", "TrialRow", "markdown_report",
            "rows_columns", "run_suite", "suite_scenario", "summary_table",
-           "trial_metrics", "tune", "tuning_scenario"]
+           "tune", "tuning_scenario"]
 
 _CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
            "heading": math.pi, "wheel_right": 0.12, "wheel_left": 0.09, "wheel_base": 0.40}
@@ -117,7 +115,12 @@ START_SPREAD = (0.1, 0.1)  # [m], [rad]: their half-widths in position and headi
 METRICS = ("rms_error_px", "max_error_px", "in_view", "losses", "time_lost_s",
            "settling_time_s", "effort_v_m", "effort_w_rad", "effort_wt_rad",
            "max_wheel_speed", "failed")
-"""The columns of a trial's metrics (`trial_metrics`)."""
+"""The suite's metrics of a trial, as the loop tallies them (`tiltrack.sim.tally` defines each)."""
+
+
+def _suite_metrics(batch: BatchResult, i: int) -> dict[str, float]:
+    metrics = batch.metrics(i)
+    return {name: metrics[name] for name in METRICS}
 
 
 def suite_scenario(name: str, kind: str) -> Scenario:
@@ -149,49 +152,6 @@ def _with_kind(s: Scenario, kind: str, name: str) -> Scenario:
     """The scenario with controller `kind` (its default gains are the tuned ones: `tune`)."""
     return dataclasses.replace(s, name=name, controller=dataclasses.replace(s.controller,
                                                                             kind=kind))
-
-
-def trial_metrics(r: SimulationResult) -> dict[str, float]:
-    """The suite's metrics of one run.
-
-    Parameters
-    ----------
-    r : SimulationResult
-        A run.
-
-    Returns
-    -------
-    dict
-        rms_error_px and max_error_px: the image error's magnitude |X_f - X| over the run's
-        second half, while the target was in view; in_view: the share of steps with the target
-        in the image; losses and time_lost_s (lost or searching); settling_time_s: the latest
-        of the three errors' (`settling_time`; the run's length if one never settles);
-        effort_v_m, effort_w_rad, effort_wt_rad: the integrals of |v|, |w|, |w_t|;
-        max_wheel_speed [m/s]; failed: 1 when the run ends without tracking the target in view.
-    """
-    t, dt = r["t"], r.scenario.simulation.dt
-    seen = in_view(r)
-    magnitude = np.linalg.norm(r.errors, axis=1)
-    late = (t >= t[-1] / 2) & seen
-    mode = r["mode"].astype(int)
-    settle = [settling_time(t, np.where(seen, r.errors[:, i], np.nan)) for i in range(3)]
-    final = slice(-round(1.0 / dt), None)  # the last second
-    failed = not (np.all(seen[final])
-                  and np.all(np.isin(mode[final], (MODE_TRACKING, MODE_FALLBACK))))
-    return {
-        "rms_error_px": float(np.sqrt(np.mean(magnitude[late] ** 2))) if late.any() else np.nan,
-        "max_error_px": float(np.max(magnitude[late])) if late.any() else np.nan,
-        "in_view": float(np.mean(seen)),
-        "losses": float(np.count_nonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST))),
-        "time_lost_s": time_lost(r),
-        "settling_time_s": float(t[-1]) if None in settle else float(max(x for x in settle
-                                                                           if x is not None)),
-        "effort_v_m": float(np.sum(np.abs(r["v"])) * dt),
-        "effort_w_rad": float(np.sum(np.abs(r["w"])) * dt),
-        "effort_wt_rad": float(np.sum(np.abs(r["w_t"])) * dt),
-        "max_wheel_speed": float(np.max(np.abs(np.concatenate([r["wheel_r"], r["wheel_l"]])))),
-        "failed": float(failed or not np.all(np.isfinite(r.commands))),
-    }
 
 
 @dataclass(frozen=True)
@@ -232,9 +192,9 @@ def run_suite(controllers: Sequence[str] = CONTROLLER_KINDS, seeds: int = 4,
     for name in names:
         for kind in controllers:
             batch = simulate_batch(random_trials(suite_scenario(name, kind), seeds, SUITE_SEED,
-                                                 *START_SPREAD))
+                                                 *START_SPREAD), record_stride=None)
             for i in range(seeds):
-                rows.append(TrialRow(kind, name, i, trial_metrics(batch.trial(i))))
+                rows.append(TrialRow(kind, name, i, _suite_metrics(batch, i)))
             if progress is not None:
                 progress(len(rows))
     return rows
@@ -371,8 +331,9 @@ def tune(kind: str, seeds: int = 2) -> tuple[float, dict[float, float]]:
             s = dataclasses.replace(base, controller=dataclasses.replace(ctl, **changes))
         except ParameterError:  # beyond the gains' validated range: not a candidate
             continue
-        batch = simulate_batch(random_trials(s, seeds, SUITE_SEED, *START_SPREAD))
-        metrics = [trial_metrics(batch.trial(i)) for i in range(seeds)]
+        batch = simulate_batch(random_trials(s, seeds, SUITE_SEED, *START_SPREAD),
+                               record_stride=None)
+        metrics = [_suite_metrics(batch, i) for i in range(seeds)]
         errors[scale] = (math.inf if any(m["failed"] for m in metrics)
                          else float(np.mean([m["rms_error_px"] for m in metrics])))
     return min(errors, key=lambda k: errors[k]), errors

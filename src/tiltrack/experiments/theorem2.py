@@ -11,37 +11,34 @@ For a moving target with a wrong f_x, W or feed-forward velocity, the mismatch r
 vanish at X_e = 0: delta_i -> g_i != 0, so -delta f_i / x_{e,i}^2 ~ -g_i / x_{e,i} grows without
 bound as the error shrinks, no finite Q~ exists near X_e = 0, and the loop settles where
 rho_i beta_i x_{e,i} = -delta_i: an offset of order |g_i| / (rho_i beta_i). `mismatch_rates`
-measures all of this along a trace; `robustness_map` classifies seeded batches.
+measures all of this along a trace; `robustness_map` classifies the seeded trials of a sweep
+(the shipped specs `theorem2_map` and `theorem2_map_integral`, `tiltrack sweep NAME`).
 """
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_TRACKING
 from tiltrack.control.tsai_song import tsai_song_command
+from tiltrack.experiments.sweep import LEVEL_KEY, SweepSpec, sweep_points, sweep_rows
 from tiltrack.model.image_model import image_model_matrices
 from tiltrack.model.kinematics import unicycle_from_wheels
 from tiltrack.params import Scenario
-from tiltrack.sim.engine import simulate_batch
 from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.tally import OUTCOMES
 
 __all__ = [
-    "OUTCOMES",
     "MapData",
     "MismatchRates",
     "goal_mismatch",
+    "map_from_rows",
     "mismatch_rates",
     "required_bounds",
     "robustness_map",
 ]
 
-OUTCOMES = ("converged", "bounded offset", "lost")
-CONVERGED_PX = 1.0  # [px]: every image error stays within this over the last part of the run
-LOST_PX = 100.0  # [px]: an error this large, a loss or a fallback in that part counts as lost
 
 
 def _feature_rate(features: NDArray[np.float64], tilt: NDArray[np.float64],
@@ -209,72 +206,58 @@ class MapData:
                 "trials_per_cell": self.trials}
 
 
-def _perturbed(base: Scenario, scale: float, level: float, rng: np.random.Generator,
-               integral: bool) -> Scenario:
-    fx_error, width_error, velocity_error = rng.uniform(-level, level, 3)
-    ctl = base.controller
-    return dataclasses.replace(
-        base,
-        controller=dataclasses.replace(ctl, rho=(ctl.rho[0] * scale, ctl.rho[1] * scale,
-                                                 ctl.rho[2] * scale),
-                                       integral=integral),
-        nominal=dataclasses.replace(base.nominal, fx_error=float(fx_error),
-                                    width_error=float(width_error)),
-        estimator=dataclasses.replace(base.estimator, kind="true",
-                                      velocity_scale=1.0 + float(velocity_error)),
-    )
-
-
-def robustness_map(base: Scenario, gain_scales: NDArray[np.float64],
-                   levels: NDArray[np.float64], trials: int, seed: int, integral: bool = False,
-                   tail_s: float = 15.0) -> MapData:
-    """Classify seeded trials: converged, bounded offset or lost, per gain scale and level.
-
-    Each trial draws f_x, W and feed-forward errors uniformly in [-epsilon, epsilon]; the same
-    draws are used for every gain scale. The outcome comes from the last `tail_s` seconds.
+def map_from_rows(spec: SweepSpec, rows: NDArray[Any]) -> MapData:
+    """A robustness map from a sweep over (a scale on `controller.rho`, `uncertainty.level`).
 
     Parameters
     ----------
-    base : Scenario
-        A scenario of the full loop (for instance the paper's circle).
-    gain_scales, levels : ndarray
-        The grid.
-    trials : int
-        Trials per cell.
-    seed : int
-        Seed of the draws.
-    integral : bool
-        Integral action on.
-    tail_s : float
-        Length of the final window that decides the outcome [s].
+    spec : SweepSpec
+        A grid over those two axes, in that order, with f_x, W and the feed-forward (or any
+        other keys) drawn per trial within +-level.
+    rows : ndarray
+        Its rows (`tiltrack.experiments.sweep.run_sweep` or `sweep_rows`).
+
+    Returns
+    -------
+    MapData
+        Fractions from the rows' `converged` and `lost`; the median of `tail_offset_px`.
+
+    Raises
+    ------
+    ValueError
+        Not such a sweep.
+    """
+    keys = [a.key for a in spec.axes]
+    if spec.layout != "grid" or keys != ["controller.rho", LEVEL_KEY] or not spec.axes[0].scale:
+        raise ValueError("a robustness map needs a grid over a scale on controller.rho and "
+                         f"{LEVEL_KEY}, in that order (got {keys})")
+    scales, levels = spec.axes[0].scale, spec.axes[1].values
+    fractions = np.zeros((len(scales), len(levels), 3))
+    median = np.zeros((len(scales), len(levels)))
+    for p, (scale, level) in enumerate(sweep_points(spec)):
+        gi, li = scales.index(scale), levels.index(level)
+        here = rows[rows["point"] == p]
+        converged, lost = np.mean(here["converged"]), np.mean(here["lost"])
+        fractions[gi, li] = (converged, 1.0 - converged - lost, lost)
+        median[gi, li] = float(np.median(here["tail_offset_px"]))
+    return MapData(np.asarray(scales, float), np.asarray(levels, float), fractions, median,
+                   spec.base.controller.integral, spec.trials)
+
+
+def robustness_map(spec: SweepSpec) -> MapData:
+    """Run a robustness sweep here (`sweep_rows`) and classify its trials: converged, bounded
+    offset or lost (`tiltrack.sim.tally`), per gain scale and level.
+
+    Each trial draws its errors uniformly in [-epsilon, epsilon]; every gain scale meets the
+    same draws (`tiltrack.experiments.sweep.point_draws`).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        As `map_from_rows` takes.
 
     Returns
     -------
     MapData
     """
-    scenarios, cells = [], []
-    for gi, scale in enumerate(gain_scales):
-        for li, level in enumerate(levels):
-            rng = np.random.default_rng(np.random.SeedSequence([seed, li]))
-            for _ in range(trials):
-                scenarios.append(_perturbed(base, float(scale), float(level), rng, integral))
-                cells.append((gi, li))
-    sim = base.simulation
-    stride = max(1, round(0.5 * sim.control_rate))  # a row every half second is plenty here
-    batch = simulate_batch(scenarios, record_stride=stride)
-    t = np.arange(batch.traces.shape[1]) * stride * sim.dt
-    tail = t >= t[-1] - tail_s
-    fractions = np.zeros((len(gain_scales), len(levels), 3))
-    offsets: dict[tuple[int, int], list[float]] = {}
-    for k, (gi, li) in enumerate(cells):
-        r = SimulationResult(scenarios[k], batch.traces[k])
-        err = np.abs(r.errors[tail])
-        worst = float(np.max(err)) if np.all(np.isfinite(err)) else np.inf
-        tracking = bool(np.all(r["mode"][tail] == MODE_TRACKING))
-        outcome = 2 if (not tracking or worst > LOST_PX) else (0 if worst < CONVERGED_PX else 1)
-        fractions[gi, li, outcome] += 1.0 / trials
-        offsets.setdefault((gi, li), []).append(worst)
-    median = np.array([[float(np.median(offsets[(gi, li)])) for li in range(len(levels))]
-                       for gi in range(len(gain_scales))])
-    return MapData(np.asarray(gain_scales, float), np.asarray(levels, float), fractions, median,
-                   integral, trials)
+    return map_from_rows(spec, sweep_rows(spec))

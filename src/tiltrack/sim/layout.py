@@ -22,9 +22,16 @@ noise its filter assumed (its online estimate; NaN without a filter)."""
 INTEGER_COLUMNS = ("status", "mode")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
 
-SUMMARY_COLUMNS = ("e_x", "e_y", "e_d", "min_si", "stopped_steps", "v", "w", "w_t")
+METRIC_COLUMNS = (
+    "rms_error_px", "max_error_px", "in_view", "losses", "time_lost_s", "settling_time_s",
+    "effort_v_m", "effort_w_rad", "effort_wt_rad", "max_wheel_speed", "failed",
+    "tail_offset_px", "converged", "lost",
+)
+"""A trial's metrics, tallied by the loop (`tiltrack.sim.tally` defines each)."""
+SUMMARY_COLUMNS = ("e_x", "e_y", "e_d", "min_si", "stopped_steps", "v", "w", "w_t",
+                   *METRIC_COLUMNS)
 """Per-trial summary kept by the kernel even without a trace: final image errors, minimum SI,
-count of steps with a stopped robot, and the final command."""
+count of steps with a stopped robot, the final command, and the trial's metrics."""
 
 
 def waypoint_table(target: Target) -> NDArray[np.float64]:

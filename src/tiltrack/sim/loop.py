@@ -61,7 +61,9 @@ from tiltrack.model.projection import (
 from tiltrack.params import MAX_LATENCY_FRAMES, ParameterError, Scenario, Simulation
 from tiltrack.sensing import draw_sensing_into, occluded
 from tiltrack.sim import layout as L  # noqa: N812
+from tiltrack.sim import tally
 from tiltrack.sim.result import RunInterrupted
+from tiltrack.sim.tally import TALLY, final_steps, initial_tally, tally_close, tally_step
 
 __all__ = ["SUMMARY_ROW", "TRACE_ROW", "WORLD_PARAMS", "WORLD_STATE", "ClosedLoop", "Delivery",
            "LoopController", "run_loop"]
@@ -122,6 +124,7 @@ WORLD_PARAMS = np.dtype([
     ("motion", "i8"), ("target_start", "f8", (4,)), ("target_motion", "f8", (5,)),
     ("n_waypoints", "i8"),             # rows of its waypoint table (`layout.waypoint_table`)
     ("desired", "f8", (3,)),
+    ("final_from", "i8"),              # the first step of the last second (`tally.final_steps`)
 ])
 """The world of one trial: the true camera, target, robot and actuators, and the sensing."""
 
@@ -142,6 +145,7 @@ WORLD_STATE = np.dtype([
     ("z", "f8", (3,)), ("delivered", "?"), ("t_cap", "f8"),  # what reaches the controller
     ("cap_pose", "f8", (4,)),
     ("min_si", "f8"), ("stopped", "f8"),
+    ("tally", TALLY),                  # the trial's metrics so far (`tiltrack.sim.tally`)
 ])
 """What the world carries between steps, one record per trial."""
 
@@ -170,6 +174,7 @@ def world_params(scenarios: Sequence[Scenario], tables: Sequence[NDArray[np.floa
         w["target_start"], w["target_motion"] = L.target_motion(s.target)
         w["n_waypoints"] = table.shape[0]
         w["desired"] = s.controller.desired
+        w["final_from"] = final_steps(s.simulation.dt, s.simulation.n_steps)
     return out
 
 
@@ -180,6 +185,7 @@ def initial_world_state(params: NDArray[np.void]) -> NDArray[np.void]:
                     ("oth", 2)):
         state[name] = params["start"][:, j]
     state["min_si"] = np.inf
+    initial_tally(state["tally"])
     return state
 
 
@@ -341,8 +347,11 @@ def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuou
         ws.stopped += 1.0
     if k % stride == 0 and k // stride < trace.shape[0]:
         _record(trace[k // stride], t, ws, out, right_q, left_q)
+    tally_step(ws.tally, k, t, dt, n_steps, wp.final_from, wp.image_w, wp.image_h, wp.cx, wp.cy,
+               wp.desired, ws.true_f, u, out.mode, right_q, left_q)
     if k == n_steps - 1:
         _summarize(summary, wp, ws, out)
+        tally_close(ws.tally, summary, dt, n_steps)
     if continuous:
         # An ideal run: exact parameters, so the odometry is the plant.
         _rk4_period(t, dt, substeps, wp, cp, waypoints, ws)
@@ -406,7 +415,7 @@ def _steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous:
                  trace, summary)
 
 
-_SOURCES = (*SOURCES, actuation, sensing, L, sys.modules[__name__])
+_SOURCES = (*SOURCES, actuation, sensing, L, tally, sys.modules[__name__])
 _kernel = compiled_kernel(*_SOURCES)
 _parallel = compiled_kernel(*_SOURCES, parallel=True)
 
@@ -749,12 +758,14 @@ def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
 
 def _partial_summary(traces: NDArray[np.float64], wp: NDArray[np.void], ws: NDArray[np.void]
                      ) -> NDArray[np.float64]:
-    """The summary of an interrupted run: from its last recorded row and the steps done."""
-    flat = np.zeros((traces.shape[0], len(L.SUMMARY_COLUMNS)))
-    col = L.COL
+    """The summary of an interrupted run: from its last recorded row and the steps done (the
+    metrics, which need the whole run, NaN)."""
+    summary = np.full(traces.shape[0], np.nan, SUMMARY_ROW)
     if traces.shape[1]:
         last = traces[:, -1]
-        flat[:, 0:3] = wp["desired"] - last[:, [col["x_i"], col["y_i"], col["d_x"]]]
-        flat[:, 5:8] = last[:, [col["v"], col["w"], col["w_t"]]]
-    flat[:, 3], flat[:, 4] = ws["min_si"], ws["stopped"]
-    return flat
+        for j, (name, feature) in enumerate((("e_x", "x_i"), ("e_y", "y_i"), ("e_d", "d_x"))):
+            summary[name] = wp["desired"][:, j] - last[:, L.COL[feature]]
+        for name in ("v", "w", "w_t"):
+            summary[name] = last[:, L.COL[name]]
+    summary["min_si"], summary["stopped_steps"] = ws["min_si"], ws["stopped"]
+    return summary.view(np.float64).reshape(traces.shape[0], len(L.SUMMARY_COLUMNS))

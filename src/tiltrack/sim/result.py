@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.params import Scenario
-from tiltrack.sim.layout import COL, SUMMARY_COLUMNS, TRACE_COLUMNS
+from tiltrack.sim.layout import COL, METRIC_COLUMNS, SUMMARY_COLUMNS, TRACE_COLUMNS
 
 __all__ = ["EXIT_INTERRUPTED", "BatchResult", "RunInterrupted", "SimulationResult"]
 
@@ -68,7 +68,8 @@ class BatchResult:
     traces : ndarray, shape (n_trials, n_rows, len(TRACE_COLUMNS))
         Every `stride`-th row of each trial (n_rows = 0 when no trace was kept).
     summary : ndarray, shape (n_trials, len(SUMMARY_COLUMNS))
-        Final image errors, minimum SI, stopped steps and final command of each trial.
+        Final image errors, minimum SI, stopped steps, final command and metrics of each
+        trial (`tiltrack.sim.tally`).
     stride : int
         Rows kept: every `stride`-th control step.
     """
@@ -90,6 +91,12 @@ class BatchResult:
     def summary_column(self, name: str) -> NDArray[np.float64]:
         """One summary column over the trials (see `SUMMARY_COLUMNS`)."""
         return self.summary[:, SUMMARY_COLUMNS.index(name)]
+
+    def metrics(self, i: int) -> dict[str, float]:
+        """Trial i's metrics (`METRIC_COLUMNS`, defined in `tiltrack.sim.tally`), kept with or
+        without a trace."""
+        return {name: float(self.summary[i, SUMMARY_COLUMNS.index(name)])
+                for name in METRIC_COLUMNS}
 
 
 class RunInterrupted(KeyboardInterrupt):
