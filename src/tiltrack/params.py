@@ -284,9 +284,9 @@ class Controller:
     # The baselines' gains as `tiltrack.experiments.suite.tune` found them (README: Studies).
     ibvs_gain: tuple[float, float, float] = (20.0, 48.0, 16.0)
     ibvs_damping: float = 50.0
-    pid_kp: tuple[float, float, float] = (19.2, 32.0, 32.0)
-    pid_ki: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    pid_kd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pid_kp: tuple[float, float, float] = (4.8, 8.0, 8.0)
+    pid_ki: tuple[float, float, float] = (4.8, 8.0, 8.0)  # kp x 1 [1/s] (`tune_pid_terms`)
+    pid_kd: tuple[float, float, float] = (0.24, 0.4, 0.4)  # kp x 0.05 [s]
     pbvs_gain: tuple[float, float, float] = (9.6, 25.6, 25.6)
 
     def __post_init__(self) -> None:

@@ -67,6 +67,20 @@ def test_every_controller_s_defaults_are_its_tuned_gains(kind: str) -> None:
     assert suite.tuning_scenario().name not in suite.SUITE
 
 
+def test_the_pid_s_integral_and_derivative_terms_are_tuned() -> None:
+    # The PID's second stage (its ki and kd as ratios to kp, at the kp the first keeps): the
+    # defaults' ratios are the optimum, inside the grid, and the terms matter.
+    ctl = suite.tuning_scenario().controller
+    ratios = (ctl.pid_ki[0] / ctl.pid_kp[0], ctl.pid_kd[0] / ctl.pid_kp[0])
+    assert all(np.allclose(np.array(gain) / np.array(ctl.pid_kp), r)
+               for gain, r in ((ctl.pid_ki, ratios[0]), (ctl.pid_kd, ratios[1])))
+    best, errors = suite.tune_pid_terms()
+    assert best == pytest.approx(ratios), errors
+    assert 0 < ratios[0] < max(suite.PID_INTEGRAL_RATIOS)
+    assert 0 < ratios[1] < max(suite.PID_DERIVATIVE_RATIOS)
+    assert errors[(0.0, 0.0)] > 2 * errors[best]  # proportional alone: much worse
+
+
 def test_suite_command_writes_its_table_report_and_figures(tmp_path: Path) -> None:
     require_extra("pyarrow")
     import pyarrow.parquet as pq

@@ -86,14 +86,18 @@ def test_pid_by_hand() -> None:
     u = pid_command(feats, desired, law, prm, nom, dt)  # first step: no I, no D yet
     np.testing.assert_allclose(u, [0.3 * e[0], 0.5 * e[1], 0.5 * e[2]], rtol=1e-12)
     assert u[0] > 0 and u[1] < 0 and u[2] > 0  # too far: on; right of centre: turn right; up
-    pid_advance(feats, desired, law, nom, dt, True)
+    pid_advance(feats, desired, law, nom, dt, True, False, False, False)
     feats2 = np.array([8.0, 4.0, 31.0])
     e2 = np.array([294 * 0.12 * (1 / 31 - 1 / 35), -8 / 294, 4 / 312])
     u2 = pid_command(feats2, desired, law, prm, nom, dt)
     expected = prm.pid_kp * e2 + prm.pid_ki * e * dt + prm.pid_kd * (e2 - e) / dt
     np.testing.assert_allclose(u2, expected, rtol=1e-12)
-    pid_advance(feats2, desired, law, nom, dt, False)  # not driving: it starts afresh
-    assert not law.base_on and np.all(law.base_i == 0.0)
+    # Anti-windup: a channel the limits cut (here w) keeps its integral.
+    pid_advance(feats2, desired, law, nom, dt, True, False, True, False)
+    np.testing.assert_allclose(law.base_i, [(e[0] + e2[0]) * dt, e[1] * dt, (e[2] + e2[2]) * dt],
+                               rtol=1e-12)
+    pid_advance(feats2, desired, law, nom, dt, False, False, False, False)  # not driving:
+    assert not law.base_on and np.all(law.base_i == 0.0)  # it starts afresh
 
 
 def test_pbvs_by_hand() -> None:

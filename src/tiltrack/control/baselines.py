@@ -106,18 +106,25 @@ def pid_command(feats: Vector, desired: Vector, law: Record, prm: Record, nomina
 
 @register_jitable
 def pid_advance(feats: Vector, desired: Vector, law: Record, nominal: Record, dt: float,
-                running: bool) -> Any:
+                running: bool, held_v: bool, held_w: bool, held_wt: bool) -> Any:
     """After a step: integrate the PID baseline's errors and keep them for the derivative
-    while it drives the robot; otherwise reset it (it starts afresh when it drives again)."""
+    while it drives the robot; otherwise reset it (it starts afresh when it drives again).
+
+    A channel whose command the limits cut this step (`held_*`: the robot's speed or
+    acceleration limits) does not integrate: the clamping anti-windup of a PID on a robot with
+    limits, which would otherwise wind its integral up while the wheels saturate."""
     if not running:
         law.base_on = False
         for i in range(3):
             law.base_i[i] = 0.0
         return
     e0, e1, e2 = pid_errors(feats, desired, nominal)
-    law.base_i[0] += e0 * dt
-    law.base_i[1] += e1 * dt
-    law.base_i[2] += e2 * dt
+    if not held_v:
+        law.base_i[0] += e0 * dt
+    if not held_w:
+        law.base_i[1] += e1 * dt
+    if not held_wt:
+        law.base_i[2] += e2 * dt
     law.base_e[0], law.base_e[1], law.base_e[2] = e0, e1, e2
     law.base_on = True
 

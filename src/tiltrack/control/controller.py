@@ -503,12 +503,14 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
         status = STATUS_STOPPED
     # Whatever the mode, the command is one the robot can carry out: the stop ramp and the
     # search start from it, and a switch between modes goes through the acceleration limit.
+    raw0, raw1, raw2 = u[0], u[1], u[2]
     limit_command(u, u_prev, phi, lim, dt)
     if law.integ_on:
         for i in range(3):
             law.e_sum[i] = law.e_sum[i] + errors[i] * dt
     if kind == KIND_PID:
-        pid_advance(safe, desired, law, nom, dt, track_now and law_ok)
+        pid_advance(safe, desired, law, nom, dt, track_now and law_ok, u[0] != raw0,
+                    u[1] != raw1, u[2] != raw2)
     for i in range(3):
         u_prev[i] = u[i]
     out.velocity[0], out.velocity[1], out.velocity[2] = vff0, vff1, vff2

@@ -8,6 +8,7 @@ writes the rows (CSV, Parquet), a Markdown report and the figures (`tiltrack.plo
 """
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -22,9 +23,9 @@ from tiltrack.sim.batch import random_trials
 from tiltrack.sim.engine import simulate_batch
 from tiltrack.sim.result import BatchResult
 
-__all__ = ["GAINS", "METRICS", "SUITE", "TUNING_SCALES", "TrialRow", "markdown_report",
-           "rows_columns", "run_suite", "suite_scenario", "summary_table",
-           "tune", "tuning_scenario"]
+__all__ = ["GAINS", "METRICS", "PID_DERIVATIVE_RATIOS", "PID_INTEGRAL_RATIOS", "SUITE",
+           "TUNING_SCALES", "TrialRow", "markdown_report", "rows_columns", "run_suite",
+           "suite_scenario", "summary_table", "tune", "tune_pid_terms", "tuning_scenario"]
 
 _CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
            "heading": math.pi, "wheel_right": 0.12, "wheel_left": 0.09, "wheel_base": 0.40}
@@ -108,6 +109,8 @@ GAINS = {"tsai_song": ("rho",), "ibvs": ("ibvs_gain",), "pid": ("pid_kp", "pid_k
          "pbvs": ("pbvs_gain",)}
 """Each controller's gains (`[controller]` keys), scaled together by the tuning."""
 TUNING_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
+PID_INTEGRAL_RATIOS = (0.0, 0.25, 0.5, 1.0, 2.0, 3.0)  # [1/s]: ki / kp (`tune_pid_terms`)
+PID_DERIVATIVE_RATIOS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)  # [s]: kd / kp
 
 SUITE_SEED = 11  # the robot's perturbed starts (`run_suite`): the same for every controller
 START_SPREAD = (0.1, 0.1)  # [m], [rad]: their half-widths in position and heading
@@ -320,20 +323,52 @@ def tune(kind: str, seeds: int = 2) -> tuple[float, dict[float, float]]:
         Each scale's mean RMS image error [px] (inf where a trial failed; none where a gain
         would leave its validated range).
     """
-    base = tuning_scenario()
+    ctl = tuning_scenario().controller
     errors: dict[float, float] = {}
     for scale in TUNING_SCALES:
-        ctl = base.controller
-        changes: dict[str, Any] = {"kind": kind}
-        for key in GAINS[kind]:
-            changes[key] = tuple(scale * g for g in getattr(ctl, key))
-        try:
-            s = dataclasses.replace(base, controller=dataclasses.replace(ctl, **changes))
-        except ParameterError:  # beyond the gains' validated range: not a candidate
-            continue
-        batch = simulate_batch(random_trials(s, seeds, SUITE_SEED, *START_SPREAD),
-                               record_stride=None)
-        metrics = [_suite_metrics(batch, i) for i in range(seeds)]
-        errors[scale] = (math.inf if any(m["failed"] for m in metrics)
-                         else float(np.mean([m["rms_error_px"] for m in metrics])))
+        error = _tuning_error({"kind": kind} | {key: tuple(scale * g for g in getattr(ctl, key))
+                                                for key in GAINS[kind]}, seeds)
+        if error is not None:
+            errors[scale] = error
     return min(errors, key=lambda k: errors[k]), errors
+
+
+def tune_pid_terms(seeds: int = 2) -> tuple[tuple[float, float], dict[tuple[float, float], float]]:
+    """The PID's second tuning stage: its integral and derivative gains as ratios to its
+    proportional ones (ki = a kp, kd = b kp, a in `PID_INTEGRAL_RATIOS`, b in
+    `PID_DERIVATIVE_RATIOS`), at the kp that `tune` keeps, by the same measure.
+
+    Parameters
+    ----------
+    seeds : int
+        Trials per pair.
+
+    Returns
+    -------
+    best : tuple of float
+        (a [1/s], b [s]): the defaults' ratios when they are the tuned gains.
+    errors : dict of tuple to float
+        Each pair's mean RMS image error [px] (inf where a trial failed).
+    """
+    kp = tuning_scenario().controller.pid_kp
+    errors: dict[tuple[float, float], float] = {}
+    for a, b in itertools.product(PID_INTEGRAL_RATIOS, PID_DERIVATIVE_RATIOS):
+        error = _tuning_error({"kind": "pid", "pid_ki": tuple(a * k for k in kp),
+                               "pid_kd": tuple(b * k for k in kp)}, seeds)
+        if error is not None:
+            errors[(a, b)] = error
+    return min(errors, key=lambda k: errors[k]), errors
+
+
+def _tuning_error(changes: dict[str, Any], seeds: int) -> float | None:
+    """The tuning's measure for the controller with `changes`: the mean RMS image error on
+    `tuning_scenario` (inf if a trial failed; None beyond the gains' validated ranges)."""
+    base = tuning_scenario()
+    try:
+        s = dataclasses.replace(base, controller=dataclasses.replace(base.controller, **changes))
+    except ParameterError:  # beyond the gains' validated range: not a candidate
+        return None
+    batch = simulate_batch(random_trials(s, seeds, SUITE_SEED, *START_SPREAD), record_stride=None)
+    metrics = [_suite_metrics(batch, i) for i in range(seeds)]
+    return (math.inf if any(m["failed"] for m in metrics)
+            else float(np.mean([m["rms_error_px"] for m in metrics])))
