@@ -163,6 +163,15 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
     return 0 if interrupted is None else EXIT_INTERRUPTED
 
 
+def _vision(args: argparse.Namespace) -> None:
+    _require_vision("vision")
+    from tiltrack.vision.colour import parse_box, pick_colour, read_frame
+
+    image = read_frame(args.source, args.frame)
+    box = parse_box(args.box, image.shape[1], image.shape[0])
+    print(pick_colour(image, box).toml(), end="")
+
+
 def _live(args: argparse.Namespace) -> int:
     _require_vision("live")
     from tiltrack.io import text_writer, write_atomically
@@ -369,6 +378,13 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--out", required=True, type=Path, help="output folder (commands.csv)")
     live.add_argument("--video", type=Path, help="write the view with the overlay (.mp4)")
     live.add_argument("--quiet", action="store_true", help="no line per frame on stdout")
+    vis = sub.add_parser("vision", help="vision tools (the vision extra)")
+    vis_sub = vis.add_subparsers(dest="tool", required=True)
+    pick = vis_sub.add_parser("pick-colour", help="print the [vision] lines that select the "
+                              "ball's colour inside a box")
+    pick.add_argument("--source", required=True, help="an image or a video file")
+    pick.add_argument("--frame", type=int, default=0, help="the video's frame (default 0)")
+    pick.add_argument("--box", required=True, help="X,Y,W,H [px]: a box around the ball")
     rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
     rob.add_argument("--out", required=True, type=Path, help="output folder")
     rob.add_argument("--trials", type=int, default=8,
@@ -469,6 +485,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   args.gif_seconds)
         elif args.command == "live":
             return _live(args)
+        elif args.command == "vision":
+            _vision(args)
         elif args.command == "robustness":
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")

@@ -791,6 +791,11 @@ class Vision:
         Clutter shapes in the background per image-sized window, in [0, 200].
     marker_id : int
         ArUco id ('aruco'), in [0, 49].
+    hue : tuple of 2 float
+        The ball's hue range ('blob') [degrees], each in [0, 360); lo > hi wraps through red
+        (340, 20). The default (6, 44) is the rendered orange ball's.
+    min_saturation, min_value : float
+        The ball's least HSV saturation and value, in [0, 1].
     """
 
     detector: str = "none"
@@ -799,6 +804,9 @@ class Vision:
     brightness_period: float = 10.0
     clutter: int = 12
     marker_id: int = 7
+    hue: tuple[float, float] = (6.0, 44.0)
+    min_saturation: float = 0.47
+    min_value: float = 0.314
 
     def __post_init__(self) -> None:
         _require(self.detector in VISION_DETECTORS, "vision.detector",
@@ -808,6 +816,12 @@ class Vision:
         _in_range("vision.brightness_period", self.brightness_period, 0.1, 3600.0, "s")
         _count("vision.clutter", self.clutter, 0, 200)
         _count("vision.marker_id", self.marker_id, 0, 49)
+        _require(len(self.hue) == 2, "vision.hue", "[lo, hi] in degrees", list(self.hue))
+        for i in range(2):
+            _require(0.0 <= self.hue[i] < 360.0, f"vision.hue[{i}]", "in [0, 360) degrees",
+                     self.hue[i])
+        _in_range("vision.min_saturation", self.min_saturation, 0.0, 1.0)
+        _in_range("vision.min_value", self.min_value, 0.0, 1.0)
 
 
 @dataclass(frozen=True)

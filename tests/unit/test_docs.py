@@ -92,7 +92,7 @@ def readme_synopsis() -> dict[str, set[str]]:
     for line in block.splitlines():
         words = line.split("#", 1)[0].split()
         if words and words[0] == "tiltrack":
-            command = " ".join(words[1:3] if words[1] == "ros" else words[1:2])
+            command = " ".join(words[1:3] if words[1] in ("ros", "vision") else words[1:2])
             flags.setdefault(command, set())
         flags[command] |= set(re.findall(r"--[a-z][a-z-]*", line.split("#", 1)[0]))
     return flags

@@ -16,10 +16,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.params import Vision
 from tiltrack.vision.render import ARUCO_DICTIONARY, face_texture
 
 __all__ = ["DETECTORS", "BlobDetector", "Detection", "FaceDetector", "MarkerDetector",
-           "features_from_detection", "make_detector"]
+           "colour_mask", "features_from_detection", "hsv_ranges", "make_detector"]
 
 DETECTORS = ("blob", "aruco", "face")
 _WINDOW = 3.0  # the local search window, in box sizes
@@ -87,23 +88,22 @@ class BlobDetector:
 
     Parameters
     ----------
-    hue : tuple of 2 int
-        Hue range (OpenCV's 0-180 scale).
-    min_saturation, min_value : int
-        Lower bounds of saturation and value (0-255).
+    hue : tuple of 2 float
+        Hue range [degrees, 0-360]; lo > hi wraps through red (`tiltrack.params.Vision`).
+    min_saturation, min_value : float
+        Lower bounds of saturation and value, in [0, 1].
     min_area : int
         Smallest blob [px].
     """
 
-    def __init__(self, hue: tuple[int, int] = (3, 22), min_saturation: int = 120,
-                 min_value: int = 80, min_area: int = 6) -> None:
-        self.lower = np.array([hue[0], min_saturation, min_value], np.uint8)
-        self.upper = np.array([hue[1], 255, 255], np.uint8)
+    def __init__(self, hue: tuple[float, float] = (6.0, 44.0), min_saturation: float = 0.47,
+                 min_value: float = 0.314, min_area: int = 6) -> None:
+        self.ranges = hsv_ranges(hue, min_saturation, min_value)
         self.min_area = min_area
         self.last: Detection | None = None
 
     def _search(self, image: NDArray[np.uint8], x0: int, y0: int) -> Detection | None:
-        mask = cv2.inRange(cv2.cvtColor(image, cv2.COLOR_BGR2HSV), self.lower, self.upper)
+        mask = colour_mask(image, self.ranges)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if n < 2:
             return None
@@ -129,6 +129,50 @@ class BlobDetector:
             found = self._search(image, 0, 0)
         self.last = found
         return found
+
+
+def hsv_ranges(hue: tuple[float, float], min_saturation: float, min_value: float
+               ) -> list[tuple[NDArray[np.uint8], NDArray[np.uint8]]]:
+    """OpenCV's inRange bounds (H 0-179, S and V 0-255) of a colour given in degrees and
+    fractions: one range, or two where the hue wraps through red.
+
+    Parameters
+    ----------
+    hue : tuple of 2 float
+        [lo, hi] [degrees]; lo > hi wraps.
+    min_saturation, min_value : float
+        In [0, 1].
+
+    Returns
+    -------
+    list of (lower, upper)
+    """
+    lo, hi = (min(179, round(h / 2.0)) for h in hue)
+    s, v = round(255 * min_saturation), round(255 * min_value)
+    spans = [(lo, hi)] if hue[0] <= hue[1] else [(lo, 179), (0, hi)]
+    return [(np.array([a, s, v], np.uint8), np.array([b, 255, 255], np.uint8)) for a, b in spans]
+
+
+def colour_mask(image: NDArray[np.uint8], ranges: list[tuple[NDArray[np.uint8],
+                                                            NDArray[np.uint8]]]
+                ) -> NDArray[np.uint8]:
+    """The pixels of a BGR image within any of `hsv_ranges`' bounds (255), else 0.
+
+    Parameters
+    ----------
+    image : ndarray, shape (h, w, 3), uint8
+    ranges : list
+        From `hsv_ranges`.
+
+    Returns
+    -------
+    ndarray, shape (h, w), uint8
+    """
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, *ranges[0])
+    for lower, upper in ranges[1:]:
+        mask = cv2.bitwise_or(mask, cv2.inRange(hsv, lower, upper))
+    return np.asarray(mask, dtype=np.uint8)
 
 
 class MarkerDetector:
@@ -274,9 +318,9 @@ class FaceDetector:
         return found
 
 
-def make_detector(kind: str, fx_over_fy: float = 1.0, marker_id: int = 7
+def make_detector(kind: str, fx_over_fy: float = 1.0, vision: Vision | None = None
                   ) -> BlobDetector | MarkerDetector | FaceDetector:
-    """A fresh detector of a kind.
+    """A fresh detector of a kind, set up from a scenario's `[vision]` section.
 
     Parameters
     ----------
@@ -284,15 +328,17 @@ def make_detector(kind: str, fx_over_fy: float = 1.0, marker_id: int = 7
         'blob', 'aruco' or 'face'.
     fx_over_fy : float
         f_x / f_y (the marker's d_x).
-    marker_id : int
-        ArUco id.
+    vision : Vision, optional
+        The ball's colour ('blob') and the marker's id ('aruco'); the defaults without it.
 
     Returns
     -------
     BlobDetector, MarkerDetector or FaceDetector
     """
+    vision = Vision() if vision is None else vision
+    marker_id = vision.marker_id
     if kind == "blob":
-        return BlobDetector()
+        return BlobDetector(vision.hue, vision.min_saturation, vision.min_value)
     if kind == "aruco":
         return MarkerDetector(marker_id, fx_over_fy)
     if kind == "face":

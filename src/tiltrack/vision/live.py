@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.params import Camera, ParameterError, Scenario, Sensing, Simulation, Vision
+from tiltrack.params import Camera, ParameterError, Scenario, Sensing, Simulation
 from tiltrack.progress import progress_bar
 from tiltrack.sim.layout import COL
 from tiltrack.sim.loop import run_loop
@@ -169,8 +169,7 @@ def run_live(source: str, detector: str, scenario: Scenario,
                 f"camera.image_width: the source is {width} x {height} px but the scenario's "
                 f"camera is {cam.image_width} x {cam.image_height}; give its calibration")
         live = dataclasses.replace(
-            scenario, camera=cam, vision=dataclasses.replace(Vision(), detector=detector,
-                                                             marker_id=scenario.vision.marker_id),
+            scenario, camera=cam, vision=dataclasses.replace(scenario.vision, detector=detector),
             sensing=Sensing(), simulation=Simulation(control_rate=rate, duration=duration,
                                                      seed=scenario.simulation.seed))
         sink = None if make_sink is None else make_sink(live)

@@ -61,6 +61,8 @@ class Scene:
         Relative amplitude of the brightness drift.
     brightness_period : float
         Its period [s].
+    ball_bgr : tuple of 3 int
+        The ball's colour (BGR).
     """
 
     kind: str
@@ -72,6 +74,7 @@ class Scene:
     noise_down: NDArray[np.uint8]
     brightness: float
     brightness_period: float
+    ball_bgr: tuple[int, int, int] = BALL_BGR
 
 
 def marker_texture(marker_id: int, side_px: int = 192) -> NDArray[np.uint8]:
@@ -146,7 +149,8 @@ def _panorama(width: int, height: int, clutter: int, rng: np.random.Generator
 
 def make_scene(kind: str, width: int, height: int, seed: int, marker_id: int = 7,
                clutter: int = 12, noise_std: float = 2.0, brightness: float = 0.1,
-               brightness_period: float = 10.0) -> Scene:
+               brightness_period: float = 10.0,
+               ball_bgr: tuple[int, int, int] = BALL_BGR) -> Scene:
     """Prepare the background, the target's texture and the noise bank of a scene.
 
     Parameters
@@ -167,6 +171,8 @@ def make_scene(kind: str, width: int, height: int, seed: int, marker_id: int = 7
         Relative amplitude of the brightness drift.
     brightness_period : float
         Its period [s].
+    ball_bgr : tuple of 3 int
+        The ball's colour (BGR; the default is the orange of `tiltrack.params.Vision`'s hue).
 
     Returns
     -------
@@ -180,7 +186,7 @@ def make_scene(kind: str, width: int, height: int, seed: int, marker_id: int = 7
     up = np.clip(noise, 0, 255).astype(np.uint8)
     down = np.clip(-noise, 0, 255).astype(np.uint8)
     return Scene(kind, width, height, _panorama(width, height, clutter, rng), texture, up, down,
-                 brightness, brightness_period)
+                 brightness, brightness_period, ball_bgr)
 
 
 def project_points(points: NDArray[np.float64], robot_z: float, robot_x: float, heading: float,
@@ -281,7 +287,7 @@ def render_frame(scene: Scene, fx: float, fy: float, cx: float, cy: float, dy: f
                 scale = 1 << _SUB
                 cv2.ellipse(frame, (round(uv[0, 0] * scale), round(uv[0, 1] * scale)),
                             (round(axes[0] * scale), round(axes[1] * scale)), 0, 0, 360,
-                            BALL_BGR, -1, cv2.LINE_AA, _SUB)
+                            scene.ball_bgr, -1, cv2.LINE_AA, _SUB)
     else:
         assert scene.texture is not None
         camera = np.array([robot_x, 0.0, robot_z])
