@@ -82,7 +82,7 @@ def test_pick_colour_prints_a_range_that_finds_the_ball_and_not_the_background(
     for k in range(30):
         target = TARGET + np.array([0.01 * k - 0.15, 0.003 * k, 0.02 * k])
         frame = frame_of(scene, target, k)
-        detector.last = None
+        detector.reset()
         found = detector.detect(frame)
         x_c, y_c, z_c = camera_coordinates(0.0, 0.0, 0.0, 0.0, *target, DY)
         x, y, d = features_from_camera(x_c, y_c, z_c, FX, FY, 0.12)

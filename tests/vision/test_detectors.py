@@ -39,7 +39,7 @@ def _run(kind: str, detector: str, width: float, turn: float, n: int = 200
         tilt = 0.1 * np.sin(k)
         frame = render_frame(scene, FX, FY, CX, CY, DY, 0.0, 0.0, 0.0, tilt, target, heading,
                              width, k / 30, k)
-        det.last = None  # every frame a fresh search: no help from the previous one
+        det.reset()  # every frame a fresh search: no help from the previous one
         found = det.detect(frame)
         x_c, y_c, z_c = camera_coordinates(0.0, 0.0, 0.0, tilt, *target, DY)
         exact = np.array(features_from_camera(x_c, y_c, z_c, FX, FY, width))

@@ -80,11 +80,21 @@ def _window(last: Detection | None, shape: tuple[int, ...]) -> tuple[int, int, i
 
 
 class BlobDetector:
-    """The largest blob of the ball's colour: HSV threshold, connected components, moments.
+    """The ball: a blob of its colour that looks like a ball and, while tracked, like this ball.
 
-    The centre is the blob's centroid; d_x is the width of the ellipse with the same second
-    moments, 4 sqrt(mu20 / m00), which does not depend on the threshold's edge pixels as a
-    bounding box would.
+    HSV threshold (`hsv_ranges`), connected components, then for each blob of at least
+    `min_area` pixels:
+    - compactness: its area against its enclosing circle's, at least `min_compactness` (a disc
+      is about 1, a square 0.64, a bar or a ball cut in half by the frame's edge 0.5 or less);
+    - while a ball was found in the last `memory` frames: a width within a factor `size_ratio`
+      of its width, and a centre within (2 + misses / 5) of its widths of its last centre (the
+      gate opens slowly while the ball stays unseen).
+
+    Of those, the one nearest the track (in widths of distance plus the log of the size ratio),
+    or the largest without a track. The centre is the blob's centroid; d_x is the width of the
+    ellipse with the same second moments, 4 sqrt(mu20 / m00), which does not depend on the
+    threshold's edge pixels as a bounding box would. No blob passing: no target (the loss
+    handling takes over).
 
     Parameters
     ----------
@@ -94,29 +104,65 @@ class BlobDetector:
         Lower bounds of saturation and value, in [0, 1].
     min_area : int
         Smallest blob [px].
+    min_compactness : float
+        Least area / (pi r^2) of the enclosing circle.
+    size_ratio : float
+        Largest width change against the track, as a factor.
+    memory : int
+        Frames a track is kept without a detection.
     """
 
     def __init__(self, hue: tuple[float, float] = (6.0, 44.0), min_saturation: float = 0.47,
-                 min_value: float = 0.314, min_area: int = 6) -> None:
+                 min_value: float = 0.314, min_area: int = 12, min_compactness: float = 0.7,
+                 size_ratio: float = 1.5, memory: int = 45) -> None:
         self.ranges = hsv_ranges(hue, min_saturation, min_value)
-        self.min_area = min_area
+        self.min_area, self.min_compactness = min_area, min_compactness
+        self.size_ratio, self.memory = size_ratio, memory
         self.last: Detection | None = None
+        self.track: Detection | None = None  # the last ball found, kept `memory` frames
+        self.misses = 0
 
-    def _search(self, image: NDArray[np.uint8], x0: int, y0: int) -> Detection | None:
+    def reset(self) -> None:
+        """Forget the track: the next frame is searched afresh."""
+        self.last, self.track, self.misses = None, None, 0
+
+    def _candidates(self, image: NDArray[np.uint8], x0: int, y0: int) -> list[Detection]:
+        """The blobs of the ball's colour in an image (window at x0, y0) that look like a ball."""
         mask = colour_mask(image, self.ranges)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        if n < 2:
-            return None
-        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        if stats[best, cv2.CC_STAT_AREA] < self.min_area:
-            return None
-        m = cv2.moments((labels == best).astype(np.uint8), binaryImage=True)
-        a = 2.0 * np.sqrt(m["mu20"] / m["m00"])  # semi-axes of the equal-moment ellipse
-        b = 2.0 * np.sqrt(m["mu02"] / m["m00"])
-        fill = float(m["m00"] / (np.pi * a * b)) if a * b > 0 else 0.0
-        x, y, w, h = (float(v) for v in stats[best, :4])
-        return Detection(m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0, 2.0 * a,
-                         (x + x0, y + y0, w, h), min(1.0, fill))
+        found = []
+        for j in range(1, n):
+            x, y, w, h, area = (int(v) for v in stats[j, :5])
+            if area < self.min_area:
+                continue
+            blob = (labels[y:y + h, x:x + w] == j).astype(np.uint8)
+            points = cv2.findNonZero(blob)
+            _, radius = cv2.minEnclosingCircle(points)
+            if area < self.min_compactness * np.pi * (radius + 0.5) ** 2:
+                continue
+            m = cv2.moments(blob, binaryImage=True)
+            a = 2.0 * np.sqrt(m["mu20"] / m["m00"])  # semi-axes of the equal-moment ellipse
+            b = 2.0 * np.sqrt(m["mu02"] / m["m00"])
+            fill = float(m["m00"] / (np.pi * a * b)) if a * b > 0 else 0.0
+            found.append(Detection(m["m10"] / m["m00"] + x + x0, m["m01"] / m["m00"] + y + y0,
+                                   2.0 * a, (x + x0, y + y0, w, h), min(1.0, fill)))
+        return found
+
+    def _choose(self, candidates: list[Detection]) -> Detection | None:
+        track = self.track
+        if track is None:
+            return max(candidates, key=lambda d: d.box[2] * d.box[3], default=None)
+        reach = (2.0 + self.misses / 5.0) * track.width
+        best, best_cost = None, np.inf
+        for d in candidates:
+            ratio = d.width / track.width
+            distance = float(np.hypot(d.u - track.u, d.v - track.v))
+            if not (1.0 / self.size_ratio <= ratio <= self.size_ratio and distance <= reach):
+                continue
+            cost = distance / track.width + abs(np.log(ratio))
+            if cost < best_cost:
+                best, best_cost = d, cost
+        return best
 
     def detect(self, image: NDArray[np.uint8]) -> Detection | None:
         """The ball in a BGR frame, or None."""
@@ -124,10 +170,16 @@ class BlobDetector:
         found = None
         if window is not None:
             x0, y0, x1, y1 = window
-            found = self._search(image[y0:y1, x0:x1], x0, y0)
+            found = self._choose(self._candidates(image[y0:y1, x0:x1], x0, y0))
         if found is None:
-            found = self._search(image, 0, 0)
+            found = self._choose(self._candidates(image, 0, 0))
         self.last = found
+        if found is not None:
+            self.track, self.misses = found, 0
+        elif self.track is not None:
+            self.misses += 1
+            if self.misses > self.memory:
+                self.track, self.misses = None, 0
         return found
 
 
@@ -225,6 +277,10 @@ class MarkerDetector:
                              (float(x), float(y), float(w), float(h)), 1.0)
         return None
 
+    def reset(self) -> None:
+        """Forget the last detection: the next frame is searched afresh."""
+        self.last = None
+
     def detect(self, image: NDArray[np.uint8]) -> Detection | None:
         """The marker in a BGR frame, or None."""
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
@@ -261,6 +317,10 @@ class FaceDetector:
         self.last: Detection | None = None
         self.width_ratio, self.offset = 1.0, (0.0, 0.0)
         self._calibrate()
+
+    def reset(self) -> None:
+        """Forget the last detection: the next frame is searched afresh."""
+        self.last = None
 
     def _calibrate(self) -> None:
         # Over the sizes the loop sees: the cascade's box is not the same fraction of the face

@@ -20,6 +20,7 @@ from tiltrack.model.projection import MIN_DEPTH, camera_coordinates
 
 __all__ = [
     "BALL_BGR",
+    "CLUTTER_HUES",
     "MARKER_MARGIN",
     "TARGET_KINDS",
     "Scene",
@@ -32,6 +33,7 @@ __all__ = [
 
 TARGET_KINDS = ("ball", "marker", "face")
 BALL_BGR = (20, 110, 235)  # a saturated orange: hue about 12 in OpenCV's 0-180 scale
+CLUTTER_HUES = (80.0, 330.0)  # [degrees]: the background's clutter, away from the orange ball
 ARUCO_DICTIONARY = cv2.aruco.DICT_4X4_50
 MARKER_MARGIN = 1 / 6  # quiet zone on each side, as a fraction of the marker's side
 _NOISE_BANK = 8  # precomputed noise frames, cycled: drawing fresh noise would cost ~10 ms
@@ -122,9 +124,10 @@ def face_texture(side_px: int = 200) -> NDArray[np.uint8]:
                       dtype=np.uint8)
 
 
-def _panorama(width: int, height: int, clutter: int, rng: np.random.Generator
-              ) -> NDArray[np.uint8]:
-    """Smooth texture plus clutter in colours away from the ball's hue (greens to violets)."""
+def _panorama(width: int, height: int, clutter: int, rng: np.random.Generator,
+              hues: tuple[float, float] = CLUTTER_HUES) -> NDArray[np.uint8]:
+    """Smooth texture plus clutter, its hues drawn in `hues` [degrees] (by default away from
+    the ball's: greens to violets)."""
     big_w, big_h = 4 * width, 2 * height
     coarse = rng.uniform(60, 190, (big_h // 16 + 2, big_w // 16 + 2, 3)).astype(np.float32)
     pano = cv2.resize(coarse, (big_w, big_h), interpolation=cv2.INTER_CUBIC)
@@ -134,7 +137,7 @@ def _panorama(width: int, height: int, clutter: int, rng: np.random.Generator
     gray = pano.mean(axis=2, keepdims=True)
     pano = (0.35 * pano + 0.65 * gray).astype(np.uint8)
     for _ in range(clutter * 4):  # clutter per image-sized window, four windows
-        hue = int(rng.uniform(40, 165))
+        hue = int(rng.uniform(hues[0], hues[1]) % 360.0 / 2.0)  # OpenCV's 0-179
         hsv = np.array([[[hue, int(rng.uniform(60, 220)), int(rng.uniform(50, 230))]]], np.uint8)
         colour = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
         c = tuple(int(v) for v in colour[0, 0])
@@ -150,7 +153,8 @@ def _panorama(width: int, height: int, clutter: int, rng: np.random.Generator
 def make_scene(kind: str, width: int, height: int, seed: int, marker_id: int = 7,
                clutter: int = 12, noise_std: float = 2.0, brightness: float = 0.1,
                brightness_period: float = 10.0,
-               ball_bgr: tuple[int, int, int] = BALL_BGR) -> Scene:
+               ball_bgr: tuple[int, int, int] = BALL_BGR,
+               clutter_hues: tuple[float, float] = CLUTTER_HUES) -> Scene:
     """Prepare the background, the target's texture and the noise bank of a scene.
 
     Parameters
@@ -173,6 +177,8 @@ def make_scene(kind: str, width: int, height: int, seed: int, marker_id: int = 7
         Its period [s].
     ball_bgr : tuple of 3 int
         The ball's colour (BGR; the default is the orange of `tiltrack.params.Vision`'s hue).
+    clutter_hues : tuple of 2 float
+        The range of the clutter's hues [degrees]; (0, 360) puts the ball's colour in it too.
 
     Returns
     -------
@@ -185,7 +191,8 @@ def make_scene(kind: str, width: int, height: int, seed: int, marker_id: int = 7
     noise = rng.normal(0.0, noise_std, (_NOISE_BANK, height, width, 3))
     up = np.clip(noise, 0, 255).astype(np.uint8)
     down = np.clip(-noise, 0, 255).astype(np.uint8)
-    return Scene(kind, width, height, _panorama(width, height, clutter, rng), texture, up, down,
+    return Scene(kind, width, height, _panorama(width, height, clutter, rng, clutter_hues),
+                 texture, up, down,
                  brightness, brightness_period, ball_bgr)
 
 
