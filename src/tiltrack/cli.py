@@ -172,6 +172,27 @@ def _vision(args: argparse.Namespace) -> None:
     print(pick_colour(image, box).toml(), end="")
 
 
+def _calibrate(args: argparse.Namespace) -> None:
+    _require_vision("calibrate")
+    from tiltrack.io import write_file_atomically
+    from tiltrack.vision.boards import parse_board
+    from tiltrack.vision.calibrate import calibrate, source_frames, write_calibration
+
+    board = parse_board(args.board, args.square, args.charuco)
+    if not 1 <= args.stride <= 10_000:
+        raise ParameterError(f"--stride: must be in [1, 10000] (got {args.stride})")
+    if args.out.suffix.lower() not in (".yaml", ".yml", ".xml"):
+        raise ParameterError(f"--out: must end in .yaml, .yml or .xml (got {str(args.out)!r})")
+    result = calibrate(source_frames(args.source), board, args.stride)
+    write_file_atomically(args.out, lambda path: write_calibration(result, path))
+    k, d = result.camera_matrix, result.distortion
+    print(f"calibrate: {result.views} views of {result.frames} used; RMS reprojection error "
+          f"{result.rms_px:.3f} px")
+    print(f"  fx {k[0, 0]:.2f}  fy {k[1, 1]:.2f}  cx {k[0, 2]:.2f}  cy {k[1, 2]:.2f} px;  "
+          f"distortion {' '.join(f'{v:+.4f}' for v in d)}")
+    print(f"wrote {args.out}")
+
+
 def _live(args: argparse.Namespace) -> int:
     _require_vision("live")
     from tiltrack.io import text_writer, write_atomically
@@ -385,6 +406,18 @@ def _parser() -> argparse.ArgumentParser:
     pick.add_argument("--source", required=True, help="an image or a video file")
     pick.add_argument("--frame", type=int, default=0, help="the video's frame (default 0)")
     pick.add_argument("--box", required=True, help="X,Y,W,H [px]: a box around the ball")
+    cal = sub.add_parser("calibrate", help="calibrate a camera from views of a chessboard "
+                         "or a ChArUco board (the vision extra)")
+    cal.add_argument("--source", required=True, help="a folder of images, a video file or a "
+                     "camera index")
+    cal.add_argument("--board", required=True, help="COLSxROWS: a chessboard's inner corners, "
+                     "or a ChArUco board's squares")
+    cal.add_argument("--square", required=True, type=float, help="a square's side [m]")
+    cal.add_argument("--charuco", action="store_true", help="a ChArUco board (dictionary "
+                     "5x5_100, markers 0.7 of a square)")
+    cal.add_argument("--stride", type=int, default=1, help="use every N-th frame (default 1)")
+    cal.add_argument("--out", required=True, type=Path, help="the calibration file (.yaml, "
+                     "or .xml), as `live --calibration` reads it")
     rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
     rob.add_argument("--out", required=True, type=Path, help="output folder")
     rob.add_argument("--trials", type=int, default=8,
@@ -487,6 +520,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _live(args)
         elif args.command == "vision":
             _vision(args)
+        elif args.command == "calibrate":
+            _calibrate(args)
         elif args.command == "robustness":
             if not 1 <= args.trials <= 1000:
                 raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")

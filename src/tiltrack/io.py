@@ -21,7 +21,7 @@ from tiltrack.sim.layout import INTEGER_COLUMNS, TRACE_COLUMNS
 from tiltrack.sim.result import RunInterrupted, SimulationResult
 
 __all__ = ["columns_csv", "json_safe", "json_writer", "parquet_writer", "summary_dict",
-           "text_writer", "trace_csv", "write_atomically"]
+           "text_writer", "trace_csv", "write_atomically", "write_file_atomically"]
 
 Writer = Callable[[Path], None]
 
@@ -101,6 +101,35 @@ def write_atomically(out_dir: str | Path, writers: Mapping[str, Writer]) -> list
         return written
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def write_file_atomically(path: str | Path, write: Writer) -> Path:
+    """Write one file so that it is never seen half-written (a temporary file beside it, with
+    the same suffix, renamed over it).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file; its folder is created if missing.
+    write : callable
+        Writes the file at the path it is given.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, name = tempfile.mkstemp(prefix=f".{path.name}.tmp-", suffix=path.suffix,
+                                    dir=path.parent)
+    os.close(handle)
+    try:
+        write(Path(name))
+        os.replace(name, path)
+    finally:
+        if os.path.exists(name):
+            os.unlink(name)
+    return path
 
 
 def text_writer(text: str) -> Writer:
