@@ -51,10 +51,10 @@ def time_render(kind: str, cam: Camera, width: float) -> tuple[int, float]:
 def time_detect(detector: str, frames: list[np.ndarray], cam: Camera, tracking: bool
                 ) -> tuple[int, float]:
     def run() -> int:
-        det = make_detector(detector, cam.fx / cam.fy)
+        det = make_detector(detector, cam)
         for frame in frames:
             if not tracking:
-                det.last = None
+                det.reset()
             det.detect(frame)
         return len(frames)
 

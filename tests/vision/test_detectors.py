@@ -8,6 +8,7 @@ from tests.conftest import require_extra
 cv2 = require_extra("cv2")  # the vision extra (installed by `make test`)
 
 from tiltrack.model.projection import camera_coordinates, features_from_camera  # noqa: E402
+from tiltrack.params import Camera  # noqa: E402
 from tiltrack.vision.detect import (  # noqa: E402
     Detection,
     features_from_detection,
@@ -28,12 +29,14 @@ def _poses(n: int, seed: int, turn: float) -> list[tuple[np.ndarray, float]]:
     return poses
 
 
-def _run(kind: str, detector: str, width: float, turn: float, n: int = 200
-         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _run(kind: str, detector: str, width: float, turn: float, n: int = 200,
+         detector_object: object = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact d_x, detected-minus-exact features (NaN when missed), over random poses with the
     whole target in view (its box and a margin of a quarter of its width inside the frame)."""
     scene = make_scene(kind, 640, 480, seed=3)
-    det = make_detector(detector, FX / FY)
+    det = detector_object or make_detector(detector, Camera(fx=FX, fy=FY, cx=CX, cy=CY,
+                                                            image_width=640, image_height=480,
+                                                            dy=DY))
     exact_d, errors, tilts = [], [], []
     for k, (target, heading) in enumerate(_poses(n, 11, turn)):
         tilt = 0.1 * np.sin(k)
@@ -79,12 +82,25 @@ def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
     found = np.isfinite(e[:, 0])
     assert found[big].mean() >= 0.95  # measured: all
     centre = np.abs(e[big & found, :2])
-    assert np.max(centre) < 4.0  # measured: 2.4 px
-    # The cascade's box is a coarse measure of size (scale steps of 8 %, and it wanders over the
-    # face): d_x within 8 % RMS and 25 % at worst (measured 5.9 % and 19 %).
+    assert np.max(centre) < 2.0  # measured: 1.26 px (the face box alone: 2.4 px)
+    # The eyes measure the size: d_x within 3 % RMS (the issue's target) and 10 % at worst
+    # (measured 1.8 % and 7.9 %; the cascade's face box alone: 5.9 % and 19 %).
     relative = e[big & found, 2] / d[big & found]
-    assert np.sqrt(np.mean(relative**2)) < 0.08
-    assert np.max(np.abs(relative)) < 0.25
+    assert np.sqrt(np.mean(relative**2)) <= 0.03
+    assert np.max(np.abs(relative)) < 0.10
+
+
+def test_the_face_box_alone_is_the_coarser_measure() -> None:
+    # The justification of the eyes, in the same run: without them (and without the off-axis
+    # correction) the face box's width scatters more than twice as much.
+    from tiltrack.vision.detect import FaceDetector
+
+    boxed = FaceDetector()
+    boxed.eye_ratio = 0.0  # no eyes: the face box's own calibration
+    d, e, _ = _run("face", "face", 0.16, 0.0, detector_object=boxed)
+    big, found = d >= 40.0, np.isfinite(e[:, 0])
+    relative = e[big & found, 2] / d[big & found]
+    assert np.sqrt(np.mean(relative**2)) > 0.045
 
 
 def test_features_from_a_detection_follow_the_papers_convention() -> None:

@@ -1,6 +1,7 @@
 """The loop through pixels: render, detect, features, control, on a static target and on the
 paper's circle, with each detector; and `run --vision` from the CLI."""
 
+import csv
 import dataclasses
 import json
 from pathlib import Path
@@ -50,8 +51,8 @@ def test_static_target_converges_through_pixels(name: str, detector: str, centre
     tail = _tail(r, 10.0)
     e = np.abs(r.errors[tail])
     # Measured (max over the last 10 s): blob 0.05 px on the centre, 0.3 px on the width;
-    # aruco 0.2 px; face 0.8 px on the centre and 3.3 px on the width (the cascade's box is a
-    # coarse measure of size).
+    # aruco 0.2 px; face 0.71 px on the centre and 1.2 px on the width (the eyes; the face box
+    # alone: 0.8 px and 3.3 px).
     assert np.max(e[:, :2]) < centre and np.max(e[:, 2]) < width
     assert np.all(r["mode"] == MODE_TRACKING)
     assert feature_statistics(r)["detection_rate"] >= 0.99
@@ -69,10 +70,26 @@ def test_the_papers_circle_through_pixels(name: str, detector: str, centre: floa
     tail = _tail(r, 20.0)
     e = np.abs(r.errors[tail])
     # Measured (max over the last 20 s): blob 0.8 px and 0.5 px; aruco 0.7 px and 0.7 px (97 %
-    # of the frames detected: the marker turns edge-on at times); face 2.9 px and 2.6 px.
+    # of the frames detected: the marker turns edge-on at times); face 1.1 px and 0.94 px (the
+    # face box alone: 2.9 px and 2.6 px).
     assert np.max(e[:, :2]) < centre and np.max(e[:, 2]) < width
     assert np.all(r["mode"][tail] == MODE_TRACKING)
     assert np.all(np.isfinite(r.commands))
+
+
+def test_the_face_walk_keeps_the_face_centred(tmp_path: Path) -> None:
+    # `tiltrack run face --vision face` as it ships: the face walks a loop with corners, the
+    # eyes measure it. RMS x_i over the last fifth <= 5 px (measured 3.96 px; 9.6 px with the
+    # face box alone, its 4 px of assumed noise and Table I's rates).
+    assert main(["run", "face", "--vision", "face", "--out", str(tmp_path)]) == 0
+    with (tmp_path / "trace.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    t = np.array([float(r["t"]) for r in rows])
+    x = np.array([float(r["x_i"]) for r in rows])
+    last = t >= 0.8 * t[-1]
+    assert np.sqrt(np.mean(x[last] ** 2)) <= 5.0
+    metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
+    assert metrics["detection_rate"] == 1.0
 
 
 def test_run_with_vision_writes_the_detector_statistics(tmp_path: Path,

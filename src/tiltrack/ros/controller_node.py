@@ -196,7 +196,7 @@ class ControllerNode(Node):
 
             self._features = features_from_detection
             cam = self.belief.camera
-            self.detector = make_detector(detector, cam.fx / cam.fy, scenario.vision)
+            self.detector = make_detector(detector, cam, scenario.vision)
             self.create_subscription(Image, "camera/image_raw", self._on_image, INPUT_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = min(0.05, self.settings.watchdog_timeout / 4)

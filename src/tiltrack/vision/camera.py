@@ -90,7 +90,7 @@ class RenderedCamera:
         self.scene = make_scene(kind, cam.image_width, cam.image_height, seed, vis.marker_id,
                                 vis.clutter, vis.noise_std, vis.brightness,
                                 vis.brightness_period)
-        self.detector = make_detector(vis.detector, cam.fx / cam.fy, vis)
+        self.detector = make_detector(vis.detector, cam, vis)
         self.camera, self.width = cam, scenario.target.width
         self.heading = scenario.target.heading
         self.sink = sink
@@ -149,7 +149,7 @@ class VideoCamera:
                  distortion: NDArray[np.float64] | None = None, sink: Sink | None = None) -> None:
         cam = scenario.camera
         self.capture = capture
-        self.detector = make_detector(detector, cam.fx / cam.fy, scenario.vision)
+        self.detector = make_detector(detector, cam, scenario.vision)
         self.camera = cam
         self.matrix = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]], float)
         self.distortion = distortion

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.params import Vision
+from tiltrack.params import Camera, Vision
 from tiltrack.vision.render import ARUCO_DICTIONARY, face_texture
 
 __all__ = ["DETECTORS", "BlobDetector", "Detection", "FaceDetector", "MarkerDetector",
@@ -24,6 +24,12 @@ __all__ = ["DETECTORS", "BlobDetector", "Detection", "FaceDetector", "MarkerDete
 
 DETECTORS = ("blob", "aruco", "face")
 _WINDOW = 3.0  # the local search window, in box sizes
+# The eyes' search, chosen on the rendered face test for accuracy at little cost (5.5 ms a
+# face): the face box scaled to EYE_NORM_PX wide, eye boxes of EYE_SIZES of it, scale steps of
+# EYE_SCALE_STEP. At 200 px and steps of 1.03 it was as accurate and took 75 ms.
+EYE_NORM_PX = 100.0
+EYE_SIZES = (0.15, 0.35)
+EYE_SCALE_STEP = 1.05
 
 
 @dataclass(frozen=True)
@@ -296,26 +302,39 @@ class MarkerDetector:
 
 
 class FaceDetector:
-    """OpenCV's Haar frontal-face cascade, near the last face at its scale, else everywhere.
+    """OpenCV's Haar frontal-face cascade for the face, its eye cascade for its size and centre.
 
-    The cascade's box covers part of the face image; the detector calibrates how, once, on the
-    face texture alone (the box's width and centre as fractions of the face's width), so that
-    d_x is the face plane's width as for the other targets.
+    The face cascade's box is a coarse measure: its scale comes in steps of 8 %, and the box
+    wanders over the face (5.9 % RMS scatter of the width on the rendered test). Within the
+    box, scaled to a face `EYE_NORM_PX` wide, the eye cascade finds the two eyes; the distance
+    between their centres and their midpoint give the face's width and centre, by ratios that
+    the detector calibrates once on the face texture. Without two plausible eyes (a small or
+    turned face) the face box's own calibration is used.
+
+    A face that looks at the camera from off its axis appears wider than f_x W / z_c by
+    sec(alpha), alpha the ray's angle; with the camera's f_x and c_x the width is brought back
+    to eq. 2's d_x by cos(alpha).
 
     Parameters
     ----------
     min_size : int
         Smallest face searched in a full-frame search [px].
+    fx, cx : float, optional
+        The camera's focal length and principal point [px], for the off-axis correction.
     """
 
-    def __init__(self, min_size: int = 20) -> None:
-        path = str(cv2.data.haarcascades) + "haarcascade_frontalface_default.xml"  # type: ignore[attr-defined]
-        self.cascade = cv2.CascadeClassifier(path)
-        if self.cascade.empty():
-            raise RuntimeError(f"face detector: cannot load the cascade {path!r}")
+    def __init__(self, min_size: int = 20, fx: float | None = None,
+                 cx: float | None = None) -> None:
+        data = str(cv2.data.haarcascades)  # type: ignore[attr-defined]
+        self.cascade = cv2.CascadeClassifier(data + "haarcascade_frontalface_default.xml")
+        self.eyes = cv2.CascadeClassifier(data + "haarcascade_eye.xml")
+        if self.cascade.empty() or self.eyes.empty():
+            raise RuntimeError(f"face detector: cannot load the cascades in {data!r}")
         self.min_size = min_size
+        self.fx, self.cx = fx, cx
         self.last: Detection | None = None
         self.width_ratio, self.offset = 1.0, (0.0, 0.0)
+        self.eye_ratio, self.eye_offset = 0.0, (0.0, 0.0)
         self._calibrate()
 
     def reset(self) -> None:
@@ -325,21 +344,32 @@ class FaceDetector:
     def _calibrate(self) -> None:
         # Over the sizes the loop sees: the cascade's box is not the same fraction of the face
         # at every scale, so take the median over several.
-        ratios, offsets = [], []
-        for side in (48, 64, 80, 112, 160):
+        ratios, offsets, eye_ratios, eye_offsets = [], [], [], []
+        for side in (48, 64, 80, 112, 160, 200):
             canvas = np.full((side * 3, side * 3, 3), 127, np.uint8)
             canvas[side:2 * side, side:2 * side] = face_texture(side)
-            boxes = self._boxes(cv2.cvtColor(canvas, cv2.COLOR_BGR2GRAY), 20, 0)
+            gray = cv2.cvtColor(canvas, cv2.COLOR_BGR2GRAY)
+            boxes = self._boxes(gray, 20, 0)
             if len(boxes) == 0:
                 continue
             x, y, w, h = boxes[0]
             ratios.append(w / side)
             offsets.append(((x + w / 2 - 1.5 * side) / side, (y + h / 2 - 1.5 * side) / side))
+            eyes = self._eye_pair(gray, boxes[0])
+            if eyes is not None:
+                eye_ratios.append(float(np.linalg.norm(eyes[1] - eyes[0])) / side)
+                middle = eyes.mean(axis=0)
+                eye_offsets.append(((1.5 * side - middle[0]) / side,
+                                    (1.5 * side - middle[1]) / side))
         if not ratios:
             raise RuntimeError("face detector: the cascade finds no face in the face texture")
         self.width_ratio = float(np.median(ratios))
         self.offset = (float(np.median([o[0] for o in offsets])),
                        float(np.median([o[1] for o in offsets])))
+        if eye_ratios:
+            self.eye_ratio = float(np.median(eye_ratios))
+            self.eye_offset = (float(np.median([o[0] for o in eye_offsets])),
+                               float(np.median([o[1] for o in eye_offsets])))
 
     def _boxes(self, gray: NDArray[np.uint8], min_size: int, max_size: int
                ) -> NDArray[np.float64]:
@@ -351,6 +381,33 @@ class FaceDetector:
         order = np.argsort(-np.asarray(counts).ravel())
         return np.asarray(found, float)[order]
 
+    def _eye_pair(self, gray: NDArray[np.uint8], box: NDArray[np.float64]
+                  ) -> NDArray[np.float64] | None:
+        """The centres of the left and right eyes in a face box [px], or None."""
+        x, y, w, h = (float(v) for v in box)
+        scale = EYE_NORM_PX / w
+        x0, y0 = int(max(0.0, x - 0.1 * w)), int(max(0.0, y))
+        x1, y1 = int(min(gray.shape[1], x + 1.1 * w)), int(min(gray.shape[0], y + 0.6 * h))
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return None
+        roi = cv2.resize(gray[y0:y1, x0:x1], None, fx=scale, fy=scale,
+                         interpolation=cv2.INTER_CUBIC)
+        least, most = (int(f * EYE_NORM_PX) for f in EYE_SIZES)
+        found, counts = self.eyes.detectMultiScale2(roi, scaleFactor=EYE_SCALE_STEP,
+                                                    minNeighbors=4,
+                                                    minSize=(least, least),
+                                                    maxSize=(most, most))
+        if len(found) < 2:
+            return None
+        boxes, votes = np.asarray(found, float), np.asarray(counts).ravel()
+        centres = boxes[:, :2] + boxes[:, 2:] / 2
+        middle = (x - x0 + 0.5 * w) * scale
+        left, right = centres[:, 0] < middle, centres[:, 0] >= middle
+        if not (left.any() and right.any()):
+            return None
+        pick = [np.flatnonzero(side)[np.argmax(votes[side])] for side in (left, right)]
+        return np.asarray(centres[pick] / scale + np.array([x0, y0]), dtype=np.float64)
+
     def _search(self, gray: NDArray[np.uint8], x0: int, y0: int, min_size: int,
                 max_size: int) -> Detection | None:
         boxes = self._boxes(gray, min_size, max_size)
@@ -360,6 +417,16 @@ class FaceDetector:
         width = w / self.width_ratio
         u = x0 + x + w / 2 - self.offset[0] * width
         v = y0 + y + h / 2 - self.offset[1] * width
+        eyes = self._eye_pair(gray, boxes[0]) if self.eye_ratio > 0 else None
+        if eyes is not None:
+            by_eyes = float(np.linalg.norm(eyes[1] - eyes[0])) / self.eye_ratio
+            if 0.8 <= by_eyes / width <= 1.25:  # two eyes where a face's eyes would be
+                width = by_eyes
+                middle = eyes.mean(axis=0)
+                u = x0 + middle[0] + self.eye_offset[0] * width
+                v = y0 + middle[1] + self.eye_offset[1] * width
+        if self.fx is not None and self.cx is not None:
+            width *= float(np.cos(np.arctan((u - self.cx) / self.fx)))
         return Detection(float(u), float(v), float(width), (x0 + x, y0 + y, w, h), 1.0)
 
     def detect(self, image: NDArray[np.uint8]) -> Detection | None:
@@ -378,16 +445,16 @@ class FaceDetector:
         return found
 
 
-def make_detector(kind: str, fx_over_fy: float = 1.0, vision: Vision | None = None
+def make_detector(kind: str, camera: Camera | None = None, vision: Vision | None = None
                   ) -> BlobDetector | MarkerDetector | FaceDetector:
-    """A fresh detector of a kind, set up from a scenario's `[vision]` section.
+    """A fresh detector of a kind, set up for a camera and a scenario's `[vision]` section.
 
     Parameters
     ----------
     kind : str
         'blob', 'aruco' or 'face'.
-    fx_over_fy : float
-        f_x / f_y (the marker's d_x).
+    camera : Camera, optional
+        Its f_x / f_y (the marker's d_x), f_x and c_x (the face's off-axis correction).
     vision : Vision, optional
         The ball's colour ('blob') and the marker's id ('aruco'); the defaults without it.
 
@@ -396,11 +463,10 @@ def make_detector(kind: str, fx_over_fy: float = 1.0, vision: Vision | None = No
     BlobDetector, MarkerDetector or FaceDetector
     """
     vision = Vision() if vision is None else vision
-    marker_id = vision.marker_id
     if kind == "blob":
         return BlobDetector(vision.hue, vision.min_saturation, vision.min_value)
     if kind == "aruco":
-        return MarkerDetector(marker_id, fx_over_fy)
+        return MarkerDetector(vision.marker_id, 1.0 if camera is None else camera.fx / camera.fy)
     if kind == "face":
-        return FaceDetector()
+        return FaceDetector() if camera is None else FaceDetector(fx=camera.fx, cx=camera.cx)
     raise ValueError(f"detector: must be one of {', '.join(DETECTORS)} (got {kind!r})")
