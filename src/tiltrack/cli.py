@@ -446,6 +446,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="detect in camera/image_raw instead of reading target/roi")
     ctl.add_argument("--duration", type=float, help="wall seconds to run (default: until "
                      "interrupted)")
+    ctl.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML) "
+                     "for the intrinsics (a CameraInfo on camera_info replaces them)")
     ctl.add_argument("--stats", type=Path, help="write the step latency statistics (JSON)")
     rsim = ros_sub.add_parser("sim", help="a scenario's world, publishing what a robot would")
     rsim.add_argument("scenario", help="a scenario TOML file, or a built-in name")
@@ -459,6 +461,13 @@ def _parser() -> argparse.ArgumentParser:
                       help="see through rendered frames and this detector (overrides [vision])")
     rsim.add_argument("--image", action="store_true", help="publish the rendered frames on "
                       "camera/image_raw")
+    rsim.add_argument("--tilt-command", default="velocity",
+                      choices=["velocity", "position", "ros2_control"],
+                      help="how the controller commands the tilt (its tilt_command)")
+    rsim.add_argument("--tilt-topic", default="tilt_controller/commands",
+                      help="the ros2_control command's topic")
+    rsim.add_argument("--tilt-interface", default="velocity", choices=["velocity", "position"],
+                      help="what the ros2_control command holds")
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
     rsim.add_argument("--wait", type=float, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
@@ -479,8 +488,15 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
     if args.node == "controller":
         if args.detector is not None:
             _require_vision("--detector")
+        intrinsics = None
+        if args.calibration is not None:
+            _require_vision("--calibration")
+            from tiltrack.vision.live import read_calibration
+
+            intrinsics = {k: (int(v) if k.startswith("image_") else v)
+                          for k, v in read_calibration(args.calibration)[0].items()}
         ros_main.run_controller(_resolve(args.scenario), args.detector, args.duration,
-                                args.stats, ros_args)
+                                args.stats, ros_args, intrinsics)
         return 0
     scenario = _resolve(args.scenario)
     if args.vision is not None:
@@ -493,7 +509,8 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
     if args.out is not None and not args.out.resolve().parent.is_dir():
         raise ParameterError(f"--out: no folder for {str(args.out)!r}")
     return ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out,
-                            args.wait, ros_args)
+                            args.wait, ros_args,
+                            (args.tilt_command, args.tilt_topic, args.tilt_interface))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -10,8 +10,11 @@ topic                  type                                  use
 ``camera/image_raw``   sensor_msgs/Image (in, --detector)    frames for a built-in detector
 ``odom``               nav_msgs/Odometry (in)                the robot's pose (REP 103)
 ``joint_states``       sensor_msgs/JointState (in)           the tilt joint's angle phi
+``camera_info``        sensor_msgs/CameraInfo (in)           the camera's intrinsics, when sent
 ``cmd_vel``            geometry_msgs/Twist (out)             linear.x = v, angular.z = w
-``tilt/velocity``      std_msgs/Float64 (out)                the tilt rate w_t [rad/s]
+``tilt/velocity``      std_msgs/Float64 (out)                the tilt rate w_t [rad/s], or:
+``tilt/position``      std_msgs/Float64 (out)                its set point (tilt_command)
+(tilt_command_topic)   std_msgs/Float64MultiArray (out)      either, for ros2_control
 ``/diagnostics``       diagnostic_msgs/DiagnosticArray (out) mode, SI, image errors, noise, watchdog
 =====================  ====================================  ==================================
 
@@ -39,8 +42,8 @@ from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image, JointState, RegionOfInterest
-from std_msgs.msg import Float64
+from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
+from std_msgs.msg import Float64, Float64MultiArray
 
 from tiltrack.control.controller import ControllerStepper
 from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING, STATUS_OK
@@ -49,6 +52,7 @@ from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
     features_from_roi,
     frame_from_image,
+    intrinsics_from_camera_info,
     pose_from_odometry,
     seconds_from_time,
     tilt_from_joint_state,
@@ -96,6 +100,11 @@ _DESCRIPTIONS = {
     "detection_latency": "seconds from a frame's capture to its box's arrival",
     "control_rate": "expected box rate [Hz] (the first step's period)",
     "tilt_joint": "the tilt joint's name in joint_states",
+    "tilt_command": "the tilt's output: velocity (tilt/velocity), position (tilt/position, "
+                    "the measured tilt moved by w_t over the period, within the joint "
+                    "limits) or ros2_control (Float64MultiArray on tilt_command_topic)",
+    "tilt_command_topic": "the ros2_control output's topic",
+    "tilt_command_interface": "what the ros2_control output sends: velocity or position",
 }
 
 
@@ -147,13 +156,16 @@ class ControllerNode(Node):
     settings : NodeSettings, optional
         The node's own defaults (the control rate defaults to the scenario's).
     node_name : str
+    intrinsics : dict, optional
+        fx, fy, cx, cy, image_width, image_height of a calibration file: over the parameters.
+        A CameraInfo on `camera_info` replaces them when one arrives.
     **node_kwargs
         Passed to `rclpy.node.Node` (parameter overrides, a context, ...).
     """
 
     def __init__(self, scenario: Scenario, detector: str | None = None,
                  settings: NodeSettings | None = None, node_name: str = "tiltrack_controller",
-                 **node_kwargs: Any) -> None:
+                 intrinsics: dict[str, float] | None = None, **node_kwargs: Any) -> None:
         # Undeclared names reach the set-parameters callback, which refuses them with the
         # closest known name (rclpy's own refusal names none).
         super().__init__(node_name, allow_undeclared_parameters=True, **node_kwargs)
@@ -169,6 +181,10 @@ class ControllerNode(Node):
         overrides = {name: p.value for name, p in self._parameter_overrides.items()
                      if name not in builtin}
         self.belief, self.settings = apply_parameters(belief, defaults, overrides)
+        if intrinsics:  # a calibration file's, over the parameters
+            self.belief, _ = apply_parameters(self.belief, self.settings, intrinsics)
+            for name, value in intrinsics.items():
+                self.set_parameters([rclpy.parameter.Parameter(name, value=value)])
         self.controller = ControllerStepper(self.belief)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -184,10 +200,14 @@ class ControllerNode(Node):
         self.last_output: np.void | None = None
 
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
-        self.tilt_pub = self.create_publisher(Float64, "tilt/velocity", 10)
+        self.tilt_pub = self._tilt_publisher()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Odometry, "odom", self._on_odom, INPUT_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, INPUT_QOS)
+        # The ROS convention: a camera's intrinsics come on camera_info, beside its frames.
+        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, INPUT_QOS)
+        self._detector_kind = detector
+        self._vision = scenario.vision
         self.detector = None
         if detector is None:
             self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, INPUT_QOS)
@@ -220,8 +240,13 @@ class ControllerNode(Node):
         except ParameterError as exc:
             self.get_logger().warning(f"parameter refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
+        tilt_output = ("tilt_command", "tilt_command_topic", "tilt_command_interface")
+        rewire = any(getattr(settings, n) != getattr(self.settings, n) for n in tilt_output)
         self.belief, self.settings = belief, settings
         self.controller.set_scenario(belief)
+        if rewire:
+            self.destroy_publisher(self.tilt_pub)
+            self.tilt_pub = self._tilt_publisher()
         if "watchdog_timeout" in changes:
             self._watchdog_timer.cancel()
             self.destroy_timer(self._watchdog_timer)
@@ -251,6 +276,29 @@ class ControllerNode(Node):
         if self._tilt and t < self._tilt[-1][0]:
             self._tilt.clear()
         self._tilt.append((t, phi))
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        intrinsics = intrinsics_from_camera_info(msg)
+        if intrinsics is None:
+            self.get_logger().warning("camera_info without a usable K: ignored",
+                                      throttle_duration_sec=10.0)
+            return
+        cam = self.belief.camera
+        if all(getattr(cam, k) == v for k, v in intrinsics.items()):
+            return
+        try:
+            belief, _ = apply_parameters(self.belief, self.settings, intrinsics)
+        except ParameterError as exc:
+            self.get_logger().warning(f"camera_info refused: {exc}", throttle_duration_sec=10.0)
+            return
+        self.belief = belief
+        self.controller.set_scenario(belief)
+        if self._detector_kind is not None:  # the face's off-axis correction uses them
+            from tiltrack.vision.detect import make_detector
+
+            self.detector = make_detector(self._detector_kind, belief.camera, self._vision)
+        self.get_logger().info("intrinsics from camera_info: " + ", ".join(
+            f"{k} {v:g}" for k, v in intrinsics.items()))
 
     def _on_roi(self, msg: RegionOfInterest) -> None:
         arrived = time.perf_counter()
@@ -302,17 +350,41 @@ class ControllerNode(Node):
         if reason:
             self._stopped_by_watchdog()
         v, w, w_t = (0.0, 0.0, 0.0) if reason else (float(c) for c in out["command"])
-        self._publish(v, w, w_t)
+        self._publish(v, w, w_t, dt)
         self.step_seconds.append(time.perf_counter() - arrived)
         self._publish_diagnostics(t, out, reason)
 
-    def _publish(self, v: float, w: float, w_t: float) -> None:
+    def _tilt_publisher(self) -> Any:
+        """The tilt's output, as `tilt_command` selects it (`NodeSettings`)."""
+        settings = self.settings
+        if settings.tilt_command == "velocity":
+            return self.create_publisher(Float64, "tilt/velocity", 10)
+        if settings.tilt_command == "position":
+            return self.create_publisher(Float64, "tilt/position", 10)
+        return self.create_publisher(Float64MultiArray, settings.tilt_command_topic, 10)
+
+    def _tilt_position(self, w_t: float, dt: float) -> float:
+        """The set point for this period: the measured tilt moved by w_t over it, within the
+        joint's limits (a stop holds the joint where it is)."""
+        act = self.belief.actuators
+        now = self._tilt[-1][1] if self._tilt else 0.0
+        return min(max(now + w_t * dt, act.tilt_min), act.tilt_max)
+
+    def _publish(self, v: float, w: float, w_t: float, dt: float = 0.0) -> None:
         # The step never emits NaN (controller_step stops instead); this guards a future change.
         if not all(math.isfinite(c) for c in (v, w, w_t)):
             self.get_logger().error("non-finite command replaced by a stop")
             v = w = w_t = 0.0
         self.cmd_pub.publish(twist_message(v, w))
-        self.tilt_pub.publish(Float64(data=w_t))
+        settings = self.settings
+        position = settings.tilt_command == "position" or (
+            settings.tilt_command == "ros2_control"
+            and settings.tilt_command_interface == "position")
+        value = self._tilt_position(w_t, dt) if position else w_t
+        if settings.tilt_command == "ros2_control":
+            self.tilt_pub.publish(Float64MultiArray(data=[value]))
+        else:
+            self.tilt_pub.publish(Float64(data=value))
 
     # Watchdog and diagnostics ------------------------------------------------------------
 

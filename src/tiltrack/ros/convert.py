@@ -7,8 +7,10 @@
 - `geometry_msgs/Twist` on `cmd_vel`: linear.x = v, angular.z = w (REP 103).
 - The tilt is a joint of `sensor_msgs/JointState` whose position is phi (positive raises the
   optical axis: the joint's axis is -y of base_link) and velocity is w_t.
+- A camera's intrinsics are a `sensor_msgs/CameraInfo`'s K (fx, fy, cx, cy) and its size.
 """
 
+import math
 from typing import Any
 
 import numpy as np
@@ -16,7 +18,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
-from sensor_msgs.msg import Image, JointState, RegionOfInterest
+from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
 
 from tiltrack.geometry import (
     paper_pose_from_ros,
@@ -28,10 +30,12 @@ from tiltrack.model.projection import features_from_box_edges
 from tiltrack.sensing import whole_pixel_box
 
 __all__ = [
+    "camera_info_message",
     "command_from_twist",
     "features_from_roi",
     "frame_from_image",
     "image_message",
+    "intrinsics_from_camera_info",
     "joint_state_message",
     "odometry_message",
     "pose_from_odometry",
@@ -292,3 +296,52 @@ def frame_from_image(msg: Any) -> NDArray[np.uint8]:
         gray = data.reshape(h, int(msg.step))[:, :w]
         return np.repeat(gray[:, :, None], 3, axis=2)
     raise ValueError(f"image.encoding: must be bgr8, rgb8 or mono8 (got {msg.encoding!r})")
+
+
+def camera_info_message(fx: float, fy: float, cx: float, cy: float, width: int, height: int,
+                        stamp: Time, frame_id: str = "camera_optical_frame") -> CameraInfo:
+    """A sensor_msgs/CameraInfo of a pinhole camera without distortion (plumb_bob, zeros).
+
+    Parameters
+    ----------
+    fx, fy, cx, cy : float
+        Intrinsics [px].
+    width, height : int
+        Image size [px].
+    stamp : Time
+    frame_id : str
+
+    Returns
+    -------
+    CameraInfo
+    """
+    msg = CameraInfo()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.width, msg.height = int(width), int(height)
+    msg.distortion_model = "plumb_bob"
+    msg.d = [0.0] * 5
+    msg.k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+def intrinsics_from_camera_info(msg: Any) -> dict[str, float] | None:
+    """fx, fy, cx, cy, image_width, image_height of a CameraInfo, or None when its K is not a
+    usable pinhole matrix (zeros, as an uncalibrated driver sends, or not finite).
+
+    Parameters
+    ----------
+    msg : CameraInfo
+
+    Returns
+    -------
+    dict or None
+    """
+    k = [float(v) for v in msg.k]
+    if len(k) != 9 or not all(math.isfinite(v) for v in k) or k[0] <= 0 or k[4] <= 0:
+        return None
+    out = {"fx": k[0], "fy": k[4], "cx": k[2], "cy": k[5]}
+    if msg.width > 0 and msg.height > 0:
+        out.update(image_width=int(msg.width), image_height=int(msg.height))
+    return out

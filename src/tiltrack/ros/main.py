@@ -58,7 +58,8 @@ def _init(ros_args: Sequence[str]) -> Any:
 
 
 def run_controller(scenario: Scenario, detector: str | None, duration: float | None,
-                   stats: Path | None, ros_args: Sequence[str]) -> None:
+                   stats: Path | None, ros_args: Sequence[str],
+                   intrinsics: dict[str, float] | None = None) -> None:
     """Run the controller node until interrupted (or for `duration` wall seconds).
 
     Parameters
@@ -73,6 +74,9 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
         Write the step latencies' statistics here (JSON) at the end.
     ros_args : sequence of str
         ``--ros-args ...``.
+    intrinsics : dict, optional
+        fx, fy, cx, cy (and the image size) of a calibration file: over the parameters, under
+        a CameraInfo on `camera_info`.
     """
     from tiltrack.ros.controller_node import ControllerNode
 
@@ -80,7 +84,7 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
         raise ParameterError(f"--duration: must be > 0 s (got {duration})")
     context = _init(ros_args)
     try:
-        node = ControllerNode(scenario, detector, context=context)
+        node = ControllerNode(scenario, detector, intrinsics=intrinsics, context=context)
     except ParameterError:
         rclpy.try_shutdown(context=context)
         raise
@@ -107,7 +111,8 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
 
 
 def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_image: bool,
-            out: Path | None, wait: float, ros_args: Sequence[str]) -> int:
+            out: Path | None, wait: float, ros_args: Sequence[str],
+            tilt: Sequence[str] = ("velocity", "tilt_controller/commands", "velocity")) -> int:
     """Run the simulator node through the scenario, then write its trace.
 
     Parameters
@@ -126,6 +131,8 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         Wall seconds to wait for a controller before starting (0: start at once).
     ros_args : sequence of str
         ``--ros-args ...``.
+    tilt : sequence of 3 str
+        The tilt command's form, topic and interface (`SimulatorNode`).
 
     Returns
     -------
@@ -139,7 +146,9 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         raise ParameterError(f"--wait: must be in [0, 3600] s (got {wait})")
     context = _init(ros_args)
     try:
-        node = SimulatorNode(scenario, rate_factor, lockstep, publish_image, context=context)
+        node = SimulatorNode(scenario, rate_factor, lockstep, publish_image,
+                             tilt_command=tilt[0], tilt_command_topic=tilt[1],
+                             tilt_command_interface=tilt[2], context=context)
     except ParameterError:
         rclpy.try_shutdown(context=context)
         raise

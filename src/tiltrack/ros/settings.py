@@ -18,6 +18,7 @@ from tiltrack.scenario import convert_field
 __all__ = [
     "NODE_PARAMETERS",
     "ROS_PARAMETERS",
+    "TILT_COMMANDS",
     "NodeSettings",
     "apply_parameters",
     "belief_scenario",
@@ -56,6 +57,10 @@ ROS_PARAMETERS: dict[str, tuple[str, str]] = {
 """ROS parameter name -> (scenario section, field) of the controller's belief."""
 
 
+TILT_COMMANDS = ("velocity", "position", "ros2_control")
+"""The tilt's outputs (`NodeSettings.tilt_command`)."""
+
+
 @dataclass(frozen=True)
 class NodeSettings:
     """What the controller node needs beyond the controller itself.
@@ -73,12 +78,26 @@ class NodeSettings:
         Expected box rate [Hz], in (0, 1000]: the first step's period.
     tilt_joint : str
         Name of the tilt joint in `joint_states`.
+    tilt_command : str
+        How the tilt is commanded (`TILT_COMMANDS`): 'velocity', w_t as std_msgs/Float64 on
+        `tilt/velocity`; 'position', the set point w_t reaches over the period from the
+        measured tilt, within the joint's limits, as Float64 on `tilt/position` (a
+        position-controlled servo; a stop holds the joint where it is); 'ros2_control', a
+        one-element std_msgs/Float64MultiArray on `tilt_command_topic`, as ros2_control's
+        forward command controllers take it.
+    tilt_command_topic : str
+        The topic of 'ros2_control'.
+    tilt_command_interface : str
+        What 'ros2_control' sends: 'velocity' or 'position'.
     """
 
     watchdog_timeout: float = 1.0
     detection_latency: float = 0.0
     control_rate: float = 30.0
     tilt_joint: str = "tilt_joint"
+    tilt_command: str = "velocity"
+    tilt_command_topic: str = "tilt_controller/commands"
+    tilt_command_interface: str = "velocity"
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str, value: object) -> ParameterError:
@@ -96,6 +115,18 @@ class NodeSettings:
                           if name != "control_rate" else f"in (0, {hi:g}] Hz", value)
         if not (isinstance(self.tilt_joint, str) and self.tilt_joint):
             raise bad("tilt_joint", "a non-empty joint name", self.tilt_joint)
+        if self.tilt_command not in TILT_COMMANDS:
+            raise bad("tilt_command", f"one of {', '.join(TILT_COMMANDS)}", self.tilt_command)
+        if self.tilt_command_interface not in ("velocity", "position"):
+            raise bad("tilt_command_interface", "velocity or position",
+                      self.tilt_command_interface)
+        topic = self.tilt_command_topic
+        if not (isinstance(topic, str) and topic and all(
+                part and (part[0].isalpha() or part[0] == "_")
+                and all(c.isalnum() or c == "_" for c in part)
+                for part in topic.lstrip("/").split("/"))):
+            raise bad("tilt_command_topic", "a ROS topic name (letters, digits, _ and /)",
+                      topic)
 
 
 NODE_PARAMETERS = tuple(f.name for f in dataclasses.fields(NodeSettings))

@@ -10,11 +10,14 @@ topic                  type                                  content
 ``/clock``             rosgraph_msgs/Clock (out)             simulated time
 ``target/roi``         sensor_msgs/RegionOfInterest (out)    the detected box, whole pixels;
                                                              empty when there is none
+``camera_info``        sensor_msgs/CameraInfo (out, --image) its intrinsics (the truth)
 ``camera/image_raw``   sensor_msgs/Image (out, --image)      the rendered frame (bgr8)
 ``odom``               nav_msgs/Odometry (out)               wheel odometry, odom -> base_link
 ``joint_states``       sensor_msgs/JointState (out)          the tilt joint (phi, w_t)
 ``cmd_vel``            geometry_msgs/Twist (in)              (v, w) applied to the wheels
-``tilt/velocity``      std_msgs/Float64 (in)                 w_t applied to the tilt joint
+``tilt/velocity``      std_msgs/Float64 (in)                 w_t applied to the tilt joint (or,
+                                                             with --tilt-command, tilt/position
+                                                             or a Float64MultiArray)
 =====================  ====================================  ==================================
 
 Boxes are whole pixels, so the node simulates with `sensing.whole_pixel_box` on; a scenario's
@@ -38,20 +41,23 @@ from numpy.typing import NDArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Image, JointState, RegionOfInterest
-from std_msgs.msg import Float64
+from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
+from std_msgs.msg import Float64, Float64MultiArray
 
 from tiltrack.control.controller import STEP_OUTPUT
 from tiltrack.control.modes import MODE_NAMES
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
+    camera_info_message,
     command_from_twist,
     image_message,
     joint_state_message,
     odometry_message,
     roi_message,
+    seconds_from_time,
     time_from_seconds,
 )
+from tiltrack.ros.settings import NodeSettings
 from tiltrack.sim.loop import Delivery, run_loop
 from tiltrack.sim.result import RunInterrupted, SimulationResult
 
@@ -92,6 +98,8 @@ class SimulatorNode(Node):
         command.
     tilt_joint : str
         The tilt joint's name in `joint_states`.
+    tilt_command, tilt_command_topic, tilt_command_interface : str
+        How the controller commands the tilt (`tiltrack.ros.settings.NodeSettings`).
     node_name : str
     **node_kwargs
         Passed to `rclpy.node.Node`.
@@ -99,7 +107,9 @@ class SimulatorNode(Node):
 
     def __init__(self, scenario: Scenario, rate_factor: float = 1.0, lockstep: bool = False,
                  publish_image: bool = False, answer_timeout: float = 2.0,
-                 tilt_joint: str = "tilt_joint", node_name: str = "tiltrack_sim",
+                 tilt_joint: str = "tilt_joint", tilt_command: str = "velocity",
+                 tilt_command_topic: str = "tilt_controller/commands",
+                 tilt_command_interface: str = "velocity", node_name: str = "tiltrack_sim",
                  **node_kwargs: Any) -> None:
         if not (math.isfinite(rate_factor) and 0 < rate_factor <= 1000):
             raise ParameterError(f"--rate-factor: must be in (0, 1000] (got {rate_factor})")
@@ -122,12 +132,31 @@ class SimulatorNode(Node):
         self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
         self.image_pub = self.create_publisher(Image, "camera/image_raw", 2) \
             if publish_image else None
+        # Beside the frames, the camera's intrinsics (its truth: what a calibration finds).
+        self.info_pub = self.create_publisher(CameraInfo, "camera_info", 10) \
+            if publish_image else None
         self.twist_sub = self.create_subscription(Twist, "cmd_vel", self._on_twist, 10)
-        self.create_subscription(Float64, "tilt/velocity", self._on_tilt_rate, 10)
+        # The tilt as the controller commands it (`tiltrack.ros.settings.NodeSettings`): a
+        # position set point moves the joint to it over the period.
+        NodeSettings(tilt_command=tilt_command, tilt_command_topic=tilt_command_topic,
+                     tilt_command_interface=tilt_command_interface)  # validated as there
+        if tilt_command == "velocity":
+            self.create_subscription(Float64, "tilt/velocity", self._on_tilt_rate, 10)
+        elif tilt_command == "position":
+            self.create_subscription(Float64, "tilt/position",
+                                     lambda m: self._on_tilt_value(m.data, True), 10)
+        else:
+            self.create_subscription(
+                Float64MultiArray, tilt_command_topic,
+                lambda m: self._on_tilt_value(m.data[0] if len(m.data) == 1 else math.nan,
+                                              tilt_command_interface == "position"), 10)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.executor_ = SingleThreadedExecutor(context=self.context)
         self.executor_.add_node(self)
         self.command = np.zeros(3)
+        self._tilt_now = self.scenario.robot.tilt
+        self._period = self.scenario.simulation.dt
+        self._stamped: float | None = None  # the last step's time stamp [s]
         self.mode = 0
         self.si = math.nan
         self.controller_steps = 0  # the controller's step count in its newest diagnostics
@@ -144,8 +173,17 @@ class SimulatorNode(Node):
             self.command[0], self.command[1] = v, w
 
     def _on_tilt_rate(self, msg: Float64) -> None:
-        if math.isfinite(msg.data):
-            self.command[2] = float(msg.data)
+        self._on_tilt_value(msg.data, False)
+
+    def _on_tilt_value(self, value: float, position: bool) -> None:
+        if not math.isfinite(value):
+            return
+        if not position:
+            self.command[2] = float(value)
+            return
+        # A servo reaches its set point over the period: the rate from the tilt now, over the
+        # period as the controller sees it (between the time stamps, whole nanoseconds).
+        self.command[2] = (float(value) - self._tilt_now) / self._period
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -210,15 +248,21 @@ class SimulatorNode(Node):
         if not self.lockstep:
             self._spin_until(lambda: False, self._wall0 + t / self.rate_factor)
         stamp = time_from_seconds(t)
+        now = seconds_from_time(stamp)
+        if self._stamped is not None and now > self._stamped:
+            self._period = now - self._stamped
+        self._stamped = now
         self.clock_pub.publish(Clock(clock=stamp))
         z, x, theta = (float(v) for v in odometry[0])
         self.odom_pub.publish(odometry_message(z, x, theta, self.command[0], self.command[1],
                                                stamp))
+        self._tilt_now = float(tilt[0])
         self.joint_pub.publish(joint_state_message(self.tilt_joint, float(tilt[0]),
                                                    float(self.command[2]), stamp))
         if self.image_pub is not None and self._frame is not None:
-            self.image_pub.publish(image_message(self._frame.frame,
-                                                 time_from_seconds(self._frame.t)))
+            frame_stamp = time_from_seconds(self._frame.t)
+            self._publish_camera_info(frame_stamp)
+            self.image_pub.publish(image_message(self._frame.frame, frame_stamp))
             self._frame = None
         features = delivery.features[0] if bool(delivery.valid[0]) else None
         self.roi_pub.publish(roi_message(features, *self._box_camera))
@@ -253,9 +297,23 @@ class SimulatorNode(Node):
             Whether one was found in time.
         """
         boxes = self.image_pub if self.image_pub is not None else self.roi_pub
-        return self._spin_until(lambda: boxes.get_subscription_count() > 0
-                                and self.twist_sub.get_publisher_count() > 0,
-                                time.monotonic() + timeout)
+        found = self._spin_until(lambda: boxes.get_subscription_count() > 0
+                                 and self.twist_sub.get_publisher_count() > 0,
+                                 time.monotonic() + timeout)
+        if found and self.info_pub is not None:
+            # The intrinsics before the first frame, so that its step already uses them.
+            info = self.info_pub
+            self._spin_until(lambda: info.get_subscription_count() > 0,
+                             time.monotonic() + timeout)
+            self._publish_camera_info(time_from_seconds(0.0))
+            self._spin_until(lambda: False, time.monotonic() + 0.2)
+        return found
+
+    def _publish_camera_info(self, stamp: Any) -> None:
+        if self.info_pub is not None:
+            cam = self.scenario.camera
+            self.info_pub.publish(camera_info_message(cam.fx, cam.fy, cam.cx, cam.cy,
+                                                      cam.image_width, cam.image_height, stamp))
 
     def run(self, progress: Callable[[int], None] | None = None) -> SimulationResult:
         """Simulate the whole scenario over DDS.
