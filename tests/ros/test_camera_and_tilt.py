@@ -121,3 +121,31 @@ def test_the_parameters_rule_without_a_camera_info(tmp_path: Path) -> None:
     wrong, _, log = lockstep_run(tmp_path, "wrong", [], ["-p", "fx:=400.0"])
     assert "camera_info" not in log
     assert np.max(np.abs(column(wrong, "v") - column(right, "v"))) > 1e-3
+
+
+def test_the_controller_s_detector_takes_the_scenario_s_colour() -> None:
+    # `tiltrack ros controller --scenario FILE --detector blob`: the ball's [vision] colour.
+    require_extra("cv2")
+    import dataclasses
+    import os
+
+    import rclpy
+
+    from tiltrack.ros.controller_node import ControllerNode
+    from tiltrack.scenario import load_builtin
+    from tiltrack.vision.detect import hsv_ranges
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    paper = load_builtin("paper")
+    red = dataclasses.replace(paper, vision=dataclasses.replace(
+        paper.vision, hue=(340.0, 20.0), min_saturation=0.5, min_value=0.3))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain())
+    try:
+        node = ControllerNode(red, "blob", context=context)
+        expected = hsv_ranges((340.0, 20.0), 0.5, 0.3)
+        assert [(lo.tolist(), hi.tolist()) for lo, hi in node.detector.ranges] == [
+            (lo.tolist(), hi.tolist()) for lo, hi in expected]
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
