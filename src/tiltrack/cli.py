@@ -491,10 +491,9 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
         intrinsics = None
         if args.calibration is not None:
             _require_vision("--calibration")
-            from tiltrack.vision.live import read_calibration
+            from tiltrack.vision.live import calibration_intrinsics
 
-            intrinsics = {k: (int(v) if k.startswith("image_") else v)
-                          for k, v in read_calibration(args.calibration)[0].items()}
+            intrinsics = calibration_intrinsics(args.calibration)
         ros_main.run_controller(_resolve(args.scenario), args.detector, args.duration,
                                 args.stats, ros_args, intrinsics)
         return 0

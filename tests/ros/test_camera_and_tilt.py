@@ -149,3 +149,36 @@ def test_the_controller_s_detector_takes_the_scenario_s_colour() -> None:
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_a_calibration_file_sets_the_intrinsics_over_the_parameters(tmp_path: Path) -> None:
+    # `tiltrack ros controller --calibration F.yaml`: the file `tiltrack calibrate` writes, read
+    # as `live` reads it, over the parameters given at start.
+    require_extra("cv2")
+    import os
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from tiltrack.ros.controller_node import ControllerNode
+    from tiltrack.scenario import load_builtin
+    from tiltrack.vision.calibrate import Calibration, write_calibration
+    from tiltrack.vision.live import calibration_intrinsics
+
+    k = np.array([[301.5, 0.0, 158.25], [0.0, 309.0, 121.5], [0.0, 0.0, 1.0]])
+    path = tmp_path / "calib.yaml"
+    write_calibration(Calibration(k, np.zeros(5), (320, 240), 0.2, 12, 12), path)
+    intrinsics = calibration_intrinsics(path)
+    assert intrinsics["image_width"] == 320 and isinstance(intrinsics["image_width"], int)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain())
+    try:
+        node = ControllerNode(load_builtin("paper"), intrinsics=intrinsics, context=context,
+                              parameter_overrides=[Parameter("fx", value=500.0)])
+        cam = node.belief.camera
+        assert (cam.fx, cam.fy, cam.cx, cam.cy) == (301.5, 309.0, 158.25, 121.5)
+        assert node.get_parameter("fx").value == 301.5
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -185,6 +185,8 @@ class ControllerNode(Node):
             self.belief, _ = apply_parameters(self.belief, self.settings, intrinsics)
             for name, value in intrinsics.items():
                 self.set_parameters([rclpy.parameter.Parameter(name, value=value)])
+            self.get_logger().info("intrinsics from the calibration: " + ", ".join(
+                f"{k} {v:g}" for k, v in intrinsics.items()))
         self.controller = ControllerStepper(self.belief)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 

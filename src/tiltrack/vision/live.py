@@ -24,7 +24,8 @@ from tiltrack.sim.loop import run_loop
 from tiltrack.sim.result import RunInterrupted
 from tiltrack.vision.camera import Sink, VideoCamera
 
-__all__ = ["COMMAND_COLUMNS", "LiveRun", "open_source", "read_calibration", "run_live"]
+__all__ = ["COMMAND_COLUMNS", "LiveRun", "calibration_intrinsics", "open_source", "read_calibration",
+           "run_live"]
 
 COMMAND_COLUMNS = ("t", "frame", "v", "w", "w_t", "wheel_r", "wheel_l", "mode", "status",
                    "x_i_meas", "y_i_meas", "d_x_meas", "si")
@@ -70,6 +71,23 @@ def read_calibration(path: str | Path) -> tuple[dict[str, float], NDArray[np.flo
     distortion = None if node.empty() else np.asarray(node.mat(), float).ravel()
     storage.release()
     return out, distortion
+
+
+def calibration_intrinsics(path: str | Path) -> dict[str, float | int]:
+    """A calibration file's intrinsics as the camera's parameters: fx, fy, cx, cy [px] and,
+    when the file gives them, image_width and image_height as whole pixels.
+
+    Parameters
+    ----------
+    path : str or Path
+        An OpenCV calibration file (`read_calibration`).
+
+    Returns
+    -------
+    dict
+    """
+    intrinsics = read_calibration(path)[0]
+    return {k: (int(v) if k.startswith("image_") else v) for k, v in intrinsics.items()}
 
 
 def open_source(source: str) -> Any:
