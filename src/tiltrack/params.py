@@ -45,6 +45,8 @@ VISION_DETECTORS = ("none", "blob", "aruco", "face")
 SEARCH_PATTERNS = ("predicted", "last_seen")
 CONTROLLER_KINDS = ("tsai_song", "ibvs", "pid", "pbvs")  # codes: tiltrack.control.baselines
 MAX_STEPS = 20_000_000
+MAX_FOCAL_PX = 1e5  # [px]: a focal length beyond any camera's (an 8k sensor's telephoto)
+MAX_TARGET_WIDTH = 10.0  # [m]: a target no wider than a truck
 MAX_LATENCY_FRAMES = 30  # a detection may arrive up to this many frames late
 
 
@@ -83,6 +85,12 @@ def _finite(name: str, value: float) -> None:
 def _positive(name: str, value: float) -> None:
     _finite(name, value)
     _require(value > 0, name, "> 0", value)
+
+
+def _up_to(name: str, value: float, hi: float, unit: str) -> None:
+    """A positive value at most `hi`: "must be in (0, hi] unit"."""
+    _finite(name, value)
+    _require(0 < value <= hi, name, f"in (0, {hi:g}] {unit}", value)
 
 
 def _in_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
@@ -126,8 +134,8 @@ class Camera:
     dy: float = 0.05
 
     def __post_init__(self) -> None:
-        _positive("camera.fx", self.fx)
-        _positive("camera.fy", self.fy)
+        for name in ("fx", "fy"):
+            _up_to(f"camera.{name}", getattr(self, name), MAX_FOCAL_PX, "px")
         for name in ("image_width", "image_height"):
             value = getattr(self, name)
             _require(isinstance(value, int) and 1 <= value <= 100_000, f"camera.{name}",
@@ -220,7 +228,7 @@ class Target:
     loop: bool = False
 
     def __post_init__(self) -> None:
-        _positive("target.width", self.width)
+        _up_to("target.width", self.width, MAX_TARGET_WIDTH, "m")
         _require(self.motion in MOTIONS, "target.motion", f"one of {', '.join(MOTIONS)}",
                  self.motion)
         for name in ("z", "x", "y", "heading", "wheel_right", "wheel_left"):
@@ -356,7 +364,8 @@ class Simulation:
         _require(isinstance(self.substeps, int) and 1 <= self.substeps <= 10_000,
                  "simulation.substeps", "an integer in [1, 10000]", self.substeps)
         _count("simulation.seed", self.seed, 0, 2**63 - 1)
-        _require(self.n_steps <= MAX_STEPS, "simulation.duration",
+        # The product first: rounding an overflowing one would raise, not refuse.
+        _require(self.duration * self.control_rate <= MAX_STEPS, "simulation.duration",
                  f"<= {MAX_STEPS} control periods (duration * control_rate)", self.duration)
 
     @property

@@ -256,7 +256,7 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("args", "reason"), [
     (["ros", "sim", "paper", "--rate-factor", "0"], "--rate-factor: must be in (0, 1000]"),
     (["ros", "controller", "--ros-args", "-p", "fx:=-3.0"],
-     "fx refused: camera.fx: must be > 0"),
+     "fx refused: camera.fx: must be in (0, 100000] px"),
     (["ros", "controller", "--ros-args", "-p", "rho:=0.1"],
      "rho refused: controller.rho: expected a list of 3 numbers (got 0.1)"),
     (["ros", "controller", "--ros-args", "-p", "rhoo:=[0.1, 0.2, 0.3]"],

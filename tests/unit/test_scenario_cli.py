@@ -56,9 +56,9 @@ BAD = [
     ("[camera]\nfx = 'wide'\n", "camera.fx: expected a number"),
     ("[camera]\nfx = true\n", "camera.fx: expected a number"),
     ("[camera]\nimage_width = 320.5\n", "camera.image_width: expected an integer"),
-    ("[camera]\nfx = -294\n", "camera.fx: must be > 0"),
-    ("[camera]\nfy = 0\n", "camera.fy: must be > 0"),
-    ("[target]\nwidth = 0\n", "target.width: must be > 0"),
+    ("[camera]\nfx = -294\n", "camera.fx: must be in (0, 100000] px"),
+    ("[camera]\nfy = 0\n", "camera.fy: must be in (0, 100000] px"),
+    ("[target]\nwidth = 0\n", "target.width: must be in (0, 10] m"),
     ("[simulation]\ncontrol_rate = 0\n", "simulation.control_rate: must be > 0"),
     ("[simulation]\nduration = -1\n", "simulation.duration: must be > 0"),
     ("[controller]\ndesired = [0, 0, -35]\n", "controller.desired[2]: must be > 0"),
@@ -98,7 +98,7 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path, capsys: pytest.Capture
 
 
 def test_dataclasses_validate_on_their_own() -> None:
-    with pytest.raises(ParameterError, match=r"^camera\.fx: must be > 0 \(got -1\.0\)$"):
+    with pytest.raises(ParameterError, match=r"^camera\.fx: must be in \(0, 100000\] px \(got -1\.0\)$"):
         scenario_from_dict({"camera": {"fx": -1.0}})
     with pytest.raises(ParameterError, match=r"target\.waypoints"):
         scenario_from_dict({"target": {"motion": "waypoints"}})

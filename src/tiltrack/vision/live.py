@@ -56,6 +56,11 @@ def read_calibration(path: str | Path) -> tuple[dict[str, float], NDArray[np.flo
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except cv2.error as exc:
         raise ParameterError(f"{where} is not an OpenCV calibration file ({exc.msg})") from exc
+    except SystemError as exc:  # OpenCV's parser failing inside the binding (malformed YAML)
+        cause = exc.__cause__ or exc.__context__
+        detail = getattr(cause, "msg", None) or "not valid YAML or XML"
+        raise ParameterError(f"{where} is not an OpenCV calibration file "
+                             f"({str(detail).strip().splitlines()[0]})") from None
     if not storage.isOpened():
         raise ParameterError(f"{where} is not an OpenCV calibration file")
     matrix = storage.getNode("camera_matrix").mat()
