@@ -1,12 +1,14 @@
 # The two commands of the README: `make demo` (set up, run the paper's experiment)
 # and `make test` (set up, lint, type-check, run the tests). `make robustness` runs the
-# robustness studies, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it).
+# robustness studies, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it),
+# `make fuzz` the scenario fuzz test with FUZZ_EXAMPLES examples (make test runs 300).
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/paper
+FUZZ_EXAMPLES ?= 100000
 
-.PHONY: demo robustness test bench bench-ros clean
+.PHONY: demo robustness test fuzz bench bench-ros clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +33,10 @@ test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src/tiltrack
 	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest
+
+fuzz: $(VENV)/.installed-test
+	TILTRACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(BIN)/python -m pytest -q \
+		tests/property/test_scenario_fuzz.py
 
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py

@@ -47,6 +47,9 @@ CONTROLLER_KINDS = ("tsai_song", "ibvs", "pid", "pbvs")  # codes: tiltrack.contr
 MAX_STEPS = 20_000_000
 MAX_FOCAL_PX = 1e5  # [px]: a focal length beyond any camera's (an 8k sensor's telephoto)
 MAX_TARGET_WIDTH = 10.0  # [m]: a target no wider than a truck
+MAX_POSITION_M = 1e4  # [m]: positions within 10 km of the origin
+MAX_SPEED_M_S = 100.0  # [m/s]: a target or wheel speed a ground robot could meet
+MAX_WHEEL_BASE_M = 10.0  # [m]
 MAX_LATENCY_FRAMES = 30  # a detection may arrive up to this many frames late
 
 
@@ -179,9 +182,10 @@ class Robot:
     tilt: float = 0.0
 
     def __post_init__(self) -> None:
-        _positive("robot.wheel_base", self.wheel_base)
-        for name in ("z", "x", "theta"):
-            _finite(f"robot.{name}", getattr(self, name))
+        _up_to("robot.wheel_base", self.wheel_base, MAX_WHEEL_BASE_M, "m")
+        for name in ("z", "x"):
+            _in_range(f"robot.{name}", getattr(self, name), -MAX_POSITION_M, MAX_POSITION_M, "m")
+        _finite("robot.theta", self.theta)
         _finite("robot.tilt", self.tilt)
         _require(abs(self.tilt) < math.pi / 2, "robot.tilt", "in (-pi/2, pi/2) rad", self.tilt)
 
@@ -231,21 +235,26 @@ class Target:
         _up_to("target.width", self.width, MAX_TARGET_WIDTH, "m")
         _require(self.motion in MOTIONS, "target.motion", f"one of {', '.join(MOTIONS)}",
                  self.motion)
-        for name in ("z", "x", "y", "heading", "wheel_right", "wheel_left"):
-            _finite(f"target.{name}", getattr(self, name))
-        _positive("target.wheel_base", self.wheel_base)
+        for name in ("z", "x", "y"):
+            _in_range(f"target.{name}", getattr(self, name), -MAX_POSITION_M, MAX_POSITION_M,
+                      "m")
+        _finite("target.heading", self.heading)
+        for name in ("wheel_right", "wheel_left"):
+            _in_range(f"target.{name}", getattr(self, name), -MAX_SPEED_M_S, MAX_SPEED_M_S,
+                      "m/s")
+        _up_to("target.wheel_base", self.wheel_base, MAX_WHEEL_BASE_M, "m")
         _require(len(self.velocity) == 3, "target.velocity", "3 numbers [vx, vy, vz]",
                  self.velocity)
         for i, v in enumerate(self.velocity):
-            _finite(f"target.velocity[{i}]", v)
+            _in_range(f"target.velocity[{i}]", v, -MAX_SPEED_M_S, MAX_SPEED_M_S, "m/s")
         for i, point in enumerate(self.waypoints):
             _require(len(point) in (2, 3), f"target.waypoints[{i}]", "[z, x] or [z, x, y]", point)
             for v in point:
-                _finite(f"target.waypoints[{i}]", v)
+                _in_range(f"target.waypoints[{i}]", v, -MAX_POSITION_M, MAX_POSITION_M, "m")
         if self.motion == "waypoints":
             _require(len(self.waypoints) >= 1, "target.waypoints", "at least one [z, x] pair",
                      self.waypoints)
-            _positive("target.speed", self.speed)
+            _up_to("target.speed", self.speed, MAX_SPEED_M_S, "m/s")
 
 
 @dataclass(frozen=True)

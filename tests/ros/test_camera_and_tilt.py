@@ -39,6 +39,10 @@ def lockstep_run(tmp_path: Path, name: str, sim_args: list[str], ros_args: list[
                         "use_sim_time:=true", *ros_args], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
+        if probe is not None:  # matched with the controller's output before the run begins
+            topic = listen[1] if listen is not None else ""
+            assert probe.spin_until(lambda: probe.node.count_publishers(topic) > 0, 60)
+            probe.spin_until(lambda: False, 1.0)
         sim = start(["ros", "sim", "paper", "--lockstep", "--duration", str(DURATION), "--out",
                      str(folder / "out"), *sim_args], domain, sim_log)
         while sim.poll() is None:
