@@ -461,13 +461,13 @@ def _parser() -> argparse.ArgumentParser:
                       help="see through rendered frames and this detector (overrides [vision])")
     rsim.add_argument("--image", action="store_true", help="publish the rendered frames on "
                       "camera/image_raw")
-    rsim.add_argument("--tilt-command", default="velocity",
-                      choices=["velocity", "position", "ros2_control"],
-                      help="how the controller commands the tilt (its tilt_command)")
-    rsim.add_argument("--tilt-topic", default="tilt_controller/commands",
-                      help="the ros2_control command's topic")
-    rsim.add_argument("--tilt-interface", default="velocity", choices=["velocity", "position"],
-                      help="what the ros2_control command holds")
+    rsim.add_argument("--tilt-command", choices=["velocity", "position", "ros2_control"],
+                      help="how the controller commands the tilt (its tilt_command; default "
+                      "velocity)")
+    rsim.add_argument("--tilt-topic", help="the ros2_control command's topic (its "
+                      "tilt_command_topic)")
+    rsim.add_argument("--tilt-interface", choices=["velocity", "position"],
+                      help="what the ros2_control command holds (its tilt_command_interface)")
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
     rsim.add_argument("--wait", type=float, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
@@ -507,9 +507,13 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
             scenario.simulation, duration=args.duration))
     if args.out is not None and not args.out.resolve().parent.is_dir():
         raise ParameterError(f"--out: no folder for {str(args.out)!r}")
+    from tiltrack.ros.settings import NodeSettings
+
+    given = {"tilt_command": args.tilt_command, "tilt_command_topic": args.tilt_topic,
+             "tilt_command_interface": args.tilt_interface}
+    tilt = NodeSettings(**{k: v for k, v in given.items() if v is not None})  # its defaults
     return ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out,
-                            args.wait, ros_args,
-                            (args.tilt_command, args.tilt_topic, args.tilt_interface))
+                            args.wait, ros_args, tilt)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

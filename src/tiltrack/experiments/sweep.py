@@ -10,7 +10,7 @@ A spec (TOML, `load_spec`)::
     layout = "grid"                  # 'grid', 'random' or 'lhs' (Latin hypercube)
     samples = 16                     # points of 'random' and 'lhs'
     seed = 0                         # their draw
-    metric = "rms_error_px"          # the maps' metric (one of SWEEP_METRICS)
+    metric = "rms_error_px"          # the maps' metric (tiltrack.sim.layout.METRIC_COLUMNS)
 
     [[axis]]
     key = "nominal.fx_error"         # section.field of the scenario
@@ -55,7 +55,7 @@ from tiltrack.params import ParameterError, Scenario
 from tiltrack.scenario import SECTIONS, scenario_from_dict, scenario_to_dict
 from tiltrack.sim.layout import METRIC_COLUMNS
 
-__all__ = ["LAYOUTS", "LEVEL_KEY", "SWEEP_METRICS", "Axis", "SweepSpec", "chunk_plan",
+__all__ = ["LAYOUTS", "LEVEL_KEY", "Axis", "SweepSpec", "chunk_plan",
            "fingerprint", "load_spec", "point_draws", "point_means", "row_dtype", "run_chunk", "run_sweep",
            "shipped_spec", "shipped_specs", "spec_from_dict", "sweep_points", "sweep_rows",
            "sweep_scenario"]
@@ -63,8 +63,6 @@ __all__ = ["LAYOUTS", "LEVEL_KEY", "SWEEP_METRICS", "Axis", "SweepSpec", "chunk_
 LAYOUTS = ("grid", "random", "lhs")
 LEVEL_KEY = "uncertainty.level"
 """The axis key of the uncertainty level (not a scenario key)."""
-SWEEP_METRICS = METRIC_COLUMNS
-"""A trial's metrics: the suite's and how the run ends (`tiltrack.sim.tally` defines each)."""
 _KEYS = {"base", "trials", "chunk", "layout", "samples", "seed", "metric", "axis", "set",
          "uncertainty"}
 _SHIPPED = Path(__file__).resolve().parents[1] / "sweeps"
@@ -150,8 +148,8 @@ def spec_from_dict(data: dict[str, Any], resolve: Callable[[str], Scenario]) -> 
     if layout not in LAYOUTS:
         raise _bad("layout", f"one of {', '.join(LAYOUTS)}", layout)
     metric = data.get("metric", "rms_error_px")
-    if metric not in SWEEP_METRICS:
-        raise _bad("metric", f"one of {', '.join(SWEEP_METRICS)}", metric)
+    if metric not in METRIC_COLUMNS:
+        raise _bad("metric", f"one of {', '.join(METRIC_COLUMNS)}", metric)
     uncertainty, level = _uncertainty(base, data.get("uncertainty", {}))
     tables = data.get("axis")
     if not isinstance(tables, list) or not tables:
@@ -166,7 +164,7 @@ def spec_from_dict(data: dict[str, Any], resolve: Callable[[str], Scenario]) -> 
                      _count(data, "samples", 16, 1, 1_000_000),
                      _count(data, "seed", 0, 0, 2**63 - 1), metric, uncertainty, level)
     for point in sweep_points(spec):  # every point's scenario valid, before any work
-        reach = _level(spec, point)[0]
+        reach = _level(spec, point)
         for sign in ((-1.0, 1.0) if uncertainty else (0.0,)):  # both ends of every error
             sweep_scenario(spec, point, [sign * reach] * len(uncertainty))
     return spec
@@ -301,28 +299,27 @@ def sweep_points(spec: SweepSpec) -> list[tuple[float, ...]]:
     return [tuple(float(v) for v in row) for row in lo + u * (hi - lo)]
 
 
-def _level(spec: SweepSpec, point: Sequence[float]) -> tuple[float, int]:
-    """A point's uncertainty level and the index of its draws' stream."""
+def _level(spec: SweepSpec, point: Sequence[float]) -> float:
+    """A point's uncertainty level: its value on the level axis, else the fixed one."""
     axis = spec.level_axis()
-    if axis is None:
-        return spec.level, 0
-    level = float(point[axis])
-    values = spec.axes[axis].values
-    # A grid's levels index their streams, so the other axes meet the same draws; a sampled
-    # layout's points are all different (their stream: the point's index, `point_draws`).
-    return level, values.index(level) if values else -1
+    return spec.level if axis is None else float(point[axis])
 
 
-def point_draws(spec: SweepSpec, index: int, first: int, count: int) -> NDArray[np.float64]:
-    """The parameter errors of trials first .. first + count - 1 of point `index`: row j of
-    U[-level, level] draws from the seed sequence (seed, stream) (`_level`), one column per
-    `spec.uncertainty` key.
+def point_draws(spec: SweepSpec, point: Sequence[float], index: int, first: int,
+                count: int) -> NDArray[np.float64]:
+    """The parameter errors of trials first .. first + count - 1 of a point: row j of
+    U[-level, level] draws from the seed sequence (seed, stream), one column per
+    `spec.uncertainty` key. In a grid the stream is the index of the point's level on the
+    level axis (0 without one), so every other axis meets the same draws; a sampled layout's
+    points each have their own (the point's index).
 
     Parameters
     ----------
     spec : SweepSpec
+    point : sequence of float
+        The point (`sweep_points`).
     index : int
-        The point.
+        Its index.
     first, count : int
         Its trials (0 .. spec.trials - 1).
 
@@ -332,9 +329,14 @@ def point_draws(spec: SweepSpec, index: int, first: int, count: int) -> NDArray[
     """
     if not spec.uncertainty:
         return np.zeros((count, 0))
-    level, stream = _level(spec, sweep_points(spec)[index])
-    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, index if stream < 0
-                                                        else stream]))
+    level, axis = _level(spec, point), spec.level_axis()
+    if axis is None:
+        stream = 0
+    elif spec.layout == "grid":
+        stream = spec.axes[axis].values.index(level)
+    else:
+        stream = index
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, stream]))
     return rng.uniform(-level, level, (first + count, len(spec.uncertainty)))[first:]
 
 
@@ -413,7 +415,7 @@ def chunk_plan(spec: SweepSpec) -> list[tuple[int, int, int]]:
 
 def row_dtype(spec: SweepSpec) -> np.dtype[Any]:
     """A trial's row: its index, its point, its parameter errors (one field per uncertainty
-    key) and `SWEEP_METRICS`.
+    key) and `METRIC_COLUMNS`.
 
     Parameters
     ----------
@@ -426,7 +428,7 @@ def row_dtype(spec: SweepSpec) -> np.dtype[Any]:
     """
     return np.dtype([("trial", np.int64), ("point", np.int64)]
                     + [(key, np.float64) for key in spec.uncertainty]
-                    + [(name, np.float64) for name in SWEEP_METRICS])
+                    + [(name, np.float64) for name in METRIC_COLUMNS])
 
 
 def run_chunk(spec: SweepSpec, first: int, count: int) -> NDArray[Any]:
@@ -453,7 +455,7 @@ def run_chunk(spec: SweepSpec, first: int, count: int) -> NDArray[Any]:
     scenarios: list[Scenario] = []
     for p in range(first // spec.trials, (first + count - 1) // spec.trials + 1):
         lo, hi = max(first, p * spec.trials), min(first + count, (p + 1) * spec.trials)
-        draws = point_draws(spec, p, lo - p * spec.trials, hi - lo)
+        draws = point_draws(spec, points[p], p, lo - p * spec.trials, hi - lo)
         for k, key in enumerate(spec.uncertainty):
             rows[key][lo - first:hi - first] = draws[:, k]
         if spec.uncertainty:
@@ -461,7 +463,7 @@ def run_chunk(spec: SweepSpec, first: int, count: int) -> NDArray[Any]:
         else:  # each point's scenario built once: its trials share it (the loop its records)
             scenarios += [sweep_scenario(spec, points[p])] * (hi - lo)
     batch = simulate_batch(scenarios, record_stride=None, first_trial=first)  # metrics only
-    for name in SWEEP_METRICS:
+    for name in METRIC_COLUMNS:
         rows[name] = batch.summary_column(name)
     return rows
 
@@ -610,7 +612,7 @@ def point_means(spec: SweepSpec, rows: NDArray[Any], metric: str
     rows : ndarray
         From `run_sweep` or `sweep_rows`.
     metric : str
-        One of `SWEEP_METRICS`.
+        One of `METRIC_COLUMNS`.
 
     Returns
     -------

@@ -183,8 +183,8 @@ class ControllerNode(Node):
         self.belief, self.settings = apply_parameters(belief, defaults, overrides)
         if intrinsics:  # a calibration file's, over the parameters
             self.belief, _ = apply_parameters(self.belief, self.settings, intrinsics)
-            for name, value in intrinsics.items():
-                self.set_parameters([rclpy.parameter.Parameter(name, value=value)])
+            self.set_parameters([rclpy.parameter.Parameter(name, value=value)
+                                 for name, value in intrinsics.items()])
             self.get_logger().info("intrinsics from the calibration: " + ", ".join(
                 f"{k} {v:g}" for k, v in intrinsics.items()))
         self.controller = ControllerStepper(self.belief)
@@ -359,11 +359,8 @@ class ControllerNode(Node):
     def _tilt_publisher(self) -> Any:
         """The tilt's output, as `tilt_command` selects it (`NodeSettings`)."""
         settings = self.settings
-        if settings.tilt_command == "velocity":
-            return self.create_publisher(Float64, "tilt/velocity", 10)
-        if settings.tilt_command == "position":
-            return self.create_publisher(Float64, "tilt/position", 10)
-        return self.create_publisher(Float64MultiArray, settings.tilt_command_topic, 10)
+        kind = Float64MultiArray if settings.tilt_command == "ros2_control" else Float64
+        return self.create_publisher(kind, settings.tilt_topic, 10)
 
     def _tilt_position(self, w_t: float, dt: float) -> float:
         """The set point for this period: the measured tilt moved by w_t over it, within the
@@ -379,10 +376,7 @@ class ControllerNode(Node):
             v = w = w_t = 0.0
         self.cmd_pub.publish(twist_message(v, w))
         settings = self.settings
-        position = settings.tilt_command == "position" or (
-            settings.tilt_command == "ros2_control"
-            and settings.tilt_command_interface == "position")
-        value = self._tilt_position(w_t, dt) if position else w_t
+        value = self._tilt_position(w_t, dt) if settings.tilt_is_position else w_t
         if settings.tilt_command == "ros2_control":
             self.tilt_pub.publish(Float64MultiArray(data=[value]))
         else:

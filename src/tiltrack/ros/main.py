@@ -19,6 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.progress import progress_bar
+from tiltrack.ros.settings import NodeSettings
 from tiltrack.sim.result import EXIT_INTERRUPTED, RunInterrupted
 
 __all__ = ["latency_stats", "run_controller", "run_sim"]
@@ -112,7 +113,7 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
 
 def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_image: bool,
             out: Path | None, wait: float, ros_args: Sequence[str],
-            tilt: Sequence[str] = ("velocity", "tilt_controller/commands", "velocity")) -> int:
+            tilt: NodeSettings | None = None) -> int:
     """Run the simulator node through the scenario, then write its trace.
 
     Parameters
@@ -131,8 +132,8 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         Wall seconds to wait for a controller before starting (0: start at once).
     ros_args : sequence of str
         ``--ros-args ...``.
-    tilt : sequence of 3 str
-        The tilt command's form, topic and interface (`SimulatorNode`).
+    tilt : NodeSettings, optional
+        How the controller commands the tilt (`SimulatorNode`).
 
     Returns
     -------
@@ -146,9 +147,8 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         raise ParameterError(f"--wait: must be in [0, 3600] s (got {wait})")
     context = _init(ros_args)
     try:
-        node = SimulatorNode(scenario, rate_factor, lockstep, publish_image,
-                             tilt_command=tilt[0], tilt_command_topic=tilt[1],
-                             tilt_command_interface=tilt[2], context=context)
+        node = SimulatorNode(scenario, rate_factor, lockstep, publish_image, tilt=tilt,
+                             context=context)
     except ParameterError:
         rclpy.try_shutdown(context=context)
         raise

@@ -129,6 +129,19 @@ class NodeSettings:
                       topic)
 
 
+    @property
+    def tilt_topic(self) -> str:
+        """The topic of the tilt's output."""
+        return {"velocity": "tilt/velocity", "position": "tilt/position"}.get(
+            self.tilt_command, self.tilt_command_topic)
+
+    @property
+    def tilt_is_position(self) -> bool:
+        """Whether the tilt's output is a position set point (else the rate w_t)."""
+        return self.tilt_command == "position" or (self.tilt_command == "ros2_control" and
+                                                   self.tilt_command_interface == "position")
+
+
 NODE_PARAMETERS = tuple(f.name for f in dataclasses.fields(NodeSettings))
 """The node's own ROS parameters (`NodeSettings`' fields)."""
 

@@ -98,8 +98,9 @@ class SimulatorNode(Node):
         command.
     tilt_joint : str
         The tilt joint's name in `joint_states`.
-    tilt_command, tilt_command_topic, tilt_command_interface : str
-        How the controller commands the tilt (`tiltrack.ros.settings.NodeSettings`).
+    tilt : NodeSettings, optional
+        How the controller commands the tilt (its `tilt_command` fields); the default's
+        velocity on `tilt/velocity` without.
     node_name : str
     **node_kwargs
         Passed to `rclpy.node.Node`.
@@ -107,10 +108,8 @@ class SimulatorNode(Node):
 
     def __init__(self, scenario: Scenario, rate_factor: float = 1.0, lockstep: bool = False,
                  publish_image: bool = False, answer_timeout: float = 2.0,
-                 tilt_joint: str = "tilt_joint", tilt_command: str = "velocity",
-                 tilt_command_topic: str = "tilt_controller/commands",
-                 tilt_command_interface: str = "velocity", node_name: str = "tiltrack_sim",
-                 **node_kwargs: Any) -> None:
+                 tilt_joint: str = "tilt_joint", tilt: NodeSettings | None = None,
+                 node_name: str = "tiltrack_sim", **node_kwargs: Any) -> None:
         if not (math.isfinite(rate_factor) and 0 < rate_factor <= 1000):
             raise ParameterError(f"--rate-factor: must be in (0, 1000] (got {rate_factor})")
         if publish_image and scenario.vision.detector == "none":
@@ -136,20 +135,18 @@ class SimulatorNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, "camera_info", 10) \
             if publish_image else None
         self.twist_sub = self.create_subscription(Twist, "cmd_vel", self._on_twist, 10)
-        # The tilt as the controller commands it (`tiltrack.ros.settings.NodeSettings`): a
-        # position set point moves the joint to it over the period.
-        NodeSettings(tilt_command=tilt_command, tilt_command_topic=tilt_command_topic,
-                     tilt_command_interface=tilt_command_interface)  # validated as there
-        if tilt_command == "velocity":
-            self.create_subscription(Float64, "tilt/velocity", self._on_tilt_rate, 10)
-        elif tilt_command == "position":
-            self.create_subscription(Float64, "tilt/position",
-                                     lambda m: self._on_tilt_value(m.data, True), 10)
-        else:
+        # The tilt as the controller commands it (its `tilt_command` settings): a position
+        # set point moves the joint to it over the period.
+        tilt = tilt or NodeSettings()
+        as_position = tilt.tilt_is_position
+        if tilt.tilt_command == "ros2_control":
             self.create_subscription(
-                Float64MultiArray, tilt_command_topic,
+                Float64MultiArray, tilt.tilt_topic,
                 lambda m: self._on_tilt_value(m.data[0] if len(m.data) == 1 else math.nan,
-                                              tilt_command_interface == "position"), 10)
+                                              as_position), 10)
+        else:
+            self.create_subscription(Float64, tilt.tilt_topic,
+                                     lambda m: self._on_tilt_value(m.data, as_position), 10)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.executor_ = SingleThreadedExecutor(context=self.context)
         self.executor_.add_node(self)
@@ -171,9 +168,6 @@ class SimulatorNode(Node):
         v, w = command_from_twist(msg)
         if math.isfinite(v) and math.isfinite(w):
             self.command[0], self.command[1] = v, w
-
-    def _on_tilt_rate(self, msg: Float64) -> None:
-        self._on_tilt_value(msg.data, False)
 
     def _on_tilt_value(self, value: float, position: bool) -> None:
         if not math.isfinite(value):

@@ -124,13 +124,12 @@ class BlobDetector:
         self.ranges = hsv_ranges(hue, min_saturation, min_value)
         self.min_area, self.min_compactness = min_area, min_compactness
         self.size_ratio, self.memory = size_ratio, memory
-        self.last: Detection | None = None
         self.track: Detection | None = None  # the last ball found, kept `memory` frames
-        self.misses = 0
+        self.misses = 0  # frames since it was found
 
     def reset(self) -> None:
         """Forget the track: the next frame is searched afresh."""
-        self.last, self.track, self.misses = None, None, 0
+        self.track, self.misses = None, 0
 
     def _candidates(self, image: NDArray[np.uint8], x0: int, y0: int) -> list[Detection]:
         """The blobs of the ball's colour in an image (window at x0, y0) that look like a ball."""
@@ -172,14 +171,14 @@ class BlobDetector:
 
     def detect(self, image: NDArray[np.uint8]) -> Detection | None:
         """The ball in a BGR frame, or None."""
-        window = _window(self.last, image.shape)
+        # The local window around the ball found in the previous frame.
+        window = _window(self.track if self.misses == 0 else None, image.shape)
         found = None
         if window is not None:
             x0, y0, x1, y1 = window
             found = self._choose(self._candidates(image[y0:y1, x0:x1], x0, y0))
         if found is None:
             found = self._choose(self._candidates(image, 0, 0))
-        self.last = found
         if found is not None:
             self.track, self.misses = found, 0
         elif self.track is not None:
