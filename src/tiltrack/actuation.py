@@ -43,11 +43,19 @@ def scale_wheels(right: float, left: float, max_speed: float) -> tuple[float, fl
 
 @register_jitable
 def limit_wheels(right: float, left: float, previous_right: float, previous_left: float,
-                 max_speed: float, max_accel: float, dt: float) -> tuple[float, float]:
+                 max_speed: float, max_accel: float, dt: float, forward_first: bool
+                 ) -> tuple[float, float]:
     """Saturate a pair of wheel speeds: both scaled together to the speed limit (the curvature is
-    kept), then each moved toward its command by at most max_accel dt from the previous applied
-    speed; a previous speed above the limit (a limit lowered meanwhile) never keeps a wheel
-    above it.
+    kept), then moved toward their command by at most max_accel dt each from the previous
+    applied speeds; a previous speed above the limit (a limit lowered meanwhile) never keeps a
+    wheel above it.
+
+    Each wheel on its own is clipped to its step, unless `forward_first`: then the forward speed
+    v = (right + left) / 2 moves toward its command first, by up to the whole step, and the
+    turn d = (right - left) / 2 takes what is left (a wheel moves by |dv| + |dd|). Clipping each
+    wheel keeps the forward speed where it was while both wheels are held to their steps in
+    opposite directions (a spin that starts or swings), so a robot coming to a stop would creep
+    on; forward first, the stop comes within v / max_accel whatever the turn.
 
     Parameters
     ----------
@@ -59,6 +67,8 @@ def limit_wheels(right: float, left: float, previous_right: float, previous_left
         Limits [m/s, m/s^2]; inf means none.
     dt : float
         Control period [s].
+    forward_first : bool
+        Serve the forward speed before the turn (the controller, while it stops and searches).
 
     Returns
     -------
@@ -66,27 +76,42 @@ def limit_wheels(right: float, left: float, previous_right: float, previous_left
     """
     right, left = scale_wheels(right, left, max_speed)
     step = max_accel * dt
-    right = previous_right + min(max(right - previous_right, -step), step)
-    left = previous_left + min(max(left - previous_left, -step), step)
+    if forward_first:
+        v_prev = 0.5 * (previous_right + previous_left)
+        d_prev = 0.5 * (previous_right - previous_left)
+        dv = min(max(0.5 * (right + left) - v_prev, -step), step)
+        room = step - abs(dv)
+        dd = min(max(0.5 * (right - left) - d_prev, -room), room)
+        right, left = (v_prev + dv) + (d_prev + dd), (v_prev + dv) - (d_prev + dd)
+    else:
+        right = previous_right + min(max(right - previous_right, -step), step)
+        left = previous_left + min(max(left - previous_left, -step), step)
     return scale_wheels(right, left, max_speed)
 
 
 @register_jitable
-def quantize_speed(value: float, quantum: float, residual: float, error_feedback: bool
-                   ) -> tuple[float, float]:
-    """One wheel speed applied as a multiple of the resolution q; with error feedback, the
-    rounding error is carried into the next period's command.
+def quantize_speed(value: float, quantum: float, residual: float, error_feedback: bool,
+                   max_speed: float) -> tuple[float, float]:
+    """One wheel speed applied as a multiple of the resolution q, never beyond the speed limit;
+    with error feedback, the rounding error is carried into the next period's command.
+
+    The levels are the multiples of q within the limit: rounding to the nearest one would step
+    past a limit that is not itself a level, so a speed beyond the top level takes the top level,
+    and the carried error is kept within q/2 (it would otherwise grow while the wheel is held at
+    the top).
 
     Parameters
     ----------
     value : float
-        The speed to apply [m/s].
+        The speed to apply [m/s], within the limit.
     quantum : float
         The resolution q [m/s]; 0 leaves the value as it is.
     residual : float
         The rounding error carried from the previous period [m/s].
     error_feedback : bool
         Carry the rounding error.
+    max_speed : float
+        The wheel's speed limit [m/s], >= q; inf means none.
 
     Returns
     -------
@@ -94,8 +119,11 @@ def quantize_speed(value: float, quantum: float, residual: float, error_feedback
     """
     wanted = value + residual if error_feedback else value
     if quantum > 0:
-        applied = np.round(wanted / quantum) * quantum
-        return applied, (wanted - applied) if error_feedback else 0.0
+        top = np.floor(max_speed / quantum) * quantum if max_speed < np.inf else np.inf
+        applied = min(max(np.round(wanted / quantum) * quantum, -top), top)
+        if not error_feedback:
+            return applied, 0.0
+        return applied, min(max(wanted - applied, -0.5 * quantum), 0.5 * quantum)
     return value, 0.0
 
 

@@ -15,10 +15,13 @@ def limit_wheel_speeds(
     max_speed: NDArray[np.float64],
     max_accel: NDArray[np.float64],
     dt: float,
+    forward_first: NDArray[np.bool_] | bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Saturate wheel speeds: both scaled together to the speed limit (the curvature is kept),
     then each moved toward it by at most max_accel dt from the previous applied speed; a
     previous speed above the limit (a limit lowered meanwhile) never keeps a wheel above it.
+    Where `forward_first`, the step goes to the forward speed (r + l) / 2 first and the turn
+    (r - l) / 2 takes the rest: |dv| + |dd| <= max_accel dt.
 
     Parameters
     ----------
@@ -30,6 +33,8 @@ def limit_wheel_speeds(
         Limits [m/s, m/s^2]; inf means none.
     dt : float
         Control period [s].
+    forward_first : ndarray of bool or bool
+        Serve the forward speed before the turn.
 
     Returns
     -------
@@ -38,8 +43,14 @@ def limit_wheel_speeds(
     """
     right, left = _scale_to(right, left, max_speed)
     step = max_accel * dt
-    right = previous_right + np.clip(right - previous_right, -step, step)
-    left = previous_left + np.clip(left - previous_left, -step, step)
+    each_r = previous_right + np.clip(right - previous_right, -step, step)
+    each_l = previous_left + np.clip(left - previous_left, -step, step)
+    v_prev, d_prev = (previous_right + previous_left) / 2, (previous_right - previous_left) / 2
+    dv = np.clip((right + left) / 2 - v_prev, -step, step)
+    room = step - np.abs(dv)
+    dd = np.clip((right - left) / 2 - d_prev, -room, room)
+    right = np.where(forward_first, (v_prev + dv) + (d_prev + dd), each_r)
+    left = np.where(forward_first, (v_prev + dv) - (d_prev + dd), each_l)
     return _scale_to(right, left, max_speed)
 
 
@@ -58,8 +69,9 @@ def quantize(
     quantum: NDArray[np.float64],
     residual: NDArray[np.float64],
     error_feedback: NDArray[np.bool_],
+    max_speed: NDArray[np.float64] | float = np.inf,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Round to a multiple of `quantum`, optionally with error feedback.
+    """Round to a multiple of `quantum` within +-`max_speed`, optionally with error feedback.
 
     Parameters
     ----------
@@ -71,6 +83,8 @@ def quantize(
         The rounding error carried from the previous period (error feedback) [m/s].
     error_feedback : ndarray of bool
         Carry the rounding error (True) or round each value on its own (False).
+    max_speed : ndarray or float
+        The speed limit [m/s]: the levels are the multiples of q within it.
 
     Returns
     -------
@@ -81,8 +95,10 @@ def quantize(
     """
     wanted = np.where(error_feedback, value + residual, value)
     safe_q = np.where(quantum > 0, quantum, 1.0)
-    applied = np.where(quantum > 0, np.round(wanted / safe_q) * safe_q, value)
-    new_residual = np.where(error_feedback & (quantum > 0), wanted - applied, 0.0)
+    top = np.floor(np.asarray(max_speed) / safe_q) * safe_q  # the highest level within the limit
+    applied = np.where(quantum > 0, np.clip(np.round(wanted / safe_q) * safe_q, -top, top), value)
+    new_residual = np.where(error_feedback & (quantum > 0),
+                            np.clip(wanted - applied, -0.5 * quantum, 0.5 * quantum), 0.0)
     return applied, new_residual
 
 

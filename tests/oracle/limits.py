@@ -22,12 +22,14 @@ Array = NDArray[np.float64]
 
 def limit_command(command: Array, previous: Array, tilt: Array, wheel_base: Array,
                   max_wheel_speed: Array, max_wheel_accel: Array, max_tilt_rate: Array,
-                  tilt_min: Array, tilt_max: Array, dt: float) -> Array:
+                  tilt_min: Array, tilt_max: Array, dt: float,
+                  stopping: NDArray[np.bool_] | bool = False) -> Array:
     """The command within the robot's limits, over a leading trial axis.
 
     The wheel speeds that (v, w) implies through the wheel base D are scaled together to
     `max_wheel_speed` (the curvature is kept) and moved from the previous command's by at most
-    `max_wheel_accel` dt (`tiltrack.actuation.limit_wheel_speeds`). The tilt rate w_t keeps
+    `max_wheel_accel` dt (`tiltrack.actuation.limit_wheel_speeds`): each wheel on its own, or
+    the forward speed first where `stopping`. The tilt rate w_t keeps
     phi inside its end stops over the period, then is clipped to `max_tilt_rate`. A trial that
     no wheel limit touches gets its (v, w) back bit for bit.
 
@@ -48,6 +50,8 @@ def limit_command(command: Array, previous: Array, tilt: Array, wheel_base: Arra
         The tilt joint's end stops [rad].
     dt : float
         Control period [s].
+    stopping : ndarray of bool, shape (n,), or bool
+        The trials that stop or search: the forward speed is served first.
 
     Returns
     -------
@@ -58,7 +62,7 @@ def limit_command(command: Array, previous: Array, tilt: Array, wheel_base: Arra
     right, left = wheels_from_unicycle(v, w, wheel_base)
     prev_right, prev_left = wheels_from_unicycle(previous[:, 0], previous[:, 1], wheel_base)
     new_right, new_left = limit_wheel_speeds(right, left, prev_right, prev_left,
-                                             max_wheel_speed, max_wheel_accel, dt)
+                                             max_wheel_speed, max_wheel_accel, dt, stopping)
     step = max_wheel_accel * dt
     touched = ((np.maximum(np.abs(right), np.abs(left)) > max_wheel_speed)
                | (np.abs(right - prev_right) > step) | (np.abs(left - prev_left) > step))

@@ -587,7 +587,7 @@ def controller_step(params: ControllerParams, state: ControllerState, t: float, 
     # search start from it, and a switch between modes goes through the acceleration limit.
     u = limit_command(u, u_prev, phi, nom["wheel_base"], val["max_wheel_speed"],
                       val["max_wheel_accel"], val["max_tilt_rate"], val["tilt_min"],
-                      val["tilt_max"], dt)
+                      val["tilt_max"], dt, (mode == MODE_LOST) | (mode == MODE_SEARCHING))
     e_sum = np.where(integ_on[:, None], e_sum + errors * dt, e_sum)
 
     output = StepOutput(command=u, status=status, mode=mode, features=feats, si=si,

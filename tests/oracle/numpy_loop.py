@@ -291,8 +291,10 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
                                              val["max_wheel_speed"], val["max_wheel_accel"], dt)
             wheels_prev = np.stack([right, left], axis=1)
             fb = val["error_feedback"] > 0
-            right_q, res_r = quantize(right, val["quantum"], residual[:, 0], fb)
-            left_q, res_l = quantize(left, val["quantum"], residual[:, 1], fb)
+            right_q, res_r = quantize(right, val["quantum"], residual[:, 0], fb,
+                                      val["max_wheel_speed"])
+            left_q, res_l = quantize(left, val["quantum"], residual[:, 1], fb,
+                                     val["max_wheel_speed"])
             residual = np.stack([res_r, res_l], axis=1)
             v_true, w_true = unicycle_from_wheels(right_q, left_q, tr["wheel_base"])
             v_odo, w_odo = unicycle_from_wheels(right_q, left_q, nom["wheel_base"])

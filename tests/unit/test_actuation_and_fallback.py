@@ -27,6 +27,41 @@ def test_acceleration_limit_by_hand() -> None:
     np.testing.assert_allclose(wheels, [0.3, -0.3], rtol=1e-15)
 
 
+def test_forward_first_stops_a_creeping_spin_by_hand() -> None:
+    # Found by the soak: a stop ramp that ended with the wheels at (5.8, 2.0) mm/s, then the
+    # search's spin. Each wheel clipped to its step (15.4 mm/s) moves both by the step in
+    # opposite directions and keeps the forward 3.9 mm/s for as long as the spin swings;
+    # forward first, it is gone in one step.
+    from tiltrack.actuation import limit_wheels
+
+    step = 0.462 / 30
+    each = limit_wheels(0.1, -0.1, 0.0058, 0.0020, np.inf, 0.462, 1 / 30, False)
+    np.testing.assert_allclose(each, [0.0058 + step, 0.0020 - step])  # forward: still 3.9 mm/s
+    right, left = limit_wheels(0.1, -0.1, 0.0058, 0.0020, np.inf, 0.462, 1 / 30, True)
+    assert abs(right + left) < 1e-15
+    # The rest of the step goes to the turn.
+    np.testing.assert_allclose((right - left) / 2 - 0.0019, step - 0.0039, rtol=1e-12)
+    oracle = limit_wheel_speeds(np.array(0.1), np.array(-0.1), np.array(0.0058),
+                                np.array(0.0020), np.array(np.inf), np.array(0.462), 1 / 30,
+                                np.array(True))
+    assert (float(oracle[0]), float(oracle[1])) == (right, left)
+
+
+@given(reals(-1, 1), reals(-1, 1), reals(-1, 1), reals(-1, 1), reals(0.1, 10))
+def test_forward_first_serves_the_forward_speed_within_each_wheels_step(
+        right: float, left: float, prev_right: float, prev_left: float, accel: float) -> None:
+    from tiltrack.actuation import limit_wheels
+
+    dt = 1 / 30
+    step = accel * dt
+    r, lft = limit_wheels(right, left, prev_right, prev_left, np.inf, accel, dt, True)
+    assert abs(r - prev_right) <= step + 1e-12 and abs(lft - prev_left) <= step + 1e-12
+    gap, now = (right + left) / 2 - (prev_right + prev_left) / 2, (r + lft) / 2 - (
+        prev_right + prev_left) / 2
+    # The forward speed moves by the whole step toward its command, or reaches it.
+    assert abs(now - (gap if abs(gap) <= step else np.sign(gap) * step)) < 1e-12
+
+
 @given(st.lists(reals(-0.5, 0.5), min_size=1, max_size=200), reals(0.001, 0.05))
 def test_error_feedback_tracks_the_running_sum(commands: list[float], q: float) -> None:
     residual = np.array(0.0)
@@ -39,6 +74,35 @@ def test_error_feedback_tracks_the_running_sum(commands: list[float], q: float) 
     # The applied speeds' running sum never drifts from the commands' by more than q / 2.
     drift = np.cumsum(commands) - np.cumsum(applied)
     assert np.all(np.abs(drift) <= q / 2 + 1e-9)
+
+
+@given(reals(-3.0, 3.0), reals(0.001, 0.05), reals(-0.025, 0.025), st.booleans(),
+       reals(0.05, 2.0))
+def test_a_quantized_wheel_never_exceeds_its_limit(value: float, q: float, residual: float,
+                                                   feedback: bool, limit: float) -> None:
+    # Found by the soak: a limit that is not a level was rounded past (0.2875 m/s on a wheel
+    # limited to 0.2813 with q = 0.0261). The compiled function and the oracle agree.
+    from tiltrack.actuation import quantize_speed
+
+    value = min(max(value, -limit), limit)
+    residual = min(max(residual, -q / 2), q / 2)
+    applied, carried = quantize_speed(value, q, residual, feedback, limit)
+    assert abs(applied) <= limit
+    assert abs(applied / q - round(applied / q)) < 1e-9
+    assert abs(carried) <= q / 2 + 1e-15
+    expected = quantize(np.array(value), np.array(q), np.array(residual), np.array(feedback),
+                        np.array(limit))
+    assert (applied, carried) == (float(expected[0]), float(expected[1]))
+
+
+def test_the_top_level_is_the_last_multiple_within_the_limit_by_hand() -> None:
+    from tiltrack.actuation import quantize_speed
+
+    q, limit = 0.02613, 0.2813  # 10 q = 0.2613 <= limit < 11 q = 0.28743
+    assert quantize_speed(0.2813, q, 0.0, False, limit) == (10 * q, 0.0)
+    applied, carried = quantize_speed(-0.2813, q, -0.01, True, limit)
+    assert applied == -10 * q and carried == -q / 2  # the carried error stays within q / 2
+    assert quantize_speed(0.2813, q, 0.0, True, np.inf)[0] == round(0.2813 / q) * q
 
 
 def test_plain_rounding_keeps_its_error() -> None:

@@ -31,12 +31,15 @@ LIMIT_PARAMS = np.dtype([(name, "f8") for name in (
 
 
 @register_jitable
-def limit_command(u: Vector, previous: Vector, tilt: float, lim: Record, dt: float) -> Any:
+def limit_command(u: Vector, previous: Vector, tilt: float, lim: Record, dt: float,
+                  stopping: bool) -> Any:
     """Bound the command `u` (v, w, w_t) in place; `previous` is the last command given.
 
     The wheel speeds that (v, w) implies through the wheel base are scaled together to
     `max_wheel_speed` (the curvature is kept) and moved from the previous command's by at most
-    `max_wheel_accel` dt; w_t keeps phi inside its end stops over the period, then is clipped to
+    `max_wheel_accel` dt (`tiltrack.actuation.limit_wheels`), each wheel on its own, or, while
+    the robot stops and searches, the forward speed first: the search's spin never holds the
+    stop back. w_t keeps phi inside its end stops over the period, then is clipped to
     `max_tilt_rate`. A command that no wheel limit touches keeps its (v, w) bit for bit.
 
     Parameters
@@ -51,6 +54,8 @@ def limit_command(u: Vector, previous: Vector, tilt: float, lim: Record, dt: flo
         The limits.
     dt : float
         Control period [s].
+    stopping : bool
+        The mode is lost or searching: the forward speed is served first.
     """
     right, left = wheels_from_unicycle(u[0], u[1], lim.wheel_base)
     prev_right, prev_left = wheels_from_unicycle(previous[0], previous[1], lim.wheel_base)
@@ -58,7 +63,8 @@ def limit_command(u: Vector, previous: Vector, tilt: float, lim: Record, dt: flo
     if (max(abs(right), abs(left)) > lim.max_wheel_speed or abs(right - prev_right) > step
             or abs(left - prev_left) > step):
         new_right, new_left = limit_wheels(right, left, prev_right, prev_left,
-                                           lim.max_wheel_speed, lim.max_wheel_accel, dt)
+                                           lim.max_wheel_speed, lim.max_wheel_accel, dt,
+                                           stopping)
         u[0], u[1] = unicycle_from_wheels(new_right, new_left, lim.wheel_base)
     # End stops over the period first, then the rate (which may stop short of an end stop).
     rate = min(max(u[2], (lim.tilt_min - tilt) / dt), (lim.tilt_max - tilt) / dt)

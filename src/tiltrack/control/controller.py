@@ -504,7 +504,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     # Whatever the mode, the command is one the robot can carry out: the stop ramp and the
     # search start from it, and a switch between modes goes through the acceleration limit.
     raw0, raw1, raw2 = u[0], u[1], u[2]
-    limit_command(u, u_prev, phi, lim, dt)
+    limit_command(u, u_prev, phi, lim, dt,
+                  sup.mode == MODE_LOST or sup.mode == MODE_SEARCHING)
     if law.integ_on:
         for i in range(3):
             law.e_sum[i] = law.e_sum[i] + errors[i] * dt

@@ -335,11 +335,12 @@ def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuou
     u = out.command
     right, left = wheels_from_unicycle(u[0], u[1], wp.nominal.wheel_base)
     right, left = limit_wheels(right, left, ws.wheels[0], ws.wheels[1], wp.max_wheel_speed,
-                               wp.max_wheel_accel, dt)
+                               wp.max_wheel_accel, dt, False)
     ws.wheels[0], ws.wheels[1] = right, left
     right_q, ws.residual[0] = quantize_speed(right, wp.quantum, ws.residual[0],
-                                             wp.error_feedback)
-    left_q, ws.residual[1] = quantize_speed(left, wp.quantum, ws.residual[1], wp.error_feedback)
+                                             wp.error_feedback, wp.max_wheel_speed)
+    left_q, ws.residual[1] = quantize_speed(left, wp.quantum, ws.residual[1], wp.error_feedback,
+                                            wp.max_wheel_speed)
     v_true, w_true = unicycle_from_wheels(right_q, left_q, wp.wheel_base)
     v_odo, w_odo = unicycle_from_wheels(right_q, left_q, wp.nominal.wheel_base)
     ws.min_si = np.fmin(ws.min_si, out.si)
