@@ -51,6 +51,21 @@ MAX_POSITION_M = 1e4  # [m]: positions within 10 km of the origin
 MAX_SPEED_M_S = 100.0  # [m/s]: a target or wheel speed a ground robot could meet
 MAX_WHEEL_BASE_M = 10.0  # [m]
 MAX_LATENCY_FRAMES = 30  # a detection may arrive up to this many frames late
+MAX_ACCEL_M_S2 = 1000.0  # [m/s^2]: a wheel acceleration limit (100 g: any motor's)
+MAX_TILT_RATE_RAD_S = 100.0  # [rad/s]: a tilt rate limit (16 turns a second)
+MAX_GAIN = 1000.0  # rho_i and beta_i: decay rates rho_i beta_i up to 1e6 1/s
+MAX_SI_PX = 10_000.0  # [px]: an SI threshold (det B_i scale of a 1e4 px image)
+MAX_IMAGE_PX = 100_000  # [px]: an image side
+MIN_CONTROL_RATE_HZ = 0.1
+MAX_CONTROL_RATE_HZ = 100_000.0
+MAX_DURATION_S = MAX_STEPS / MIN_CONTROL_RATE_HZ  # the longest run the step cap allows
+FULL_TURN = 2 * math.pi  # headings in [-2 pi, 2 pi]: either convention, [-pi, pi] or [0, 2 pi)
+
+
+LIMIT_RANGES = (("max_wheel_speed", MAX_SPEED_M_S, "m/s"), ("max_wheel_accel", MAX_ACCEL_M_S2,
+                                                             "m/s^2"),
+                ("max_tilt_rate", MAX_TILT_RATE_RAD_S, "rad/s"))
+"""The actuator limits' ranges, the robot's (`Actuators`) and the controller's (`Nominal`)."""
 
 
 class ParameterError(ValueError):
@@ -93,7 +108,7 @@ def _positive(name: str, value: float) -> None:
 def _up_to(name: str, value: float, hi: float, unit: str) -> None:
     """A positive value at most `hi`: "must be in (0, hi] unit"."""
     _finite(name, value)
-    _require(0 < value <= hi, name, f"in (0, {hi:g}] {unit}", value)
+    _require(0 < value <= hi, name, f"in (0, {hi:g}]{' ' + unit if unit else ''}", value)
 
 
 def _in_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
@@ -106,10 +121,15 @@ def _count(name: str, value: int, lo: int, hi: int) -> None:
              f"an integer in [{lo}, {hi}]", value)
 
 
-def _limit(name: str, value: float, unit: str) -> None:
-    """A limit: > 0, and inf means none."""
-    _require(isinstance(value, int | float) and not math.isnan(value) and value > 0, name,
-             f"> 0 {unit} (inf: no limit)", value)
+def _limit(name: str, value: float, hi: float, unit: str) -> None:
+    """A limit: in (0, hi], and inf means none."""
+    _require(isinstance(value, int | float) and not math.isnan(value) and
+             (0 < value <= hi or value == math.inf), name,
+             f"in (0, {hi:g}] {unit} or inf (no limit)", value)
+
+
+def _heading(name: str, value: float) -> None:
+    _in_range(name, value, -FULL_TURN, FULL_TURN, "rad (one turn either way)")
 
 
 @dataclass(frozen=True)
@@ -141,8 +161,7 @@ class Camera:
             _up_to(f"camera.{name}", getattr(self, name), MAX_FOCAL_PX, "px")
         for name in ("image_width", "image_height"):
             value = getattr(self, name)
-            _require(isinstance(value, int) and 1 <= value <= 100_000, f"camera.{name}",
-                     "an integer in [1, 100000]", value)
+            _count(f"camera.{name}", value, 1, MAX_IMAGE_PX)
         _finite("camera.cx", self.cx)
         _require(0 <= self.cx <= self.image_width, "camera.cx", f"in [0, {self.image_width}]",
                  self.cx)
@@ -185,7 +204,7 @@ class Robot:
         _up_to("robot.wheel_base", self.wheel_base, MAX_WHEEL_BASE_M, "m")
         for name in ("z", "x"):
             _in_range(f"robot.{name}", getattr(self, name), -MAX_POSITION_M, MAX_POSITION_M, "m")
-        _finite("robot.theta", self.theta)
+        _heading("robot.theta", self.theta)
         _finite("robot.tilt", self.tilt)
         _require(abs(self.tilt) < math.pi / 2, "robot.tilt", "in (-pi/2, pi/2) rad", self.tilt)
 
@@ -238,7 +257,7 @@ class Target:
         for name in ("z", "x", "y"):
             _in_range(f"target.{name}", getattr(self, name), -MAX_POSITION_M, MAX_POSITION_M,
                       "m")
-        _finite("target.heading", self.heading)
+        _heading("target.heading", self.heading)
         for name in ("wheel_right", "wheel_left"):
             _in_range(f"target.{name}", getattr(self, name), -MAX_SPEED_M_S, MAX_SPEED_M_S,
                       "m/s")
@@ -251,10 +270,10 @@ class Target:
             _require(len(point) in (2, 3), f"target.waypoints[{i}]", "[z, x] or [z, x, y]", point)
             for v in point:
                 _in_range(f"target.waypoints[{i}]", v, -MAX_POSITION_M, MAX_POSITION_M, "m")
+        _up_to("target.speed", self.speed, MAX_SPEED_M_S, "m/s")
         if self.motion == "waypoints":
             _require(len(self.waypoints) >= 1, "target.waypoints", "at least one [z, x] pair",
                      self.waypoints)
-            _up_to("target.speed", self.speed, MAX_SPEED_M_S, "m/s")
 
 
 @dataclass(frozen=True)
@@ -313,23 +332,22 @@ class Controller:
             value = getattr(self, name)
             _require(len(value) == 3, f"controller.{name}", "3 numbers", value)
             for i in range(3):
-                _in_range(f"controller.{name}[{i}]", value[i], 0.0, 100.0)
-        for name in ("ibvs_gain", "pbvs_gain"):
-            for i in range(3):
-                _require(getattr(self, name)[i] > 0, f"controller.{name}[{i}]", "> 0",
-                         getattr(self, name)[i])
+                if name in ("ibvs_gain", "pbvs_gain"):  # a pure gain: none would never move
+                    _up_to(f"controller.{name}[{i}]", value[i], 100.0, "")
+                else:
+                    _in_range(f"controller.{name}[{i}]", value[i], 0.0, 100.0)
         _in_range("controller.ibvs_damping", self.ibvs_damping, 0.0, 1e4)
         for name in ("rho", "beta", "desired"):
             value = getattr(self, name)
             _require(len(value) == 3, f"controller.{name}", "3 numbers", value)
         for i in range(3):
-            _positive(f"controller.rho[{i}]", self.rho[i])
-            _positive(f"controller.beta[{i}]", self.beta[i])
-            _finite(f"controller.desired[{i}]", self.desired[i])
+            _up_to(f"controller.rho[{i}]", self.rho[i], MAX_GAIN, "")
+            _up_to(f"controller.beta[{i}]", self.beta[i], MAX_GAIN, "")
+            _in_range(f"controller.desired[{i}]", self.desired[i], -MAX_IMAGE_PX, MAX_IMAGE_PX,
+                      "px")
         _require(self.desired[2] > 0, "controller.desired[2]", "> 0 (the desired width d_x, px)",
                  self.desired[2])
-        _finite("controller.min_si", self.min_si)
-        _require(self.min_si >= 0, "controller.min_si", ">= 0 px", self.min_si)
+        _in_range("controller.min_si", self.min_si, 0.0, MAX_SI_PX, "px")
         _in_range("controller.integral_rate", self.integral_rate, 1e-3, 100.0, "1/s")
 
     @property
@@ -365,9 +383,8 @@ class Simulation:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _positive("simulation.control_rate", self.control_rate)
-        _require(self.control_rate <= 100_000, "simulation.control_rate", "<= 100000 Hz",
-                 self.control_rate)
+        _in_range("simulation.control_rate", self.control_rate, MIN_CONTROL_RATE_HZ,
+                  MAX_CONTROL_RATE_HZ, "Hz")
         _positive("simulation.duration", self.duration)
         _require(self.hold in HOLDS, "simulation.hold", f"one of {', '.join(HOLDS)}", self.hold)
         _require(isinstance(self.substeps, int) and 1 <= self.substeps <= 10_000,
@@ -435,23 +452,24 @@ class Nominal:
     LIMITS = ("max_wheel_speed", "max_wheel_accel", "max_tilt_rate", "tilt_min", "tilt_max")
 
     def __post_init__(self) -> None:
-        for name in ("fx", "fy", "width", "wheel_base"):
-            value = getattr(self, name)
-            if value is not None:
-                _positive(f"nominal.{name}", value)
-        for name in ("cx", "cy", "dy"):
-            value = getattr(self, name)
-            if value is not None:
-                _finite(f"nominal.{name}", value)
+        # The truth's ranges (`Camera`, `Target`, `Robot`).
+        for name, hi, unit in (("fx", MAX_FOCAL_PX, "px"), ("fy", MAX_FOCAL_PX, "px"),
+                               ("width", MAX_TARGET_WIDTH, "m"),
+                               ("wheel_base", MAX_WHEEL_BASE_M, "m")):
+            if getattr(self, name) is not None:
+                _up_to(f"nominal.{name}", getattr(self, name), hi, unit)
+        for name, lo, hi, unit in (("cx", 0.0, MAX_IMAGE_PX, "px"), ("cy", 0.0, MAX_IMAGE_PX, "px"),
+                                   ("dy", -1.0, 1.0, "m")):
+            if getattr(self, name) is not None:
+                _in_range(f"nominal.{name}", getattr(self, name), lo, hi, unit)
         for name in self.RELATIVE:
             error = getattr(self, f"{name}_error")
             _in_range(f"nominal.{name}_error", error, -0.9, 2.0)
             _require(error == 0.0 or getattr(self, name) is None, f"nominal.{name}_error",
                      f"0 when nominal.{name} is given (one or the other)", error)
-        for name, unit in (("max_wheel_speed", "m/s"), ("max_wheel_accel", "m/s^2"),
-                           ("max_tilt_rate", "rad/s")):
+        for name, hi, unit in LIMIT_RANGES:
             if getattr(self, name) is not None:
-                _limit(f"nominal.{name}", getattr(self, name), unit)
+                _limit(f"nominal.{name}", getattr(self, name), hi, unit)
         for name in ("tilt_min", "tilt_max"):
             if getattr(self, name) is not None:
                 _in_range(f"nominal.{name}", getattr(self, name), -1.55, 1.55, "rad")
@@ -536,8 +554,8 @@ class Sensing:
         for i, interval in enumerate(self.occlusions):
             _require(len(interval) == 2 and all(isinstance(v, int | float) and math.isfinite(v)
                                                 for v in interval) and
-                     0 <= interval[0] <= interval[1], f"sensing.occlusions[{i}]",
-                     "[start, end] with 0 <= start <= end (s)", interval)
+                     0 <= interval[0] <= interval[1] <= MAX_DURATION_S, f"sensing.occlusions[{i}]",
+                     f"[start, end] with 0 <= start <= end <= {MAX_DURATION_S:g} (s)", interval)
 
     @property
     def is_ideal(self) -> bool:
@@ -636,7 +654,8 @@ class Actuators:
     max_wheel_accel : float
         Wheel acceleration limit [m/s^2].
     wheel_quantum : float
-        Wheel-speed resolution [m/s]; 0 means none.
+        Wheel-speed resolution [m/s], in [0, 1] and at most `max_wheel_speed`; 0 means none.
+        The applied speeds are its multiples within the speed limit.
     quantizer : str
         'error_feedback': the rounding error is carried into the next period (our robust
         design, see the README); 'plain': each command is rounded on its own.
@@ -655,16 +674,19 @@ class Actuators:
     max_tilt_rate: float = math.inf
 
     def __post_init__(self) -> None:
-        _limit("actuators.max_wheel_speed", self.max_wheel_speed, "m/s")
-        _limit("actuators.max_wheel_accel", self.max_wheel_accel, "m/s^2")
+        for name, hi, unit in LIMIT_RANGES:
+            _limit(f"actuators.{name}", getattr(self, name), hi, unit)
         _in_range("actuators.wheel_quantum", self.wheel_quantum, 0.0, 1.0, "m/s")
+        # The levels are the multiples of the quantum within the limit: at least one above 0.
+        _require(self.wheel_quantum <= self.max_wheel_speed, "actuators.wheel_quantum",
+                 f"<= actuators.max_wheel_speed ({self.max_wheel_speed:g} m/s)",
+                 self.wheel_quantum)
         _require(self.quantizer in QUANTIZERS, "actuators.quantizer",
                  f"one of {', '.join(QUANTIZERS)}", self.quantizer)
         _in_range("actuators.tilt_min", self.tilt_min, -1.55, 1.55, "rad")
         _in_range("actuators.tilt_max", self.tilt_max, -1.55, 1.55, "rad")
         _require(self.tilt_min < self.tilt_max, "actuators.tilt_max",
                  f"> actuators.tilt_min ({self.tilt_min:g})", self.tilt_max)
-        _limit("actuators.max_tilt_rate", self.max_tilt_rate, "rad/s")
 
     @property
     def is_ideal(self) -> bool:
@@ -707,15 +729,16 @@ class Supervisor:
     blend_time: float = 0.5
 
     def __post_init__(self) -> None:
-        _in_range("supervisor.si_threshold", self.si_threshold, 0.0, 10_000.0, "px")
-        _in_range("supervisor.hysteresis", self.hysteresis, 0.0, 10_000.0, "px")
+        _in_range("supervisor.si_threshold", self.si_threshold, 0.0, MAX_SI_PX, "px")
+        _in_range("supervisor.hysteresis", self.hysteresis, 0.0, MAX_SI_PX, "px")
         for name in ("kp", "ki"):
             value = getattr(self, name)
             _require(len(value) == 3, f"supervisor.{name}", "3 numbers", value)
             for i in range(3):
-                _in_range(f"supervisor.{name}[{i}]", value[i], 0.0, 100.0)
-        for i in range(3):
-            _require(self.kp[i] > 0, f"supervisor.kp[{i}]", "> 0", self.kp[i])
+                if name == "kp":
+                    _up_to(f"supervisor.kp[{i}]", value[i], 100.0, "")
+                else:
+                    _in_range(f"supervisor.ki[{i}]", value[i], 0.0, 100.0)
         _in_range("supervisor.max_speed", self.max_speed, 1e-3, 10.0, "m/s")
         _in_range("supervisor.max_turn_rate", self.max_turn_rate, 1e-3, 20.0, "rad/s")
         _in_range("supervisor.max_tilt_rate", self.max_tilt_rate, 1e-3, 20.0, "rad/s")
@@ -899,6 +922,8 @@ class Scenario:
         lo, hi = cam.y_range()
         _require(lo <= ctl.desired[1] <= hi, "controller.desired[1]",
                  f"in [{lo:g}, {hi:g}] px (inside the image)", ctl.desired[1])
+        _require(ctl.desired[2] <= cam.image_width, "controller.desired[2]",
+                 f"in (0, {cam.image_width}] px (no wider than the image)", ctl.desired[2])
 
     def _check_initial_view(self) -> None:
         """The target must start in front of the camera (eq. 2) and inside the image."""

@@ -203,7 +203,7 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
 
         refused = set_parameters(Parameter("rho", value=[-1.0, 0.125, 0.0625]))[0]
         assert not refused.successful
-        assert refused.reason == "rho refused: controller.rho[0]: must be > 0 (got -1.0)"
+        assert refused.reason == "rho refused: controller.rho[0]: must be in (0, 1000] (got -1.0)"
         assert get("rho") == [0.0625, 0.125, 0.0625]
         outside = set_parameters(Parameter("desired", value=[0.0, 500.0, 35.0]))[0]
         assert not outside.successful and "controller.desired[1]: must be in [-120, 120]" \

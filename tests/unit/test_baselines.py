@@ -133,7 +133,7 @@ def test_a_bad_kind_or_gain_is_one_line() -> None:
     with pytest.raises(ParameterError, match=r"^controller\.kind: must be one of tsai_song, "
                        r"ibvs, pid, pbvs \(got 'lqr'\)$"):
         scenario_from_dict({"controller": {"kind": "lqr"}})
-    with pytest.raises(ParameterError, match=r"^controller\.pbvs_gain\[1\]: must be > 0"):
+    with pytest.raises(ParameterError, match=r"^controller\.pbvs_gain\[1\]: must be in \(0, 100\]"):
         scenario_from_dict({"controller": {"pbvs_gain": [0.3, 0.0, 0.8]}})
     with pytest.raises(ParameterError, match=r"^simulation\.hold: must be 'zoh' with a baseline"):
         scenario_from_dict({"controller": {"kind": "pid"}, "simulation": {"hold": "continuous"},

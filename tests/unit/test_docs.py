@@ -3,7 +3,9 @@
 
 import importlib
 import inspect
+import math
 import re
+from pathlib import Path
 
 import pytest
 
@@ -31,6 +33,7 @@ MODULES = [
     "tiltrack.ros.settings",
     "tiltrack.progress",
     "tiltrack.extras",
+    "tiltrack.experiments.soak",
 ]
 try:  # the vision extra; installed by `make test`
     import cv2  # noqa: F401
@@ -124,3 +127,71 @@ def test_the_readme_synopsis_is_the_help() -> None:
     for command, flags in helped.items():
         # --ros-args is rclpy's (everything after it goes to the node), not an option of ours.
         assert readme[command] - {"--ros-args"} == flags, command
+
+
+_INTERVAL = re.compile(r"([\[(])\s*([^,\[\]()]+?),\s*([^,\[\]()]+?)\s*([\])])")
+
+
+def _endpoint(text: str) -> float | None:
+    """A README or message endpoint as a number: 1e6, -2 pi, -pi/2, 2^63 - 1; None if it is
+    not one (a name such as `gate`)."""
+    expr = text.replace("^", "**").replace(",", "")
+    expr = re.sub(r"(\d)\s*pi", r"\1*pi", expr)
+    if not re.fullmatch(r"[-+0-9.e*/ ]+", expr.replace("pi", "")):
+        return None
+    return float(eval(expr, {"__builtins__": {}}, {"pi": math.pi}))  # digits and pi only
+
+
+def _intervals(text: str) -> list[tuple[str, float | None, float | None, str]]:
+    return [(m[0], _endpoint(m[1]), _endpoint(m[2]), m[3]) for m in _INTERVAL.findall(text)]
+
+
+def _readme_row(section: str, key: str) -> str:
+    text = (ROOT / "README.md").read_text()
+    start = text.index(f"\n`[{section}]`")
+    table = text[start:text.index("\n\n", text.index("| --- |", start))]
+    rows = [row for row in table.splitlines()
+            if row.startswith("| ") and f"`{key}`" in row.split("|")[1]]
+    assert len(rows) == 1, (section, key)
+    return rows[0]
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# Ranges that hang on another setting: the README says so in words.
+DEPENDENT_RANGES = {"camera.cx": "inside the image", "camera.cy": "inside the image",
+                    "controller.desired": "inside the image",
+                    "estimator.gross_gate": "[`gate`, 1e6]"}
+
+
+def test_the_readme_gives_every_numeric_settings_range() -> None:
+    # Issue 14: the range each one-line error states is in the README's key table.
+    from tests.unit.test_bad_inputs import _numeric_settings
+    from tiltrack.params import ParameterError, Scenario
+    from tiltrack.scenario import scenario_from_dict
+
+    missing = []
+    for section, key, element, value in _numeric_settings():
+        given: object = value
+        if element is not None:
+            given = list(getattr(getattr(Scenario(), section), key))
+            given[element] = value  # type: ignore[index]
+        with pytest.raises(ParameterError) as info:
+            scenario_from_dict({section: {key: given}})
+        stated = _intervals(str(info.value).split(" (got ")[0])
+        if not stated:
+            continue  # a product's cap (duration x rate) or a sign, stated in words
+        row = _readme_row(section, key)
+        name = f"{section}.{key}"
+        if name in DEPENDENT_RANGES:
+            if DEPENDENT_RANGES[name] not in row:
+                missing.append(name)
+            continue
+        def same(x: float | None, y: float | None) -> bool:
+            return x is not None and y is not None and math.isclose(x, y, rel_tol=1e-5)
+
+        if not any(same(lo, a) and same(hi, b) and (o1, c1) == (o2, c2)
+                   for o1, lo, hi, c1 in stated for o2, a, b, c2 in _intervals(row)):
+            missing.append(f"{name}: {stated[0]}")
+    assert not missing, missing

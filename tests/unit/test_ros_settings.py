@@ -33,7 +33,7 @@ def test_every_parameter_has_a_value(paper: Scenario) -> None:
 
 
 @pytest.mark.parametrize(("changes", "reason"), [
-    ({"rho": [-1.0, 0.125, 0.0625]}, "rho refused: controller.rho[0]: must be > 0 (got -1.0)"),
+    ({"rho": [-1.0, 0.125, 0.0625]}, "rho refused: controller.rho[0]: must be in (0, 1000] (got -1.0)"),
     ({"beta": [1.0, 2.0]}, "beta refused: controller.beta: expected a list of 3 numbers"),
     ({"desired": [0.0, 500.0, 35.0]}, "controller.desired[1]: must be in [-120, 120] px"),
     ({"fx": 0.0}, "fx refused: camera.fx: must be in (0, 100000] px (got 0.0)"),
@@ -77,7 +77,8 @@ def test_a_change_of_tilt_limits_keeps_the_belief_valid(paper: Scenario) -> None
     ({"integral": 1}, "integral refused: controller.integral: expected true or false (got 1)"),
     ({"image_width": 640.5}, "image_width refused: camera.image_width: expected an integer"),
     ({"tilt_joint": 3}, "tilt_joint refused: tilt_joint: expected a string (got 3)"),
-    ({"max_wheel_speed": -0.1}, "max_wheel_speed refused: actuators.max_wheel_speed: must be > 0"),
+    ({"max_wheel_speed": -0.1},
+     "max_wheel_speed refused: actuators.max_wheel_speed: must be in (0, 100] m/s or inf"),
 ])
 def test_wrong_types_are_refused_in_one_line(paper: Scenario, changes: dict[str, object],
                                              reason: str) -> None:
