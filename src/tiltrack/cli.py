@@ -24,6 +24,7 @@ import io
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +32,74 @@ import numpy as np
 
 from tiltrack.extras import install_hint
 from tiltrack.params import ParameterError, Scenario
+from tiltrack.ros.settings import MAX_WAIT_S
 from tiltrack.sim.result import EXIT_INTERRUPTED
 
 EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors as the project's: one line, exit 2 (the usage is in --help)."""
+
+    def error(self, message: str) -> Any:  # argparse's hook; never returns
+        self.exit(EXIT_BAD_INPUT, f"tiltrack: error: {message} (see {self.prog} --help)\n")
+
+
+@dataclass(frozen=True)
+class NumberArgument:
+    """An argparse type: a number in [lo, hi] (or (lo, hi] with `open_low`), refused in one line
+    that names the range.
+
+    Attributes
+    ----------
+    lo, hi : float
+        The range.
+    unit : str
+        Its unit, for the message.
+    integer : bool
+        Whole numbers only.
+    open_low : bool
+        `lo` itself is out.
+    """
+
+    lo: float
+    hi: float
+    unit: str = ""
+    integer: bool = False
+    open_low: bool = False
+
+    @property
+    def allowed(self) -> str:
+        """The range as the messages give it: "in (0, 1000] Hz"."""
+        unit = f" {self.unit}" if self.unit else ""
+        return f"in {'(' if self.open_low else '['}{self.lo:g}, {self.hi:g}]{unit}"
+
+    def __call__(self, text: str) -> float | int:
+        """The value of `text`, or `argparse.ArgumentTypeError`."""
+        try:
+            value: float | int = int(text) if self.integer else float(text)
+        except ValueError:
+            kind = "an integer" if self.integer else "a number"
+            raise argparse.ArgumentTypeError(f"must be {kind} {self.allowed} (got {text!r})"
+                                             ) from None
+        finite = self.integer or math.isfinite(value)  # (an int may be too large for a float)
+        if not (finite and (self.lo < value if self.open_low else self.lo <= value)
+                and value <= self.hi):
+            raise argparse.ArgumentTypeError(f"must be {self.allowed} (got {text})")
+        return value
+
+
+# Each numeric option's range, one home: what a robot, a camera and this machine can mean.
+SECONDS = NumberArgument(0.0, 86_400.0, "s", open_low=True)  # up to a day
+FRAME_RATE = NumberArgument(0.0, 1000.0, "Hz", open_low=True)
+GIF_SECONDS = NumberArgument(0.0, 600.0, "s", open_low=True)
+FRAME_INDEX = NumberArgument(0, 10_000_000, integer=True)
+SQUARE_SIDE = NumberArgument(0.0, 1.0, "m", open_low=True)
+STRIDE = NumberArgument(1, 10_000, integer=True)
+TRIALS = NumberArgument(1, 1000, integer=True)
+WORKERS = NumberArgument(1, 1024, integer=True)
+RATE_FACTOR = NumberArgument(0.0, 1000.0, open_low=True)
+WAIT_SECONDS = NumberArgument(0.0, MAX_WAIT_S, "s")
 
 
 def _resolve(spec: str) -> Scenario:
@@ -179,8 +245,6 @@ def _calibrate(args: argparse.Namespace) -> None:
     from tiltrack.vision.calibrate import calibrate, source_frames, write_calibration
 
     board = parse_board(args.board, args.square, args.charuco)
-    if not 1 <= args.stride <= 10_000:
-        raise ParameterError(f"--stride: must be in [1, 10000] (got {args.stride})")
     if args.out.suffix.lower() not in (".yaml", ".yml", ".xml"):
         raise ParameterError(f"--out: must end in .yaml, .yml or .xml (got {str(args.out)!r})")
     result = calibrate(source_frames(args.source), board, args.stride)
@@ -200,9 +264,6 @@ def _live(args: argparse.Namespace) -> int:
     from tiltrack.vision.live import COMMAND_COLUMNS, run_live
 
     scenario = _resolve(args.scenario) if args.scenario else ScenarioType()
-    for name, value in (("--duration", args.duration), ("--fps", args.fps)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise ParameterError(f"{name}: must be > 0 (got {value})")
     sinks: list[Any] = []
 
     def make_sink(live: ScenarioType) -> Any:
@@ -303,8 +364,6 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
         if kind not in CONTROLLER_KINDS:
             raise ParameterError(f"--controllers: must be among {', '.join(CONTROLLER_KINDS)} "
                                  f"(got {kind!r})")
-    if not 1 <= seeds <= 1000:
-        raise ParameterError(f"--seeds: must be in [1, 1000] (got {seeds})")
     total = len(suite.SUITE) * len(kinds) * seeds
     with progress_bar(total, "suite", unit="trial") as progress:
         rows = suite.run_suite(kinds, seeds, progress=progress)
@@ -341,8 +400,6 @@ def _sweep(args: argparse.Namespace) -> None:
     if not path.exists() and path.suffix != ".toml" and "/" not in args.spec:
         path = sweep.shipped_spec(args.spec)
     spec = sweep.load_spec(path, _resolve)  # every point checked before any work
-    if args.workers is not None and not 1 <= args.workers <= 1024:
-        raise ParameterError(f"--workers: must be in [1, 1024] (got {args.workers})")
     if not args.in_process:
         try:
             import dask.distributed  # noqa: F401
@@ -372,7 +429,7 @@ def _sweep(args: argparse.Namespace) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tiltrack", description=__doc__.split("\n")[0])
+    parser = _Parser(prog="tiltrack", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     paper = sub.add_parser("paper", help="run the paper's experiment (Table I, Fig. 5)")
     paper.add_argument("--out", required=True, type=Path, help="output folder")
@@ -384,7 +441,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--video", type=Path, help="write the camera's view with an overlay "
                      "(.mp4, or a lossless .avi)")
     run.add_argument("--gif", type=Path, help="write the start of the run as an animated GIF")
-    run.add_argument("--gif-seconds", type=float, default=8.0,
+    run.add_argument("--gif-seconds", type=GIF_SECONDS, default=8.0,
                      help="how much of the run the GIF shows [s] (default 8)")
     run.add_argument("--raw", action="store_true",
                      help="the video without the overlay (a .avi replays exactly in `live`)")
@@ -394,8 +451,8 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML)")
     live.add_argument("--scenario", help="scenario file or built-in name for the controller, "
                       "the camera and the initial pose (default: the defaults)")
-    live.add_argument("--duration", type=float, help="seconds to run (needed for a camera)")
-    live.add_argument("--fps", type=float, help="frame rate, when the source does not say")
+    live.add_argument("--duration", type=SECONDS, help="seconds to run (needed for a camera)")
+    live.add_argument("--fps", type=FRAME_RATE, help="frame rate, when the source does not say")
     live.add_argument("--out", required=True, type=Path, help="output folder (commands.csv)")
     live.add_argument("--video", type=Path, help="write the view with the overlay (.mp4)")
     live.add_argument("--quiet", action="store_true", help="no line per frame on stdout")
@@ -404,7 +461,7 @@ def _parser() -> argparse.ArgumentParser:
     pick = vis_sub.add_parser("pick-colour", help="print the [vision] lines that select the "
                               "ball's colour inside a box")
     pick.add_argument("--source", required=True, help="an image or a video file")
-    pick.add_argument("--frame", type=int, default=0, help="the video's frame (default 0)")
+    pick.add_argument("--frame", type=FRAME_INDEX, default=0, help="the video's frame (default 0)")
     pick.add_argument("--box", required=True, help="X,Y,W,H [px]: a box around the ball")
     cal = sub.add_parser("calibrate", help="calibrate a camera from views of a chessboard "
                          "or a ChArUco board (the vision extra)")
@@ -412,20 +469,20 @@ def _parser() -> argparse.ArgumentParser:
                      "camera index")
     cal.add_argument("--board", required=True, help="COLSxROWS: a chessboard's inner corners, "
                      "or a ChArUco board's squares")
-    cal.add_argument("--square", required=True, type=float, help="a square's side [m]")
+    cal.add_argument("--square", required=True, type=SQUARE_SIDE, help="a square's side [m]")
     cal.add_argument("--charuco", action="store_true", help="a ChArUco board (dictionary "
                      "5x5_100, markers 0.7 of a square)")
-    cal.add_argument("--stride", type=int, default=1, help="use every N-th frame (default 1)")
+    cal.add_argument("--stride", type=STRIDE, default=1, help="use every N-th frame (default 1)")
     cal.add_argument("--out", required=True, type=Path, help="the calibration file (.yaml, "
                      "or .xml), as `live --calibration` reads it")
     rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
     rob.add_argument("--out", required=True, type=Path, help="output folder")
-    rob.add_argument("--trials", type=int, default=8,
+    rob.add_argument("--trials", type=TRIALS, default=8,
                      help="seeded trials per cell of the Theorem 2 maps (default 8)")
     su = sub.add_parser("suite", help="every controller on the benchmark suite's scenarios")
     su.add_argument("--controllers", nargs="+", default=None, metavar="KIND",
                     help="controller kinds (default: all: tsai_song ibvs pid pbvs)")
-    su.add_argument("--seeds", type=int, default=4,
+    su.add_argument("--seeds", type=TRIALS, default=4,
                     help="seeded trials per controller and scenario (default 4)")
     su.add_argument("--out", required=True, type=Path, help="output folder")
     sw = sub.add_parser("sweep", help="a Monte Carlo sweep over scenario keys, on Dask")
@@ -434,7 +491,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", required=True, type=Path, help="output folder (a rerun resumes)")
     sw.add_argument("--scheduler", help="address of a running Dask scheduler (default: a "
                     "local cluster, one worker per core)")
-    sw.add_argument("--workers", type=int, help="the local cluster's workers")
+    sw.add_argument("--workers", type=WORKERS, help="the local cluster's workers")
     sw.add_argument("--in-process", action="store_true", help="no Dask: the chunks here")
     ros = sub.add_parser("ros", help="ROS 2 nodes (the ros extra); ROS arguments follow "
                          "--ros-args")
@@ -444,18 +501,18 @@ def _parser() -> argparse.ArgumentParser:
                      "the controller's defaults (default: paper)")
     ctl.add_argument("--detector", choices=["blob", "aruco", "face"],
                      help="detect in camera/image_raw instead of reading target/roi")
-    ctl.add_argument("--duration", type=float, help="wall seconds to run (default: until "
+    ctl.add_argument("--duration", type=SECONDS, help="wall seconds to run (default: until "
                      "interrupted)")
     ctl.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML) "
                      "for the intrinsics (a CameraInfo on camera_info replaces them)")
     ctl.add_argument("--stats", type=Path, help="write the step latency statistics (JSON)")
     rsim = ros_sub.add_parser("sim", help="a scenario's world, publishing what a robot would")
     rsim.add_argument("scenario", help="a scenario TOML file, or a built-in name")
-    rsim.add_argument("--rate-factor", type=float, default=1.0,
+    rsim.add_argument("--rate-factor", type=RATE_FACTOR, default=1.0,
                       help="simulated seconds per wall second (default 1: real time)")
     rsim.add_argument("--lockstep", action="store_true",
                       help="wait for the controller's answer every period (as fast as it goes)")
-    rsim.add_argument("--duration", type=float, help="simulated seconds (overrides the "
+    rsim.add_argument("--duration", type=SECONDS, help="simulated seconds (overrides the "
                       "scenario's)")
     rsim.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
                       help="see through rendered frames and this detector (overrides [vision])")
@@ -469,7 +526,7 @@ def _parser() -> argparse.ArgumentParser:
     rsim.add_argument("--tilt-interface", choices=["velocity", "position"],
                       help="what the ros2_control command holds (its tilt_command_interface)")
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
-    rsim.add_argument("--wait", type=float, default=30.0, help="wall seconds to wait for a "
+    rsim.add_argument("--wait", type=WAIT_SECONDS, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved TOML")
@@ -524,7 +581,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "--ros-args" in argv:
         at = argv.index("--ros-args")
         argv, ros_args = argv[:at], argv[at:]
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as stop:  # --help (0), or a bad argument in one line (2)
+        return stop.code if isinstance(stop.code, int) else EXIT_BAD_INPUT
     try:
         if args.command == "paper":
             from tiltrack.scenario import load_builtin
@@ -543,8 +603,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "calibrate":
             _calibrate(args)
         elif args.command == "robustness":
-            if not 1 <= args.trials <= 1000:
-                raise ParameterError(f"--trials: must be in [1, 1000] (got {args.trials})")
             _robustness(args.out, args.trials)
         elif args.command == "suite":
             _suite(args.out, args.controllers, args.seeds)

@@ -20,6 +20,7 @@ from typing import Any
 
 import tomli_w
 
+from tiltrack.files import read_toml
 from tiltrack.model.projection import MIN_DEPTH, features_from_camera
 from tiltrack.params import (
     Actuators,
@@ -225,15 +226,7 @@ def load_scenario(path: str | Path) -> Scenario:
     Scenario
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ParameterError(f"scenario file: cannot read {str(path)!r} ({exc.strerror})") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"scenario file: {str(path)!r} is not valid TOML ({exc})") from exc
-    return scenario_from_dict(data, default_name=path.stem)
+    return scenario_from_dict(read_toml(path, "scenario file"), default_name=path.stem)
 
 
 def builtin_names() -> list[str]:

@@ -164,7 +164,6 @@ def test_bad_live_input_gets_one_line_and_exit_2(rendered: tuple, tmp_path: Path
         (["--source", str(video), "--calibration", str(tmp_path / "none.yaml")],
          "is not a readable file"),
         (["--source", str(video), "--scenario", "paper"], "estimator.kind: 'true'"),
-        (["--source", str(video), "--fps", "-3"], "--fps: must be > 0"),
     ]
     for extra, message in cases:
         code = main(["live", "--detector", "blob", "--out", str(tmp_path / "o"), *extra])
@@ -172,9 +171,15 @@ def test_bad_live_input_gets_one_line_and_exit_2(rendered: tuple, tmp_path: Path
         assert code == 2, extra
         assert message in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
-    with pytest.raises(SystemExit) as info:
-        main(["live", "--source", str(video), "--detector", "sift", "--out", str(tmp_path)])
-    assert info.value.code == 2
+    assert main(["live", "--source", str(video), "--detector", "sift", "--out",
+                 str(tmp_path)]) == 2
+    capsys.readouterr()
+    # argparse's errors are one line too.
+    assert main(["live", "--source", str(video), "--detector", "blob", "--fps=-3", "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("tiltrack: error: argument --fps: must be in (0, 1000] Hz (got -3)")
     with pytest.raises(ParameterError, match=r"camera\.image_width"):
         run_live(str(video), "blob", load_builtin("face"))  # 640 x 480 camera, 320 x 240 video
 

@@ -105,9 +105,7 @@ def test_run_with_vision_writes_the_detector_statistics(tmp_path: Path,
 
 
 def test_unknown_detector_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit) as info:
-        main(["run", "static", "--vision", "sift", "--out", str(tmp_path)])
-    assert info.value.code == 2
+    assert main(["run", "static", "--vision", "sift", "--out", str(tmp_path)]) == 2
     bad = tmp_path / "bad.toml"
     bad.write_text('[vision]\ndetector = "sift"\n')
     assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2

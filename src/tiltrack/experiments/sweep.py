@@ -42,7 +42,6 @@ theorem2_map`) include the robustness maps of Theorem 2, which `tiltrack robustn
 import dataclasses
 import itertools
 import math
-import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.files import read_toml
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.scenario import SECTIONS, scenario_from_dict, scenario_to_dict
 from tiltrack.sim.layout import METRIC_COLUMNS
@@ -259,12 +259,7 @@ def load_spec(path: str | Path, resolve: Callable[[str], Scenario]) -> SweepSpec
     SweepSpec
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError(f"sweep: cannot read {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"sweep: {path} is not valid TOML: {exc}") from None
+    data = read_toml(path, "sweep")
 
     def near(name: str) -> Scenario:
         local = path.parent / name

@@ -19,7 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.progress import progress_bar
-from tiltrack.ros.settings import NodeSettings
+from tiltrack.ros.settings import MAX_WAIT_S, NodeSettings
 from tiltrack.sim.result import EXIT_INTERRUPTED, RunInterrupted
 
 __all__ = ["latency_stats", "run_controller", "run_sim"]
@@ -143,8 +143,8 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
     """
     from tiltrack.ros.sim_node import SimulatorNode
 
-    if not (math.isfinite(wait) and 0 <= wait <= 3600):
-        raise ParameterError(f"--wait: must be in [0, 3600] s (got {wait})")
+    if not (math.isfinite(wait) and 0 <= wait <= MAX_WAIT_S):
+        raise ParameterError(f"--wait: must be in [0, {MAX_WAIT_S:g}] s (got {wait})")
     context = _init(ros_args)
     try:
         node = SimulatorNode(scenario, rate_factor, lockstep, publish_image, tilt=tilt,

@@ -57,6 +57,9 @@ ROS_PARAMETERS: dict[str, tuple[str, str]] = {
 """ROS parameter name -> (scenario section, field) of the controller's belief."""
 
 
+MAX_WAIT_S = 3600.0
+"""Longest wall time the simulator node waits for a controller before it starts [s]."""
+
 TILT_COMMANDS = ("velocity", "position", "ros2_control")
 """The tilt's outputs (`NodeSettings.tilt_command`)."""
 
@@ -234,7 +237,8 @@ def _converted(where: str, value: Any, cls: type, field: str) -> Any:
 
 def _unknown(name: str) -> ParameterError:
     known = [*ROS_PARAMETERS, *NODE_PARAMETERS]
-    return ParameterError(f"{name}: unknown parameter{did_you_mean(name, known)} (known: "
+    shown = name if name.isidentifier() else repr(name)  # one line, whatever the name holds
+    return ParameterError(f"{shown}: unknown parameter{did_you_mean(name, known)} (known: "
                           f"{', '.join(known)})")
 
 

@@ -112,10 +112,14 @@ def read_frame(source: str, frame: int = 0) -> NDArray[np.uint8]:
         if frame != 0:
             raise ParameterError(f"--frame: {source!r} is an image: its only frame is 0")
         return np.asarray(image, dtype=np.uint8)
-    capture = cv2.VideoCapture(source)
+    from tiltrack.vision.live import open_source  # the one reader of videos
+
     try:
-        if not capture.isOpened():
-            raise ParameterError(f"--source: cannot read {source!r} as an image or a video")
+        capture = open_source(source)
+    except ParameterError:
+        raise ParameterError(f"--source: cannot read {source!r} as an image or a video"
+                             ) from None
+    try:
         for k in range(frame + 1):
             ok, image = capture.read()
             if not ok:

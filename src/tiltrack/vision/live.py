@@ -9,6 +9,7 @@ a video the simulator rendered, the commands are those of the simulation, frame 
 """
 
 import dataclasses
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -17,16 +18,26 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.params import Camera, ParameterError, Scenario, Sensing, Simulation
+from tiltrack.params import (
+    MAX_FOCAL_PX,
+    MAX_IMAGE_PX,
+    MAX_STEPS,
+    Camera,
+    ParameterError,
+    Scenario,
+    Sensing,
+    Simulation,
+)
 from tiltrack.progress import progress_bar
 from tiltrack.sim.layout import COL
 from tiltrack.sim.loop import run_loop
 from tiltrack.sim.result import RunInterrupted
 from tiltrack.vision.camera import Sink, VideoCamera
 
-__all__ = ["COMMAND_COLUMNS", "LiveRun", "calibration_intrinsics", "open_source", "read_calibration",
-           "run_live"]
+__all__ = ["COMMAND_COLUMNS", "LiveRun", "calibration_intrinsics", "is_camera_index",
+           "open_source", "read_calibration", "run_live"]
 
+MAX_CAMERA_INDEX = 1023  # OpenCV's camera indices (V4L2 devices /dev/video0 ...)
 COMMAND_COLUMNS = ("t", "frame", "v", "w", "w_t", "wheel_r", "wheel_l", "mode", "status",
                    "x_i_meas", "y_i_meas", "d_x_meas", "si")
 """Columns of the live mode's commands.csv (the trace's, without the simulator's truth)."""
@@ -63,18 +74,39 @@ def read_calibration(path: str | Path) -> tuple[dict[str, float], NDArray[np.flo
                              f"({str(detail).strip().splitlines()[0]})") from None
     if not storage.isOpened():
         raise ParameterError(f"{where} is not an OpenCV calibration file")
-    matrix = storage.getNode("camera_matrix").mat()
-    if matrix is None or np.shape(matrix) != (3, 3):
-        raise ParameterError(f"{where}: needs camera_matrix, a 3 x 3 matrix")
-    out = {"fx": float(matrix[0, 0]), "fy": float(matrix[1, 1]), "cx": float(matrix[0, 2]),
-           "cy": float(matrix[1, 2])}
+    try:
+        matrix = storage.getNode("camera_matrix").mat()
+        if matrix is None or np.shape(matrix) != (3, 3):
+            raise ParameterError(f"{where}: needs camera_matrix, a 3 x 3 matrix")
+        out = {"fx": float(matrix[0, 0]), "fy": float(matrix[1, 1]), "cx": float(matrix[0, 2]),
+               "cy": float(matrix[1, 2])}
+        for key in ("image_width", "image_height"):
+            node = storage.getNode(key)
+            if not node.empty():
+                out[key] = float(node.real())
+        node = storage.getNode("distortion_coefficients")
+        distortion = None if node.empty() else np.asarray(node.mat(), float).ravel()
+    finally:
+        storage.release()
+    # The camera's own ranges (`tiltrack.params.Camera`), said of the file.
+    for key in ("fx", "fy"):
+        if not (math.isfinite(out[key]) and 0 < out[key] <= MAX_FOCAL_PX):
+            raise ParameterError(f"{where}: camera_matrix's {key} must be in "
+                                 f"(0, {MAX_FOCAL_PX:g}] px (got {out[key]!r})")
     for key in ("image_width", "image_height"):
-        node = storage.getNode(key)
-        if not node.empty():
-            out[key] = float(node.real())
-    node = storage.getNode("distortion_coefficients")
-    distortion = None if node.empty() else np.asarray(node.mat(), float).ravel()
-    storage.release()
+        size = out.get(key, 1.0)
+        if not (math.isfinite(size) and size == int(size) and 1 <= size <= MAX_IMAGE_PX):
+            raise ParameterError(f"{where}: {key} must be an integer in [1, {MAX_IMAGE_PX}] "
+                                 f"(got {out[key]!r})")
+    for key, side in (("cx", "image_width"), ("cy", "image_height")):
+        hi = out.get(side, MAX_IMAGE_PX)
+        if not (math.isfinite(out[key]) and 0 <= out[key] <= hi):
+            raise ParameterError(f"{where}: camera_matrix's {key} must be in [0, {hi:g}] px "
+                                 f"(got {out[key]!r})")
+    if distortion is not None and not (distortion.size in (4, 5, 8, 12, 14)
+                                       and np.all(np.isfinite(distortion))):
+        raise ParameterError(f"{where}: distortion_coefficients must be 4, 5, 8, 12 or 14 "
+                             f"finite numbers (got {distortion.size})")
     return out, distortion
 
 
@@ -95,6 +127,20 @@ def calibration_intrinsics(path: str | Path) -> dict[str, float | int]:
     return {k: (int(v) if k.startswith("image_") else v) for k, v in intrinsics.items()}
 
 
+def is_camera_index(source: str) -> bool:
+    """Whether a --source names a camera ('0', '1', ...) rather than a file.
+
+    Parameters
+    ----------
+    source : str
+
+    Returns
+    -------
+    bool
+    """
+    return source.isascii() and source.isdigit()  # ('¹' is a digit to str.isdigit, not to int)
+
+
 def open_source(source: str) -> Any:
     """An opened `cv2.VideoCapture` of a file path or a camera index.
 
@@ -107,14 +153,23 @@ def open_source(source: str) -> Any:
     -------
     cv2.VideoCapture
     """
-    if source.isdigit():
-        capture = cv2.VideoCapture(int(source))
+    if is_camera_index(source):
+        if int(source) > MAX_CAMERA_INDEX:
+            raise ParameterError(f"--source: a camera index must be in [0, {MAX_CAMERA_INDEX}] "
+                                 f"(got {source})")
+        opened: int | str = int(source)
         what = f"camera {source}"
     else:
         if not Path(source).is_file():
             raise ParameterError(f"--source: {source!r} is not a file or a camera index")
-        capture = cv2.VideoCapture(source)
-        what = repr(source)
+        opened, what = source, repr(source)
+    # OpenCV logs each backend it tries; the error below is the one line that counts.
+    quiet = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        capture = cv2.VideoCapture(opened)
+    finally:
+        cv2.utils.logging.setLogLevel(quiet)
     if not capture.isOpened():
         raise ParameterError(f"--source: cannot open {what} as a video")
     return capture
@@ -176,9 +231,14 @@ def run_live(source: str, detector: str, scenario: Scenario,
             raise ParameterError("--fps: the source gives no frame rate; say it with --fps")
         count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
         if duration is None:
+            if count <= 0 and not is_camera_index(source):
+                raise ParameterError(f"--source: {source!r} holds no frames")
             if count <= 0:
                 raise ParameterError("--duration: a camera source needs a duration [s]")
             duration = count / rate
+        if duration * rate > MAX_STEPS:  # checked before the run is prepared, named here
+            raise ParameterError(f"--duration: must be <= {MAX_STEPS} frames at {rate:g} Hz "
+                                 f"(got {duration:g} s)")
         width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
         height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
         cam = scenario.camera
