@@ -92,7 +92,7 @@ class NumberArgument:
 # Each numeric option's range, one home: what a robot, a camera and this machine can mean.
 SECONDS = NumberArgument(0.0, 86_400.0, "s", open_low=True)  # up to a day
 FRAME_RATE = NumberArgument(0.0, 1000.0, "Hz", open_low=True)
-GIF_SECONDS = NumberArgument(0.0, 600.0, "s", open_low=True)
+GIF_SECONDS = NumberArgument(0.0, 60.0, "s", open_low=True)  # a GIF holds every frame
 FRAME_INDEX = NumberArgument(0, 10_000_000, integer=True)
 SQUARE_SIDE = NumberArgument(0.0, 1.0, "m", open_low=True)
 STRIDE = NumberArgument(1, 10_000, integer=True)
@@ -163,12 +163,12 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         for name, path in (("--video", video), ("--gif", gif)):
             if path is not None and not path.resolve().parent.is_dir():
                 raise ParameterError(f"{name}: no folder for {str(path)!r}")
-        if not (math.isfinite(gif_seconds) and 0 < gif_seconds <= 60):
-            raise ParameterError(f"--gif-seconds: must be in (0, 60] (got {gif_seconds})")
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
         camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
     interrupted: RunInterrupted | None = None
-    with progress_bar(scenario.simulation.n_steps, scenario.name) as progress:
+    # Ctrl-C at a step's end, so the loop always turns it into a partial result.
+    with progress_bar(scenario.simulation.n_steps, scenario.name,
+                      defer_interrupt=True) as progress:
         try:
             data = experiment.run(scenario, camera, progress)
         except RunInterrupted as stop:

@@ -50,3 +50,31 @@ def test_an_interrupted_run_writes_its_partial_results(tmp_path: Path) -> None:
     assert trace.shape == (done,)
     assert np.allclose(np.diff(trace["t"]), 1 / 30)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging left
+
+
+def test_a_deferred_ctrl_c_comes_from_the_next_update() -> None:
+    # `run` and `live` take Ctrl-C at a step's end, inside the loop that writes what was done:
+    # a signal landing anywhere else (in a library, a finalizer) is never swallowed.
+    import os
+    import signal
+
+    import pytest
+
+    from tiltrack.progress import progress_bar
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        with progress_bar(10, "test", shown=False, defer_interrupt=True) as update:
+            update(1)
+            os.kill(os.getpid(), signal.SIGINT)  # noted, not raised here
+            seen = sum(range(1000))  # the program goes on to the next update
+            assert seen == 499500
+            update(2)
+            raise AssertionError("the update did not raise")  # pragma: no cover
+    assert signal.getsignal(signal.SIGINT) is before
+    with pytest.raises(KeyboardInterrupt):  # a second Ctrl-C before the update: at once
+        with progress_bar(10, "test", shown=False, defer_interrupt=True):
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+            raise AssertionError("the second Ctrl-C did not raise")  # pragma: no cover
+    assert signal.getsignal(signal.SIGINT) is before

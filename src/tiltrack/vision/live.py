@@ -258,7 +258,8 @@ def run_live(source: str, detector: str, scenario: Scenario,
         sink = None if make_sink is None else make_sink(live)
         camera = VideoCamera(capture, detector, live, distortion, sink)
         interrupted = False
-        with progress_bar(live.simulation.n_steps, "live", unit="frame", shown=progress) as bar:
+        with progress_bar(live.simulation.n_steps, "live", unit="frame", shown=progress,
+                          defer_interrupt=True) as bar:
             try:
                 traces, _ = run_loop([live], 1, {0: camera}, progress=bar)
             except RunInterrupted as stop:  # keep the frames done
