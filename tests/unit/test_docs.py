@@ -34,6 +34,9 @@ MODULES = [
     "tiltrack.progress",
     "tiltrack.extras",
     "tiltrack.experiments.soak",
+    "tiltrack.console.protocol",
+    "tiltrack.console.access",
+    "tiltrack.console.operator",
 ]
 try:  # the vision extra; installed by `make test`
     import cv2  # noqa: F401

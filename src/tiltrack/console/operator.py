@@ -1,0 +1,128 @@
+"""The console's hand on a robot's controller: the emergency stop, pause, set points and gains.
+
+`ConsoleOperator` is a `tiltrack.sim.loop.LoopController` around the onboard controller
+(`tiltrack.control.controller.ControllerStepper`): a console's commands (`protocol.Command`)
+change what it does from the next step on, and never wait on the loop or hold it up. The
+emergency stop zeroes the commands at once and stays latched until a resume; a pause holds the
+robot still while the controller keeps its estimate; a change of parameters goes through the
+same checks as a ROS parameter (`tiltrack.ros.settings.apply_parameters`), and a refusal is its
+one-line reason, the controller unchanged.
+"""
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.console.protocol import Command
+from tiltrack.control.controller import STEP_OUTPUT, ControllerStepper
+from tiltrack.control.modes import STATUS_STOPPED
+from tiltrack.params import ParameterError, Scenario
+from tiltrack.ros.settings import ROS_PARAMETERS, NodeSettings, apply_parameters
+from tiltrack.sim.loop import Delivery
+
+__all__ = ["ConsoleOperator"]
+
+
+class ConsoleOperator:
+    """One robot's controller, as a console operates it (a `LoopController` of one trial).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The controller's belief and settings.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The belief now (after the parameters set).
+    stopped : bool
+        The emergency stop is latched.
+    paused : bool
+        Tracking is paused.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.stepper = ControllerStepper(scenario)
+        self.stopped = False
+        self.paused = False
+        self._node = NodeSettings()
+        self._output = np.zeros(1, STEP_OUTPUT)
+
+    def apply(self, command: Command) -> str | None:
+        """Carry out a console's command from the next step on.
+
+        Parameters
+        ----------
+        command : Command
+            'stop', 'resume', 'pause', 'track' or 'set'.
+
+        Returns
+        -------
+        str or None
+            None when done; else why it was refused, in one line.
+        """
+        if command.kind == "stop":
+            self.stopped = True
+        elif command.kind == "resume":
+            if self.stopped:
+                self.stepper.reset_command()  # the limits start from rest
+            self.stopped = False
+        elif command.kind == "pause":
+            self.paused = True
+        elif command.kind == "track":
+            if self.paused:
+                self.stepper.reset_command()
+            self.paused = False
+        elif command.kind == "set":
+            try:
+                belief, _ = apply_parameters(self.scenario, self._node, command.parameters)
+            except ParameterError as exc:
+                return str(exc)
+            # The controller's settings change; its belief of where things started does not
+            # (apply_parameters re-anchors the start, which only a ROS node's belief uses).
+            self.scenario = _with_sections_of(self.scenario, belief, command.parameters)
+            self.stepper.set_scenario(self.scenario)
+        else:
+            return f"{command.kind}: not taken by this source"
+        return None
+
+    def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
+             tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
+        """The commands for this period (`LoopController`), zero while stopped or paused.
+
+        Parameters
+        ----------
+        t, dt : float
+            Now and the period [s].
+        delivery : Delivery
+            The measurement that arrived (one trial).
+        odometry : ndarray, shape (1, 3)
+            (z, x, theta) by odometry.
+        tilt : ndarray, shape (1,)
+            phi [rad].
+        true_velocity : ndarray, shape (1, 3)
+            The target's velocity (estimator 'true').
+
+        Returns
+        -------
+        ndarray of STEP_OUTPUT, shape (1,)
+        """
+        features = delivery.features[0] if delivery.valid[0] else None
+        out = self.stepper.step(t, dt, features, float(delivery.capture_time[0]),
+                                tuple(delivery.capture_pose[0]), tuple(odometry[0]),
+                                float(tilt[0]), tuple(true_velocity[0]))
+        self._output[0] = out
+        if self.stopped or self.paused:
+            self._output[0]["command"] = 0.0
+            self._output[0]["status"] = STATUS_STOPPED
+            self.stepper.reset_command()  # what the robot got was zero
+        return self._output
+
+
+def _with_sections_of(scenario: Scenario, changed: Scenario, names: Any) -> Scenario:
+    """`scenario` with the sections `names` (ROS parameter names) touch taken from `changed`."""
+    sections = {ROS_PARAMETERS[name][0] for name in names}
+    return dataclasses.replace(scenario, **{s: getattr(changed, s) for s in sections})

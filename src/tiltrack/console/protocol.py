@@ -1,0 +1,143 @@
+"""What a console page may send, parsed and bounded before anything acts on it.
+
+A message is one JSON object of at most `MAX_MESSAGE_BYTES`, nested at most `MAX_DEPTH` deep:
+
+- ``{"type": "stop"}``: the emergency stop (zero commands, latched); ``{"type": "resume"}``;
+- ``{"type": "pause"}`` and ``{"type": "track"}``: hold the robot still, then track again;
+- ``{"type": "set", "parameters": {NAME: VALUE, ...}}``: the controller's parameters, by their
+  ROS names (`CONSOLE_PARAMETERS`); their values are checked later, where every change of the
+  controller's belief is (`tiltrack.ros.settings.apply_parameters`), with the same one-line
+  reasons;
+- ``{"type": "aim", "u": U, "v": V}``: a click on the image, in pixels (the blob's colour there,
+  or the search's aim).
+
+Anything else is a `ProtocolError` with a one-line reason; the server closes that connection
+and nothing else.
+"""
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["COMMANDS", "CONSOLE_PARAMETERS", "MAX_DEPTH", "MAX_MESSAGE_BYTES", "Command",
+           "ProtocolError", "parse_command"]
+
+MAX_MESSAGE_BYTES = 4096
+MAX_DEPTH = 3  # {"type": "set", "parameters": {"desired": [0, 0, 40]}} is 3 deep
+COMMANDS = ("stop", "resume", "pause", "track", "set", "aim")
+CONSOLE_PARAMETERS = ("desired", "rho", "beta", "min_si", "integral", "integral_rate",
+                      "si_threshold", "hysteresis", "supervisor_enabled", "search")
+"""The controller parameters a console may set (`tiltrack.ros.settings.ROS_PARAMETERS`' names):
+the set point and the gains; not the camera, the robot or the limits."""
+
+
+class ProtocolError(ValueError):
+    """A message the console refuses; the message says why, in one line."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """One parsed message.
+
+    Attributes
+    ----------
+    kind : str
+        One of `COMMANDS`.
+    parameters : mapping of str to value
+        'set': the parameters to change (numbers, booleans, strings or lists of numbers).
+    pixel : tuple of 2 float, or None
+        'aim': the clicked pixel (u, v), inside the image.
+    """
+
+    kind: str
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+    pixel: tuple[float, float] | None = None
+
+
+def _refuse(constant: str) -> Any:
+    raise ProtocolError(f"message: {constant} is not a number JSON allows")
+
+
+def _depth(value: Any) -> int:
+    """Containers nested in `value` (a number: 0, [1] : 1, {"a": [1]}: 2)."""
+    if isinstance(value, dict | list):
+        children = value.values() if isinstance(value, dict) else value
+        return 1 + max((_depth(v) for v in children), default=0)
+    return 0
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _parameter_value(name: str, value: Any) -> Any:
+    ok = (isinstance(value, bool | str) and len(str(value)) <= 64) or _number(value) or (
+        isinstance(value, list) and 1 <= len(value) <= 3 and all(_number(v) for v in value))
+    if not ok:
+        raise ProtocolError(f"set.{name}: must be a finite number, true or false, a short "
+                            f"string or 1 to 3 finite numbers (got {json.dumps(value)[:40]})")
+    return value
+
+
+def parse_command(raw: str | bytes, image_size: tuple[int, int]) -> Command:
+    """One message from a page, as a `Command`.
+
+    Parameters
+    ----------
+    raw : str or bytes
+        The WebSocket message.
+    image_size : tuple of 2 int
+        (width, height) of the camera's image [px]: an aim must fall inside it.
+
+    Returns
+    -------
+    Command
+
+    Raises
+    ------
+    ProtocolError
+        Oversized, not UTF-8 JSON, nested too deep, not an object, an unknown type or
+        parameter, a value of the wrong kind; one line.
+    """
+    size = len(raw.encode("utf-8", "surrogatepass") if isinstance(raw, str) else raw)
+    if size > MAX_MESSAGE_BYTES:
+        raise ProtocolError(f"message: must be at most {MAX_MESSAGE_BYTES} bytes (got {size})")
+    try:
+        data = json.loads(raw, parse_constant=_refuse)
+    except ProtocolError:
+        raise
+    except (ValueError, RecursionError):  # not JSON, not UTF-8
+        raise ProtocolError("message: must be a JSON object") from None
+    if not isinstance(data, dict):
+        raise ProtocolError("message: must be a JSON object")
+    if _depth(data) > MAX_DEPTH:
+        raise ProtocolError(f"message: must be nested at most {MAX_DEPTH} deep")
+    kind = data.get("type")
+    if kind not in COMMANDS:
+        raise ProtocolError(f"type: must be one of {', '.join(COMMANDS)} "
+                            f"(got {json.dumps(kind)[:40]})")
+    allowed = {"set": {"type", "parameters"}, "aim": {"type", "u", "v"}}.get(kind, {"type"})
+    extra = sorted(set(data) - allowed)
+    if extra:
+        raise ProtocolError(f"{kind}: unknown field {extra[0][:40]!r} (allowed: "
+                            f"{', '.join(sorted(allowed))})")
+    if kind == "set":
+        changes = data.get("parameters")
+        if not isinstance(changes, dict) or not changes:
+            raise ProtocolError("set.parameters: must be an object of at least one parameter")
+        for name in changes:
+            if name not in CONSOLE_PARAMETERS:
+                raise ProtocolError(f"set: {name[:40]!r} is not a parameter a console may set "
+                                    f"({', '.join(CONSOLE_PARAMETERS)})")
+        return Command(kind, {n: _parameter_value(n, v) for n, v in changes.items()})
+    if kind == "aim":
+        width, height = image_size
+        for key, hi in (("u", width), ("v", height)):
+            value: Any = data.get(key)
+            if not (_number(value) and 0 <= value <= hi):
+                raise ProtocolError(f"aim.{key}: must be in [0, {hi}] px "
+                                    f"(got {json.dumps(value)[:40]})")
+        return Command(kind, pixel=(float(data["u"]), float(data["v"])))
+    return Command(kind)
