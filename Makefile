@@ -21,7 +21,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(BIN)/python -m pip install -e '.[test,vision,ros,studies]'
+	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console]'
 	touch $@
 
 demo: $(VENV)/.installed

@@ -45,6 +45,12 @@ try:  # the vision extra; installed by `make test`
                 "tiltrack.vision.video", "tiltrack.vision.live"]
 except ImportError:
     pass
+try:  # the console extra; installed by `make test`
+    import starlette  # noqa: F401
+
+    MODULES += ["tiltrack.console.server"]
+except ImportError:
+    pass
 try:  # the ros extra; installed by `make test`
     import rclpy  # noqa: F401
 

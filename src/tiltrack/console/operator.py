@@ -10,6 +10,7 @@ one-line reason, the controller unchanged.
 """
 
 import dataclasses
+import threading
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,9 @@ class ConsoleOperator:
         self.paused = False
         self._node = NodeSettings()
         self._output = np.zeros(1, STEP_OUTPUT)
+        # A console's thread applies, the loop's steps: one at a time (an apply takes
+        # microseconds; the loop never waits on a connection).
+        self._lock = threading.Lock()
 
     def apply(self, command: Command) -> str | None:
         """Carry out a console's command from the next step on.
@@ -64,6 +68,10 @@ class ConsoleOperator:
         str or None
             None when done; else why it was refused, in one line.
         """
+        with self._lock:
+            return self._apply(command)
+
+    def _apply(self, command: Command) -> str | None:
         if command.kind == "stop":
             self.stopped = True
         elif command.kind == "resume":
@@ -110,6 +118,11 @@ class ConsoleOperator:
         -------
         ndarray of STEP_OUTPUT, shape (1,)
         """
+        with self._lock:
+            return self._step(t, dt, delivery, odometry, tilt, true_velocity)
+
+    def _step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
+              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
         features = delivery.features[0] if delivery.valid[0] else None
         out = self.stepper.step(t, dt, features, float(delivery.capture_time[0]),
                                 tuple(delivery.capture_pose[0]), tuple(odometry[0]),

@@ -1,0 +1,200 @@
+"""The console's web server (Starlette on uvicorn; the `console` extra): the page, the robot's
+state and the operator's commands, over HTTP and one WebSocket.
+
+Every request and WebSocket shows the token when the console has one (`?token=` or
+``Authorization: Bearer``), compared in constant time; without it, HTTP answers 401 and a
+WebSocket is closed before it opens. On the WebSocket the first client that asks
+(``?role=operator``) operates and everyone else views; an operator's messages are rate-limited,
+parsed (`protocol.parse_command`) and carried out (`operator.ConsoleOperator.apply`), each
+answered with ``{"type": "done"}`` or ``{"type": "refused", "reason": ...}`` (a viewer's,
+and one past the rate limit: the emergency stop never is). A malformed or oversized message
+closes that connection and nothing else. The loop is never waited on: it
+publishes its state (`ConsoleHub.publish`) and the server sends the latest to each client.
+"""
+
+import asyncio
+import itertools
+import time
+from typing import Any
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, JSONResponse, Response
+from starlette.routing import Route, WebSocketRoute
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
+from tiltrack.console.operator import ConsoleOperator
+from tiltrack.console.protocol import MAX_MESSAGE_BYTES, Command, ProtocolError, parse_command
+
+__all__ = ["STATE_PERIOD_S", "ConsoleHub", "console_app"]
+
+STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
+CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
+CLOSE_BAD_DATA = 1007  # a message that is not one
+
+PAGE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>tiltrack console</title>
+<style>body{font:14px sans-serif;margin:1em}button{font-size:1.2em;margin:.2em}
+#stop{background:#c00;color:#fff}pre{background:#eee;padding:.5em}</style></head>
+<body><h1>tiltrack console</h1>
+<p>Role: <span id="role">connecting</span></p>
+<button id="stop">Emergency stop</button><button id="resume">Resume</button>
+<button id="pause">Pause</button><button id="track">Track</button>
+<pre id="state">no state yet</pre><p id="reply"></p>
+<script>
+const query = new URLSearchParams(location.search);
+const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}` +
+  `/ws?role=operator&token=${encodeURIComponent(query.get("token") || "")}`);
+ws.onmessage = (event) => {
+  const m = JSON.parse(event.data);
+  if (m.type === "hello") document.getElementById("role").textContent = m.role;
+  else if (m.type === "state") document.getElementById("state").textContent =
+    JSON.stringify(m.state, null, 1);
+  else document.getElementById("reply").textContent = m.reason || m.type;
+};
+for (const kind of ["stop", "resume", "pause", "track"])
+  document.getElementById(kind).onclick = () => ws.send(JSON.stringify({type: kind}));
+</script></body></html>
+"""
+
+
+class ConsoleHub:
+    """What the server's connections and the robot's loop share.
+
+    Parameters
+    ----------
+    operator : ConsoleOperator
+        The controller the operator acts on.
+    token : str or None
+        The token every request must show (`access.console_token`); None: none.
+    image_size : tuple of 2 int
+        The camera's (width, height) [px], for the aim's range.
+    rate, burst : float, int
+        Each operator connection's command rate limit (`access.RateLimiter`).
+    """
+
+    def __init__(self, operator: ConsoleOperator, token: str | None,
+                 image_size: tuple[int, int], rate: float = 20.0, burst: int = 40) -> None:
+        self.operator = operator
+        self.token = token
+        self.image_size = image_size
+        self.rate, self.burst = rate, burst
+        self.seat = OperatorSeat()
+        self.state: dict[str, Any] = {}
+        self.refused_messages = 0
+        self._ids = itertools.count()
+
+    def publish(self, state: dict[str, Any]) -> None:
+        """The loop's latest state (JSON-safe values); never blocks the loop.
+
+        Parameters
+        ----------
+        state : dict
+        """
+        self.state = state  # one reference swapped: the server reads whole snapshots
+
+    def apply(self, command: Command) -> str | None:
+        """Carry out an operator's command (`ConsoleOperator.apply`).
+
+        Parameters
+        ----------
+        command : Command
+
+        Returns
+        -------
+        str or None
+            None when done, else the one-line reason it was refused.
+        """
+        return self.operator.apply(command)
+
+    def client_id(self) -> str:
+        """A new connection's id."""
+        return f"client-{next(self._ids)}"
+
+
+def _token_of(headers: Any, query: Any) -> str | None:
+    auth = headers.get("authorization", "")
+    if auth.lower().startswith("bearer "):
+        return str(auth[7:].strip())
+    given = query.get("token")
+    return None if given is None else str(given)
+
+
+def console_app(hub: ConsoleHub) -> Starlette:
+    """The console's ASGI application.
+
+    Parameters
+    ----------
+    hub : ConsoleHub
+
+    Returns
+    -------
+    starlette.applications.Starlette
+    """
+
+    def allowed(request: Request) -> bool:
+        return token_matches(hub.token, _token_of(request.headers, request.query_params))
+
+    async def page(request: Request) -> Response:
+        if not allowed(request):
+            return Response("token required\n", status_code=401)
+        return HTMLResponse(PAGE, headers={"Content-Security-Policy": "default-src 'self'; "
+                                           "script-src 'unsafe-inline'; style-src "
+                                           "'unsafe-inline'; connect-src 'self'"})
+
+    async def state(request: Request) -> Response:
+        if not allowed(request):
+            return Response("token required\n", status_code=401)
+        return JSONResponse(hub.state)
+
+    async def socket(ws: WebSocket) -> None:
+        if not token_matches(hub.token, _token_of(ws.headers, ws.query_params)):
+            await ws.close(code=CLOSE_POLICY)
+            return
+        await ws.accept()
+        client = hub.client_id()
+        role = hub.seat.claim(client) if ws.query_params.get("role") == "operator" else "viewer"
+        limit = RateLimiter(hub.rate, hub.burst)
+        await ws.send_json({"type": "hello", "role": role})
+
+        async def push() -> None:
+            while True:
+                await ws.send_json({"type": "state", "state": hub.state})
+                await asyncio.sleep(STATE_PERIOD_S)
+
+        pusher = asyncio.create_task(push())
+        try:
+            while True:
+                message = await ws.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                text, data = message.get("text"), message.get("bytes")
+                raw: str | bytes = text if isinstance(text, str) else bytes(data or b"")
+                if len(raw) > MAX_MESSAGE_BYTES * 4:  # (a str's length: at most 4 bytes each)
+                    hub.refused_messages += 1
+                    await ws.close(code=CLOSE_BAD_DATA)
+                    break
+                try:
+                    command = parse_command(raw, hub.image_size)
+                except ProtocolError as exc:
+                    hub.refused_messages += 1
+                    await ws.close(code=CLOSE_BAD_DATA, reason=str(exc)[:120])
+                    break
+                if role != "operator":
+                    reason: str | None = "viewer: another client operates"
+                elif command.kind != "stop" and not limit.allow(time.monotonic()):
+                    # (the emergency stop is never rate-limited)
+                    reason = f"rate: at most {hub.burst} commands at once, {hub.rate:g} a second"
+                else:
+                    reason = hub.apply(command)
+                await ws.send_json({"type": "done"} if reason is None
+                                   else {"type": "refused", "reason": reason})
+        except WebSocketDisconnect:
+            pass
+        finally:
+            pusher.cancel()
+            hub.seat.release(client)
+
+    return Starlette(routes=[Route("/", page), Route("/state", state),
+                             WebSocketRoute("/ws", socket)])

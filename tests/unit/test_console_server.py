@@ -1,0 +1,182 @@
+"""The console's server (issue 13, begun) on loopback, a real uvicorn and real WebSocket
+clients: the token on every request and WebSocket, one operator, the emergency stop over the
+socket, and a flood of bad messages that closes only its own connections while the robot's
+loop runs exactly as without a console. (The page in a browser is not tested yet.)"""
+
+import threading
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.conftest import require_extra, with_simulation
+from tiltrack.scenario import load_builtin
+
+TOKEN = "a-token-of-twenty-four-c"
+
+
+@pytest.fixture(scope="module")
+def extras() -> None:
+    for module in ("starlette", "uvicorn", "websockets"):
+        require_extra(module)
+
+
+@contextmanager
+def serving(hub: Any) -> Iterator[str]:
+    import uvicorn
+
+    from tiltrack.console.server import console_app
+
+    server = uvicorn.Server(uvicorn.Config(console_app(hub), host="127.0.0.1", port=0,
+                                           log_level="error", ws="websockets-sansio"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    end = time.monotonic() + 30
+    while not server.started:
+        assert time.monotonic() < end and thread.is_alive(), "the server did not start"
+        time.sleep(0.01)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+
+
+def _hub(scenario: Any, token: str | None = TOKEN) -> Any:
+    from tiltrack.console.operator import ConsoleOperator
+    from tiltrack.console.server import ConsoleHub
+
+    return ConsoleHub(ConsoleOperator(scenario), token, (scenario.camera.image_width,
+                                                        scenario.camera.image_height))
+
+
+def _get(url: str, headers: dict[str, str] | None = None) -> tuple[int, bytes]:
+    try:
+        with urllib.request.urlopen(urllib.request.Request(url, headers=headers or {}),
+                                    timeout=10) as answer:
+            return answer.status, answer.read()
+    except urllib.error.HTTPError as refused:
+        return refused.code, b""
+
+
+def test_every_http_request_shows_the_token(extras: None) -> None:
+    hub = _hub(load_builtin("static"))
+    hub.publish({"t": 1.5, "mode": "tracking"})
+    with serving(hub) as address:
+        for path in ("/", "/state"):
+            assert _get(f"http://{address}{path}")[0] == 401
+            assert _get(f"http://{address}{path}?token=wrong-{TOKEN}")[0] == 401
+            assert _get(f"http://{address}{path}", {"Authorization": "Bearer nope"})[0] == 401
+            assert _get(f"http://{address}{path}?token={TOKEN}")[0] == 200
+        status, page = _get(f"http://{address}/", {"Authorization": f"Bearer {TOKEN}"})
+        assert status == 200 and b"Emergency stop" in page
+        assert b"http://" not in page and b"https://" not in page  # nothing from elsewhere
+        assert _get(f"http://{address}/state?token={TOKEN}")[1] == \
+            b'{"t":1.5,"mode":"tracking"}'
+
+
+def _connect(address: str, token: str | None, role: str = "operator") -> Any:
+    from websockets.sync.client import connect
+
+    query = f"?role={role}" + ("" if token is None else f"&token={token}")
+    return connect(f"ws://{address}/ws{query}", open_timeout=10, max_size=2**22)
+
+
+def _reply(ws: Any) -> dict[str, Any]:
+    """The next message that is not a state push."""
+    import json
+
+    while True:
+        message = json.loads(ws.recv(timeout=10))
+        if message["type"] != "state":
+            return message
+
+
+def test_a_websocket_needs_the_token_and_one_client_operates(extras: None) -> None:
+    from websockets.exceptions import ConnectionClosed, InvalidStatus
+
+    hub = _hub(load_builtin("static"))
+    with serving(hub) as address:
+        for token in (None, "wrong", TOKEN + "x"):
+            with pytest.raises((InvalidStatus, ConnectionClosed)):
+                with _connect(address, token) as ws:
+                    ws.recv(timeout=10)
+        with _connect(address, TOKEN) as first, _connect(address, TOKEN) as second:
+            assert _reply(first) == {"type": "hello", "role": "operator"}
+            assert _reply(second) == {"type": "hello", "role": "viewer"}
+            second.send('{"type": "stop"}')
+            assert _reply(second)["reason"] == "viewer: another client operates"
+            assert not hub.operator.stopped
+            first.send('{"type": "stop"}')
+            assert _reply(first) == {"type": "done"} and hub.operator.stopped
+            first.send('{"type": "set", "parameters": {"rho": [-1, 1, 1]}}')
+            assert _reply(first)["reason"].startswith("rho refused: controller.rho[0]")
+            first.send('{"type": "resume"}')
+            assert _reply(first) == {"type": "done"} and not hub.operator.stopped
+        with _connect(address, TOKEN) as third:  # the seat was given back
+            assert _reply(third)["role"] == "operator"
+
+
+def test_past_the_rate_limit_commands_are_refused_but_never_the_stop(extras: None) -> None:
+    hub = _hub(load_builtin("static"))
+    hub.rate, hub.burst = 1.0, 3
+    with serving(hub) as address, _connect(address, TOKEN) as ws:
+        _reply(ws)
+        replies = []
+        for _ in range(5):
+            ws.send('{"type": "pause"}')
+            replies.append(_reply(ws)["type"])
+        assert replies == ["done"] * 3 + ["refused"] * 2
+        ws.send('{"type": "stop"}')
+        assert _reply(ws) == {"type": "done"} and hub.operator.stopped
+
+
+BAD = ['{"type": "stop"', "[]", '{"type": "launch"}', '{"type": "set", "parameters": {"fx": 1}}',
+       '{"type": "aim", "u": -1, "v": 0}', "x" * 20_000, '{"a": ' * 40 + "1" + "}" * 40,
+       '{"type": "set", "parameters": {"rho": [NaN, 1, 1]}}']
+
+
+def test_a_thousand_bad_messages_close_their_connections_and_leave_the_loop_untouched(
+        extras: None) -> None:
+    from websockets.exceptions import ConnectionClosed
+
+    from tiltrack.sim.loop import run_loop
+
+    scenario = with_simulation(load_builtin("noisy"), duration=240.0)
+    hub = _hub(scenario)
+
+    class Publishing:
+        def step(self, *args: Any) -> Any:
+            out = hub.operator.step(*args)
+            hub.publish({"t": float(args[0]), "v": float(out[0]["command"][0])})
+            return out
+
+    traces: list[Any] = []
+    loop = threading.Thread(target=lambda: traces.append(
+        run_loop([scenario], 1, controller=Publishing())[0]))
+    with serving(hub) as address:
+        loop.start()
+        closed = 0
+        for k in range(1000):
+            with _connect(address, TOKEN) as ws:
+                _reply(ws)
+                ws.send(BAD[k % len(BAD)])
+                try:
+                    while True:
+                        ws.recv(timeout=10)
+                except ConnectionClosed:
+                    closed += 1
+        assert loop.is_alive() or traces, "the loop ended early"
+        with _connect(address, TOKEN) as ws:  # the server is still up, the seat free
+            assert _reply(ws)["role"] == "operator"
+        loop.join(300)
+    assert closed == 1000 and hub.refused_messages == 1000
+    assert not hub.operator.stopped and hub.operator.scenario == scenario
+    alone, _ = run_loop([scenario], 1)
+    np.testing.assert_array_equal(traces[0][0], alone[0])  # as if no console were there
