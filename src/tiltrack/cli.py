@@ -100,6 +100,7 @@ TRIALS = NumberArgument(1, 1000, integer=True)
 WORKERS = NumberArgument(1, 1024, integer=True)
 RATE_FACTOR = NumberArgument(0.0, 1000.0, open_low=True)
 WAIT_SECONDS = NumberArgument(0.0, MAX_WAIT_S, "s")
+PORT = NumberArgument(0, 65_535, integer=True)
 
 
 def _resolve(spec: str) -> Scenario:
@@ -132,8 +133,29 @@ def _with_vision(scenario: Scenario, detector: str) -> Scenario:
                                                                     detector=detector))
 
 
+def _console(scenario: Scenario, host: str, port: int, token_file: Path | None) -> Any:
+    """Serve the console for a run: (its running server, the paced operator that drives it)."""
+    try:
+        from tiltrack.console.server import ConsoleHub, PacedOperator, serve
+    except ImportError as exc:
+        raise ParameterError(f"--console: needs the console extra ({install_hint('console')}): "
+                             f"{exc}") from exc
+    from tiltrack.console.access import console_token
+    from tiltrack.console.operator import ConsoleOperator
+
+    token = console_token(host, token_file)
+    hub = ConsoleHub(ConsoleOperator(scenario), token,
+                     (scenario.camera.image_width, scenario.camera.image_height))
+    running = serve(hub, host, port)
+    # The token is printed this once; whoever reads this line can operate the robot.
+    print(f"console: http://{running.address}/" + (f"?token={token}" if token else ""),
+          flush=True)
+    return running, PacedOperator(hub)
+
+
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
-                   gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0) -> int:
+                   gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0,
+                   console: tuple[str, int, Path | None] | None = None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -166,13 +188,18 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
         camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
     interrupted: RunInterrupted | None = None
-    # Ctrl-C at a step's end, so the loop always turns it into a partial result.
-    with progress_bar(scenario.simulation.n_steps, scenario.name,
-                      defer_interrupt=True) as progress:
-        try:
-            data = experiment.run(scenario, camera, progress)
-        except RunInterrupted as stop:
-            interrupted, data = stop, stop.partial
+    running, controller = _console(scenario, *console) if console is not None else (None, None)
+    try:
+        # Ctrl-C at a step's end, so the loop always turns it into a partial result.
+        with progress_bar(scenario.simulation.n_steps, scenario.name,
+                          defer_interrupt=True) as progress:
+            try:
+                data = experiment.run(scenario, camera, progress, controller)
+            except RunInterrupted as stop:
+                interrupted, data = stop, stop.partial
+    finally:
+        if running is not None:
+            running.stop()
     if interrupted is not None:
         print(f"tiltrack: {interrupted}; writing what was simulated (summary.json: partial)",
               file=sys.stderr)
@@ -443,6 +470,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--gif", type=Path, help="write the start of the run as an animated GIF")
     run.add_argument("--gif-seconds", type=GIF_SECONDS, default=8.0,
                      help="how much of the run the GIF shows [s] (default 8)")
+    run.add_argument("--console", action="store_true",
+                     help="serve the remote console and run at real time (the console extra)")
+    run.add_argument("--host", default="127.0.0.1",
+                     help="the console's address (beyond loopback it needs a token)")
+    run.add_argument("--port", type=PORT, default=8800, help="the console's port (0: any)")
+    run.add_argument("--token-file", type=Path, help="the console's token (else one is made "
+                     "beyond loopback, printed once)")
     run.add_argument("--raw", action="store_true",
                      help="the video without the overlay (a .avi replays exactly in `live`)")
     live = sub.add_parser("live", help="run the detector and the controller on a video source")
@@ -594,8 +628,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = _resolve(args.scenario)
             if args.vision is not None:
                 scenario = _with_vision(scenario, args.vision)
+            console = (args.host, args.port, args.token_file) if args.console else None
             return _run_and_write(scenario, args.out, args.video, args.gif, args.raw,
-                                  args.gif_seconds)
+                                  args.gif_seconds, console)
         elif args.command == "live":
             return _live(args)
         elif args.command == "vision":

@@ -4,11 +4,11 @@ socket, and a flood of bad messages that closes only its own connections while t
 loop runs exactly as without a console. (The page in a browser is not tested yet.)"""
 
 import threading
-import time
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,24 +28,13 @@ def extras() -> None:
 
 @contextmanager
 def serving(hub: Any) -> Iterator[str]:
-    import uvicorn
+    from tiltrack.console.server import serve
 
-    from tiltrack.console.server import console_app
-
-    server = uvicorn.Server(uvicorn.Config(console_app(hub), host="127.0.0.1", port=0,
-                                           log_level="error", ws="websockets-sansio"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    end = time.monotonic() + 30
-    while not server.started:
-        assert time.monotonic() < end and thread.is_alive(), "the server did not start"
-        time.sleep(0.01)
-    port = server.servers[0].sockets[0].getsockname()[1]
+    console = serve(hub)
     try:
-        yield f"127.0.0.1:{port}"
+        yield console.address
     finally:
-        server.should_exit = True
-        thread.join(10)
+        console.stop()
 
 
 def _hub(scenario: Any, token: str | None = TOKEN) -> Any:
@@ -180,3 +169,45 @@ def test_a_thousand_bad_messages_close_their_connections_and_leave_the_loop_unto
     assert not hub.operator.stopped and hub.operator.scenario == scenario
     alone, _ = run_loop([scenario], 1)
     np.testing.assert_array_equal(traces[0][0], alone[0])  # as if no console were there
+
+
+def test_tiltrack_run_console_stops_the_simulated_robot_from_the_socket(
+        extras: None, tmp_path: Path) -> None:
+    # The run at real time with the console: the stop sent when the page shows t = 1.5 s; the
+    # trace has zero commands from the next steps on, latched to the end (no resume).
+    import json
+    import subprocess
+    import sys
+
+    from tiltrack.scenario import scenario_to_toml
+
+    path = tmp_path / "short.toml"
+    path.write_text(scenario_to_toml(with_simulation(load_builtin("static"), duration=5.0)))
+    out = tmp_path / "out"
+    with subprocess.Popen([sys.executable, "-m", "tiltrack.cli", "run", str(path), "--out",
+                           str(out), "--console", "--port", "0"], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True) as process:
+        try:
+            line = process.stdout.readline()  # type: ignore[union-attr]
+            assert line.startswith("console: http://127.0.0.1:"), line
+            address = line.split("//")[1].split("/")[0]
+            with _connect(address, None) as ws:
+                assert _reply(ws)["role"] == "operator"
+                seen = 0.0
+                while seen < 1.5:
+                    message = json.loads(ws.recv(timeout=30))
+                    if message["type"] == "state" and message["state"]:
+                        seen = message["state"]["t"]
+                ws.send('{"type": "stop"}')
+                assert _reply(ws) == {"type": "done"}
+            _, err = process.communicate(timeout=60)
+            assert process.returncode == 0, err
+        finally:
+            process.kill()
+    trace = np.genfromtxt(out / "trace.csv", delimiter=",", names=True)
+    moving = np.abs(trace["v"]) + np.abs(trace["w"]) + np.abs(trace["w_t"]) > 0
+    first_zero = trace["t"][np.flatnonzero(~moving & (trace["t"] > seen))[0]]
+    assert np.any(moving[(trace["t"] > 0.1) & (trace["t"] < seen)])
+    # Measured here: zero from the next step on (0.033 s after the state the page saw, 3 runs).
+    assert first_zero - seen < 0.5
+    assert not np.any(moving[trace["t"] >= first_zero])  # latched

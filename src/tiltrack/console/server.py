@@ -14,9 +14,14 @@ publishes its state (`ConsoleHub.publish`) and the server sends the latest to ea
 
 import asyncio
 import itertools
+import math
+import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
 from starlette.applications import Starlette
 from starlette.requests import Request
 from starlette.responses import HTMLResponse, JSONResponse, Response
@@ -26,8 +31,11 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
 from tiltrack.console.operator import ConsoleOperator
 from tiltrack.console.protocol import MAX_MESSAGE_BYTES, Command, ProtocolError, parse_command
+from tiltrack.control.modes import MODE_NAMES
+from tiltrack.sim.loop import Delivery
 
-__all__ = ["STATE_PERIOD_S", "ConsoleHub", "console_app"]
+__all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole", "console_app",
+           "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
@@ -198,3 +206,121 @@ def console_app(hub: ConsoleHub) -> Starlette:
 
     return Starlette(routes=[Route("/", page), Route("/state", state),
                              WebSocketRoute("/ws", socket)])
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+class PacedOperator:
+    """The console's operator driving a simulation paced at real time (a `LoopController`):
+    each step waits for its wall-clock time, then steps the controller and publishes the state.
+
+    Parameters
+    ----------
+    hub : ConsoleHub
+        Its operator steps; its state is published.
+    rate_factor : float
+        Simulated seconds per wall second, > 0.
+    clock, sleep : callable
+        The wall clock [s] and a sleep (tests give their own).
+    """
+
+    def __init__(self, hub: ConsoleHub, rate_factor: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.hub, self.rate_factor = hub, rate_factor
+        self._clock, self._sleep = clock, sleep
+        self._start: float | None = None
+
+    def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
+             tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
+        """One paced step (`LoopController`); see `ConsoleOperator.step`.
+
+        Parameters
+        ----------
+        t, dt : float
+        delivery : Delivery
+        odometry, tilt, true_velocity : ndarray
+
+        Returns
+        -------
+        ndarray of STEP_OUTPUT, shape (1,)
+        """
+        if self._start is None:
+            self._start = self._clock() - t / self.rate_factor
+        wait = self._start + t / self.rate_factor - self._clock()
+        if wait > 0:
+            self._sleep(wait)
+        out = self.hub.operator.step(t, dt, delivery, odometry, tilt, true_velocity)
+        record, operator = out[0], self.hub.operator
+        self.hub.publish({
+            "t": float(t), "mode": MODE_NAMES[int(record["mode"])],
+            "si": _finite_or_none(record["si"]),
+            "features": [_finite_or_none(v) for v in record["features"]],
+            "command": [float(v) for v in record["command"]],
+            "velocity": [_finite_or_none(v) for v in record["velocity"]],
+            "stopped": operator.stopped, "paused": operator.paused})
+        return out
+
+
+class RunningConsole:
+    """A console served by uvicorn in a thread of its own.
+
+    Attributes
+    ----------
+    address : str
+        'host:port' bound (a port 0 asked for is the one the system gave).
+    """
+
+    def __init__(self, server: Any, thread: threading.Thread, address: str) -> None:
+        self._server, self._thread, self.address = server, thread, address
+
+    def stop(self) -> None:
+        """Stop serving (the open connections are closed)."""
+        self._server.should_exit = True
+        self._thread.join(10)
+
+
+def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
+          start_timeout: float = 30.0) -> RunningConsole:
+    """Serve the console in a background thread; returns once it listens.
+
+    Parameters
+    ----------
+    hub : ConsoleHub
+    host : str
+        The address to bind (loopback by default; any other needs the hub's token).
+    port : int
+        The port; 0: one the system picks.
+    start_timeout : float
+        Seconds to wait for it to listen [s].
+
+    Returns
+    -------
+    RunningConsole
+
+    Raises
+    ------
+    ParameterError
+        The address cannot be bound (in use, not this machine's), or no token beyond loopback.
+    """
+    import uvicorn
+
+    from tiltrack.console.access import is_loopback
+    from tiltrack.params import ParameterError
+
+    if hub.token is None and not is_loopback(host):
+        raise ParameterError(f"--host: {host!r} is beyond loopback: the console needs a token")
+    server = uvicorn.Server(uvicorn.Config(console_app(hub), host=host, port=port,
+                                           log_level="error", ws="websockets-sansio"))
+    thread = threading.Thread(target=server.run, name="tiltrack-console", daemon=True)
+    thread.start()
+    end = time.monotonic() + start_timeout
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > end:
+            server.should_exit = True
+            raise ParameterError(f"--port: cannot serve the console on {host}:{port}")
+        time.sleep(0.01)
+    bound = server.servers[0].sockets[0].getsockname()
+    return RunningConsole(server, thread, f"{host}:{bound[1]}")

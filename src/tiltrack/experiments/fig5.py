@@ -24,7 +24,7 @@ class Fig5Data:
 
 
 def run(scenario: Scenario, camera: Any = None,
-        progress: Callable[[int], None] | None = None) -> Fig5Data:
+        progress: Callable[[int], None] | None = None, controller: Any = None) -> Fig5Data:
     """Simulate a scenario and compute its metrics (the paper's: `load_builtin('paper')`).
 
     Parameters
@@ -35,6 +35,8 @@ def run(scenario: Scenario, camera: Any = None,
         A camera of `tiltrack.vision.camera` to see through (for a video of the run).
     progress : callable, optional
         Called with the steps done (see `tiltrack.sim.loop.run_loop`).
+    controller : LoopController, optional
+        What commands the robot instead of the onboard controller (a console's operator).
 
     Returns
     -------
@@ -46,7 +48,7 @@ def run(scenario: Scenario, camera: Any = None,
         On Ctrl-C; its `partial` is the `Fig5Data` of the steps done.
     """
     try:
-        result = simulate(scenario, camera, progress)
+        result = simulate(scenario, camera, progress, controller)
     except RunInterrupted as stop:
         raise stop.carrying(Fig5Data(stop.partial, summarize(stop.partial))) from None
     return Fig5Data(result, summarize(result))

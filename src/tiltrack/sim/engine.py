@@ -8,7 +8,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from tiltrack.params import Scenario
-from tiltrack.sim.loop import run_loop
+from tiltrack.sim.loop import LoopController, run_loop
 from tiltrack.sim.result import BatchResult, RunInterrupted, SimulationResult
 
 __all__ = ["simulate", "simulate_batch"]
@@ -17,7 +17,8 @@ __all__ = ["simulate", "simulate_batch"]
 def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
                    cameras: Mapping[int, Any] | None = None,
                    progress: Callable[[int], None] | None = None,
-                   first_trial: int = 0) -> BatchResult:
+                   first_trial: int = 0, controller: LoopController | None = None
+                   ) -> BatchResult:
     """Simulate many trials of the same simulation settings, in parallel.
 
     Parameters
@@ -35,6 +36,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     first_trial : int
         The trials' place in a larger set run in parts (`tiltrack.sim.loop.run_loop`): trial i
         draws from (seed, first_trial + i).
+    controller : LoopController, optional
+        What commands the robots instead of the onboard controller (a console's operator, the
+        ROS 2 simulator's bridge); see `tiltrack.sim.loop.run_loop`.
 
     Returns
     -------
@@ -49,8 +53,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     if stride < 1:
         raise ValueError(f"record_stride: must be >= 1 or None (got {record_stride!r})")
     try:
-        traces, summary = run_loop(scenarios, record_stride, cameras, progress=progress,
-                                   first_trial=first_trial)
+        traces, summary = run_loop(scenarios, record_stride, cameras, controller, progress,
+                                   first_trial)
     except RunInterrupted as stop:
         traces, summary = stop.partial
         raise stop.carrying(BatchResult(tuple(scenarios), traces, summary, stride)) from None
@@ -58,7 +62,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
 
 
 def simulate(scenario: Scenario, camera: Any = None,
-             progress: Callable[[int], None] | None = None) -> SimulationResult:
+             progress: Callable[[int], None] | None = None,
+             controller: LoopController | None = None) -> SimulationResult:
     """Simulate one scenario; the same loop as `simulate_batch`, with one trial.
 
     Parameters
@@ -68,6 +73,8 @@ def simulate(scenario: Scenario, camera: Any = None,
     camera : object, optional
         A camera of `tiltrack.vision.camera` to see through instead of the default.
     progress : callable, optional
+        See `simulate_batch`.
+    controller : LoopController, optional
         See `simulate_batch`.
 
     Returns
@@ -82,6 +89,6 @@ def simulate(scenario: Scenario, camera: Any = None,
     """
     try:
         return simulate_batch([scenario], cameras=None if camera is None else {0: camera},
-                              progress=progress).trial(0)
+                              progress=progress, controller=controller).trial(0)
     except RunInterrupted as stop:
         raise stop.carrying(stop.partial.trial(0)) from None
