@@ -189,6 +189,12 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
     interrupted: RunInterrupted | None = None
     running, controller = _console(scenario, *console) if console is not None else (None, None)
+    if controller is not None and scenario.vision.detector != "none":
+        from tiltrack.console.frames import ConsoleFrames
+        from tiltrack.vision.camera import RenderedCamera, camera_seed
+
+        frames = ConsoleFrames(controller.hub, scenario, sink)  # the page's video
+        camera = RenderedCamera(scenario, camera_seed(scenario, 0), frames)
     try:
         # Ctrl-C at a step's end, so the loop always turns it into a partial result.
         with progress_bar(scenario.simulation.n_steps, scenario.name,

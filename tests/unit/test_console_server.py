@@ -3,7 +3,9 @@ clients: the token on every request and WebSocket, one operator, the emergency s
 socket, and a flood of bad messages that closes only its own connections while the robot's
 loop runs exactly as without a console. (The page in a browser is not tested yet.)"""
 
+import itertools
 import threading
+import time
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
@@ -211,3 +213,44 @@ def test_tiltrack_run_console_stops_the_simulated_robot_from_the_socket(
     # Measured here: zero from the next step on (0.033 s after the state the page saw, 3 runs).
     assert first_zero - seen < 0.5
     assert not np.any(moving[trace["t"] >= first_zero])  # latched
+
+
+def test_the_page_gets_the_camera_at_its_frame_rate(extras: None) -> None:
+    # A 30 Hz run through rendered frames, at real time: the frames reach a client as JPEG
+    # messages at >= 25 fps, each one a new picture of the camera's size.
+    cv2 = require_extra("cv2")
+    from websockets.exceptions import ConnectionClosed
+
+    from tiltrack.cli import _with_vision
+    from tiltrack.console.frames import ConsoleFrames
+    from tiltrack.console.server import PacedOperator
+    from tiltrack.sim.loop import run_loop
+    from tiltrack.vision.camera import RenderedCamera, camera_seed
+
+    scenario = with_simulation(_with_vision(load_builtin("straight"), "blob"), duration=4.0)
+    hub = _hub(scenario)
+    camera = RenderedCamera(scenario, camera_seed(scenario, 0), ConsoleFrames(hub, scenario))
+    loop = threading.Thread(target=lambda: run_loop([scenario], 1, {0: camera},
+                                                    controller=PacedOperator(hub)))
+    with serving(hub) as address, _connect(address, TOKEN, role="viewer") as ws:
+        loop.start()
+        frames: list[tuple[float, bytes]] = []
+        try:
+            while True:
+                message = ws.recv(timeout=10)
+                if isinstance(message, bytes):
+                    frames.append((time.monotonic(), message))
+                if not loop.is_alive():
+                    break
+        except (ConnectionClosed, TimeoutError):
+            pass
+        loop.join(60)
+    # Measured over the middle two seconds (the first and last frames: start-up and the end).
+    times = np.array([when for when, _ in frames])
+    middle = (times > times[0] + 0.5) & (times < times[0] + 2.5)
+    rate = (middle.sum() - 1) / (times[middle][-1] - times[middle][0])
+    assert rate >= 25.0, rate
+    pictures = [cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+                for _, data in frames[:10]]
+    assert all(p.shape == (240, 320, 3) for p in pictures)
+    assert all(a.tobytes() != b.tobytes() for a, b in itertools.pairwise(pictures))

@@ -38,6 +38,7 @@ __all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole", "c
            "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
+FRAME_POLL_S = 0.005  # how often a client's sender looks for a new frame
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
 CLOSE_BAD_DATA = 1007  # a message that is not one
 
@@ -49,12 +50,21 @@ PAGE = """<!doctype html>
 <p>Role: <span id="role">connecting</span></p>
 <button id="stop">Emergency stop</button><button id="resume">Resume</button>
 <button id="pause">Pause</button><button id="track">Track</button>
+<p><canvas id="camera" width="320" height="240"></canvas></p>
 <pre id="state">no state yet</pre><p id="reply"></p>
 <script>
 const query = new URLSearchParams(location.search);
 const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}` +
   `/ws?role=operator&token=${encodeURIComponent(query.get("token") || "")}`);
-ws.onmessage = (event) => {
+ws.binaryType = "blob";
+const camera = document.getElementById("camera");
+ws.onmessage = async (event) => {
+  if (event.data instanceof Blob) {  // a frame: JPEG
+    const image = await createImageBitmap(event.data);
+    camera.width = image.width; camera.height = image.height;
+    camera.getContext("2d").drawImage(image, 0, 0);
+    return;
+  }
   const m = JSON.parse(event.data);
   if (m.type === "hello") document.getElementById("role").textContent = m.role;
   else if (m.type === "state") document.getElementById("state").textContent =
@@ -90,6 +100,7 @@ class ConsoleHub:
         self.rate, self.burst = rate, burst
         self.seat = OperatorSeat()
         self.state: dict[str, Any] = {}
+        self.frame: tuple[int, float, bytes] | None = None  # (number, t, JPEG)
         self.refused_messages = 0
         self._ids = itertools.count()
 
@@ -101,6 +112,18 @@ class ConsoleHub:
         state : dict
         """
         self.state = state  # one reference swapped: the server reads whole snapshots
+
+    def publish_frame(self, jpeg: bytes, t: float) -> None:
+        """The camera's latest frame, JPEG; never blocks the loop.
+
+        Parameters
+        ----------
+        jpeg : bytes
+        t : float
+            Its time [s].
+        """
+        number = 1 if self.frame is None else self.frame[0] + 1
+        self.frame = (number, t, jpeg)
 
     def apply(self, command: Command) -> str | None:
         """Carry out an operator's command (`ConsoleOperator.apply`).
@@ -167,9 +190,19 @@ def console_app(hub: ConsoleHub) -> Starlette:
         await ws.send_json({"type": "hello", "role": role})
 
         async def push() -> None:
+            # The state ten times a second; each new frame as a binary message once it is there
+            # (a slow client skips frames rather than queue them).
+            sent_state, sent_frame = -math.inf, 0
             while True:
-                await ws.send_json({"type": "state", "state": hub.state})
-                await asyncio.sleep(STATE_PERIOD_S)
+                frame = hub.frame
+                if frame is not None and frame[0] != sent_frame:
+                    sent_frame = frame[0]
+                    await ws.send_bytes(frame[2])
+                now = time.monotonic()
+                if now - sent_state >= STATE_PERIOD_S:
+                    sent_state = now
+                    await ws.send_json({"type": "state", "state": hub.state})
+                await asyncio.sleep(FRAME_POLL_S)
 
         pusher = asyncio.create_task(push())
         try:
