@@ -72,7 +72,8 @@ class NumberArgument:
     def allowed(self) -> str:
         """The range as the messages give it: "in (0, 1000] Hz"."""
         unit = f" {self.unit}" if self.unit else ""
-        return f"in {'(' if self.open_low else '['}{self.lo:g}, {self.hi:g}]{unit}"
+        lo, hi = (f"{self.lo}", f"{self.hi}") if self.integer else (f"{self.lo:g}", f"{self.hi:g}")
+        return f"in {'(' if self.open_low else '['}{lo}, {hi}]{unit}"
 
     def __call__(self, text: str) -> float | int:
         """The value of `text`, or `argparse.ArgumentTypeError`."""
@@ -144,8 +145,7 @@ def _console(scenario: Scenario, host: str, port: int, token_file: Path | None) 
     from tiltrack.console.operator import ConsoleOperator
 
     token = console_token(host, token_file)
-    hub = ConsoleHub(ConsoleOperator(scenario), token,
-                     (scenario.camera.image_width, scenario.camera.image_height))
+    hub = ConsoleHub(ConsoleOperator(scenario), token)
     running = serve(hub, host, port)
     # The token is printed this once; whoever reads this line can operate the robot.
     print(f"console: http://{running.address}/" + (f"?token={token}" if token else ""),
@@ -172,30 +172,33 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
     from tiltrack.progress import progress_bar
     from tiltrack.sim.result import RunInterrupted
 
-    camera, sink = None, None
+    sink = None
     if video is not None or gif is not None:
         flag = "--video" if video is not None else "--gif"
         _require_vision(flag)
         if scenario.vision.detector == "none":
             raise ParameterError(f"{flag}: needs a detector to see with (--vision blob|aruco|face "
                                  "or a [vision] section)")
-        from tiltrack.vision.camera import RenderedCamera, camera_seed
         from tiltrack.vision.video import VideoSink
 
         for name, path in (("--video", video), ("--gif", gif)):
             if path is not None and not path.resolve().parent.is_dir():
                 raise ParameterError(f"{name}: no folder for {str(path)!r}")
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
-        camera = RenderedCamera(scenario, camera_seed(scenario, 0), sink)
     interrupted: RunInterrupted | None = None
     running, controller = _console(scenario, *console) if console is not None else (None, None)
-    if controller is not None and scenario.vision.detector != "none":
-        from tiltrack.console.frames import ConsoleFrames
-        from tiltrack.vision.camera import RenderedCamera, camera_seed
-
-        frames = ConsoleFrames(controller.hub, scenario, sink)  # the page's video
-        camera = RenderedCamera(scenario, camera_seed(scenario, 0), frames)
     try:
+        # What sees each rendered frame: the video's sink, then the console's page.
+        sees: Any = sink
+        if controller is not None and scenario.vision.detector != "none":
+            from tiltrack.console.frames import ConsoleFrames
+
+            sees = ConsoleFrames(controller.hub, scenario, sink)
+        camera = None
+        if sees is not None:
+            from tiltrack.vision.camera import RenderedCamera, camera_seed
+
+            camera = RenderedCamera(scenario, camera_seed(scenario, 0), sees)
         # Ctrl-C at a step's end, so the loop always turns it into a partial result.
         with progress_bar(scenario.simulation.n_steps, scenario.name,
                           defer_interrupt=True) as progress:

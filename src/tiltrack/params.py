@@ -95,9 +95,13 @@ def _require(ok: bool, name: str, allowed: str, value: object) -> None:
         raise ParameterError(f"{name}: must be {allowed} (got {value!r})")
 
 
+def _is_number(value: object) -> bool:
+    # (an int is finite, and math.isfinite cannot take one too large for a float)
+    return isinstance(value, int) or (isinstance(value, float) and math.isfinite(value))
+
+
 def _finite(name: str, value: float) -> None:
-    _require(isinstance(value, int | float) and math.isfinite(value), name, "a finite number",
-             value)
+    _require(_is_number(value), name, "a finite number", value)
 
 
 def _positive(name: str, value: float) -> None:
@@ -106,14 +110,14 @@ def _positive(name: str, value: float) -> None:
 
 
 def _up_to(name: str, value: float, hi: float, unit: str) -> None:
-    """A positive value at most `hi`: "must be in (0, hi] unit"."""
-    _finite(name, value)
-    _require(0 < value <= hi, name, f"in (0, {hi:g}]{' ' + unit if unit else ''}", value)
+    """A positive value at most `hi`: "must be in (0, hi] unit" (NaN and inf too)."""
+    _require(_is_number(value) and 0 < value <= hi, name,
+             f"in (0, {hi:g}]{' ' + unit if unit else ''}", value)
 
 
 def _in_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
-    _finite(name, value)
-    _require(lo <= value <= hi, name, f"in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}", value)
+    _require(_is_number(value) and lo <= value <= hi, name,
+             f"in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}", value)
 
 
 def _count(name: str, value: int, lo: int, hi: int) -> None:

@@ -11,6 +11,7 @@ nominal f_x and W, with ``desired = [x_i, y_i]`` for the rest of the set point.
 """
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -133,7 +134,10 @@ def convert_field(name: str, value: Any, hint: Any) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise wrong
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer beyond a float's range: an infinity, out of range
+            return math.inf if value > 0 else -math.inf
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise wrong

@@ -20,6 +20,7 @@ from tiltrack.control.modes import (
     MODE_TRACKING,
 )
 from tiltrack.experiments import robustness as studies
+from tiltrack.experiments.soak import stop_bound
 from tiltrack.params import Scenario
 from tiltrack.scenario import legacy_tracking, load_builtin, scenario_from_dict
 from tiltrack.sim.engine import simulate
@@ -44,14 +45,6 @@ def _assert_safe(r: SimulationResult) -> None:
 def _last_detection_before(r: SimulationResult, t: float) -> float:
     seen = np.flatnonzero(np.isfinite(r["x_i_meas"]) & (r["t"] < t))
     return float(r["t"][seen[-1]])
-
-
-def _stop_bound(s: Scenario) -> float:
-    """The stop ramp, plus what the wheels' acceleration limit adds (the README's bound)."""
-    act = s.actuators
-    extra = act.max_wheel_speed / act.max_wheel_accel if np.isfinite(act.max_wheel_accel) \
-        else 0.0
-    return s.loss.stop_time + extra + s.simulation.dt
 
 
 @pytest.mark.parametrize("length", [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
@@ -85,7 +78,7 @@ def test_a_long_occlusion_stops_in_time_and_the_search_finds_the_target(length: 
         # ... then the robot is stopped within the stated bound, and stays stopped (it turns
         # on the spot) until it has the target again.
         assert ev["t_stopped"] is not None and ev["t_found"] is not None
-        assert ev["t_stopped"] - ev["t_lost"] <= _stop_bound(s) + 1e-9, (phase, length)
+        assert ev["t_stopped"] - ev["t_lost"] <= stop_bound(s) + 1e-9, (phase, length)
         v = 0.5 * (r["wheel_r"] + r["wheel_l"])
         still = (r["t"] >= ev["t_stopped"]) & (r["t"] < ev["t_found"])
         np.testing.assert_allclose(v[still], 0.0, atol=1e-12)
@@ -113,7 +106,7 @@ def test_a_target_that_turns_away_while_hidden_stops_the_robot_then_it_searches(
     lost = int(np.argmax(mode == MODE_LOST))
     assert t[lost] <= last + s.loss.coast_horizon + s.simulation.dt + 1e-9
     v = 0.5 * (r["wheel_r"] + r["wheel_l"])
-    after = t >= t[lost] + _stop_bound(s)
+    after = t >= t[lost] + stop_bound(s)
     np.testing.assert_allclose(v[after], 0.0, atol=1e-12)
     assert np.all(np.isin(mode[after], (MODE_SEARCHING,)))
     assert np.any(np.abs(r["w"][after]) > 0.1)  # the search turns

@@ -122,4 +122,4 @@ def test_the_soak_command_prints_its_counts_and_refuses_bad_arguments(capsys) ->
         soak.main(["--trials", "0"])
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "--trials" in err and ">= 1" in err
+    assert "--trials" in err and "must be in [1, 10000000] (got 0)" in err

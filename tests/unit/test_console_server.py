@@ -43,8 +43,7 @@ def _hub(scenario: Any, token: str | None = TOKEN) -> Any:
     from tiltrack.console.operator import ConsoleOperator
     from tiltrack.console.server import ConsoleHub
 
-    return ConsoleHub(ConsoleOperator(scenario), token, (scenario.camera.image_width,
-                                                        scenario.camera.image_height))
+    return ConsoleHub(ConsoleOperator(scenario), token)
 
 
 def _get(url: str, headers: dict[str, str] | None = None) -> tuple[int, bytes]:

@@ -151,13 +151,14 @@ class RateLimiter:
 
     rate: float = 20.0
     burst: int = 40
-    _level: float = field(default=-1.0, repr=False)
-    _last: float = field(default=0.0, repr=False)
+    _level: float = field(init=False, repr=False)  # commands allowed now
+    _last: float | None = field(default=None, init=False, repr=False)  # the last one's time
 
     def __post_init__(self) -> None:
         if not (self.rate > 0 and self.burst >= 1):
             raise ParameterError(f"console.rate: must be > 0 with a burst >= 1 (got "
                                  f"{self.rate}, {self.burst})")
+        self._level = float(self.burst)  # a full bucket to start
 
     def allow(self, now: float) -> bool:
         """Whether a command at time `now` [s, monotonic] is taken (and count it if so).
@@ -170,9 +171,8 @@ class RateLimiter:
         -------
         bool
         """
-        if self._level < 0:  # the first command: a full bucket
-            self._level, self._last = float(self.burst), now
-        self._level = min(float(self.burst), self._level + (now - self._last) * self.rate)
+        if self._last is not None:
+            self._level = min(float(self.burst), self._level + (now - self._last) * self.rate)
         self._last = now
         if self._level >= 1.0:
             self._level -= 1.0

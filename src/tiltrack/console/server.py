@@ -30,7 +30,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
 from tiltrack.console.operator import ConsoleOperator
-from tiltrack.console.protocol import MAX_MESSAGE_BYTES, Command, ProtocolError, parse_command
+from tiltrack.console.protocol import ProtocolError, parse_command
 from tiltrack.control.modes import MODE_NAMES
 from tiltrack.sim.loop import Delivery
 
@@ -86,17 +86,14 @@ class ConsoleHub:
         The controller the operator acts on.
     token : str or None
         The token every request must show (`access.console_token`); None: none.
-    image_size : tuple of 2 int
-        The camera's (width, height) [px], for the aim's range.
     rate, burst : float, int
         Each operator connection's command rate limit (`access.RateLimiter`).
     """
 
-    def __init__(self, operator: ConsoleOperator, token: str | None,
-                 image_size: tuple[int, int], rate: float = 20.0, burst: int = 40) -> None:
+    def __init__(self, operator: ConsoleOperator, token: str | None, rate: float = 20.0,
+                 burst: int = 40) -> None:
         self.operator = operator
         self.token = token
-        self.image_size = image_size
         self.rate, self.burst = rate, burst
         self.seat = OperatorSeat()
         self.state: dict[str, Any] = {}
@@ -125,19 +122,11 @@ class ConsoleHub:
         number = 1 if self.frame is None else self.frame[0] + 1
         self.frame = (number, t, jpeg)
 
-    def apply(self, command: Command) -> str | None:
-        """Carry out an operator's command (`ConsoleOperator.apply`).
-
-        Parameters
-        ----------
-        command : Command
-
-        Returns
-        -------
-        str or None
-            None when done, else the one-line reason it was refused.
-        """
-        return self.operator.apply(command)
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """The camera's (width, height) [px]: an aim's range."""
+        camera = self.operator.scenario.camera
+        return camera.image_width, camera.image_height
 
     def client_id(self) -> str:
         """A new connection's id."""
@@ -212,10 +201,6 @@ def console_app(hub: ConsoleHub) -> Starlette:
                     break
                 text, data = message.get("text"), message.get("bytes")
                 raw: str | bytes = text if isinstance(text, str) else bytes(data or b"")
-                if len(raw) > MAX_MESSAGE_BYTES * 4:  # (a str's length: at most 4 bytes each)
-                    hub.refused_messages += 1
-                    await ws.close(code=CLOSE_BAD_DATA)
-                    break
                 try:
                     command = parse_command(raw, hub.image_size)
                 except ProtocolError as exc:
@@ -228,7 +213,7 @@ def console_app(hub: ConsoleHub) -> Starlette:
                     # (the emergency stop is never rate-limited)
                     reason = f"rate: at most {hub.burst} commands at once, {hub.rate:g} a second"
                 else:
-                    reason = hub.apply(command)
+                    reason = hub.operator.apply(command)
                 await ws.send_json({"type": "done"} if reason is None
                                    else {"type": "refused", "reason": reason})
         except WebSocketDisconnect:

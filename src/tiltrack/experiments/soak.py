@@ -311,20 +311,6 @@ def run_soak(trials: int, seed: int = 0, batch: int = 256, first: int = 0) -> So
                       tuple(failing[:20]), time.perf_counter() - start)
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text})")
-    return value
-
-
-def _seed(text: str) -> int:
-    value = int(text)
-    if not 0 <= value < 2**63:
-        raise argparse.ArgumentTypeError(f"must be an integer in [0, 2**63) (got {text})")
-    return value
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m tiltrack.experiments.soak``: run a soak, print its counts; exit 1 on any
     violation.
@@ -339,12 +325,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         0 when clean, 1 with a violation.
     """
+    from tiltrack.cli import NumberArgument  # the command line's ranged numbers
+
+    count = NumberArgument(1, 10_000_000, integer=True)
+    seed = NumberArgument(0, 2**63 - 1, integer=True)
     parser = argparse.ArgumentParser(prog="python -m tiltrack.experiments.soak",
                                      description="Seeded fault-injection trials, checked.")
-    parser.add_argument("--trials", type=_positive_int, default=1000)
-    parser.add_argument("--seed", type=_seed, default=0)
-    parser.add_argument("--batch", type=_positive_int, default=256)
-    parser.add_argument("--first", type=_seed, default=0, help="index of the first trial")
+    parser.add_argument("--trials", type=count, default=1000)
+    parser.add_argument("--seed", type=seed, default=0)
+    parser.add_argument("--batch", type=count, default=256)
+    parser.add_argument("--first", type=seed, default=0, help="index of the first trial")
     args = parser.parse_args(argv)
     report = run_soak(args.trials, args.seed, args.batch, args.first)
     print("\n".join(report.lines()))

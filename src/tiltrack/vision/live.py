@@ -19,7 +19,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.params import (
-    MAX_FOCAL_PX,
     MAX_IMAGE_PX,
     MAX_STEPS,
     Camera,
@@ -88,21 +87,16 @@ def read_calibration(path: str | Path) -> tuple[dict[str, float], NDArray[np.flo
         distortion = None if node.empty() else np.asarray(node.mat(), float).ravel()
     finally:
         storage.release()
-    # The camera's own ranges (`tiltrack.params.Camera`), said of the file.
-    for key in ("fx", "fy"):
-        if not (math.isfinite(out[key]) and 0 < out[key] <= MAX_FOCAL_PX):
-            raise ParameterError(f"{where}: camera_matrix's {key} must be in "
-                                 f"(0, {MAX_FOCAL_PX:g}] px (got {out[key]!r})")
-    for key in ("image_width", "image_height"):
-        size = out.get(key, 1.0)
-        if not (math.isfinite(size) and size == int(size) and 1 <= size <= MAX_IMAGE_PX):
-            raise ParameterError(f"{where}: {key} must be an integer in [1, {MAX_IMAGE_PX}] "
-                                 f"(got {out[key]!r})")
-    for key, side in (("cx", "image_width"), ("cy", "image_height")):
-        hi = out.get(side, MAX_IMAGE_PX)
-        if not (math.isfinite(out[key]) and 0 <= out[key] <= hi):
-            raise ParameterError(f"{where}: camera_matrix's {key} must be in [0, {hi:g}] px "
-                                 f"(got {out[key]!r})")
+    # The camera's own ranges (`tiltrack.params.Camera`), said of the file; without an image
+    # size the principal point may lie anywhere an image could reach.
+    given: dict[str, Any] = {"image_width": MAX_IMAGE_PX, "image_height": MAX_IMAGE_PX}
+    for key, value in out.items():  # a whole size as an int, anything else as it is (refused)
+        given[key] = int(value) if key.startswith("image_") and math.isfinite(value) and \
+            value == int(value) else value
+    try:
+        Camera(**given)
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
     if distortion is not None and not (distortion.size in (4, 5, 8, 12, 14)
                                        and np.all(np.isfinite(distortion))):
         raise ParameterError(f"{where}: distortion_coefficients must be 4, 5, 8, 12 or 14 "
