@@ -20,8 +20,18 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install -e .
 	touch $@
 
-$(VENV)/.installed-test: $(VENV)/.installed
+$(VENV)/.installed-test: $(VENV)/.installed $(VENV)/.installed-chromium
 	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console]'
+	touch $@
+
+# The console's page is tested in Debian's chromium under its chromium-driver (Selenium is
+# given the driver and downloads nothing): found on PATH, or installed with apt-get (as root,
+# else with sudo). Elsewhere: set CHROMIUM and CHROMEDRIVER to their paths.
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+$(VENV)/.installed-chromium: $(BIN)/python
+	@if [ -n "$$CHROMIUM" ] || { command -v chromium && command -v chromedriver; } >/dev/null; then :; \
+	else $(SUDO) apt-get install -y -q chromium chromium-driver \
+	  || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium chromium-driver; }; fi
 	touch $@
 
 demo: $(VENV)/.installed

@@ -187,18 +187,22 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
     interrupted: RunInterrupted | None = None
     running, controller = _console(scenario, *console) if console is not None else (None, None)
+    frames: Any = None
     try:
         # What sees each rendered frame: the video's sink, then the console's page.
         sees: Any = sink
         if controller is not None and scenario.vision.detector != "none":
             from tiltrack.console.frames import ConsoleFrames
 
-            sees = ConsoleFrames(controller.hub, scenario, sink)
+            sees = frames = ConsoleFrames(controller.hub, scenario, sink)
         camera = None
         if sees is not None:
             from tiltrack.vision.camera import RenderedCamera, camera_seed
 
             camera = RenderedCamera(scenario, camera_seed(scenario, 0), sees)
+        if controller is not None and frames is not None:
+            # A click on the page re-colours this camera's blob detector.
+            frames.detector_of, controller.hub.operator.aim = camera, frames.aim
         # Ctrl-C at a step's end, so the loop always turns it into a partial result.
         with progress_bar(scenario.simulation.n_steps, scenario.name,
                           defer_interrupt=True) as progress:
@@ -207,6 +211,8 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
             except RunInterrupted as stop:
                 interrupted, data = stop, stop.partial
     finally:
+        if frames is not None:
+            frames.close()
         if running is not None:
             running.stop()
     if interrupted is not None:

@@ -1,18 +1,29 @@
 """The camera's frames for the console: each annotated frame (the detected box, the desired
 box, the mode: `tiltrack.vision.video.VideoSink.annotate`), JPEG-encoded, published to the hub
-as the loop renders it (needs the vision extra)."""
+(needs the vision extra); and a click on a frame, which sets the blob detector's colour.
 
+The loop only hands a frame over (`ConsoleFrames.__call__`, a reference swapped): the overlay
+and the JPEG are made in a thread of their own, for the newest frame only and only while a page
+is connected, so the console costs the loop next to nothing (OpenCV releases the GIL while it
+draws and encodes).
+"""
+
+import threading
+import time
 from typing import Any
 
 import cv2
 
-from tiltrack.params import Scenario
+from tiltrack.params import ParameterError, Scenario
 from tiltrack.vision.camera import FrameInfo, Sink
+from tiltrack.vision.colour import pick_colour
+from tiltrack.vision.detect import BlobDetector
 from tiltrack.vision.video import VideoSink
 
-__all__ = ["JPEG_QUALITY", "ConsoleFrames"]
+__all__ = ["AIM_BOX_PX", "JPEG_QUALITY", "ConsoleFrames"]
 
 JPEG_QUALITY = 80
+AIM_BOX_PX = 21  # the square around a click whose pixels give the blob's colour
 
 
 class ConsoleFrames:
@@ -26,14 +37,27 @@ class ConsoleFrames:
         The camera and the control rate.
     then : Sink, optional
         Another sink that gets each frame first (a video of the run).
+
+    Attributes
+    ----------
+    detector_of : object or None
+        What holds the detector a click re-colours (its ``detector`` attribute: a
+        `tiltrack.vision.camera.RenderedCamera` or a live run's); None: clicks are refused.
     """
 
     def __init__(self, hub: Any, scenario: Scenario, then: Sink | None = None) -> None:
         self.hub, self.then = hub, then
         self.annotator = VideoSink(scenario)
+        self.detector_of: Any = None
+        self._latest: tuple[FrameInfo, float] | None = None  # (frame, wall time it came [s])
+        self._new = threading.Condition()
+        self._closed = False
+        self._encoder = threading.Thread(target=self._encode_frames, daemon=True,
+                                         name="tiltrack-console-frames")
+        self._encoder.start()
 
     def __call__(self, info: FrameInfo) -> None:
-        """Publish one frame.
+        """Hand one frame over (to be annotated and encoded off the loop).
 
         Parameters
         ----------
@@ -41,8 +65,64 @@ class ConsoleFrames:
         """
         if self.then is not None:
             self.then(info)
-        self.annotator.desired = self.hub.operator.scenario.controller.desired
-        ok, jpeg = cv2.imencode(".jpg", self.annotator.annotate(info),
-                                [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-        if ok:
-            self.hub.publish_frame(jpeg.tobytes(), info.t)
+        with self._new:
+            self._latest = (info, time.time())
+            self._new.notify()
+
+    def _encode_frames(self) -> None:
+        done: FrameInfo | None = None
+        while True:
+            with self._new:
+                while not self._closed and (self._latest is None or self._latest[0] is done):
+                    self._new.wait()
+                if self._closed:
+                    return
+                assert self._latest is not None
+                info, rendered = self._latest
+            done = info
+            if self.hub.clients == 0:
+                continue  # nobody watches: nothing to encode
+            self.annotator.desired = self.hub.operator.scenario.controller.desired
+            ok, jpeg = cv2.imencode(".jpg", self.annotator.annotate(info),
+                                    [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            if ok:
+                self.hub.publish_frame(jpeg.tobytes(), info.t, rendered)
+
+    def aim(self, pixel: tuple[float, float]) -> str | None:
+        """Set the blob detector's colour to the one around a clicked pixel of the latest frame.
+
+        Parameters
+        ----------
+        pixel : tuple of 2 float
+            (u, v) [px], inside the image.
+
+        Returns
+        -------
+        str or None
+            None when done; else why not, in one line.
+        """
+        holder, latest = self.detector_of, self._latest
+        if holder is None or not isinstance(holder.detector, BlobDetector):
+            kind = "no" if holder is None else type(holder.detector).__name__
+            return f"aim: picks a blob detector's colour; this source has {kind} detector"
+        if latest is None:
+            return "aim: no frame yet"
+        frame = latest[0].frame
+        height, width = frame.shape[:2]
+        half = AIM_BOX_PX // 2
+        x = min(max(round(pixel[0]) - half, 0), width - AIM_BOX_PX)
+        y = min(max(round(pixel[1]) - half, 0), height - AIM_BOX_PX)
+        try:
+            pick = pick_colour(frame, (x, y, AIM_BOX_PX, AIM_BOX_PX))
+        except ParameterError:
+            return (f"aim: the {AIM_BOX_PX} px square about ({pixel[0]:.0f}, {pixel[1]:.0f}) "
+                    "holds no colourful pixels to pick a colour from")
+        holder.detector = BlobDetector(pick.hue, pick.min_saturation, pick.min_value)
+        return None
+
+    def close(self) -> None:
+        """Stop the encoding thread."""
+        with self._new:
+            self._closed = True
+            self._new.notify()
+        self._encoder.join(10)

@@ -10,7 +10,9 @@ one-line reason, the controller unchanged.
 """
 
 import dataclasses
+import math
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -18,12 +20,30 @@ from numpy.typing import NDArray
 
 from tiltrack.console.protocol import Command
 from tiltrack.control.controller import STEP_OUTPUT, ControllerStepper
-from tiltrack.control.modes import STATUS_STOPPED
+from tiltrack.control.modes import MODE_NAMES, STATUS_STOPPED
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.settings import ROS_PARAMETERS, NodeSettings, apply_parameters
 from tiltrack.sim.loop import Delivery
 
-__all__ = ["ConsoleOperator"]
+__all__ = ["Applied", "ConsoleOperator"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Applied:
+    """One command a console sent, as the operator took it.
+
+    Attributes
+    ----------
+    before_step : int
+        The steps done when it came: it acts from step `before_step` on (counted from 0).
+    command : Command
+    refused : str or None
+        Why it was refused; None: carried out.
+    """
+
+    before_step: int
+    command: Command
+    refused: str | None
 
 
 class ConsoleOperator:
@@ -42,6 +62,11 @@ class ConsoleOperator:
         The emergency stop is latched.
     paused : bool
         Tracking is paused.
+    aim : callable or None
+        What a click on the image does, given the pixel (`frames.ConsoleFrames.aim`): None
+        when done, else why not; None: this source takes no aim.
+    log : list of Applied
+        Every command carried out or refused, in order, with the step it came before.
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -49,6 +74,9 @@ class ConsoleOperator:
         self.stepper = ControllerStepper(scenario)
         self.stopped = False
         self.paused = False
+        self.aim: Callable[[tuple[float, float]], str | None] | None = None
+        self.log: list[Applied] = []
+        self._steps = 0
         self._node = NodeSettings()
         self._output = np.zeros(1, STEP_OUTPUT)
         # A console's thread applies, the loop's steps: one at a time (an apply takes
@@ -69,7 +97,9 @@ class ConsoleOperator:
             None when done; else why it was refused, in one line.
         """
         with self._lock:
-            return self._apply(command)
+            reason = self._apply(command)
+            self.log.append(Applied(self._steps, command, reason))
+            return reason
 
     def _apply(self, command: Command) -> str | None:
         if command.kind == "stop":
@@ -93,9 +123,43 @@ class ConsoleOperator:
             # (apply_parameters re-anchors the start, which only a ROS node's belief uses).
             self.scenario = _with_sections_of(self.scenario, belief, command.parameters)
             self.stepper.set_scenario(self.scenario)
+        elif command.kind == "aim" and self.aim is not None and command.pixel is not None:
+            return self.aim(command.pixel)
         else:
             return f"{command.kind}: not taken by this source"
         return None
+
+    def state(self, t: float, record: NDArray[np.void]) -> dict[str, Any]:
+        """What the console's page shows of one step: JSON-safe, NaN as None.
+
+        Parameters
+        ----------
+        t : float
+            The step's time [s].
+        record : ndarray of STEP_OUTPUT, shape ()
+            The step's output.
+
+        Returns
+        -------
+        dict
+            t, mode, si and the switch threshold si_threshold [px]; the features (x_i, y_i,
+            d_x) used and the desired ones [px], and the errors e = features - desired (eq. 7)
+            [px]; the command (v, w, w_t) [m/s, rad/s, rad/s] and the target velocity fed
+            forward [m/s]; the gains rho and beta; stopped and paused.
+        """
+        c = self.scenario.controller
+        features = [_finite_or_none(v) for v in record["features"]]
+        return {
+            "t": float(t), "mode": MODE_NAMES[int(record["mode"])],
+            "si": _finite_or_none(float(record["si"])),
+            "si_threshold": float(self.scenario.supervisor.si_threshold),
+            "features": features, "desired": [float(v) for v in c.desired],
+            "errors": [None if f is None else f - d for f, d in
+                       zip(features, c.desired, strict=True)],
+            "command": [float(v) for v in record["command"]],
+            "velocity": [_finite_or_none(v) for v in record["velocity"]],
+            "rho": [float(v) for v in c.rho], "beta": [float(v) for v in c.beta],
+            "stopped": self.stopped, "paused": self.paused}
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
@@ -119,6 +183,7 @@ class ConsoleOperator:
         ndarray of STEP_OUTPUT, shape (1,)
         """
         with self._lock:
+            self._steps += 1
             return self._step(t, dt, delivery, odometry, tilt, true_velocity)
 
     def _step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
@@ -133,6 +198,10 @@ class ConsoleOperator:
             self._output[0]["status"] = STATUS_STOPPED
             self.stepper.reset_command()  # what the robot got was zero
         return self._output
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
 
 
 def _with_sections_of(scenario: Scenario, changed: Scenario, names: Any) -> Scenario:

@@ -1,9 +1,11 @@
 """The console's web server (Starlette on uvicorn; the `console` extra): the page, the robot's
 state and the operator's commands, over HTTP and one WebSocket.
 
-Every request and WebSocket shows the token when the console has one (`?token=` or
-``Authorization: Bearer``), compared in constant time; without it, HTTP answers 401 and a
-WebSocket is closed before it opens. On the WebSocket the first client that asks
+Every request and WebSocket shows the token when the console has one (`?token=`,
+``Authorization: Bearer`` or the HttpOnly, SameSite=Strict cookie the page sets), compared in
+constant time; without it, HTTP answers 401 and a WebSocket is closed before it opens, as is a
+WebSocket from a page of another origin. The page (`static/`: its HTML, script and style,
+written small, no library) comes from the project only, under a strict content policy. On the WebSocket the first client that asks
 (``?role=operator``) operates and everyone else views; an operator's messages are rate-limited,
 parsed (`protocol.parse_command`) and carried out (`operator.ConsoleOperator.apply`), each
 answered with ``{"type": "done"}`` or ``{"type": "refused", "reason": ...}`` (a viewer's,
@@ -15,23 +17,25 @@ publishes its state (`ConsoleHub.publish`) and the server sends the latest to ea
 import asyncio
 import itertools
 import math
+import struct
 import threading
 import time
 from collections.abc import Callable
+from importlib import resources
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 from numpy.typing import NDArray
 from starlette.applications import Starlette
 from starlette.requests import Request
-from starlette.responses import HTMLResponse, JSONResponse, Response
+from starlette.responses import JSONResponse, Response
 from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
 from tiltrack.console.operator import ConsoleOperator
 from tiltrack.console.protocol import ProtocolError, parse_command
-from tiltrack.control.modes import MODE_NAMES
 from tiltrack.sim.loop import Delivery
 
 __all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole", "console_app",
@@ -42,39 +46,26 @@ FRAME_POLL_S = 0.005  # how often a client's sender looks for a new frame
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
 CLOSE_BAD_DATA = 1007  # a message that is not one
 
-PAGE = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>tiltrack console</title>
-<style>body{font:14px sans-serif;margin:1em}button{font-size:1.2em;margin:.2em}
-#stop{background:#c00;color:#fff}pre{background:#eee;padding:.5em}</style></head>
-<body><h1>tiltrack console</h1>
-<p>Role: <span id="role">connecting</span></p>
-<button id="stop">Emergency stop</button><button id="resume">Resume</button>
-<button id="pause">Pause</button><button id="track">Track</button>
-<p><canvas id="camera" width="320" height="240"></canvas></p>
-<pre id="state">no state yet</pre><p id="reply"></p>
-<script>
-const query = new URLSearchParams(location.search);
-const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}` +
-  `/ws?role=operator&token=${encodeURIComponent(query.get("token") || "")}`);
-ws.binaryType = "blob";
-const camera = document.getElementById("camera");
-ws.onmessage = async (event) => {
-  if (event.data instanceof Blob) {  // a frame: JPEG
-    const image = await createImageBitmap(event.data);
-    camera.width = image.width; camera.height = image.height;
-    camera.getContext("2d").drawImage(image, 0, 0);
-    return;
-  }
-  const m = JSON.parse(event.data);
-  if (m.type === "hello") document.getElementById("role").textContent = m.role;
-  else if (m.type === "state") document.getElementById("state").textContent =
-    JSON.stringify(m.state, null, 1);
-  else document.getElementById("reply").textContent = m.reason || m.type;
-};
-for (const kind of ["stop", "resume", "pause", "track"])
-  document.getElementById(kind).onclick = () => ws.send(JSON.stringify({type: kind}));
-</script></body></html>
-"""
+STATIC = {  # what the page is made of: served by the project, nothing from elsewhere
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/console.js": ("console.js", "text/javascript; charset=utf-8"),
+    "/console.css": ("console.css", "text/css; charset=utf-8"),
+}
+COOKIE = "tiltrack_token"
+SECURITY_HEADERS = {
+    "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; "
+                               "img-src 'self' blob:; connect-src 'self'; media-src 'self' "
+                               "blob:; frame-ancestors 'none'; base-uri 'none'; form-action "
+                               "'none'",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",  # the token may be in the address
+    "Cache-Control": "no-store",
+}
+FRAME_HEADER = struct.Struct("<dd")  # a frame message: rendered [ms since the epoch], t [s]
+
+
+def _static(name: str) -> bytes:
+    return (resources.files("tiltrack.console") / "static" / name).read_bytes()
 
 
 class ConsoleHub:
@@ -97,8 +88,9 @@ class ConsoleHub:
         self.rate, self.burst = rate, burst
         self.seat = OperatorSeat()
         self.state: dict[str, Any] = {}
-        self.frame: tuple[int, float, bytes] | None = None  # (number, t, JPEG)
+        self.frame: tuple[int, bytes] | None = None  # (number, the message: header, JPEG)
         self.refused_messages = 0
+        self.clients = 0  # WebSockets open now
         self._ids = itertools.count()
 
     def publish(self, state: dict[str, Any]) -> None:
@@ -110,7 +102,7 @@ class ConsoleHub:
         """
         self.state = state  # one reference swapped: the server reads whole snapshots
 
-    def publish_frame(self, jpeg: bytes, t: float) -> None:
+    def publish_frame(self, jpeg: bytes, t: float, rendered: float) -> None:
         """The camera's latest frame, JPEG; never blocks the loop.
 
         Parameters
@@ -118,9 +110,12 @@ class ConsoleHub:
         jpeg : bytes
         t : float
             Its time [s].
+        rendered : float
+            The wall time it was rendered at [s since the epoch] (the page measures its
+            latency from it).
         """
         number = 1 if self.frame is None else self.frame[0] + 1
-        self.frame = (number, t, jpeg)
+        self.frame = (number, FRAME_HEADER.pack(rendered * 1000.0, t) + jpeg)
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -133,12 +128,22 @@ class ConsoleHub:
         return f"client-{next(self._ids)}"
 
 
-def _token_of(headers: Any, query: Any) -> str | None:
+def _token_of(headers: Any, query: Any, cookies: Any) -> str | None:
     auth = headers.get("authorization", "")
     if auth.lower().startswith("bearer "):
         return str(auth[7:].strip())
-    given = query.get("token")
+    given = query.get("token", cookies.get(COOKIE))
     return None if given is None else str(given)
+
+
+def _same_origin(headers: Any) -> bool:
+    """A browser's WebSocket comes from a page of this console (no Origin: not a browser's).
+
+    A page elsewhere could open a WebSocket here with the console's cookie (cross-site
+    WebSocket hijacking); its Origin names that other site.
+    """
+    origin = headers.get("origin")
+    return origin is None or urlsplit(origin).netloc == headers.get("host")
 
 
 def console_app(hub: ConsoleHub) -> Starlette:
@@ -154,25 +159,35 @@ def console_app(hub: ConsoleHub) -> Starlette:
     """
 
     def allowed(request: Request) -> bool:
-        return token_matches(hub.token, _token_of(request.headers, request.query_params))
+        return token_matches(hub.token, _token_of(request.headers, request.query_params,
+                                                  request.cookies))
 
-    async def page(request: Request) -> Response:
+    files = {path: (_static(name), kind) for path, (name, kind) in STATIC.items()}
+
+    async def static(request: Request) -> Response:
         if not allowed(request):
             return Response("token required\n", status_code=401)
-        return HTMLResponse(PAGE, headers={"Content-Security-Policy": "default-src 'self'; "
-                                           "script-src 'unsafe-inline'; style-src "
-                                           "'unsafe-inline'; connect-src 'self'"})
+        body, kind = files[request.url.path]
+        answer = Response(body, media_type=kind, headers=SECURITY_HEADERS)
+        if hub.token is not None and request.url.path == "/":
+            # The page's script, style and WebSocket show the token by this cookie: never to
+            # a script (HttpOnly), never from another site's page (SameSite).
+            answer.set_cookie(COOKIE, hub.token, httponly=True, samesite="strict",
+                              secure=request.url.scheme == "https")
+        return answer
 
     async def state(request: Request) -> Response:
         if not allowed(request):
             return Response("token required\n", status_code=401)
-        return JSONResponse(hub.state)
+        return JSONResponse(hub.state, headers=SECURITY_HEADERS)
 
     async def socket(ws: WebSocket) -> None:
-        if not token_matches(hub.token, _token_of(ws.headers, ws.query_params)):
+        if not (token_matches(hub.token, _token_of(ws.headers, ws.query_params, ws.cookies))
+                and _same_origin(ws.headers)):
             await ws.close(code=CLOSE_POLICY)
             return
         await ws.accept()
+        hub.clients += 1
         client = hub.client_id()
         role = hub.seat.claim(client) if ws.query_params.get("role") == "operator" else "viewer"
         limit = RateLimiter(hub.rate, hub.burst)
@@ -186,7 +201,7 @@ def console_app(hub: ConsoleHub) -> Starlette:
                 frame = hub.frame
                 if frame is not None and frame[0] != sent_frame:
                     sent_frame = frame[0]
-                    await ws.send_bytes(frame[2])
+                    await ws.send_bytes(frame[1])
                 now = time.monotonic()
                 if now - sent_state >= STATE_PERIOD_S:
                     sent_state = now
@@ -221,13 +236,10 @@ def console_app(hub: ConsoleHub) -> Starlette:
         finally:
             pusher.cancel()
             hub.seat.release(client)
+            hub.clients -= 1
 
-    return Starlette(routes=[Route("/", page), Route("/state", state),
+    return Starlette(routes=[*(Route(path, static) for path in STATIC), Route("/state", state),
                              WebSocketRoute("/ws", socket)])
-
-
-def _finite_or_none(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
 
 
 class PacedOperator:
@@ -271,14 +283,7 @@ class PacedOperator:
         if wait > 0:
             self._sleep(wait)
         out = self.hub.operator.step(t, dt, delivery, odometry, tilt, true_velocity)
-        record, operator = out[0], self.hub.operator
-        self.hub.publish({
-            "t": float(t), "mode": MODE_NAMES[int(record["mode"])],
-            "si": _finite_or_none(record["si"]),
-            "features": [_finite_or_none(v) for v in record["features"]],
-            "command": [float(v) for v in record["command"]],
-            "velocity": [_finite_or_none(v) for v in record["velocity"]],
-            "stopped": operator.stopped, "paused": operator.paused})
+        self.hub.publish(self.hub.operator.state(t, out[0]))
         return out
 
 

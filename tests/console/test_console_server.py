@@ -1,7 +1,8 @@
 """The console's server (issue 13, begun) on loopback, a real uvicorn and real WebSocket
 clients: the token on every request and WebSocket, one operator, the emergency stop over the
 socket, and a flood of bad messages that closes only its own connections while the robot's
-loop runs exactly as without a console. (The page in a browser is not tested yet.)"""
+loop runs exactly as without a console.
+(The page itself, in a browser: test_page.py.)"""
 
 import itertools
 import threading
@@ -59,7 +60,7 @@ def test_every_http_request_shows_the_token(extras: None) -> None:
     hub = _hub(load_builtin("static"))
     hub.publish({"t": 1.5, "mode": "tracking"})
     with serving(hub) as address:
-        for path in ("/", "/state"):
+        for path in ("/", "/console.js", "/console.css", "/state"):
             assert _get(f"http://{address}{path}")[0] == 401
             assert _get(f"http://{address}{path}?token=wrong-{TOKEN}")[0] == 401
             assert _get(f"http://{address}{path}", {"Authorization": "Bearer nope"})[0] == 401
@@ -67,6 +68,7 @@ def test_every_http_request_shows_the_token(extras: None) -> None:
         status, page = _get(f"http://{address}/", {"Authorization": f"Bearer {TOKEN}"})
         assert status == 200 and b"Emergency stop" in page
         assert b"http://" not in page and b"https://" not in page  # nothing from elsewhere
+        assert b"http://" not in _get(f"http://{address}/console.js?token={TOKEN}")[1]
         assert _get(f"http://{address}/state?token={TOKEN}")[1] == \
             b'{"t":1.5,"mode":"tracking"}'
 
@@ -249,7 +251,39 @@ def test_the_page_gets_the_camera_at_its_frame_rate(extras: None) -> None:
     middle = (times > times[0] + 0.5) & (times < times[0] + 2.5)
     rate = (middle.sum() - 1) / (times[middle][-1] - times[middle][0])
     assert rate >= 25.0, rate
-    pictures = [cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-                for _, data in frames[:10]]
+    from tiltrack.console.server import FRAME_HEADER
+
+    stamps = [FRAME_HEADER.unpack(data[:FRAME_HEADER.size]) for _, data in frames]
+    assert all(b[1] > a[1] for a, b in itertools.pairwise(stamps))  # t, in order, each new
+    pictures = [cv2.imdecode(np.frombuffer(data[FRAME_HEADER.size:], np.uint8),
+                             cv2.IMREAD_COLOR) for _, data in frames[:10]]
     assert all(p.shape == (240, 320, 3) for p in pictures)
     assert all(a.tobytes() != b.tobytes() for a, b in itertools.pairwise(pictures))
+
+
+def test_the_page_keeps_its_token_in_a_strict_cookie_and_refuses_other_origins(
+        extras: None) -> None:
+    # The page's script and WebSocket show the token by a cookie no script reads and no other
+    # site's page sends; a WebSocket from a page of another origin is refused even with it.
+    from http.cookies import SimpleCookie
+
+    from websockets.exceptions import ConnectionClosed, InvalidStatus
+    from websockets.sync.client import connect
+
+    hub = _hub(load_builtin("static"))
+    with serving(hub) as address:
+        with urllib.request.urlopen(f"http://{address}/?token={TOKEN}", timeout=10) as answer:
+            cookie = SimpleCookie(answer.headers["Set-Cookie"])["tiltrack_token"]
+            policy = answer.headers["Content-Security-Policy"]
+        assert cookie.value == TOKEN and cookie["httponly"] and cookie["samesite"] == "strict"
+        assert "script-src 'self'" in policy and "frame-ancestors 'none'" in policy
+        sent = {"Cookie": f"tiltrack_token={TOKEN}"}
+        assert _get(f"http://{address}/console.js", sent)[0] == 200
+        assert _get(f"http://{address}/console.js", {"Cookie": "tiltrack_token=x"})[0] == 401
+        with connect(f"ws://{address}/ws", additional_headers=sent, open_timeout=10,
+                     origin=f"http://{address}") as ws:  # type: ignore[arg-type]
+            assert _reply(ws)["type"] == "hello"
+        with pytest.raises((InvalidStatus, ConnectionClosed)):
+            with connect(f"ws://{address}/ws", additional_headers=sent, open_timeout=10,
+                         origin="http://evil.example") as ws:  # type: ignore[arg-type]
+                ws.recv(timeout=10)
