@@ -10,7 +10,7 @@ OUT    ?= out/paper
 FUZZ_EXAMPLES ?= 100000
 SOAK_TRIALS ?= 100000
 
-.PHONY: demo robustness test fuzz soak bench bench-ros clean
+.PHONY: demo robustness test fuzz soak bench bench-ros bench-console clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -59,6 +59,9 @@ bench: $(VENV)/.installed
 
 bench-ros: $(VENV)/.installed-test
 	$(BIN)/python benchmarks/bench_ros.py
+
+bench-console: $(VENV)/.installed-test
+	$(BIN)/python benchmarks/bench_console.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

@@ -38,8 +38,10 @@ def find_chromium() -> tuple[str, str]:
 
 
 @contextmanager
-def chromium(*flags: str) -> Iterator[Any]:
-    """A headless Chromium under Selenium (its WebDriver given: Selenium downloads nothing)."""
+def chromium(*flags: str, niceness: int = 0) -> Iterator[Any]:
+    """A headless Chromium under Selenium (its WebDriver given: Selenium downloads nothing);
+    `niceness` > 0 runs it at that lower priority (a benchmark's stand-in for a remote
+    computer, whose browser does not take the robot's cores)."""
     webdriver = require_extra("selenium.webdriver")
     service_module = require_extra("selenium.webdriver.chrome.service")
     binary, driver_path = find_chromium()
@@ -47,7 +49,9 @@ def chromium(*flags: str) -> Iterator[Any]:
     options.binary_location = binary
     for flag in (*CHROMIUM_FLAGS, *flags):
         options.add_argument(flag)
-    driver = webdriver.Chrome(options=options, service=service_module.Service(driver_path))
+    lower = {"preexec_fn": lambda: os.nice(niceness)} if niceness > 0 else {}
+    service = service_module.Service(driver_path, popen_kw=lower)
+    driver = webdriver.Chrome(options=options, service=service)
     try:
         yield driver
     finally:

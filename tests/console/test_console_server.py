@@ -287,3 +287,39 @@ def test_the_page_keeps_its_token_in_a_strict_cookie_and_refuses_other_origins(
             with connect(f"ws://{address}/ws", additional_headers=sent, open_timeout=10,
                          origin="http://evil.example") as ws:  # type: ignore[arg-type]
                 ws.recv(timeout=10)
+
+
+def test_the_paced_operator_waits_for_each_step_and_counts_only_the_loops_own_time(
+        extras: None) -> None:
+    # A hand-computed case with a scripted clock: steps at t = 0, 0.1, 0.2 s at twice real time
+    # (due at wall 10.0, 10.05, 10.1 s). The clock reads (entered, woke, done) per step.
+    from tiltrack.console.server import PacedOperator
+    from tiltrack.control.controller import STEP_OUTPUT
+
+    class Operator:
+        def step(self, *args: Any) -> Any:
+            return np.zeros(1, STEP_OUTPUT)
+
+        def state(self, t: float, record: Any) -> dict[str, Any]:
+            return {"t": t}
+
+    class Hub:
+        def __init__(self) -> None:
+            self.operator, self.published = Operator(), []
+
+        def publish(self, state: dict[str, Any]) -> None:
+            self.published.append(state)  # type: ignore[attr-defined]
+
+    readings = iter([10.0, 10.0, 10.002,  # step 0: starts the clock, no wait
+                     10.010, 10.05, 10.053,  # step 1: entered 8 ms after step 0 ended
+                     10.120, 10.120, 10.121])  # step 2: late (due 10.1): no wait
+    waits: list[float] = []
+    hub = Hub()
+    pacer = PacedOperator(hub, rate_factor=2.0, clock=lambda: next(readings),  # type: ignore[arg-type]
+                          sleep=waits.append, keep_busy=True)
+    for t in (0.0, 0.1, 0.2):
+        pacer.step(t, 0.1, None, None, None, None)  # type: ignore[arg-type]
+    np.testing.assert_allclose(waits, [0.04])
+    assert pacer.busy_s is not None
+    np.testing.assert_allclose(pacer.busy_s, [0.008 + 0.003, 0.067 + 0.001])
+    assert [s["t"] for s in hub.published] == [0.0, 0.1, 0.2]

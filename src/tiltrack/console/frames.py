@@ -9,7 +9,6 @@ draws and encodes).
 """
 
 import threading
-import time
 from typing import Any
 
 import cv2
@@ -49,7 +48,7 @@ class ConsoleFrames:
         self.hub, self.then = hub, then
         self.annotator = VideoSink(scenario)
         self.detector_of: Any = None
-        self._latest: tuple[FrameInfo, float] | None = None  # (frame, wall time it came [s])
+        self._latest: FrameInfo | None = None
         self._new = threading.Condition()
         self._closed = False
         self._encoder = threading.Thread(target=self._encode_frames, daemon=True,
@@ -66,27 +65,28 @@ class ConsoleFrames:
         if self.then is not None:
             self.then(info)
         with self._new:
-            self._latest = (info, time.time())
+            self._latest = info
             self._new.notify()
 
     def _encode_frames(self) -> None:
+        from tiltrack.console.server import lower_this_thread
+
+        lower_this_thread()
         done: FrameInfo | None = None
         while True:
             with self._new:
-                while not self._closed and (self._latest is None or self._latest[0] is done):
+                while not self._closed and (self._latest is None or self._latest is done):
                     self._new.wait()
-                if self._closed:
+                if self._closed or self._latest is None:
                     return
-                assert self._latest is not None
-                info, rendered = self._latest
-            done = info
+                done = info = self._latest
             if self.hub.clients == 0:
                 continue  # nobody watches: nothing to encode
             self.annotator.desired = self.hub.operator.scenario.controller.desired
             ok, jpeg = cv2.imencode(".jpg", self.annotator.annotate(info),
                                     [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             if ok:
-                self.hub.publish_frame(jpeg.tobytes(), info.t, rendered)
+                self.hub.publish_frame(jpeg.tobytes(), info.t, info.captured)
 
     def aim(self, pixel: tuple[float, float]) -> str | None:
         """Set the blob detector's colour to the one around a clicked pixel of the latest frame.
@@ -107,7 +107,7 @@ class ConsoleFrames:
             return f"aim: picks a blob detector's colour; this source has {kind} detector"
         if latest is None:
             return "aim: no frame yet"
-        frame = latest[0].frame
+        frame = latest.frame
         height, width = frame.shape[:2]
         half = AIM_BOX_PX // 2
         x = min(max(round(pixel[0]) - half, 0), width - AIM_BOX_PX)

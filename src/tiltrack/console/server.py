@@ -5,18 +5,22 @@ Every request and WebSocket shows the token when the console has one (`?token=`,
 ``Authorization: Bearer`` or the HttpOnly, SameSite=Strict cookie the page sets), compared in
 constant time; without it, HTTP answers 401 and a WebSocket is closed before it opens, as is a
 WebSocket from a page of another origin. The page (`static/`: its HTML, script and style,
-written small, no library) comes from the project only, under a strict content policy. On the WebSocket the first client that asks
-(``?role=operator``) operates and everyone else views; an operator's messages are rate-limited,
-parsed (`protocol.parse_command`) and carried out (`operator.ConsoleOperator.apply`), each
-answered with ``{"type": "done"}`` or ``{"type": "refused", "reason": ...}`` (a viewer's,
-and one past the rate limit: the emergency stop never is). A malformed or oversized message
-closes that connection and nothing else. The loop is never waited on: it
-publishes its state (`ConsoleHub.publish`) and the server sends the latest to each client.
+written small, no library) comes from the project only, under a strict content policy.
+
+On the WebSocket the first client that asks (``?role=operator``) operates and everyone else
+views; an operator's messages are rate-limited, parsed (`protocol.parse_command`) and carried
+out (`operator.ConsoleOperator.apply`), each answered with ``{"type": "done"}`` or
+``{"type": "refused", "reason": ...}`` (a viewer's, and one past the rate limit: the emergency
+stop never is). A malformed or oversized message closes that connection and nothing else. The
+loop is never waited on: it publishes its state (`ConsoleHub.publish`) and its frames, and the
+server sends the latest to each client.
 """
 
 import asyncio
+import contextlib
 import itertools
 import math
+import os
 import struct
 import threading
 import time
@@ -38,11 +42,12 @@ from tiltrack.console.operator import ConsoleOperator
 from tiltrack.console.protocol import ProtocolError, parse_command
 from tiltrack.sim.loop import Delivery
 
-__all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole", "console_app",
-           "serve"]
+__all__ = ["CONSOLE_NICENESS", "STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole",
+           "console_app",
+           "lower_this_thread", "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
-FRAME_POLL_S = 0.005  # how often a client's sender looks for a new frame
+CONSOLE_NICENESS = 10  # the console's threads yield the CPU to the robot's loop
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
 CLOSE_BAD_DATA = 1007  # a message that is not one
 
@@ -62,6 +67,16 @@ SECURITY_HEADERS = {
     "Cache-Control": "no-store",
 }
 FRAME_HEADER = struct.Struct("<dd")  # a frame message: rendered [ms since the epoch], t [s]
+
+
+def lower_this_thread() -> None:
+    """Run the calling thread at `CONSOLE_NICENESS` below the process's priority (Linux sets
+    a niceness per thread; elsewhere nothing changes): under load the loop's thread runs first.
+    """
+    with contextlib.suppress(AttributeError, OSError):
+        native = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, native,
+                       min(os.getpriority(os.PRIO_PROCESS, native) + CONSOLE_NICENESS, 19))
 
 
 def _static(name: str) -> bytes:
@@ -92,6 +107,10 @@ class ConsoleHub:
         self.refused_messages = 0
         self.clients = 0  # WebSockets open now
         self._ids = itertools.count()
+        # Each connection's sender waits on its event; a new frame sets them all, from the
+        # thread that made it, through the server's event loop.
+        self._server_loop: asyncio.AbstractEventLoop | None = None
+        self._frame_waiters: set[asyncio.Event] = set()
 
     def publish(self, state: dict[str, Any]) -> None:
         """The loop's latest state (JSON-safe values); never blocks the loop.
@@ -116,6 +135,16 @@ class ConsoleHub:
         """
         number = 1 if self.frame is None else self.frame[0] + 1
         self.frame = (number, FRAME_HEADER.pack(rendered * 1000.0, t) + jpeg)
+        loop = self._server_loop
+        if loop is not None and self._frame_waiters:
+            try:
+                loop.call_soon_threadsafe(self._wake_senders)
+            except RuntimeError:  # the server has stopped
+                pass
+
+    def _wake_senders(self) -> None:
+        for event in self._frame_waiters:
+            event.set()
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -194,19 +223,29 @@ def console_app(hub: ConsoleHub) -> Starlette:
         await ws.send_json({"type": "hello", "role": role})
 
         async def push() -> None:
-            # The state ten times a second; each new frame as a binary message once it is there
-            # (a slow client skips frames rather than queue them).
+            # Each new frame as a binary message once it is there (a slow client skips frames
+            # rather than queue them), the state ten times a second.
+            hub._server_loop = asyncio.get_running_loop()
+            new_frame = asyncio.Event()
+            hub._frame_waiters.add(new_frame)
             sent_state, sent_frame = -math.inf, 0
-            while True:
-                frame = hub.frame
-                if frame is not None and frame[0] != sent_frame:
-                    sent_frame = frame[0]
-                    await ws.send_bytes(frame[1])
-                now = time.monotonic()
-                if now - sent_state >= STATE_PERIOD_S:
-                    sent_state = now
-                    await ws.send_json({"type": "state", "state": hub.state})
-                await asyncio.sleep(FRAME_POLL_S)
+            try:
+                while True:
+                    frame = hub.frame
+                    if frame is not None and frame[0] != sent_frame:
+                        sent_frame = frame[0]
+                        await ws.send_bytes(frame[1])
+                    now = time.monotonic()
+                    if now - sent_state >= STATE_PERIOD_S:
+                        sent_state = now
+                        await ws.send_json({"type": "state", "state": hub.state})
+                    new_frame.clear()
+                    if hub.frame is None or hub.frame[0] == sent_frame:
+                        with contextlib.suppress(TimeoutError):
+                            await asyncio.wait_for(new_frame.wait(),
+                                                   sent_state + STATE_PERIOD_S - now)
+            finally:
+                hub._frame_waiters.discard(new_frame)
 
         pusher = asyncio.create_task(push())
         try:
@@ -254,14 +293,25 @@ class PacedOperator:
         Simulated seconds per wall second, > 0.
     clock, sleep : callable
         The wall clock [s] and a sleep (tests give their own).
+    keep_busy : bool
+        Keep each step's busy time in `busy_s` (the benchmark of the console's cost).
+
+    Attributes
+    ----------
+    busy_s : list of float or None
+        For each step after the first, the loop's own time of the period [s]: from the last
+        step's end to this one's wait (the plant, the camera, the detector), plus this step
+        after its wait (the controller, the state published).
     """
 
     def __init__(self, hub: ConsoleHub, rate_factor: float = 1.0,
                  clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep, keep_busy: bool = False) -> None:
         self.hub, self.rate_factor = hub, rate_factor
         self._clock, self._sleep = clock, sleep
         self._start: float | None = None
+        self._left: float | None = None
+        self.busy_s: list[float] | None = [] if keep_busy else None
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
@@ -277,13 +327,19 @@ class PacedOperator:
         -------
         ndarray of STEP_OUTPUT, shape (1,)
         """
+        entered = self._clock()
         if self._start is None:
-            self._start = self._clock() - t / self.rate_factor
-        wait = self._start + t / self.rate_factor - self._clock()
+            self._start = entered - t / self.rate_factor
+        wait = self._start + t / self.rate_factor - entered
         if wait > 0:
             self._sleep(wait)
+        woke = self._clock()
         out = self.hub.operator.step(t, dt, delivery, odometry, tilt, true_velocity)
         self.hub.publish(self.hub.operator.state(t, out[0]))
+        done = self._clock()
+        if self.busy_s is not None and self._left is not None:
+            self.busy_s.append(entered - self._left + done - woke)
+        self._left = done
         return out
 
 
@@ -337,7 +393,11 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
         raise ParameterError(f"--host: {host!r} is beyond loopback: the console needs a token")
     server = uvicorn.Server(uvicorn.Config(console_app(hub), host=host, port=port,
                                            log_level="error", ws="websockets-sansio"))
-    thread = threading.Thread(target=server.run, name="tiltrack-console", daemon=True)
+    def run() -> None:
+        lower_this_thread()
+        server.run()
+
+    thread = threading.Thread(target=run, name="tiltrack-console", daemon=True)
     thread.start()
     end = time.monotonic() + start_timeout
     while not server.started:

@@ -5,6 +5,7 @@ Both hand every frame, with its detection and the state, to an optional sink (th
 writer of `tiltrack.vision.video`), so nothing keeps the frames in memory.
 """
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -40,6 +41,9 @@ class FrameInfo:
         The target's true position, when known (simulation).
     mode : int
         The controller's mode at the previous step.
+    captured : float
+        The wall time the frame was rendered or read at [s since the epoch] (the console
+        measures its latency to the page from it).
     """
 
     k: int
@@ -49,6 +53,7 @@ class FrameInfo:
     robot: tuple[float, float, float, float]
     target: NDArray[np.float64] | None
     mode: int
+    captured: float
 
 
 Sink = Callable[[FrameInfo], None]
@@ -122,9 +127,11 @@ class RenderedCamera:
         c = self.camera
         frame = render_frame(self.scene, c.fx, c.fy, c.cx, c.cy, c.dy, *robot, target[:3],
                              self.heading, self.width, t, k)
+        captured = time.time()
         found = self.detector.detect(frame)
         if self.sink is not None:
-            self.sink(FrameInfo(k, t, frame, found, robot, np.asarray(target[:3]), mode))
+            self.sink(FrameInfo(k, t, frame, found, robot, np.asarray(target[:3]), mode,
+                                captured))
         return None if found is None else features_from_detection(found, c.cx, c.cy)
 
 
@@ -178,13 +185,14 @@ class VideoCamera:
         tuple of 3 float or None
         """
         ok, frame = self.capture.read()
+        captured = time.time()
         if not ok:
             return None
         self.frames_read += 1
         frame = np.asarray(frame, dtype=np.uint8)
         found = self.detector.detect(frame)
         if self.sink is not None:
-            self.sink(FrameInfo(k, t, frame, found, robot, None, mode))
+            self.sink(FrameInfo(k, t, frame, found, robot, None, mode, captured))
         if found is None:
             return None
         c = self.camera
