@@ -134,7 +134,38 @@ def _with_vision(scenario: Scenario, detector: str) -> Scenario:
                                                                     detector=detector))
 
 
-def _console(scenario: Scenario, host: str, port: int, token_file: Path | None) -> Any:
+@dataclass(frozen=True)
+class ConsoleOptions:
+    """Where and how the console is served (`--host`, `--port`, `--token-file`, TLS)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8800
+    token_file: Path | None = None
+    certfile: Path | None = None
+    keyfile: Path | None = None
+
+    @classmethod
+    def of(cls, args: argparse.Namespace) -> "ConsoleOptions":
+        """The options a command line gave."""
+        return cls(args.host, args.port, args.token_file, args.certfile, args.keyfile)
+
+
+def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True) -> None:
+    """The console's options; `switch`: with --console to turn it on."""
+    if switch:
+        parser.add_argument("--console", action="store_true", help="serve the remote console "
+                            "(the console extra)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="the console's address (beyond loopback it needs a token)")
+    parser.add_argument("--port", type=PORT, default=8800, help="the console's port (0: any)")
+    parser.add_argument("--token-file", type=Path, help="the console's token (else one is "
+                        "made beyond loopback, printed once)")
+    parser.add_argument("--certfile", type=Path, help="serve the console over TLS: its PEM "
+                        "certificate (with --keyfile)")
+    parser.add_argument("--keyfile", type=Path, help="the PEM private key of --certfile")
+
+
+def _console(scenario: Scenario, options: ConsoleOptions) -> Any:
     """Serve the console for a run: (its running server, the paced operator that drives it)."""
     try:
         from tiltrack.console.server import ConsoleHub, PacedOperator, serve
@@ -144,18 +175,18 @@ def _console(scenario: Scenario, host: str, port: int, token_file: Path | None) 
     from tiltrack.console.access import console_token
     from tiltrack.console.operator import ConsoleOperator
 
-    token = console_token(host, token_file)
+    token = console_token(options.host, options.token_file)
     hub = ConsoleHub(ConsoleOperator(scenario), token)
-    running = serve(hub, host, port)
+    running = serve(hub, options.host, options.port, certfile=options.certfile,
+                    keyfile=options.keyfile)
     # The token is printed this once; whoever reads this line can operate the robot.
-    print(f"console: http://{running.address}/" + (f"?token={token}" if token else ""),
-          flush=True)
+    print(f"console: {running.url}" + (f"?token={token}" if token else ""), flush=True)
     return running, PacedOperator(hub)
 
 
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
                    gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0,
-                   console: tuple[str, int, Path | None] | None = None) -> int:
+                   console: ConsoleOptions | None = None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -186,7 +217,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
                 raise ParameterError(f"{name}: no folder for {str(path)!r}")
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
     interrupted: RunInterrupted | None = None
-    running, controller = _console(scenario, *console) if console is not None else (None, None)
+    running, controller = _console(scenario, console) if console is not None else (None, None)
     frames: Any = None
     try:
         # What sees each rendered frame: the video's sink, then the console's page.
@@ -307,15 +338,38 @@ def _live(args: argparse.Namespace) -> int:
 
     scenario = _resolve(args.scenario) if args.scenario else ScenarioType()
     sinks: list[Any] = []
+    console: dict[str, Any] = {}  # the running server, its operator and its frames
 
     def make_sink(live: ScenarioType) -> Any:
-        from tiltrack.vision.video import VideoSink
+        sink: Any = None
+        if args.video is not None:
+            from tiltrack.vision.video import VideoSink
 
-        sinks.append(VideoSink(live, args.video))
-        return sinks[-1]
+            sink = VideoSink(live, args.video)
+            sinks.append(sink)
+        if args.console:  # served once the source's camera and rate are known
+            from tiltrack.console.frames import ConsoleFrames
 
-    run = run_live(args.source, args.detector, scenario, args.calibration, args.duration,
-                   args.fps, make_sink if args.video is not None else None, progress=True)
+            console["running"], console["controller"] = _console(live, ConsoleOptions.of(args))
+            sink = console["frames"] = ConsoleFrames(console["controller"].hub, live, sink)
+        return sink
+
+    def make_controller(live: ScenarioType, camera: Any) -> Any:
+        frames, controller = console["frames"], console["controller"]
+        # A click on the page re-colours the live blob detector.
+        frames.detector_of, controller.hub.operator.aim = camera, frames.aim
+        return controller
+
+    wanted = args.video is not None or args.console
+    try:
+        run = run_live(args.source, args.detector, scenario, args.calibration, args.duration,
+                       args.fps, make_sink if wanted else None, progress=True,
+                       make_controller=make_controller if args.console else None)
+    finally:
+        if "frames" in console:
+            console["frames"].close()
+        if "running" in console:
+            console["running"].stop()
     for sink in sinks:
         for path in sink.close():
             print(f"wrote {path}")
@@ -485,13 +539,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--gif", type=Path, help="write the start of the run as an animated GIF")
     run.add_argument("--gif-seconds", type=GIF_SECONDS, default=8.0,
                      help="how much of the run the GIF shows [s] (default 8)")
-    run.add_argument("--console", action="store_true",
-                     help="serve the remote console and run at real time (the console extra)")
-    run.add_argument("--host", default="127.0.0.1",
-                     help="the console's address (beyond loopback it needs a token)")
-    run.add_argument("--port", type=PORT, default=8800, help="the console's port (0: any)")
-    run.add_argument("--token-file", type=Path, help="the console's token (else one is made "
-                     "beyond loopback, printed once)")
+    _add_console_arguments(run)  # (--console runs at real time)
     run.add_argument("--raw", action="store_true",
                      help="the video without the overlay (a .avi replays exactly in `live`)")
     live = sub.add_parser("live", help="run the detector and the controller on a video source")
@@ -505,6 +553,7 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--out", required=True, type=Path, help="output folder (commands.csv)")
     live.add_argument("--video", type=Path, help="write the view with the overlay (.mp4)")
     live.add_argument("--quiet", action="store_true", help="no line per frame on stdout")
+    _add_console_arguments(live)  # (a file's frames then come at their own rate)
     vis = sub.add_parser("vision", help="vision tools (the vision extra)")
     vis_sub = vis.add_subparsers(dest="tool", required=True)
     pick = vis_sub.add_parser("pick-colour", help="print the [vision] lines that select the "
@@ -643,7 +692,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = _resolve(args.scenario)
             if args.vision is not None:
                 scenario = _with_vision(scenario, args.vision)
-            console = (args.host, args.port, args.token_file) if args.console else None
+            console = ConsoleOptions.of(args) if args.console else None
             return _run_and_write(scenario, args.out, args.video, args.gif, args.raw,
                                   args.gif_seconds, console)
         elif args.command == "live":

@@ -26,6 +26,7 @@ import threading
 import time
 from collections.abc import Callable
 from importlib import resources
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -43,8 +44,8 @@ from tiltrack.console.protocol import ProtocolError, parse_command
 from tiltrack.sim.loop import Delivery
 
 __all__ = ["CONSOLE_NICENESS", "STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole",
-           "console_app",
-           "lower_this_thread", "serve"]
+           "check_tls",
+           "console_app", "lower_this_thread", "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
 CONSOLE_NICENESS = 10  # the console's threads yield the CPU to the robot's loop
@@ -350,10 +351,13 @@ class RunningConsole:
     ----------
     address : str
         'host:port' bound (a port 0 asked for is the one the system gave).
+    url : str
+        The page's address: http:// or, with TLS, https://.
     """
 
-    def __init__(self, server: Any, thread: threading.Thread, address: str) -> None:
+    def __init__(self, server: Any, thread: threading.Thread, address: str, tls: bool) -> None:
         self._server, self._thread, self.address = server, thread, address
+        self.url = f"{'https' if tls else 'http'}://{address}/"
 
     def stop(self) -> None:
         """Stop serving (the open connections are closed)."""
@@ -361,8 +365,40 @@ class RunningConsole:
         self._thread.join(10)
 
 
+def check_tls(certfile: Path | None, keyfile: Path | None) -> None:
+    """Both TLS files or neither, and a certificate chain and key that load.
+
+    Parameters
+    ----------
+    certfile, keyfile : Path or None
+        PEM files: the certificate (with its chain) and its private key.
+
+    Raises
+    ------
+    ParameterError
+        One without the other, a missing file, or files that do not load as a pair.
+    """
+    import ssl
+
+    from tiltrack.params import ParameterError
+
+    if (certfile is None) != (keyfile is None):
+        raise ParameterError("--certfile: TLS needs --certfile and --keyfile together")
+    if certfile is None or keyfile is None:
+        return
+    for flag, path in (("--certfile", certfile), ("--keyfile", keyfile)):
+        if not path.is_file():
+            raise ParameterError(f"{flag}: {str(path)!r} is not a file")
+    try:
+        ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(certfile, keyfile)
+    except (ssl.SSLError, ValueError) as exc:
+        raise ParameterError(f"--certfile: {str(certfile)!r} and --keyfile {str(keyfile)!r} do "
+                             f"not load as a PEM certificate and its key ({exc})") from None
+
+
 def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
-          start_timeout: float = 30.0) -> RunningConsole:
+          start_timeout: float = 30.0, certfile: Path | None = None,
+          keyfile: Path | None = None) -> RunningConsole:
     """Serve the console in a background thread; returns once it listens.
 
     Parameters
@@ -374,6 +410,8 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
         The port; 0: one the system picks.
     start_timeout : float
         Seconds to wait for it to listen [s].
+    certfile, keyfile : Path, optional
+        Serve over TLS (https, wss) with this PEM certificate and key (`check_tls`).
 
     Returns
     -------
@@ -382,7 +420,8 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
     Raises
     ------
     ParameterError
-        The address cannot be bound (in use, not this machine's), or no token beyond loopback.
+        The address cannot be bound (in use, not this machine's), no token beyond loopback,
+        or TLS files that do not load.
     """
     import uvicorn
 
@@ -391,8 +430,12 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
 
     if hub.token is None and not is_loopback(host):
         raise ParameterError(f"--host: {host!r} is beyond loopback: the console needs a token")
-    server = uvicorn.Server(uvicorn.Config(console_app(hub), host=host, port=port,
-                                           log_level="error", ws="websockets-sansio"))
+    check_tls(certfile, keyfile)
+    server = uvicorn.Server(uvicorn.Config(
+        console_app(hub), host=host, port=port, log_level="error", ws="websockets-sansio",
+        ssl_certfile=None if certfile is None else str(certfile),
+        ssl_keyfile=None if keyfile is None else str(keyfile)))
+
     def run() -> None:
         lower_this_thread()
         server.run()
@@ -406,4 +449,5 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
             raise ParameterError(f"--port: cannot serve the console on {host}:{port}")
         time.sleep(0.01)
     bound = server.servers[0].sockets[0].getsockname()
-    return RunningConsole(server, thread, f"{host}:{bound[1]}")
+    shown = f"[{host}]" if ":" in host else host
+    return RunningConsole(server, thread, f"{shown}:{bound[1]}", certfile is not None)

@@ -187,7 +187,8 @@ def run_live(source: str, detector: str, scenario: Scenario,
              calibration: str | Path | None = None, duration: float | None = None,
              fps: float | None = None,
              make_sink: Callable[[Scenario], Sink] | None = None,
-             progress: bool = False) -> LiveRun:
+             progress: bool = False,
+             make_controller: Callable[[Scenario, VideoCamera], Any] | None = None) -> LiveRun:
     """Run the detector and the controller on every frame of a video source.
 
     Parameters
@@ -210,6 +211,10 @@ def run_live(source: str, detector: str, scenario: Scenario,
         called with each frame (for a video of the run).
     progress : bool
         Show a bar of the frames done on a terminal (`tiltrack.progress`).
+    make_controller : callable, optional
+        Given the scenario run and its camera, returns the `tiltrack.sim.loop.LoopController`
+        that turns each frame's detection into commands (the console's operator) instead of
+        the onboard controller.
 
     Returns
     -------
@@ -251,11 +256,12 @@ def run_live(source: str, detector: str, scenario: Scenario,
                                                      seed=scenario.simulation.seed))
         sink = None if make_sink is None else make_sink(live)
         camera = VideoCamera(capture, detector, live, distortion, sink)
+        controller = None if make_controller is None else make_controller(live, camera)
         interrupted = False
         with progress_bar(live.simulation.n_steps, "live", unit="frame", shown=progress,
                           defer_interrupt=True) as bar:
             try:
-                traces, _ = run_loop([live], 1, {0: camera}, progress=bar)
+                traces, _ = run_loop([live], 1, {0: camera}, controller, progress=bar)
             except RunInterrupted as stop:  # keep the frames done
                 (traces, _), interrupted = stop.partial, True
     finally:
