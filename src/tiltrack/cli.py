@@ -165,22 +165,31 @@ def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True)
     parser.add_argument("--keyfile", type=Path, help="the PEM private key of --certfile")
 
 
-def _console(scenario: Scenario, options: ConsoleOptions) -> Any:
-    """Serve the console for a run: (its running server, the paced operator that drives it)."""
+def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
+    """Serve the console for an operator: (its running server, its hub)."""
     try:
-        from tiltrack.console.server import ConsoleHub, PacedOperator, serve
+        from tiltrack.console.server import ConsoleHub, serve
     except ImportError as exc:
         raise ParameterError(f"--console: needs the console extra ({install_hint('console')}): "
                              f"{exc}") from exc
     from tiltrack.console.access import console_token
-    from tiltrack.console.operator import ConsoleOperator
 
     token = console_token(options.host, options.token_file)
-    hub = ConsoleHub(ConsoleOperator(scenario), token)
+    hub = ConsoleHub(operator, token)
     running = serve(hub, options.host, options.port, certfile=options.certfile,
                     keyfile=options.keyfile)
     # The token is printed this once; whoever reads this line can operate the robot.
     print(f"console: {running.url}" + (f"?token={token}" if token else ""), flush=True)
+    return running, hub
+
+
+def _console(scenario: Scenario, options: ConsoleOptions) -> Any:
+    """Serve the console for a run: (its running server, the paced operator that drives it)."""
+    from tiltrack.console.operator import ConsoleOperator
+
+    running, hub = _serve_console(ConsoleOperator(scenario), options)
+    from tiltrack.console.server import PacedOperator
+
     return running, PacedOperator(hub)
 
 
@@ -626,6 +635,17 @@ def _parser() -> argparse.ArgumentParser:
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
     rsim.add_argument("--wait", type=WAIT_SECONDS, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
+    rcon = ros_sub.add_parser("console", help="the remote console on a controller node's "
+                              "topics and parameters (the console extra)")
+    rcon.add_argument("--scenario", help="the controller's scenario: its camera, set point "
+                      "and gains, as the console starts knowing them (default: the defaults)")
+    rcon.add_argument("--controller-node", default="tiltrack_controller",
+                      help="the controller node's name (default tiltrack_controller)")
+    rcon.add_argument("--video", action="store_true", help="show camera/image_raw (the "
+                      "vision extra)")
+    rcon.add_argument("--duration", type=SECONDS, help="wall seconds to run (default: until "
+                      "interrupted)")
+    _add_console_arguments(rcon, switch=False)
     sub.add_parser("scenarios", help="list the built-in scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved TOML")
     show.add_argument("name", help="a built-in name or a scenario file")
@@ -651,6 +671,20 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
             intrinsics = calibration_intrinsics(args.calibration)
         ros_main.run_controller(_resolve(args.scenario), args.detector, args.duration,
                                 args.stats, ros_args, intrinsics)
+        return 0
+    if args.node == "console":
+        from tiltrack.params import Scenario as ScenarioType
+
+        if args.video:
+            _require_vision("--video")
+        options = ConsoleOptions.of(args)
+
+        def serve_console(operator: Any) -> Any:
+            return _serve_console(operator, options)
+
+        ros_main.run_console(_resolve(args.scenario) if args.scenario else ScenarioType(),
+                             serve_console, args.video, args.controller_node, args.duration,
+                             ros_args)
         return 0
     scenario = _resolve(args.scenario)
     if args.vision is not None:

@@ -39,7 +39,6 @@ from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
-from tiltrack.console.operator import ConsoleOperator
 from tiltrack.console.protocol import ProtocolError, parse_command
 from tiltrack.sim.loop import Delivery
 
@@ -89,15 +88,16 @@ class ConsoleHub:
 
     Parameters
     ----------
-    operator : ConsoleOperator
-        The controller the operator acts on.
+    operator : ConsoleOperator or tiltrack.ros.console_node.RosOperator
+        What the operator acts on: its ``apply(command)``, and its ``scenario`` (the camera,
+        the set point drawn).
     token : str or None
         The token every request must show (`access.console_token`); None: none.
     rate, burst : float, int
         Each operator connection's command rate limit (`access.RateLimiter`).
     """
 
-    def __init__(self, operator: ConsoleOperator, token: str | None, rate: float = 20.0,
+    def __init__(self, operator: Any, token: str | None, rate: float = 20.0,
                  burst: int = 40) -> None:
         self.operator = operator
         self.token = token
@@ -335,7 +335,8 @@ class PacedOperator:
         if wait > 0:
             self._sleep(wait)
         woke = self._clock()
-        out = self.hub.operator.step(t, dt, delivery, odometry, tilt, true_velocity)
+        out: NDArray[np.void] = self.hub.operator.step(t, dt, delivery, odometry, tilt,
+                                                       true_velocity)
         self.hub.publish(self.hub.operator.state(t, out[0]))
         done = self._clock()
         if self.busy_s is not None and self._left is not None:

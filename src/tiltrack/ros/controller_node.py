@@ -244,8 +244,12 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         tilt_output = ("tilt_command", "tilt_command_topic", "tilt_command_interface")
         rewire = any(getattr(settings, n) != getattr(self.settings, n) for n in tilt_output)
+        stopping = settings.emergency_stop and not self.settings.emergency_stop
         self.belief, self.settings = belief, settings
         self.controller.set_scenario(belief)
+        if stopping:  # zero at once, not at the next box
+            self._publish(0.0, 0.0, 0.0)
+            self._stopped_by_watchdog()
         if rewire:
             self.destroy_publisher(self.tilt_pub)
             self.tilt_pub = self._tilt_publisher()
@@ -386,6 +390,8 @@ class ControllerNode(Node):
 
     def _watchdog_reason(self) -> str | None:
         now, limit = time.monotonic(), self.settings.watchdog_timeout
+        if self.settings.emergency_stop:
+            return "emergency stop: emergency_stop is true"
         if self._last_detection is None:
             return "watchdog: no detection yet"
         if now - self._last_detection > limit:

@@ -22,7 +22,7 @@ from tiltrack.progress import progress_bar
 from tiltrack.ros.settings import MAX_WAIT_S, NodeSettings
 from tiltrack.sim.result import EXIT_INTERRUPTED, RunInterrupted
 
-__all__ = ["latency_stats", "run_controller", "run_sim"]
+__all__ = ["latency_stats", "run_console", "run_controller", "run_sim"]
 
 
 def latency_stats(seconds: Sequence[float]) -> dict[str, float | int]:
@@ -106,6 +106,60 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
             from tiltrack.io import json_safe, json_writer, write_atomically
 
             write_atomically(stats.parent, {stats.name: json_writer(json_safe(result))})
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def run_console(scenario: Scenario, serve_console: Any, video: bool, controller_node: str,
+                duration: float | None, ros_args: Sequence[str]) -> None:
+    """Serve the remote console on a ROS graph until interrupted (or for `duration` s).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The controller's settings as the console starts knowing them (its camera, desired
+        features, gains).
+    serve_console : callable
+        Given the console's operator, serves it: returns (the running server, its hub)
+        (`tiltrack.cli`: the address, the token and TLS).
+    video : bool
+        Show `camera/image_raw` (the vision extra).
+    controller_node : str
+        The controller node's name.
+    duration : float or None
+        Wall seconds to run; None runs until Ctrl-C or SIGTERM.
+    ros_args : sequence of str
+        ``--ros-args ...``.
+    """
+    from rclpy.executors import MultiThreadedExecutor
+
+    from tiltrack.ros.console_node import ConsoleNode, RosOperator
+    from tiltrack.ros.settings import belief_scenario
+
+    context = _init(ros_args)
+    operator = RosOperator(scenario)
+    running, hub = serve_console(operator)
+    frames = None
+    if video:
+        from tiltrack.console.frames import ConsoleFrames
+
+        frames = ConsoleFrames(hub, belief_scenario(scenario))
+    operator.node = node = ConsoleNode(hub, frames, controller_node, context=context)
+    # Several threads: a console's set_parameters call waits for its answer, which another
+    # thread of the executor takes.
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    end = math.inf if duration is None else time.monotonic() + duration
+    try:
+        while context.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if frames is not None:
+            frames.close()
+        running.stop()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)

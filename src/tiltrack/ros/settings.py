@@ -92,6 +92,9 @@ class NodeSettings:
         The topic of 'ros2_control'.
     tilt_command_interface : str
         What 'ros2_control' sends: 'velocity' or 'position'.
+    emergency_stop : bool
+        While true the node publishes zero commands, at once and then every watchdog period,
+        latched until it is set false (the remote console's stop).
     """
 
     watchdog_timeout: float = 1.0
@@ -101,6 +104,7 @@ class NodeSettings:
     tilt_command: str = "velocity"
     tilt_command_topic: str = "tilt_controller/commands"
     tilt_command_interface: str = "velocity"
+    emergency_stop: bool = False
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str, value: object) -> ParameterError:
