@@ -143,11 +143,14 @@ class ConsoleOptions:
     token_file: Path | None = None
     certfile: Path | None = None
     keyfile: Path | None = None
+    talk_play: str | None = None
+    talk_record: str | None = None
 
     @classmethod
     def of(cls, args: argparse.Namespace) -> "ConsoleOptions":
         """The options a command line gave."""
-        return cls(args.host, args.port, args.token_file, args.certfile, args.keyfile)
+        return cls(args.host, args.port, args.token_file, args.certfile, args.keyfile,
+                   args.talk_play, args.talk_record)
 
 
 def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True) -> None:
@@ -163,6 +166,10 @@ def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True)
     parser.add_argument("--certfile", type=Path, help="serve the console over TLS: its PEM "
                         "certificate (with --keyfile)")
     parser.add_argument("--keyfile", type=Path, help="the PEM private key of --certfile")
+    parser.add_argument("--talk-play", metavar="FILE|alsa:DEV|pulse:DEV", help="talk: what the "
+                        "robot says to the page (a sound file, looped, or a sound device)")
+    parser.add_argument("--talk-record", metavar="FILE|alsa:DEV|pulse:DEV", help="talk: where "
+                        "what the page says goes (a .wav file, or a sound device)")
 
 
 def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
@@ -175,7 +182,12 @@ def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
     from tiltrack.console.access import console_token
 
     token = console_token(options.host, options.token_file)
-    hub = ConsoleHub(operator, token)
+    talk = None
+    if options.talk_play is not None or options.talk_record is not None:
+        from tiltrack.console.talk import RobotTalk, TalkSettings
+
+        talk = RobotTalk(TalkSettings(options.talk_play, options.talk_record))
+    hub = ConsoleHub(operator, token, talk=talk)
     running = serve(hub, options.host, options.port, certfile=options.certfile,
                     keyfile=options.keyfile)
     # The token is printed this once; whoever reads this line can operate the robot.

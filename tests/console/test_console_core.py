@@ -53,7 +53,7 @@ def test_the_messages_a_page_sends_parse(message: str, command: Command) -> None
     ("", "message: must be a JSON object"),
     ("[1, 2]", "message: must be a JSON object"),
     (b"\xff\xfe{}", "message: must be a JSON object"),
-    ('{"type": "launch"}', "type: must be one of stop, resume, pause, track, set, aim"),
+    ('{"type": "launch"}', "type: must be one of stop, resume, pause, track, set, aim, talk, hangup"),
     ('{"type": "stop", "force": 1}', "stop: unknown field 'force'"),
     ('{"type": "set", "parameters": {}}', "set.parameters: must be an object of at least one"),
     ('{"type": "set", "parameters": {"max_wheel_speed": 9}}',

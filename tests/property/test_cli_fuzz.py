@@ -36,6 +36,7 @@ REQUIRED = {
     ("sweep",): ["sweep", "spec.toml", "--out", "o"],
     ("ros", "controller"): ["ros", "controller"],
     ("ros", "sim"): ["ros", "sim", "paper"],
+    ("ros", "console"): ["ros", "console"],
 }
 
 

@@ -8,8 +8,10 @@ A message is one JSON object of at most `MAX_MESSAGE_BYTES`, nested at most `MAX
   ROS names (`CONSOLE_PARAMETERS`); their values are checked later, where every change of the
   controller's belief is (`tiltrack.ros.settings.apply_parameters`), with the same one-line
   reasons;
-- ``{"type": "aim", "u": U, "v": V}``: a click on the image, in pixels (the blob's colour there,
-  or the search's aim).
+- ``{"type": "aim", "u": U, "v": V}``: a click on the image, in pixels (the blob's colour
+  there);
+- ``{"type": "talk", "sdp": OFFER}`` and ``{"type": "hangup"}``: start and end the two-way
+  audio (`tiltrack.console.talk`); an offer may be up to `MAX_TALK_BYTES`.
 
 Anything else is a `ProtocolError` with a one-line reason; the server closes that connection
 and nothing else.
@@ -21,12 +23,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["COMMANDS", "CONSOLE_PARAMETERS", "MAX_DEPTH", "MAX_MESSAGE_BYTES", "Command",
+__all__ = ["COMMANDS", "CONSOLE_PARAMETERS", "MAX_DEPTH", "MAX_MESSAGE_BYTES", "MAX_TALK_BYTES",
+           "Command",
            "ProtocolError", "parse_command"]
 
 MAX_MESSAGE_BYTES = 4096
+MAX_TALK_BYTES = 65536  # a WebRTC offer, with its ICE candidates
 MAX_DEPTH = 3  # {"type": "set", "parameters": {"desired": [0, 0, 40]}} is 3 deep
-COMMANDS = ("stop", "resume", "pause", "track", "set", "aim")
+COMMANDS = ("stop", "resume", "pause", "track", "set", "aim", "talk", "hangup")
 CONSOLE_PARAMETERS = ("desired", "rho", "beta", "min_si", "integral", "integral_rate",
                       "si_threshold", "hysteresis", "supervisor_enabled", "search")
 """The controller parameters a console may set (`tiltrack.ros.settings.ROS_PARAMETERS`' names):
@@ -49,11 +53,19 @@ class Command:
         'set': the parameters to change (numbers, booleans, strings or lists of numbers).
     pixel : tuple of 2 float, or None
         'aim': the clicked pixel (u, v), inside the image.
+    sdp : str or None
+        'talk': the page's WebRTC offer.
     """
 
     kind: str
     parameters: Mapping[str, Any] = field(default_factory=dict)
     pixel: tuple[float, float] | None = None
+    sdp: str | None = None
+
+
+def _too_large(size: int) -> str:
+    return (f"message: must be at most {MAX_MESSAGE_BYTES} bytes, {MAX_TALK_BYTES} for a talk "
+            f"offer (got {size})")
 
 
 def _refuse(constant: str) -> Any:
@@ -102,8 +114,8 @@ def parse_command(raw: str | bytes, image_size: tuple[int, int]) -> Command:
         parameter, a value of the wrong kind; one line.
     """
     size = len(raw.encode("utf-8", "surrogatepass") if isinstance(raw, str) else raw)
-    if size > MAX_MESSAGE_BYTES:
-        raise ProtocolError(f"message: must be at most {MAX_MESSAGE_BYTES} bytes (got {size})")
+    if size > MAX_TALK_BYTES:
+        raise ProtocolError(_too_large(size))
     try:
         data = json.loads(raw, parse_constant=_refuse)
     except ProtocolError:
@@ -118,7 +130,10 @@ def parse_command(raw: str | bytes, image_size: tuple[int, int]) -> Command:
     if kind not in COMMANDS:
         raise ProtocolError(f"type: must be one of {', '.join(COMMANDS)} "
                             f"(got {json.dumps(kind)[:40]})")
-    allowed = {"set": {"type", "parameters"}, "aim": {"type", "u", "v"}}.get(kind, {"type"})
+    if size > MAX_MESSAGE_BYTES and kind != "talk":
+        raise ProtocolError(_too_large(size))
+    allowed = {"set": {"type", "parameters"}, "aim": {"type", "u", "v"},
+               "talk": {"type", "sdp"}}.get(kind, {"type"})
     extra = sorted(set(data) - allowed)
     if extra:
         raise ProtocolError(f"{kind}: unknown field {extra[0][:40]!r} (allowed: "
@@ -140,4 +155,9 @@ def parse_command(raw: str | bytes, image_size: tuple[int, int]) -> Command:
                 raise ProtocolError(f"aim.{key}: must be in [0, {hi}] px "
                                     f"(got {json.dumps(value)[:40]})")
         return Command(kind, pixel=(float(data["u"]), float(data["v"])))
+    if kind == "talk":
+        sdp = data.get("sdp")
+        if not (isinstance(sdp, str) and sdp.startswith("v=0")):
+            raise ProtocolError("talk.sdp: must be a WebRTC offer (SDP text starting v=0)")
+        return Command(kind, sdp=sdp)
     return Command(kind)

@@ -95,11 +95,14 @@ class ConsoleHub:
         The token every request must show (`access.console_token`); None: none.
     rate, burst : float, int
         Each operator connection's command rate limit (`access.RateLimiter`).
+    talk : RobotTalk, optional
+        The robot's side of two-way audio (`tiltrack.console.talk`); None: no sound.
     """
 
     def __init__(self, operator: Any, token: str | None, rate: float = 20.0,
-                 burst: int = 40) -> None:
+                 burst: int = 40, talk: Any = None) -> None:
         self.operator = operator
+        self.talk = talk
         self.token = token
         self.rate, self.burst = rate, burst
         self.seat = OperatorSeat()
@@ -248,6 +251,22 @@ def console_app(hub: ConsoleHub) -> Starlette:
             finally:
                 hub._frame_waiters.discard(new_frame)
 
+        talking = False
+
+        async def talk(command: Any) -> str | None:
+            if hub.talk is None:
+                return "talk: this console has no sound (--talk-play, --talk-record)"
+            if command.kind == "hangup":
+                await hub.talk.hangup()
+                return None
+            try:
+                answer = await hub.talk.answer(command.sdp)
+            except Exception as exc:  # aiortc and FFmpeg raise their own kinds
+                await hub.talk.hangup()
+                return f"talk: the call failed ({type(exc).__name__}: {str(exc)[:80]})"
+            await ws.send_json({"type": "talk-answer", "sdp": answer})
+            return None
+
         pusher = asyncio.create_task(push())
         try:
             while True:
@@ -267,6 +286,11 @@ def console_app(hub: ConsoleHub) -> Starlette:
                 elif command.kind != "stop" and not limit.allow(time.monotonic()):
                     # (the emergency stop is never rate-limited)
                     reason = f"rate: at most {hub.burst} commands at once, {hub.rate:g} a second"
+                elif command.kind in ("talk", "hangup"):
+                    reason = await talk(command)
+                    talking = command.kind == "talk" and reason is None
+                    if talking:
+                        continue  # answered with the SDP
                 else:
                     reason = hub.operator.apply(command)
                 await ws.send_json({"type": "done"} if reason is None
@@ -275,6 +299,8 @@ def console_app(hub: ConsoleHub) -> Starlette:
             pass
         finally:
             pusher.cancel()
+            if talking and hub.talk is not None:
+                await hub.talk.hangup()
             hub.seat.release(client)
             hub.clients -= 1
 

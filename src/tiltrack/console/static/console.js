@@ -16,6 +16,7 @@ const SERIES = {
 // What the tests and the benchmark read: frames painted and their latency, plot redraws.
 const probe = window.tiltrack = {
   frames: 0, latencies: [], plotDraws: 0, states: 0, replies: [], sent: [],
+  talk: { state: "idle", level: 0, energy: 0 },
 };
 
 const $ = (id) => document.getElementById(id);
@@ -43,6 +44,7 @@ function connect() {
     const message = JSON.parse(event.data);
     if (message.type === "hello") $("role").textContent = message.role;
     else if (message.type === "state") stateArrived(message.state);
+    else if (message.type === "talk-answer") answered(message.sdp);
     else reply(message);
   };
 }
@@ -202,6 +204,10 @@ function reply(message) {
   const line = $("reply");
   line.textContent = message.type === "done" ? "done" : message.reason || message.type;
   line.className = message.type;
+  if (message.type === "refused" && (message.reason || "").startsWith("talk:") && call !== null) {
+    hangUp();
+    talkState("refused");
+  }
 }
 
 for (const kind of ["stop", "resume", "pause", "track"]) {
@@ -220,5 +226,62 @@ $("gains-form").addEventListener("submit", (event) => {
   event.preventDefault();
   send({ type: "set", parameters: { rho: numbers("rho"), beta: numbers("beta") } });
 });
+
+// --- talk: two-way audio over WebRTC (tiltrack.console.talk) ---------------------------
+let call = null;
+
+function talkState(state) {
+  probe.talk.state = state;
+  $("talk-state").textContent = state === "idle" ? "" : `talk: ${state}`;
+}
+
+async function startTalk() {
+  hangUp();
+  talkState("starting");
+  const microphone = await navigator.mediaDevices.getUserMedia({ audio: true });
+  const pc = new RTCPeerConnection();
+  call = { pc, microphone };
+  microphone.getTracks().forEach((track) => pc.addTrack(track, microphone));
+  pc.ontrack = (event) => {
+    $("robot-audio").srcObject = event.streams[0] || new MediaStream([event.track]);
+  };
+  pc.onconnectionstatechange = () => talkState(pc.connectionState);
+  await pc.setLocalDescription(await pc.createOffer());
+  await new Promise((done) => {  // the robot takes the offer with its candidates
+    if (pc.iceGatheringState === "complete") done();
+    else pc.addEventListener("icegatheringstatechange", () => {
+      if (pc.iceGatheringState === "complete") done();
+    });
+  });
+  send({ type: "talk", sdp: pc.localDescription.sdp });
+}
+
+function answered(sdp) {
+  if (call !== null) call.pc.setRemoteDescription({ type: "answer", sdp });
+}
+
+function hangUp() {
+  if (call === null) return;
+  call.microphone.getTracks().forEach((track) => track.stop());
+  call.pc.close();
+  call = null;
+  talkState("idle");
+}
+
+$("talk").addEventListener("click", () => {
+  startTalk().catch((error) => { talkState(`failed (${error})`); });
+});
+$("hangup").addEventListener("click", () => { hangUp(); send({ type: "hangup" }); });
+
+setInterval(async () => {  // the robot's voice as the page hears it
+  if (call === null) return;
+  const stats = await call.pc.getStats();
+  stats.forEach((s) => {
+    if (s.type === "inbound-rtp" && s.kind === "audio") {
+      probe.talk.level = s.audioLevel || 0;
+      probe.talk.energy = s.totalAudioEnergy || 0;
+    }
+  });
+}, 250);
 
 connect();
