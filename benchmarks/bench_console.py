@@ -100,6 +100,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="each run's length [s]")
     parser.add_argument("--pairs", type=int, default=3, help="baseline and console runs")
+    parser.add_argument("--widths", type=int, nargs="+", default=[640, 320],
+                        help="the camera's widths [px] (4:3)")
     parser.add_argument("--json", type=Path, help="write the figures here too")
     parser.add_argument("--niceness", type=int, default=19,
                         help="Chromium's niceness (19: lowest priority, standing for the remote "
@@ -107,7 +109,7 @@ def main() -> None:
     args = parser.parse_args()
     report: dict[str, Any] = {}
     with chromium(niceness=args.niceness) as driver:
-        for width in (640, 320):
+        for width in args.widths:
             scenario = scenario_at(width, args.seconds)
             runs = [paced_run(scenario, None if k % 2 == 0 else driver)
                     for k in range(2 * args.pairs)]

@@ -80,3 +80,22 @@ def test_a_bad_value_is_refused_with_its_one_line_reason_and_changes_nothing() -
     assert driver.operator.scenario == static
     onboard, _ = run_loop([static], 1)
     np.testing.assert_array_equal(trace, onboard[0])
+
+
+def test_the_pages_state_gives_eq_6s_errors_and_no_nan() -> None:
+    # A hand case: features (5, -2, 30) against the desired (0, 0, 35): X_e = (-5, 2, 5) px
+    # (eq. 6: desired minus features); NaN (no target velocity yet) becomes None (JSON null).
+    import json
+
+    from tiltrack.control.controller import STEP_OUTPUT
+
+    operator = ConsoleOperator(load_builtin("static"))
+    record = np.zeros((), STEP_OUTPUT)
+    record["features"] = (5.0, -2.0, 30.0)
+    record["si"] = 300.0
+    record["velocity"] = (np.nan, 0.0, 0.0)
+    state = operator.state(1.25, record)
+    assert state["errors"] == [-5.0, 2.0, 5.0] and state["desired"] == [0.0, 0.0, 35.0]
+    assert state["velocity"] == [None, 0.0, 0.0] and state["mode"] == "tracking"
+    assert state["si_threshold"] == operator.scenario.supervisor.si_threshold
+    json.dumps(state, allow_nan=False)  # valid JSON throughout

@@ -37,12 +37,13 @@ MODULES = [
     "tiltrack.console.protocol",
     "tiltrack.console.access",
     "tiltrack.console.operator",
+    "tiltrack.console.talk",
 ]
 try:  # the vision extra; installed by `make test`
     import cv2  # noqa: F401
 
     MODULES += ["tiltrack.vision.render", "tiltrack.vision.detect", "tiltrack.vision.camera",
-                "tiltrack.vision.video", "tiltrack.vision.live"]
+                "tiltrack.vision.video", "tiltrack.vision.live", "tiltrack.console.frames"]
 except ImportError:
     pass
 try:  # the console extra; installed by `make test`
@@ -55,7 +56,7 @@ try:  # the ros extra; installed by `make test`
     import rclpy  # noqa: F401
 
     MODULES += ["tiltrack.ros.convert", "tiltrack.ros.controller_node", "tiltrack.ros.sim_node",
-                "tiltrack.ros.main"]
+                "tiltrack.ros.main", "tiltrack.ros.console_node"]
 except ImportError:
     pass
 

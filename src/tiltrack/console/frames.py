@@ -4,8 +4,8 @@ box, the mode: `tiltrack.vision.video.VideoSink.annotate`), JPEG-encoded, publis
 
 The loop only hands a frame over (`ConsoleFrames.__call__`, a reference swapped): the overlay
 and the JPEG are made in a thread of their own, for the newest frame only and only while a page
-is connected, so the console costs the loop next to nothing (OpenCV releases the GIL while it
-draws and encodes).
+is connected, so the loop's own work stays what it is without a console (OpenCV releases the GIL
+while it draws and encodes).
 """
 
 import threading
@@ -69,9 +69,6 @@ class ConsoleFrames:
             self._new.notify()
 
     def _encode_frames(self) -> None:
-        from tiltrack.console.server import lower_this_thread
-
-        lower_this_thread()
         done: FrameInfo | None = None
         while True:
             with self._new:

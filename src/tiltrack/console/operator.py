@@ -143,8 +143,8 @@ class ConsoleOperator:
         -------
         dict
             t, mode, si and the switch threshold si_threshold [px]; the features (x_i, y_i,
-            d_x) used and the desired ones [px], and the errors e = features - desired (eq. 7)
-            [px]; the command (v, w, w_t) [m/s, rad/s, rad/s] and the target velocity fed
+            d_x) used and the desired ones [px], and the errors X_e = desired - features
+            (eq. 6) [px]; the command (v, w, w_t) [m/s, rad/s, rad/s] and the target velocity fed
             forward [m/s]; the gains rho and beta; stopped and paused.
         """
         c = self.scenario.controller
@@ -154,7 +154,7 @@ class ConsoleOperator:
             "si": _finite_or_none(float(record["si"])),
             "si_threshold": float(self.scenario.supervisor.si_threshold),
             "features": features, "desired": [float(v) for v in c.desired],
-            "errors": [None if f is None else f - d for f, d in
+            "errors": [None if f is None else d - f for f, d in
                        zip(features, c.desired, strict=True)],
             "command": [float(v) for v in record["command"]],
             "velocity": [_finite_or_none(v) for v in record["velocity"]],

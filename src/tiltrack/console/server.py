@@ -20,7 +20,6 @@ import asyncio
 import contextlib
 import itertools
 import math
-import os
 import struct
 import threading
 import time
@@ -42,12 +41,11 @@ from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
 from tiltrack.console.protocol import ProtocolError, parse_command
 from tiltrack.sim.loop import Delivery
 
-__all__ = ["CONSOLE_NICENESS", "STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole",
+__all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole",
            "check_tls",
-           "console_app", "lower_this_thread", "serve"]
+           "console_app", "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
-CONSOLE_NICENESS = 10  # the console's threads yield the CPU to the robot's loop
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
 CLOSE_BAD_DATA = 1007  # a message that is not one
 
@@ -67,16 +65,6 @@ SECURITY_HEADERS = {
     "Cache-Control": "no-store",
 }
 FRAME_HEADER = struct.Struct("<dd")  # a frame message: rendered [ms since the epoch], t [s]
-
-
-def lower_this_thread() -> None:
-    """Run the calling thread at `CONSOLE_NICENESS` below the process's priority (Linux sets
-    a niceness per thread; elsewhere nothing changes): under load the loop's thread runs first.
-    """
-    with contextlib.suppress(AttributeError, OSError):
-        native = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, native,
-                       min(os.getpriority(os.PRIO_PROCESS, native) + CONSOLE_NICENESS, 19))
 
 
 def _static(name: str) -> bytes:
@@ -463,11 +451,7 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
         ssl_certfile=None if certfile is None else str(certfile),
         ssl_keyfile=None if keyfile is None else str(keyfile)))
 
-    def run() -> None:
-        lower_this_thread()
-        server.run()
-
-    thread = threading.Thread(target=run, name="tiltrack-console", daemon=True)
+    thread = threading.Thread(target=server.run, name="tiltrack-console", daemon=True)
     thread.start()
     end = time.monotonic() + start_timeout
     while not server.started:

@@ -75,13 +75,12 @@ def state_from_diagnostics(values: dict[str, str], t: float, scenario: Scenario,
     dict
     """
     c = scenario.controller
-    # The node reports desired - features; the page shows e = features - desired (eq. 7).
-    reported = [_number(values, k) for k in ("x_e_px", "y_e_px", "d_e_px")]
-    errors = [None if e is None else -e for e in reported]
+    # The node reports X_e = desired - features (eq. 6), as the page shows it.
+    errors = [_number(values, k) for k in ("x_e_px", "y_e_px", "d_e_px")]
     return {
         "t": float(t), "mode": values.get("mode", "waiting"), "si": _number(values, "si_px"),
         "si_threshold": float(scenario.supervisor.si_threshold),
-        "features": [None if e is None else d + e for e, d in zip(errors, c.desired,
+        "features": [None if e is None else d - e for e, d in zip(errors, c.desired,
                                                                    strict=True)],
         "desired": [float(v) for v in c.desired], "errors": errors,
         "command": [_number(values, k) or 0.0 for k in ("v", "w", "w_t")],

@@ -9,7 +9,7 @@ const MODE_COLOURS = {
   tracking: "#2a7", fallback: "#e90", coasting: "#69c", lost: "#c33", searching: "#a4c",
 };
 const SERIES = {
-  errors: [["e_x", "#c22"], ["e_y", "#27c"], ["e_d", "#393"]],
+  errors: [["x_e", "#c22"], ["y_e", "#27c"], ["d_e", "#393"]],
   commands: [["v", "#c22"], ["\u03c9", "#27c"], ["\u03c9_t", "#393"]],
 };
 
