@@ -49,6 +49,16 @@ def _stop(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _spin(executor: Any, context: Any, duration: float | None) -> None:
+    """Spin until Ctrl-C, SIGTERM or the context's shutdown, or for `duration` wall seconds."""
+    end = math.inf if duration is None else time.monotonic() + duration
+    try:
+        while context.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
 def _init(ros_args: Sequence[str]) -> Any:
     context = rclpy.Context()
     rclpy.init(args=["tiltrack", *ros_args], context=context,
@@ -91,12 +101,8 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
         raise
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    end = math.inf if duration is None else time.monotonic() + duration
     try:
-        while context.ok() and time.monotonic() < end:
-            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        _spin(executor, context, duration)
     finally:
         result = latency_stats(list(node.step_seconds)) | {"steps": node.steps}
         timing = (f"box to commands: median {result['median_ms']:.3f} ms, p99 "
@@ -132,8 +138,6 @@ def run_console(scenario: Scenario, serve_console: Any, video: bool, controller_
     ros_args : sequence of str
         ``--ros-args ...``.
     """
-    from rclpy.executors import MultiThreadedExecutor
-
     from tiltrack.ros.console_node import ConsoleNode, RosOperator
     from tiltrack.ros.settings import belief_scenario
 
@@ -146,16 +150,12 @@ def run_console(scenario: Scenario, serve_console: Any, video: bool, controller_
 
         frames = ConsoleFrames(hub, belief_scenario(scenario))
     operator.node = node = ConsoleNode(hub, frames, controller_node, context=context)
-    # Several threads: a console's set_parameters call waits for its answer, which another
-    # thread of the executor takes.
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    # A console's set_parameters call waits, in the server's thread, for the answer this
+    # executor takes.
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    end = math.inf if duration is None else time.monotonic() + duration
     try:
-        while context.ok() and time.monotonic() < end:
-            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        _spin(executor, context, duration)
     finally:
         if frames is not None:
             frames.close()
