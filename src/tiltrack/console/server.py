@@ -280,7 +280,9 @@ def console_app(hub: ConsoleHub) -> Starlette:
                     if talking:
                         continue  # answered with the SDP
                 else:
-                    reason = hub.operator.apply(command)
+                    # In a worker thread: the ROS operator waits for the controller node's
+                    # answer, and the server's other connections must not wait with it.
+                    reason = await asyncio.to_thread(hub.operator.apply, command)
                 await ws.send_json({"type": "done"} if reason is None
                                    else {"type": "refused", "reason": reason})
         except WebSocketDisconnect:
