@@ -200,7 +200,7 @@ def _console(scenario: Scenario, options: ConsoleOptions) -> Any:
     from tiltrack.console.operator import ConsoleOperator
 
     running, hub = _serve_console(ConsoleOperator(scenario), options)
-    from tiltrack.console.server import PacedOperator
+    from tiltrack.console.server import PacedOperator  # (the extra is there: it serves)
 
     return running, PacedOperator(hub)
 
@@ -252,9 +252,8 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
             from tiltrack.vision.camera import RenderedCamera, camera_seed
 
             camera = RenderedCamera(scenario, camera_seed(scenario, 0), sees)
-        if controller is not None and frames is not None:
-            # A click on the page re-colours this camera's blob detector.
-            frames.detector_of, controller.hub.operator.aim = camera, frames.aim
+        if frames is not None:
+            frames.attach(camera)
         # Ctrl-C at a step's end, so the loop always turns it into a partial result.
         with progress_bar(scenario.simulation.n_steps, scenario.name,
                           defer_interrupt=True) as progress:
@@ -376,10 +375,8 @@ def _live(args: argparse.Namespace) -> int:
         return sink
 
     def make_controller(live: ScenarioType, camera: Any) -> Any:
-        frames, controller = console["frames"], console["controller"]
-        # A click on the page re-colours the live blob detector.
-        frames.detector_of, controller.hub.operator.aim = camera, frames.aim
-        return controller
+        console["frames"].attach(camera)
+        return console["controller"]
 
     wanted = args.video is not None or args.console
     try:

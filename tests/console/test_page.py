@@ -67,7 +67,7 @@ def console(scenario: Scenario, vision: bool = False) -> Iterator[Console]:
 
         frames = ConsoleFrames(hub, scenario)
         shared.camera = cameras[0] = RenderedCamera(scenario, camera_seed(scenario, 0), frames)
-        frames.detector_of, hub.operator.aim = shared.camera, frames.aim
+        frames.attach(shared.camera)
     loop = threading.Thread(target=lambda: shared.trace.append(
         run_loop([scenario], 1, cameras, controller=Recording(hub))[0]), daemon=True)
     loop.start()

@@ -85,6 +85,17 @@ class ConsoleFrames:
             if ok:
                 self.hub.publish_frame(jpeg.tobytes(), info.t, info.captured)
 
+    def attach(self, holder: Any) -> None:
+        """Let a click on the page re-colour `holder`'s blob detector (`aim`).
+
+        Parameters
+        ----------
+        holder : object
+            What holds the detector (its ``detector`` attribute): a camera.
+        """
+        self.detector_of = holder
+        self.hub.operator.aim = self.aim
+
     def aim(self, pixel: tuple[float, float]) -> str | None:
         """Set the blob detector's colour to the one around a clicked pixel of the latest frame.
 

@@ -25,7 +25,7 @@ from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.settings import ROS_PARAMETERS, NodeSettings, apply_parameters
 from tiltrack.sim.loop import Delivery
 
-__all__ = ["Applied", "ConsoleOperator"]
+__all__ = ["Applied", "ConsoleOperator", "page_state", "with_sections_of"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,7 +121,7 @@ class ConsoleOperator:
                 return str(exc)
             # The controller's settings change; its belief of where things started does not
             # (apply_parameters re-anchors the start, which only a ROS node's belief uses).
-            self.scenario = _with_sections_of(self.scenario, belief, command.parameters)
+            self.scenario = with_sections_of(self.scenario, belief, command.parameters)
             self.stepper.set_scenario(self.scenario)
         elif command.kind == "aim" and self.aim is not None and command.pixel is not None:
             return self.aim(command.pixel)
@@ -130,7 +130,7 @@ class ConsoleOperator:
         return None
 
     def state(self, t: float, record: NDArray[np.void]) -> dict[str, Any]:
-        """What the console's page shows of one step: JSON-safe, NaN as None.
+        """What the console's page shows of one step (`page_state`).
 
         Parameters
         ----------
@@ -142,24 +142,10 @@ class ConsoleOperator:
         Returns
         -------
         dict
-            t, mode, si and the switch threshold si_threshold [px]; the features (x_i, y_i,
-            d_x) used and the desired ones [px], and the errors X_e = desired - features
-            (eq. 6) [px]; the command (v, w, w_t) [m/s, rad/s, rad/s] and the target velocity fed
-            forward [m/s]; the gains rho and beta; stopped and paused.
         """
-        c = self.scenario.controller
-        features = [_finite_or_none(v) for v in record["features"]]
-        return {
-            "t": float(t), "mode": MODE_NAMES[int(record["mode"])],
-            "si": _finite_or_none(float(record["si"])),
-            "si_threshold": float(self.scenario.supervisor.si_threshold),
-            "features": features, "desired": [float(v) for v in c.desired],
-            "errors": [None if f is None else d - f for f, d in
-                       zip(features, c.desired, strict=True)],
-            "command": [float(v) for v in record["command"]],
-            "velocity": [_finite_or_none(v) for v in record["velocity"]],
-            "rho": [float(v) for v in c.rho], "beta": [float(v) for v in c.beta],
-            "stopped": self.stopped, "paused": self.paused}
+        return page_state(t, MODE_NAMES[int(record["mode"])], float(record["si"]),
+                          record["features"], record["command"], record["velocity"],
+                          self.scenario, self.stopped, self.paused)
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
@@ -200,11 +186,68 @@ class ConsoleOperator:
         return self._output
 
 
-def _finite_or_none(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
+def _finite_or_none(value: Any) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
 
 
-def _with_sections_of(scenario: Scenario, changed: Scenario, names: Any) -> Scenario:
-    """`scenario` with the sections `names` (ROS parameter names) touch taken from `changed`."""
+def page_state(t: float, mode: str, si: float | None, features: Any, command: Any,
+               velocity: Any, scenario: Scenario, stopped: bool, paused: bool
+               ) -> dict[str, Any]:
+    """The state the console's page shows, JSON-safe (NaN and None as null), whatever the
+    source (the loop's step, a ROS controller node's diagnostics).
+
+    Parameters
+    ----------
+    t : float
+        Its time [s].
+    mode : str
+        One of `tiltrack.control.modes.MODE_NAMES`, or what the source says before one.
+    si : float or None
+        SI of eq. 11 [px].
+    features : sequence of 3 float or None
+        (x_i, y_i, d_x) the law used [px].
+    command : sequence of 3 float
+        (v, w, w_t) [m/s, rad/s, rad/s].
+    velocity : sequence of 3 float or None
+        The target velocity fed forward [m/s].
+    scenario : Scenario
+        The controller's settings now: desired, gains, switch threshold.
+    stopped, paused : bool
+        The emergency stop is latched; tracking is paused.
+
+    Returns
+    -------
+    dict
+        t, mode, si and si_threshold [px]; the features, the desired ones and the errors
+        X_e = desired - features (eq. 6) [px]; the command; the velocity; rho and beta;
+        stopped and paused.
+    """
+    c = scenario.controller
+    seen = [_finite_or_none(v) for v in features]
+    return {
+        "t": float(t), "mode": mode, "si": _finite_or_none(si),
+        "si_threshold": float(scenario.supervisor.si_threshold),
+        "features": seen, "desired": [float(v) for v in c.desired],
+        "errors": [None if f is None else d - f for f, d in zip(seen, c.desired, strict=True)],
+        "command": [float(v) for v in command],
+        "velocity": [_finite_or_none(v) for v in velocity],
+        "rho": [float(v) for v in c.rho], "beta": [float(v) for v in c.beta],
+        "stopped": stopped, "paused": paused}
+
+
+def with_sections_of(scenario: Scenario, changed: Scenario, names: Any) -> Scenario:
+    """`scenario` with the sections that `names` (ROS parameter names) touch taken from
+    `changed` (a console's set changes the controller's settings, nothing else).
+
+    Parameters
+    ----------
+    scenario, changed : Scenario
+    names : iterable of str
+        Keys of `tiltrack.ros.settings.ROS_PARAMETERS`.
+
+    Returns
+    -------
+    Scenario
+    """
     sections = {ROS_PARAMETERS[name][0] for name in names}
     return dataclasses.replace(scenario, **{s: getattr(changed, s) for s in sections})

@@ -15,7 +15,6 @@ parameters, and a refusal is the node's own one-line reason. The console never s
 loop: the controller runs on without it.
 """
 
-import dataclasses
 import threading
 import time
 from typing import Any
@@ -30,7 +29,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, RegionOfInterest
 from std_msgs.msg import Float64
 
-from tiltrack.console.operator import Applied
+from tiltrack.console.operator import Applied, page_state, with_sections_of
 from tiltrack.console.protocol import Command
 from tiltrack.params import Scenario
 from tiltrack.ros.convert import (
@@ -39,7 +38,7 @@ from tiltrack.ros.convert import (
     frame_from_image,
     seconds_from_time,
 )
-from tiltrack.ros.settings import apply_parameters, belief_scenario
+from tiltrack.ros.settings import NodeSettings, apply_parameters, belief_scenario
 
 __all__ = ["PARAMETER_TIMEOUT_S", "ConsoleNode", "RosOperator", "state_from_diagnostics"]
 
@@ -54,10 +53,10 @@ def _number(values: dict[str, str], key: str) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def state_from_diagnostics(values: dict[str, str], t: float, scenario: Scenario,
-                           stopped: bool) -> dict[str, Any]:
-    """The console page's state (`tiltrack.console.operator.ConsoleOperator.state`'s keys)
-    from the controller node's diagnostics.
+def state_from_diagnostics(values: dict[str, str], t: float, command: tuple[float, ...],
+                           scenario: Scenario, stopped: bool) -> dict[str, Any]:
+    """The console page's state (`tiltrack.console.operator.page_state`) from the controller
+    node's diagnostics.
 
     Parameters
     ----------
@@ -65,6 +64,8 @@ def state_from_diagnostics(values: dict[str, str], t: float, scenario: Scenario,
         The DiagnosticStatus' key-values (`controller_node.ControllerNode`).
     t : float
         Its stamp [s].
+    command : tuple of 3 float
+        (v, w, w_t) as last seen on `cmd_vel` and `tilt/velocity`.
     scenario : Scenario
         The controller's settings as the console knows them (desired, gains, threshold).
     stopped : bool
@@ -74,19 +75,13 @@ def state_from_diagnostics(values: dict[str, str], t: float, scenario: Scenario,
     -------
     dict
     """
-    c = scenario.controller
-    # The node reports X_e = desired - features (eq. 6), as the page shows it.
+    # The node reports X_e = desired - features (eq. 6).
     errors = [_number(values, k) for k in ("x_e_px", "y_e_px", "d_e_px")]
-    return {
-        "t": float(t), "mode": values.get("mode", "waiting"), "si": _number(values, "si_px"),
-        "si_threshold": float(scenario.supervisor.si_threshold),
-        "features": [None if e is None else d - e for e, d in zip(errors, c.desired,
-                                                                   strict=True)],
-        "desired": [float(v) for v in c.desired], "errors": errors,
-        "command": [_number(values, k) or 0.0 for k in ("v", "w", "w_t")],
-        "velocity": [_number(values, f"target_velocity_{k}") for k in "xyz"],
-        "rho": [float(v) for v in c.rho], "beta": [float(v) for v in c.beta],
-        "stopped": stopped, "paused": False}
+    features = [None if e is None else d - e
+                for e, d in zip(errors, scenario.controller.desired, strict=True)]
+    return page_state(t, values.get("mode", "waiting"), _number(values, "si_px"), features,
+                      command, [_number(values, f"target_velocity_{k}") for k in "xyz"],
+                      scenario, stopped, False)
 
 
 class RosOperator:
@@ -145,19 +140,11 @@ class RosOperator:
                       for name, value in command.parameters.items()}
             reason = self.node.set_parameters_of_controller(values)
             if reason is None:  # what the node took, kept to draw and show
-                belief, _ = apply_parameters(self.scenario, _node_settings(), values)
-                self.scenario = dataclasses.replace(self.scenario,
-                                                    controller=belief.controller,
-                                                    supervisor=belief.supervisor)
+                belief, _ = apply_parameters(self.scenario, NodeSettings(), values)
+                self.scenario = with_sections_of(self.scenario, belief, values)
             return reason
         return (f"{command.kind}: not taken by the ROS source (the emergency stop and the "
                 "parameters are)")
-
-
-def _node_settings() -> Any:
-    from tiltrack.ros.settings import NodeSettings
-
-    return NodeSettings()
 
 
 class ConsoleNode(Node):
@@ -225,10 +212,9 @@ class ConsoleNode(Node):
                 values = {kv.key: kv.value for kv in status.values}
                 self.steps_seen = int(values.get("steps", self.steps_seen))
                 operator = self.hub.operator
-                state = state_from_diagnostics(values, seconds_from_time(msg.header.stamp),
-                                               operator.scenario, operator.stopped)
-                state["command"] = list(self._command)
-                self.hub.publish(state)
+                self.hub.publish(state_from_diagnostics(
+                    values, seconds_from_time(msg.header.stamp), self._command,
+                    operator.scenario, operator.stopped))
 
     def _on_cmd_vel(self, msg: Any) -> None:
         v, w = command_from_twist(msg)
