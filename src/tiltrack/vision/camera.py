@@ -87,9 +87,14 @@ class RenderedCamera:
         The scene's seed.
     sink : callable, optional
         Called with a `FrameInfo` for every frame.
+    buffers : callable, optional
+        Gives the array to render the next frame into (`render_frame`'s `out`), or None for a
+        new one: a console's shared memory (`tiltrack.console.process.ConsoleProcess
+        .frame_buffer`), so that the frame it shows needs no copy.
     """
 
-    def __init__(self, scenario: Scenario, seed: int, sink: Sink | None = None) -> None:
+    def __init__(self, scenario: Scenario, seed: int, sink: Sink | None = None,
+                 buffers: Callable[[], NDArray[np.uint8] | None] | None = None) -> None:
         vis, cam = scenario.vision, scenario.camera
         kind = {"blob": "ball", "aruco": "marker", "face": "face"}[vis.detector]
         self.scene = make_scene(kind, cam.image_width, cam.image_height, seed, vis.marker_id,
@@ -98,7 +103,7 @@ class RenderedCamera:
         self.detector = make_detector(vis.detector, cam, vis)
         self.camera, self.width = cam, scenario.target.width
         self.heading = scenario.target.heading
-        self.sink = sink
+        self.sink, self.buffers = sink, buffers
 
     def see(self, t: float, k: int, robot: tuple[float, float, float, float],
             target: NDArray[np.float64], mode: int) -> tuple[float, float, float] | None:
@@ -126,7 +131,8 @@ class RenderedCamera:
             self.heading = float(np.arctan2(vx, vz))
         c = self.camera
         frame = render_frame(self.scene, c.fx, c.fy, c.cx, c.cy, c.dy, *robot, target[:3],
-                             self.heading, self.width, t, k)
+                             self.heading, self.width, t, k,
+                             None if self.buffers is None else self.buffers())
         captured = time.time()
         found = self.detector.detect(frame)
         if self.sink is not None:

@@ -246,7 +246,8 @@ def _draw_plane(frame: NDArray[np.uint8], texture: NDArray[np.uint8], corners: N
 def render_frame(scene: Scene, fx: float, fy: float, cx: float, cy: float, dy: float,
                  robot_z: float, robot_x: float, heading: float, tilt: float,
                  target: NDArray[np.float64], target_heading: float, target_width: float,
-                 t: float, frame_index: int) -> NDArray[np.uint8]:
+                 t: float, frame_index: int, out: NDArray[np.uint8] | None = None
+                 ) -> NDArray[np.uint8]:
     """One camera frame (BGR, uint8) of the scene at a state.
 
     Parameters
@@ -268,10 +269,13 @@ def render_frame(scene: Scene, fx: float, fy: float, cx: float, cy: float, dy: f
         Time [s] (brightness drift).
     frame_index : int
         Frame number (picks the sensor noise).
+    out : ndarray, shape (height, width, 3), uint8, C-contiguous, optional
+        Where to write the frame (its last step writes there: no copy); None: a new array.
 
     Returns
     -------
     ndarray, shape (height, width, 3), uint8
+        The frame: `out` when given.
     """
     w, h = scene.width, scene.height
     bg = scene.background
@@ -319,5 +323,10 @@ def render_frame(scene: Scene, fx: float, fy: float, cx: float, cy: float, dy: f
         frame = cv2.convertScaleAbs(frame, alpha=gain)
     k = (frame_index * 5) % scene.noise_up.shape[0]
     cv2.add(frame, scene.noise_up[k], dst=frame)
-    cv2.subtract(frame, scene.noise_down[k], dst=frame)
-    return np.asarray(frame, dtype=np.uint8)
+    if out is None:
+        out = frame
+    elif out.shape != frame.shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
+        raise ValueError(f"out: must be a C-contiguous uint8 array of shape {frame.shape} "
+                         f"(got {out.dtype} {out.shape})")
+    cv2.subtract(frame, scene.noise_down[k], dst=out)
+    return out
