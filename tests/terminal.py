@@ -22,9 +22,11 @@ class Terminal:
         # A terminal of 30 rows and 100 columns (a bare pty has none, and a bar no room).
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
         self._master = master
+        # A process group of its own, as a shell gives a command: Ctrl-C reaches all of it.
         self.process = subprocess.Popen([sys.executable, "-m", "tiltrack.cli", *args], cwd=cwd,
                                         stdin=slave, stdout=slave, stderr=slave,
-                                        env=env if env is not None else os.environ.copy())
+                                        env=env if env is not None else os.environ.copy(),
+                                        start_new_session=True)
         os.close(slave)
         self.shown = b""
 
@@ -49,8 +51,9 @@ class Terminal:
             self._read(0.05)
 
     def interrupt(self) -> None:
-        """Ctrl-C: SIGINT, as the terminal sends it."""
-        self.process.send_signal(signal.SIGINT)
+        """Ctrl-C: SIGINT, as the terminal sends it, to the command's whole process group (the
+        processes it started too)."""
+        os.killpg(self.process.pid, signal.SIGINT)
 
     def finish(self, timeout: float) -> int:
         """Wait for the command to end, reading all it shows; its exit status."""

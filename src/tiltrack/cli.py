@@ -172,10 +172,10 @@ def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True)
                         "what the page says goes (a .wav file, or a sound device)")
 
 
-def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
-    """Serve the console for an operator: (its running server, its hub)."""
+def _console_access(options: ConsoleOptions) -> tuple[str | None, Any]:
+    """The console's token and talk settings (the extra checked first)."""
     try:
-        from tiltrack.console.server import ConsoleHub, serve
+        import tiltrack.console.server  # noqa: F401
     except ImportError as exc:
         raise ParameterError(f"--console: needs the console extra ({install_hint('console')}): "
                              f"{exc}") from exc
@@ -184,25 +184,42 @@ def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
     token = console_token(options.host, options.token_file)
     talk = None
     if options.talk_play is not None or options.talk_record is not None:
-        from tiltrack.console.talk import RobotTalk, TalkSettings
+        from tiltrack.console.talk import TalkSettings
 
-        talk = RobotTalk(TalkSettings(options.talk_play, options.talk_record))
-    hub = ConsoleHub(operator, token, talk=talk)
+        talk = TalkSettings(options.talk_play, options.talk_record)
+    return token, talk
+
+
+def _print_console(url: str, token: str | None) -> None:
+    # The token is printed this once; whoever reads this line can operate the robot.
+    print(f"console: {url}" + (f"?token={token}" if token else ""), flush=True)
+
+
+def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
+    """Serve the console in this process (the ROS console's): (its running server, its hub)."""
+    token, talk = _console_access(options)
+    from tiltrack.console.server import ConsoleHub, serve
+    from tiltrack.console.talk import RobotTalk
+
+    hub = ConsoleHub(operator, token, talk=None if talk is None else RobotTalk(talk))
     running = serve(hub, options.host, options.port, certfile=options.certfile,
                     keyfile=options.keyfile)
-    # The token is printed this once; whoever reads this line can operate the robot.
-    print(f"console: {running.url}" + (f"?token={token}" if token else ""), flush=True)
+    _print_console(running.url, token)
     return running, hub
 
 
-def _console(scenario: Scenario, options: ConsoleOptions) -> Any:
-    """Serve the console for a run: (its running server, the paced operator that drives it)."""
+def _console(scenario: Scenario, options: ConsoleOptions, then: Any = None) -> Any:
+    """Serve the console for a run's loop from a process of its own: (the console, also the
+    camera's sink after `then`; the paced operator that drives the loop)."""
+    token, talk = _console_access(options)
     from tiltrack.console.operator import ConsoleOperator
+    from tiltrack.console.process import ConsoleProcess
+    from tiltrack.console.server import PacedOperator
 
-    running, hub = _serve_console(ConsoleOperator(scenario), options)
-    from tiltrack.console.server import PacedOperator  # (the extra is there: it serves)
-
-    return running, PacedOperator(hub)
+    console = ConsoleProcess(ConsoleOperator(scenario), token, options.host, options.port,
+                             options.certfile, options.keyfile, talk, then)
+    _print_console(console.url, token)
+    return console, PacedOperator(console)
 
 
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
@@ -238,22 +255,19 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
                 raise ParameterError(f"{name}: no folder for {str(path)!r}")
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
     interrupted: RunInterrupted | None = None
-    running, controller = _console(scenario, console) if console is not None else (None, None)
-    frames: Any = None
+    served, controller = (_console(scenario, console, sink) if console is not None
+                          else (None, None))
     try:
         # What sees each rendered frame: the video's sink, then the console's page.
-        sees: Any = sink
-        if controller is not None and scenario.vision.detector != "none":
-            from tiltrack.console.frames import ConsoleFrames
-
-            sees = frames = ConsoleFrames(controller.hub, scenario, sink)
+        sees: Any = sink if served is None or scenario.vision.detector == "none" else served
         camera = None
         if sees is not None:
             from tiltrack.vision.camera import RenderedCamera, camera_seed
 
-            camera = RenderedCamera(scenario, camera_seed(scenario, 0), sees)
-        if frames is not None:
-            frames.attach(camera)
+            camera = RenderedCamera(scenario, camera_seed(scenario, 0), sees,
+                                    None if sees is not served else served.frame_buffer)
+        if served is not None:
+            served.attach(camera)
         # Ctrl-C at a step's end, so the loop always turns it into a partial result.
         with progress_bar(scenario.simulation.n_steps, scenario.name,
                           defer_interrupt=True) as progress:
@@ -262,10 +276,8 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
             except RunInterrupted as stop:
                 interrupted, data = stop, stop.partial
     finally:
-        if frames is not None:
-            frames.close()
-        if running is not None:
-            running.stop()
+        if served is not None:
+            served.stop()
     if interrupted is not None:
         print(f"tiltrack: {interrupted}; writing what was simulated (summary.json: partial)",
               file=sys.stderr)
@@ -358,7 +370,7 @@ def _live(args: argparse.Namespace) -> int:
 
     scenario = _resolve(args.scenario) if args.scenario else ScenarioType()
     sinks: list[Any] = []
-    console: dict[str, Any] = {}  # the running server, its operator and its frames
+    console: dict[str, Any] = {}  # the console served, and its operator
 
     def make_sink(live: ScenarioType) -> Any:
         sink: Any = None
@@ -368,14 +380,13 @@ def _live(args: argparse.Namespace) -> int:
             sink = VideoSink(live, args.video)
             sinks.append(sink)
         if args.console:  # served once the source's camera and rate are known
-            from tiltrack.console.frames import ConsoleFrames
-
-            console["running"], console["controller"] = _console(live, ConsoleOptions.of(args))
-            sink = console["frames"] = ConsoleFrames(console["controller"].hub, live, sink)
+            console["served"], console["controller"] = _console(live, ConsoleOptions.of(args),
+                                                                sink)
+            sink = console["served"]
         return sink
 
     def make_controller(live: ScenarioType, camera: Any) -> Any:
-        console["frames"].attach(camera)
+        console["served"].attach(camera)
         return console["controller"]
 
     wanted = args.video is not None or args.console
@@ -384,10 +395,8 @@ def _live(args: argparse.Namespace) -> int:
                        args.fps, make_sink if wanted else None, progress=True,
                        make_controller=make_controller if args.console else None)
     finally:
-        if "frames" in console:
-            console["frames"].close()
-        if "running" in console:
-            console["running"].stop()
+        if "served" in console:
+            console["served"].stop()
     for sink in sinks:
         for path in sink.close():
             print(f"wrote {path}")

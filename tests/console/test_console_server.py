@@ -5,6 +5,7 @@ loop runs exactly as without a console.
 (The page itself, in a browser: test_page.py.)"""
 
 import itertools
+import math
 import threading
 import time
 import urllib.error
@@ -296,30 +297,37 @@ def test_the_paced_operator_waits_for_each_step_and_counts_only_the_loops_own_ti
     from tiltrack.console.server import PacedOperator
     from tiltrack.control.controller import STEP_OUTPUT
 
-    class Operator:
-        def step(self, *args: Any) -> Any:
-            return np.zeros(1, STEP_OUTPUT)
+    events: list[tuple[str, float]] = []  # what the pacer did, in order
 
-        def state(self, t: float, record: Any) -> dict[str, Any]:
-            return {"t": t}
+    class Operator:
+        def step(self, t: float, *args: Any) -> Any:
+            events.append(("step", t))
+            return np.zeros(1, STEP_OUTPUT)
 
     class Hub:
         def __init__(self) -> None:
-            self.operator, self.published = Operator(), []
+            self.operator = Operator()
 
-        def publish(self, state: dict[str, Any]) -> None:
-            self.published.append(state)  # type: ignore[attr-defined]
+        def publish_step(self, t: float, record: Any) -> None:
+            events.append(("published", t))
+
+        def hand_over(self) -> None:
+            events.append(("hand over", math.nan))
 
     readings = iter([10.0, 10.0, 10.002,  # step 0: starts the clock, no wait
                      10.010, 10.05, 10.053,  # step 1: entered 8 ms after step 0 ended
                      10.120, 10.120, 10.121])  # step 2: late (due 10.1): no wait
-    waits: list[float] = []
-    hub = Hub()
-    pacer = PacedOperator(hub, rate_factor=2.0, clock=lambda: next(readings),  # type: ignore[arg-type]
-                          sleep=waits.append, keep_busy=True)
+    pacer = PacedOperator(Hub(), rate_factor=2.0, clock=lambda: next(readings),
+                          sleep=lambda s: events.append(("wait", s)), keep_busy=True)
     for t in (0.0, 0.1, 0.2):
         pacer.step(t, 0.1, None, None, None, None)  # type: ignore[arg-type]
-    np.testing.assert_allclose(waits, [0.04])
     assert pacer.busy_s is not None
     np.testing.assert_allclose(pacer.busy_s, [0.008 + 0.003, 0.067 + 0.001])
-    assert [s["t"] for s in hub.published] == [0.0, 0.1, 0.2]
+    # Each step hands the console the last one's work before it waits (the console's work
+    # falls in the wait), then steps and publishes.
+    names = [name for name, _ in events]
+    assert names == ["hand over", "step", "published",  # step 0: no wait
+                     "hand over", "wait", "step", "published",
+                     "hand over", "step", "published"]  # step 2: late
+    np.testing.assert_allclose([v for name, v in events if name == "wait"], [0.04])
+    assert [v for name, v in events if name == "published"] == [0.0, 0.1, 0.2]

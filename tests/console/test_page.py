@@ -1,6 +1,7 @@
-"""The console's page in a real headless Chromium (tests/browser.py) against a real server and
-a simulation paced at real time: offline, the video at its frame rate, the plots, the
-emergency stop within 100 ms, a changed set point reaching the controller, one operator."""
+"""The console's page in a real headless Chromium (tests/browser.py) against a real server, in
+its own process, and a simulation paced at real time: offline, the video at its frame rate, the
+plots, the emergency stop within 100 ms, a changed set point reaching the controller, one
+operator."""
 
 import hashlib
 import os
@@ -33,8 +34,10 @@ def extras() -> None:
 class Console:
     address: str
     hub: Any
-    # (wall time the step returned [s], t [s], command (v, w, w_t)), one per step
-    steps: list[tuple[float, float, tuple[float, ...]]] = field(default_factory=list)
+    # (wall time the step returned [s], t [s], command (v, w, w_t), features the law used
+    # (NaN: none) [px]), one per step
+    steps: list[tuple[float, float, tuple[float, ...], tuple[float, ...]]] = field(
+        default_factory=list)
     trace: list[Any] = field(default_factory=list)
     camera: Any = None
 
@@ -45,29 +48,30 @@ class Console:
 
 @contextmanager
 def console(scenario: Scenario, vision: bool = False) -> Iterator[Console]:
-    """A served console whose operator drives `scenario` at real time in a thread."""
+    """A console served from its own process (as `tiltrack run --console` serves it) whose
+    operator drives `scenario` at real time in a thread."""
     from tiltrack.console.operator import ConsoleOperator
-    from tiltrack.console.server import ConsoleHub, PacedOperator, serve
+    from tiltrack.console.process import ConsoleProcess
+    from tiltrack.console.server import PacedOperator
     from tiltrack.sim.loop import run_loop
 
-    hub = ConsoleHub(ConsoleOperator(scenario), TOKEN)
-    served = serve(hub)
-    shared = Console(served.address, hub)
+    hub = ConsoleProcess(ConsoleOperator(scenario), TOKEN)
+    shared = Console(hub.address, hub)
 
     class Recording(PacedOperator):
         def step(self, t: float, *args: Any) -> Any:
             out = super().step(t, *args)
-            shared.steps.append((time.time(), t, tuple(out[0]["command"])))
+            shared.steps.append((time.time(), t, tuple(out[0]["command"]),
+                                 tuple(out[0]["features"])))
             return out
 
-    cameras, frames = {}, None
+    cameras = {}
     if vision:
-        from tiltrack.console.frames import ConsoleFrames
         from tiltrack.vision.camera import RenderedCamera, camera_seed
 
-        frames = ConsoleFrames(hub, scenario)
-        shared.camera = cameras[0] = RenderedCamera(scenario, camera_seed(scenario, 0), frames)
-        frames.attach(shared.camera)
+        shared.camera = cameras[0] = RenderedCamera(scenario, camera_seed(scenario, 0), hub,
+                                                            hub.frame_buffer)
+        hub.attach(shared.camera)
     loop = threading.Thread(target=lambda: shared.trace.append(
         run_loop([scenario], 1, cameras, controller=Recording(hub))[0]), daemon=True)
     loop.start()
@@ -76,9 +80,7 @@ def console(scenario: Scenario, vision: bool = False) -> Iterator[Console]:
     finally:
         hub.operator.apply(_stop())  # (a loop still running stops at once)
         loop.join(120)
-        if frames is not None:
-            frames.close()
-        served.stop()
+        hub.stop()
 
 
 def _stop() -> Any:
@@ -151,7 +153,7 @@ def test_the_page_loads_offline_and_shows_the_camera_plots_and_state(
                 canvas, round((u - canvas.size["width"] / scale / 2) * scale),
                 round((v - canvas.size["height"] / scale / 2) * scale)).click().perform()
 
-        x, y, _ = c.hub.state["features"]
+        x, y, _ = c.steps[-1][3]
         before = c.camera.detector
         click(scenario.camera.cx + x, scenario.camera.cy - y)
         assert _reply_after(driver, 1) == {"type": "done"}
@@ -159,7 +161,7 @@ def test_the_page_loads_offline_and_shows_the_camera_plots_and_state(
         click(3, 3)
         assert _reply_after(driver, 2)["reason"].startswith("aim: the 21 px square about (")
         time.sleep(0.5)
-        assert c.hub.state["features"][0] is not None  # the new colour still finds the ball
+        assert not np.isnan(c.steps[-1][3][0])  # the new colour still finds the ball
         shot = Path(os.environ.get("TILTRACK_SCREENSHOT", tmp_path / "console.png"))
         driver.save_screenshot(str(shot))
         assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

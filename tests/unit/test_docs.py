@@ -43,7 +43,8 @@ try:  # the vision extra; installed by `make test`
     import cv2  # noqa: F401
 
     MODULES += ["tiltrack.vision.render", "tiltrack.vision.detect", "tiltrack.vision.camera",
-                "tiltrack.vision.video", "tiltrack.vision.live", "tiltrack.console.frames"]
+                "tiltrack.vision.video", "tiltrack.vision.live", "tiltrack.console.frames",
+                "tiltrack.console.process"]
 except ImportError:
     pass
 try:  # the console extra; installed by `make test`

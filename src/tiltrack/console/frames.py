@@ -1,17 +1,20 @@
 """The camera's frames for the console: each annotated frame (the detected box, the desired
 box, the mode: `tiltrack.vision.video.VideoSink.annotate`), JPEG-encoded, published to the hub
-(needs the vision extra); and a click on a frame, which sets the blob detector's colour.
+(needs the vision extra); and a click on a frame, which sets the blob detector's colour
+(`aim_blob`).
 
-The loop only hands a frame over (`ConsoleFrames.__call__`, a reference swapped): the overlay
-and the JPEG are made in a thread of their own, for the newest frame only and only while a page
-is connected, so the loop's own work stays what it is without a console (OpenCV releases the GIL
-while it draws and encodes).
+Whoever has a frame only hands it over (`ConsoleFrames.__call__`, a reference swapped): the
+overlay and the JPEG are made in a thread of their own, for the newest frame only and only
+while a page is connected. It runs where the server runs: in the console's own process for a
+run's loop (`process.ConsoleProcess`), in the ROS console's node.
 """
 
 import threading
 from typing import Any
 
 import cv2
+import numpy as np
+from numpy.typing import NDArray
 
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.vision.camera import FrameInfo, Sink
@@ -19,7 +22,7 @@ from tiltrack.vision.colour import pick_colour
 from tiltrack.vision.detect import BlobDetector
 from tiltrack.vision.video import VideoSink
 
-__all__ = ["AIM_BOX_PX", "JPEG_QUALITY", "ConsoleFrames"]
+__all__ = ["AIM_BOX_PX", "JPEG_QUALITY", "ConsoleFrames", "aim_blob"]
 
 JPEG_QUALITY = 80
 AIM_BOX_PX = 21  # the square around a click whose pixels give the blob's colour
@@ -37,17 +40,11 @@ class ConsoleFrames:
     then : Sink, optional
         Another sink that gets each frame first (a video of the run).
 
-    Attributes
-    ----------
-    detector_of : object or None
-        What holds the detector a click re-colours (its ``detector`` attribute: a
-        `tiltrack.vision.camera.RenderedCamera` or a live run's); None: clicks are refused.
     """
 
     def __init__(self, hub: Any, scenario: Scenario, then: Sink | None = None) -> None:
         self.hub, self.then = hub, then
         self.annotator = VideoSink(scenario)
-        self.detector_of: Any = None
         self._latest: FrameInfo | None = None
         self._new = threading.Condition()
         self._closed = False
@@ -85,52 +82,46 @@ class ConsoleFrames:
             if ok:
                 self.hub.publish_frame(jpeg.tobytes(), info.t, info.captured)
 
-    def attach(self, holder: Any) -> None:
-        """Let a click on the page re-colour `holder`'s blob detector (`aim`).
-
-        Parameters
-        ----------
-        holder : object
-            What holds the detector (its ``detector`` attribute): a camera.
-        """
-        self.detector_of = holder
-        self.hub.operator.aim = self.aim
-
-    def aim(self, pixel: tuple[float, float]) -> str | None:
-        """Set the blob detector's colour to the one around a clicked pixel of the latest frame.
-
-        Parameters
-        ----------
-        pixel : tuple of 2 float
-            (u, v) [px], inside the image.
-
-        Returns
-        -------
-        str or None
-            None when done; else why not, in one line.
-        """
-        holder, latest = self.detector_of, self._latest
-        if holder is None or not isinstance(holder.detector, BlobDetector):
-            kind = "no" if holder is None else type(holder.detector).__name__
-            return f"aim: picks a blob detector's colour; this source has {kind} detector"
-        if latest is None:
-            return "aim: no frame yet"
-        frame = latest.frame
-        height, width = frame.shape[:2]
-        half = AIM_BOX_PX // 2
-        x = min(max(round(pixel[0]) - half, 0), width - AIM_BOX_PX)
-        y = min(max(round(pixel[1]) - half, 0), height - AIM_BOX_PX)
-        try:
-            pick = pick_colour(frame, (x, y, AIM_BOX_PX, AIM_BOX_PX))
-        except ParameterError:
-            return (f"aim: the {AIM_BOX_PX} px square about ({pixel[0]:.0f}, {pixel[1]:.0f}) "
-                    "holds no colourful pixels to pick a colour from")
-        holder.detector = BlobDetector(pick.hue, pick.min_saturation, pick.min_value)
-        return None
-
     def close(self) -> None:
         """Stop the encoding thread."""
         with self._new:
             self._closed = True
             self._new.notify()
         self._encoder.join(10)
+
+
+def aim_blob(holder: Any, frame: NDArray[np.uint8] | None,
+             pixel: tuple[float, float]) -> str | None:
+    """Set `holder`'s blob detector to the colour about a clicked pixel of `frame`.
+
+    Parameters
+    ----------
+    holder : object or None
+        What holds the detector (its ``detector`` attribute: a
+        `tiltrack.vision.camera.RenderedCamera` or a live run's); None: this source has none.
+    frame : ndarray, shape (h, w, 3), uint8, or None
+        The newest frame (BGR); None: none yet.
+    pixel : tuple of 2 float
+        (u, v) [px], inside the image.
+
+    Returns
+    -------
+    str or None
+        None when done; else why not, in one line.
+    """
+    if holder is None or not isinstance(holder.detector, BlobDetector):
+        kind = "no" if holder is None else type(holder.detector).__name__
+        return f"aim: picks a blob detector's colour; this source has {kind} detector"
+    if frame is None:
+        return "aim: no frame yet"
+    height, width = frame.shape[:2]
+    half = AIM_BOX_PX // 2
+    x = min(max(round(pixel[0]) - half, 0), width - AIM_BOX_PX)
+    y = min(max(round(pixel[1]) - half, 0), height - AIM_BOX_PX)
+    try:
+        pick = pick_colour(frame, (x, y, AIM_BOX_PX, AIM_BOX_PX))
+    except ParameterError:
+        return (f"aim: the {AIM_BOX_PX} px square about ({pixel[0]:.0f}, {pixel[1]:.0f}) "
+                "holds no colourful pixels to pick a colour from")
+    holder.detector = BlobDetector(pick.hue, pick.min_saturation, pick.min_value)
+    return None

@@ -25,7 +25,7 @@ from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.settings import ROS_PARAMETERS, NodeSettings, apply_parameters
 from tiltrack.sim.loop import Delivery
 
-__all__ = ["Applied", "ConsoleOperator", "page_state", "with_sections_of"]
+__all__ = ["Applied", "ConsoleOperator", "page_state", "step_state", "with_sections_of"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,9 +143,7 @@ class ConsoleOperator:
         -------
         dict
         """
-        return page_state(t, MODE_NAMES[int(record["mode"])], float(record["si"]),
-                          record["features"], record["command"], record["velocity"],
-                          self.scenario, self.stopped, self.paused)
+        return step_state(t, record, self.scenario, self.stopped, self.paused)
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:
@@ -188,6 +186,30 @@ class ConsoleOperator:
 
 def _finite_or_none(value: Any) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
+
+
+def step_state(t: float, record: NDArray[np.void], scenario: Scenario, stopped: bool,
+               paused: bool) -> dict[str, Any]:
+    """The state the console's page shows of one controller step (`page_state`).
+
+    Parameters
+    ----------
+    t : float
+        The step's time [s].
+    record : ndarray of STEP_OUTPUT, shape ()
+        The step's output.
+    scenario : Scenario
+        The controller's settings now.
+    stopped, paused : bool
+        The emergency stop is latched; tracking is paused.
+
+    Returns
+    -------
+    dict
+    """
+    return page_state(t, MODE_NAMES[int(record["mode"])], float(record["si"]),
+                      record["features"], record["command"], record["velocity"], scenario,
+                      stopped, paused)
 
 
 def page_state(t: float, mode: str, si: float | None, features: Any, command: Any,

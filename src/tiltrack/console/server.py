@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -41,9 +41,8 @@ from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
 from tiltrack.console.protocol import ProtocolError, parse_command
 from tiltrack.sim.loop import Delivery
 
-__all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole",
-           "check_tls",
-           "console_app", "serve"]
+__all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole", "StatePublisher",
+           "check_tls", "console_app", "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
@@ -133,6 +132,22 @@ class ConsoleHub:
                 loop.call_soon_threadsafe(self._wake_senders)
             except RuntimeError:  # the server has stopped
                 pass
+
+    def publish_step(self, t: float, record: NDArray[np.void]) -> None:
+        """A loop's latest step, as the page's state (`operator.ConsoleOperator.state`).
+
+        Parameters
+        ----------
+        t : float
+            Its time [s].
+        record : ndarray of STEP_OUTPUT, shape ()
+        """
+        self.publish(self.operator.state(t, record))
+
+    def hand_over(self) -> None:
+        """Nothing to do: in this process the state and frames are published as they come
+        (`process.ConsoleProcess.hand_over` hands them to a console in a process of its
+        own)."""
 
     def _wake_senders(self) -> None:
         for event in self._frame_waiters:
@@ -298,14 +313,28 @@ def console_app(hub: ConsoleHub) -> Starlette:
                              WebSocketRoute("/ws", socket)])
 
 
+class StatePublisher(Protocol):
+    """Where a paced loop publishes: a `ConsoleHub`, or a `process.ConsoleProcess` for a
+    console served from a process of its own."""
+
+    operator: Any
+
+    def publish_step(self, t: float, record: NDArray[np.void]) -> None:
+        """The loop's latest step: its time [s] and its STEP_OUTPUT record."""
+
+    def hand_over(self) -> None:
+        """The loop is about to wait for its next period."""
+
+
 class PacedOperator:
     """The console's operator driving a simulation paced at real time (a `LoopController`):
-    each step waits for its wall-clock time, then steps the controller and publishes the state.
+    each step hands the console what the loop made since the last (`StatePublisher.hand_over`),
+    waits for its wall-clock time, then steps the controller and publishes the step.
 
     Parameters
     ----------
-    hub : ConsoleHub
-        Its operator steps; its state is published.
+    hub : StatePublisher
+        Its operator steps; each step is published (`StatePublisher.publish_step`).
     rate_factor : float
         Simulated seconds per wall second, > 0.
     clock, sleep : callable
@@ -321,7 +350,7 @@ class PacedOperator:
         after its wait (the controller, the state published).
     """
 
-    def __init__(self, hub: ConsoleHub, rate_factor: float = 1.0,
+    def __init__(self, hub: StatePublisher, rate_factor: float = 1.0,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, keep_busy: bool = False) -> None:
         self.hub, self.rate_factor = hub, rate_factor
@@ -344,6 +373,7 @@ class PacedOperator:
         -------
         ndarray of STEP_OUTPUT, shape (1,)
         """
+        self.hub.hand_over()  # (the console's work falls in the wait; its cost is the loop's)
         entered = self._clock()
         if self._start is None:
             self._start = entered - t / self.rate_factor
@@ -353,7 +383,7 @@ class PacedOperator:
         woke = self._clock()
         out: NDArray[np.void] = self.hub.operator.step(t, dt, delivery, odometry, tilt,
                                                        true_velocity)
-        self.hub.publish(self.hub.operator.state(t, out[0]))
+        self.hub.publish_step(t, out[0])
         done = self._clock()
         if self.busy_s is not None and self._left is not None:
             self.busy_s.append(entered - self._left + done - woke)
