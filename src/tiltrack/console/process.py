@@ -230,6 +230,7 @@ class ConsoleProcess:
                                      f"{host}:{port} within {start_timeout:g} s")
             kind, *said = control.recv()
         except (EOFError, OSError):
+            self._child.join(10)
             kind, said = "error", [f"--console: the console's process ended at its start "
                                    f"(exit code {self._child.exitcode})"]
         except ParameterError:
