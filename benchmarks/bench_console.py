@@ -90,7 +90,8 @@ with connect(sys.argv[1], max_size=None) as ws:
         while True:
             message = ws.recv(timeout=60)
             if isinstance(message, bytes):
-                arrived.append((time.time() * 1000.0, FRAME_HEADER.unpack(message[:16])[0]))
+                arrived.append((time.time() * 1000.0,
+                               FRAME_HEADER.unpack(message[:FRAME_HEADER.size])[0]))
     except Exception:
         pass
 print(json.dumps(arrived))
