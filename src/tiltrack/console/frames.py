@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.params import ParameterError, Scenario
-from tiltrack.vision.camera import FrameInfo, Sink
+from tiltrack.vision.camera import FrameInfo
 from tiltrack.vision.colour import pick_colour
 from tiltrack.vision.detect import BlobDetector
 from tiltrack.vision.video import VideoSink
@@ -37,13 +37,10 @@ class ConsoleFrames:
         Where the frames go (`ConsoleHub.publish_frame`); its operator's set point is drawn.
     scenario : Scenario
         The camera and the control rate.
-    then : Sink, optional
-        Another sink that gets each frame first (a video of the run).
-
     """
 
-    def __init__(self, hub: Any, scenario: Scenario, then: Sink | None = None) -> None:
-        self.hub, self.then = hub, then
+    def __init__(self, hub: Any, scenario: Scenario) -> None:
+        self.hub = hub
         self.annotator = VideoSink(scenario)
         self._latest: FrameInfo | None = None
         self._new = threading.Condition()
@@ -59,8 +56,6 @@ class ConsoleFrames:
         ----------
         info : FrameInfo
         """
-        if self.then is not None:
-            self.then(info)
         with self._new:
             self._latest = info
             self._new.notify()

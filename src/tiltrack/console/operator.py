@@ -63,7 +63,7 @@ class ConsoleOperator:
     paused : bool
         Tracking is paused.
     aim : callable or None
-        What a click on the image does, given the pixel (`frames.ConsoleFrames.aim`): None
+        What a click on the image does, given the pixel (`process.ConsoleProcess.aim`): None
         when done, else why not; None: this source takes no aim.
     log : list of Applied
         Every command carried out or refused, in order, with the step it came before.

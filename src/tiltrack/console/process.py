@@ -185,6 +185,8 @@ class ConsoleProcess:
     operator : ConsoleOperator
     address, url : str
         'host:port' bound, and the page's address (`server.RunningConsole`).
+    detector_of : object or None
+        What holds the detector a click re-colours (`attach`); None: clicks are refused.
 
     Raises
     ------

@@ -12,8 +12,8 @@ views; an operator's messages are rate-limited, parsed (`protocol.parse_command`
 out (`operator.ConsoleOperator.apply`), each answered with ``{"type": "done"}`` or
 ``{"type": "refused", "reason": ...}`` (a viewer's, and one past the rate limit: the emergency
 stop never is). A malformed or oversized message closes that connection and nothing else. The
-loop is never waited on: it publishes its state (`ConsoleHub.publish`) and its frames, and the
-server sends the latest to each client.
+loop is never waited on: it publishes its steps (`StatePublisher.publish_step`) and its frames,
+and the server sends the latest to each client.
 """
 
 import asyncio
