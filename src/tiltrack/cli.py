@@ -104,6 +104,21 @@ WAIT_SECONDS = NumberArgument(0.0, MAX_WAIT_S, "s")
 PORT = NumberArgument(0, 65_535, integer=True)
 
 
+def console_cpus_argument(text: str) -> str | frozenset[int]:
+    """An argparse type: --console-cpus, 'auto', 'none' or CPU numbers ('3', '2,3'); the CPUs
+    are checked against this process's when the console starts (`console_placement`)."""
+    if text in ("auto", "none"):
+        return text
+    try:
+        cpus = frozenset(int(c) for c in text.split(","))
+    except ValueError:
+        cpus = frozenset([-1])
+    if min(cpus) < 0:
+        raise argparse.ArgumentTypeError(f"must be 'auto', 'none' or CPU numbers such as 3 or "
+                                         f"2,3; got {text!r}")
+    return cpus
+
+
 def _resolve(spec: str) -> Scenario:
     from tiltrack.params import did_you_mean
     from tiltrack.scenario import builtin_names, load_builtin, load_scenario
@@ -145,12 +160,13 @@ class ConsoleOptions:
     keyfile: Path | None = None
     talk_play: str | None = None
     talk_record: str | None = None
+    cpus: str | frozenset[int] = "auto"  # --console-cpus (a console in its own process)
 
     @classmethod
     def of(cls, args: argparse.Namespace) -> "ConsoleOptions":
         """The options a command line gave."""
         return cls(args.host, args.port, args.token_file, args.certfile, args.keyfile,
-                   args.talk_play, args.talk_record)
+                   args.talk_play, args.talk_record, getattr(args, "console_cpus", "auto"))
 
 
 def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True) -> None:
@@ -158,6 +174,10 @@ def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True)
     if switch:
         parser.add_argument("--console", action="store_true", help="serve the remote console "
                             "(the console extra)")
+        parser.add_argument("--console-cpus", type=console_cpus_argument, default="auto",
+                            metavar="auto|none|CPUS", help="the CPUs the console's process "
+                            "runs on, the loop's on the others (auto: the last one, given two "
+                            "or more; none: not pinned)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="the console's address (beyond loopback it needs a token)")
     parser.add_argument("--port", type=PORT, default=8800, help="the console's port (0: any)")
@@ -217,7 +237,8 @@ def _console(scenario: Scenario, options: ConsoleOptions, then: Any = None) -> A
     from tiltrack.console.server import PacedOperator
 
     console = ConsoleProcess(ConsoleOperator(scenario), token, options.host, options.port,
-                             options.certfile, options.keyfile, talk, then)
+                             options.certfile, options.keyfile, talk, then,
+                             cpus=options.cpus)
     _print_console(console.url, token)
     return console, PacedOperator(console)
 

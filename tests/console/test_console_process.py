@@ -1,7 +1,8 @@
 """The console served from a process of its own (`console/process.py`): what the loop hands
 over through shared memory reaches a WebSocket client, nothing is handed over while no page is
-connected, the process runs below the loop's priority, a slot written over while it was read is
-not taken, and a console that cannot start says why in one line."""
+connected, the process runs below the loop's priority and on CPUs apart from the loop's (given
+back when it is suspended or stopped), a slot written over while it was read is not taken, and
+a console that cannot start says why in one line."""
 
 import itertools
 import json
@@ -9,10 +10,13 @@ import os
 import socket
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tests.conftest import require_extra, with_simulation
 from tiltrack.params import ParameterError
@@ -220,3 +224,102 @@ def test_ctrl_c_stops_a_run_and_its_console_process_cleanly(extras: None, tmp_pa
         assert said not in term.shown, term.shown
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] is True
+
+
+def test_the_console_and_the_loop_get_cpus_apart() -> None:
+    from tiltrack.console.process import console_placement
+
+    assert console_placement({0}) is None  # one CPU: nothing to keep apart
+    assert console_placement({0, 1}) == ({0}, {1})
+    assert console_placement({0, 2, 5}) == ({0, 2}, {5})
+    assert console_placement({0, 1}, "none") is None and console_placement({0, 1}, None) is None
+    assert console_placement(range(4), {1, 2}) == ({0, 3}, {1, 2})
+    for console, got in (({5}, "5"), ({0, 1}, "0,1"), (set(), "none")):
+        with pytest.raises(ParameterError, match=rf"^--console-cpus: must be some of this "
+                                                 rf"process's CPUs \(0,1\), leaving one or "
+                                                 rf"more to the loop; got {got}$"):
+            console_placement({0, 1}, console)
+    with pytest.raises(ParameterError, match=r"^--console-cpus: must be 'auto', 'none' or CPU "
+                                             r"numbers; got 'last'$"):
+        console_placement({0, 1}, "last")
+
+
+@given(st.sets(st.integers(0, 63), min_size=1), st.data())
+def test_a_placement_shares_out_the_cpus_it_was_given(available: set[int], data: Any) -> None:
+    from tiltrack.console.process import console_placement
+
+    chosen: Any = "auto"
+    if len(available) > 1 and data.draw(st.booleans()):  # some, leaving one or more
+        chosen = data.draw(st.sets(st.sampled_from(sorted(available)), min_size=1,
+                                   max_size=len(available) - 1))
+    placement = console_placement(available, chosen)
+    if placement is None:
+        assert len(available) == 1
+        return
+    loop, console = placement
+    assert loop and console and not loop & console and loop | console == available
+    assert console == ({max(available)} if chosen == "auto" else chosen)
+
+
+def _affinities(pid: int) -> set[frozenset[int]]:
+    return {frozenset(os.sched_getaffinity(int(tid))) for tid in os.listdir(f"/proc/{pid}/task")}
+
+
+def _process_state(pid: int) -> str:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pins CPUs: Linux only")
+def test_the_console_runs_apart_from_the_loop_until_suspended_or_stopped(extras: None) -> None:
+    # Every thread of the console's process on its CPUs, every thread here (one started
+    # meanwhile too) and OpenCV's on the others; suspended, the console's process is stopped,
+    # takes nothing and the loop has all the CPUs back; stopped (even suspended), it ends and
+    # everything is as it was.
+    import cv2
+    from websockets.sync.client import connect
+
+    from tiltrack.cli import _with_vision
+    from tiltrack.console.process import console_placement
+
+    scenario = _with_vision(load_builtin("straight"), "blob")
+    before, opencv = frozenset(os.sched_getaffinity(0)), cv2.getNumThreads()
+    expected = console_placement(before)
+    console = _console(scenario)
+    try:
+        assert console.placement == expected
+        if expected is None:  # one CPU: nothing is pinned
+            assert _affinities(os.getpid()) == {before} == _affinities(console.pid)
+            return
+        loop_cpus, console_cpus = expected
+        assert _affinities(console.pid) == {console_cpus}
+        started = threading.Thread(target=time.sleep, args=(0.5,))
+        started.start()
+        assert _affinities(os.getpid()) == {loop_cpus}
+        assert cv2.getNumThreads() == len(loop_cpus)
+        started.join()
+        with connect(f"ws://{console.address}/ws?role=viewer&token={TOKEN}", open_timeout=10):
+            while console.frame_buffer() is None:
+                console.hand_over()  # (sees the page connected)
+                time.sleep(0.01)
+            console.suspend()
+            assert _process_state(console.pid) == "T"
+            console.hand_over()
+            assert console.frame_buffer() is None  # nothing handed over while suspended
+            assert _affinities(os.getpid()) == {before} and cv2.getNumThreads() == opencv
+            console.resume()
+            assert _process_state(console.pid) != "T"
+            console.hand_over()
+            assert console.frame_buffer() is not None
+            assert _affinities(os.getpid()) == {loop_cpus}
+            console.suspend()
+    finally:
+        console.stop()
+        console.stop()  # (again: nothing more)
+    assert console._child.exitcode == 0
+    assert _affinities(os.getpid()) == {before} and cv2.getNumThreads() == opencv
+
+
+def test_console_cpus_not_this_process_s_are_refused(extras: None) -> None:
+    with pytest.raises(ParameterError, match=r"^--console-cpus: must be some of this "
+                                             r"process's CPUs .*; got 4096$"):
+        _console(load_builtin("static"), cpus={4096})

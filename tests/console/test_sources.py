@@ -157,3 +157,18 @@ def test_tiltrack_live_console_stops_the_live_robot(extras: None, tmp_path: Path
     stopped = np.flatnonzero(~moving & (commands["t"] > seen))
     assert stopped.size and commands["t"][stopped[0]] - seen < 0.5
     assert not np.any(moving[commands["t"] >= commands["t"][stopped[0]]])  # latched
+
+
+@pytest.mark.parametrize("cpus, reason", [
+    ("last", "argument --console-cpus: must be 'auto', 'none' or CPU numbers such as 3 or 2,3; "
+             "got 'last'"),
+    ("4096", "--console-cpus: must be some of this process's CPUs"),
+])
+def test_console_cpus_that_cannot_be_had_get_a_one_line_error(extras: None, tmp_path: Path,
+                                                              cpus: str, reason: str) -> None:
+    done = subprocess.run([sys.executable, "-m", "tiltrack.cli", "run", "static", "--out",
+                           str(tmp_path / "out"), "--console", "--port", "0", "--console-cpus",
+                           cpus], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and reason in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert not (tmp_path / "out").exists()

@@ -15,6 +15,13 @@ and never waits:
 The child looks every `POLL_S` and takes the newest of each: its work (the page's state, the
 overlay, the JPEG, the sending, a browser's own on this machine) falls in the loop's wait.
 
+Being in the wait was not enough. The loop sleeps most of each period, and the scheduler often
+ran the console on the loop's CPU: the loop's next step then ran slower, by how much changing
+from run to run (at 320 x 240 on this two-core machine, x1.00 to x1.14 in seven runs). So while
+it serves, the console's process runs on a CPU of its own and the loop's threads on the others
+(`console_placement`), OpenCV's with them: x0.98 to x1.03 in ten runs
+(`benchmarks/bench_console.py`).
+
 Measured in the loop on this two-core machine, at 320 x 240 (a step of 1.6 to 1.9 ms), and
 not done for that: pickling the frame's detection (its numpy scalars), 0.13 ms; the page's
 state made and written as JSON, 0.06 ms; a semaphore posted to wake the child (a system call,
@@ -36,7 +43,7 @@ import multiprocessing
 import os
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from multiprocessing.connection import Connection
 from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
@@ -50,7 +57,7 @@ from tiltrack.params import ParameterError, Scenario
 from tiltrack.vision.camera import FrameInfo, Sink
 
 __all__ = ["CHILD_NICENESS", "FRAME_META", "POLL_S", "SLOTS", "STEP_STATE", "ConsoleProcess",
-           "newest", "read_meta", "write_meta"]
+           "console_placement", "newest", "read_meta", "write_meta"]
 
 SLOTS = 3  # frame and state slots in shared memory, written in turn
 CHILD_NICENESS = 10  # the console's process: below the loop's priority (robot first)
@@ -70,6 +77,80 @@ FRAME_META = np.dtype([  # what a frame's overlay draws, beside its pixels (`Fra
     ("robot", np.float64, 4), ("has_target", np.bool_), ("target", np.float64, 3),
     ("detected", np.bool_), ("u", np.float64), ("v", np.float64), ("width", np.float64),
     ("box", np.float64, 4), ("confidence", np.float64)])
+
+
+def console_placement(available: Collection[int], console: str | Collection[int] | None = "auto"
+                      ) -> tuple[frozenset[int], frozenset[int]] | None:
+    """The CPUs the loop's process and the console's run on, kept apart.
+
+    The console's work is done between the loop's steps, yet on the loop's CPU it made the
+    loop's next steps up to 14 % slower (at 320 x 240 on a two-core machine; within 3 % apart,
+    `benchmarks/bench_console.py`).
+
+    Parameters
+    ----------
+    available : collection of int
+        The CPUs this process may run on (`os.sched_getaffinity`).
+    console : str, collection of int or None
+        "auto": with two CPUs or more, the console gets the highest-numbered one and the loop
+        the rest; with one, nothing is pinned. "none" or None: nothing is pinned. CPUs: the
+        console's, some of `available`, the rest the loop's.
+
+    Returns
+    -------
+    tuple of (frozenset of int, frozenset of int), or None
+        The loop's CPUs and the console's; None: neither is pinned.
+
+    Raises
+    ------
+    ParameterError
+        `console` names a CPU not in `available`, none, or all of them (the loop needs one);
+        one line.
+    """
+    cpus = frozenset(available)
+    if console is None or console == "none" or (console == "auto" and len(cpus) < 2):
+        return None
+    if isinstance(console, str):
+        if console != "auto":
+            raise ParameterError(f"--console-cpus: must be 'auto', 'none' or CPU numbers; got "
+                                 f"{console!r}")
+        chosen = frozenset([max(cpus)])
+    else:
+        chosen = frozenset(console)
+    if not chosen or not chosen < cpus:
+        raise ParameterError(f"--console-cpus: must be some of this process's CPUs "
+                             f"({_cpu_list(cpus)}), leaving one or more to the loop; got "
+                             f"{_cpu_list(chosen) or 'none'}")
+    return cpus - chosen, chosen
+
+
+def _cpu_list(cpus: Collection[int]) -> str:
+    return ",".join(str(c) for c in sorted(cpus))
+
+
+def _can_pin() -> bool:
+    return hasattr(os, "sched_setaffinity") and os.path.isdir("/proc/self/task")
+
+
+def _pin_threads(cpus: Collection[int]) -> None:
+    """Every thread of this process onto `cpus` (a thread started later takes its starter's)."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:  # it ended meanwhile
+            pass
+
+
+def _opencv_threads(count: int | None) -> int | None:
+    """Set OpenCV's threads (None: leave them); the count before. None: no OpenCV."""
+    try:
+        import cv2
+    except ImportError:
+        return None
+    before = int(cv2.getNumThreads())
+    if count is not None:
+        cv2.setNumThreads(count)
+    return before
 
 
 def write_meta(info: FrameInfo, metas: np.ndarray, k: int) -> None:
@@ -177,6 +258,12 @@ class ConsoleProcess:
         Another sink that gets each frame first (a video of the run).
     niceness : int
         Added to the console process's niceness (`os.nice`): its priority below the loop's.
+    cpus : str, collection of int or None
+        Where the console's process runs, apart from the loop (`console_placement`): "auto",
+        "none" or its CPUs. While it serves, every thread of this process (the loop's) is
+        pinned to the other CPUs, and OpenCV here uses as many threads as those (its pool
+        would put two on one CPU); `stop` gives both back. Where the system cannot pin (not
+        Linux), "auto" pins nothing.
     start_timeout : float
         Seconds to wait for the console to listen [s].
 
@@ -187,21 +274,34 @@ class ConsoleProcess:
         'host:port' bound, and the page's address (`server.RunningConsole`).
     detector_of : object or None
         What holds the detector a click re-colours (`attach`); None: clicks are refused.
+    placement : tuple of (frozenset of int, frozenset of int), or None
+        The loop's CPUs and the console's (`console_placement`); None: neither is pinned.
 
     Raises
     ------
     ParameterError
         As `server.serve`: TLS files that do not load, no token beyond loopback, an address
-        that cannot be bound; one line.
+        that cannot be bound; `cpus` as `console_placement`, or CPUs named where the system
+        cannot pin; one line.
     """
 
     def __init__(self, operator: Any, token: str | None, host: str = "127.0.0.1",
                  port: int = 0, certfile: Path | None = None, keyfile: Path | None = None,
                  talk: Any = None, then: Sink | None = None,
-                 niceness: int = CHILD_NICENESS, start_timeout: float = 30.0) -> None:
+                 niceness: int = CHILD_NICENESS, cpus: str | Collection[int] | None = "auto",
+                 start_timeout: float = 30.0) -> None:
         from tiltrack.console.server import check_tls
 
         check_tls(certfile, keyfile)
+        if _can_pin():
+            self.placement = console_placement(os.sched_getaffinity(0), cpus)
+        elif cpus not in (None, "none", "auto"):
+            raise ParameterError("--console-cpus: this system cannot pin a process to CPUs; "
+                                 "give 'auto' or 'none'")
+        else:
+            self.placement = None
+        self._unpinned: tuple[frozenset[int], int | None] | None = None  # (CPUs, OpenCV's)
+        self._suspended = False
         self.operator, self.then = operator, then
         self.detector_of: Any = None
         self._latest: FrameInfo | None = None
@@ -222,7 +322,8 @@ class ConsoleProcess:
         self._child = context.Process(
             target=_child_main, name="tiltrack-console", daemon=True,
             args=(child_control, child_commands, self._shared.memory.name, layout,
-                  operator.scenario, token, talk, host, port, certfile, keyfile, niceness))
+                  operator.scenario, token, talk, host, port, certfile, keyfile, niceness,
+                  None if self.placement is None else self.placement[1]))
         self._child.start()
         child_control.close()
         child_commands.close()
@@ -242,6 +343,7 @@ class ConsoleProcess:
             self._end_child()
             raise ParameterError(said[0])
         self.address, self.url = said
+        self._pin_loop()
         self._applier = threading.Thread(target=self._apply_commands, daemon=True,
                                          name="tiltrack-console-commands")
         self._applier.start()
@@ -315,7 +417,45 @@ class ConsoleProcess:
             self._frame_out = header[_FRAME_SEQ] = self._frame_seq
         if self._state_seq != self._state_out:
             self._state_out = header[_STATE_SEQ] = self._state_seq
-        self._watched = int(header[_CLIENTS]) > 0
+        self._watched = not self._suspended and int(header[_CLIENTS]) > 0
+
+    def suspend(self) -> None:
+        """Stop the console's process (SIGSTOP: it takes no CPU time, its pages freeze) and
+        hand it nothing from the next hand-over on; the loop gets back all of its CPUs. What
+        a run without the console is, on the same loop: the benchmark's baseline."""
+        if self._suspended:
+            return
+        self._suspended = True
+        self._watched = False
+        self._unpin_loop()
+        self._signal(signal.SIGSTOP)
+
+    def resume(self) -> None:
+        """Undo `suspend`: the console's process runs and serves again, apart from the loop."""
+        if not self._suspended:
+            return
+        self._signal(signal.SIGCONT)
+        self._suspended = False
+        self._pin_loop()
+
+    def _signal(self, number: int) -> None:
+        if self._child.pid is not None and self._child.exitcode is None:
+            os.kill(self._child.pid, number)
+
+    def _pin_loop(self) -> None:
+        if self.placement is None or self._unpinned is not None:
+            return
+        loop = self.placement[0]
+        self._unpinned = (frozenset(os.sched_getaffinity(0)), _opencv_threads(len(loop)))
+        _pin_threads(loop)
+
+    def _unpin_loop(self) -> None:
+        if self._unpinned is None:
+            return
+        cpus, opencv = self._unpinned
+        _pin_threads(cpus)
+        _opencv_threads(opencv)
+        self._unpinned = None
 
     def attach(self, holder: Any) -> None:
         """Let a click on the page re-colour `holder`'s blob detector (`aim`).
@@ -361,6 +501,10 @@ class ConsoleProcess:
                 return
 
     def _end_child(self) -> None:
+        self._unpin_loop()
+        if self._suspended:  # it must run to hear "stop"
+            self._signal(signal.SIGCONT)
+            self._suspended = False
         try:
             self._control.send(("stop",))
         except OSError:
@@ -375,7 +519,10 @@ class ConsoleProcess:
         self._shared.memory.unlink()
 
     def stop(self) -> None:
-        """Stop serving: the console's process ends, the shared memory is freed."""
+        """Stop serving: the console's process ends, the shared memory is freed, this process's
+        threads and OpenCV get back the CPUs they had. Again: nothing more."""
+        if self._shared.memory.buf is None:  # (closed: stopped before)
+            return
         self._end_child()
         self._applier.join(10)
 
@@ -401,13 +548,17 @@ class _LinkedOperator:
 
 def _child_main(control: Connection, commands: Connection, memory_name: str, layout: _Layout,
                 scenario: Scenario, token: str | None, talk: Any, host: str, port: int,
-                certfile: Path | None, keyfile: Path | None, niceness: int) -> None:
+                certfile: Path | None, keyfile: Path | None, niceness: int,
+                cpus: frozenset[int] | None) -> None:
     """The console's process: serve, take the loop's frames and steps, until told to stop
     (or the loop's process is gone)."""
     # A Ctrl-C at the terminal reaches the whole process group: the loop's process takes it
     # and stops this one.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.nice(niceness)
+    if cpus is not None:  # (numpy's BLAS threads have started: the threads to come take it)
+        _pin_threads(cpus)
+        _opencv_threads(len(cpus))
     from tiltrack.console.frames import ConsoleFrames
     from tiltrack.console.server import ConsoleHub, serve
 
