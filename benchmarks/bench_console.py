@@ -1,38 +1,52 @@
-"""The remote console's speed on loopback, with its page open in a headless Chromium.
+"""The remote console's speed on loopback: its frames' latency and rate, its cost to the loop.
 
-    python benchmarks/bench_console.py [--seconds S] [--pairs N] [--widths W ...] [--json FILE]
+    python benchmarks/bench_console.py [--seconds S] [--cost-seconds S] [--segment N]
+        [--widths W ...] [--client page|socket] [--niceness N] [--console-cpus auto|none]
+        [--json FILE]
 
 For a 640 x 480 and a 320 x 240 camera: a 30 Hz `straight` run through the blob detector's
-rendered frames, paced at real time (`PacedOperator`), its console served on loopback from its
-own process (`ConsoleProcess`, as `tiltrack run --console` serves it) and its page open in
-Debian's chromium (tests/browser.py; `make test` installs it). Reports:
+rendered frames, paced at real time (`PacedOperator`), its console served on loopback as
+`tiltrack run --console` serves it (`ConsoleProcess`: a process of its own at a lower priority,
+on a CPU apart from the loop's; `--console-cpus none`: wherever the system puts it), watched
+by a client that stands for the remote computer, so kept off the loop's CPUs too and at
+niceness --niceness: the page in Debian's chromium (tests/browser.py; `make test` installs
+it), or a WebSocket client in a process of its own that takes every message and decodes
+nothing. Reports:
 - the latency from a frame being rendered to it being painted on the page (the frame carries
-  its render time; the page takes the time in the next animation frame after drawing it),
-  median, 95th percentile and largest, over the frames after each run's first second;
-- the frames painted per second (the least and the most of the runs);
+  its render time; the page takes the time in the next animation frame after drawing it), or
+  to its arrival at the socket client: median, 95th percentile and largest, over a run of
+  --seconds after its first second; the frames per second there;
 - the console's cost to the loop: the loop's busy time per step (`PacedOperator.busy_s`: the
-  plant, camera, detector and controller, not the pacing's wait) with the console serving the
-  page, against the baseline measured in the same run: the same paced run with no console at
-  all (no process, no page, no state made, no frame handed over). Short runs in the order
-  ABBA ABBA ... (--pairs pairs): this machine's speed drifts by a fifth over minutes, more
-  than the console's cost. Given: the ratio of the medians of the steps' busy times pooled
-  over the runs, and the median of the pairs' ratios with its 95 % bootstrap interval (the
-  median: a scheduler's hiccup on a loaded machine moves the mean of a run by more than the
-  console).
-Needs the console and vision extras, selenium and Chromium.
+  plant, camera, detector and controller, not the pacing's wait) in one run of --cost-seconds
+  whose segments of --segment steps go in the order ABBA ABBA ...:
+  A, the run without the console: its process stopped (SIGSTOP: it takes no CPU time),
+  nothing handed over, the loop on all the CPUs with OpenCV's threads as they were
+  (`ConsoleProcess.suspend`);
+  B, the console serving the client.
+  Each segment's first DROP steps are left out (the switch falls in them). This machine's
+  speed drifts by a fifth over minutes, and one run's differs from the next by more than the
+  console's cost; neighbouring half seconds see the same machine. Given: the ratio of the
+  medians of all B steps and all A steps (the median: a scheduler's hiccup on a loaded
+  machine moves a mean by more than the console), the median of the ratios of neighbouring
+  A and B segments with its 95 % bootstrap interval, and the ratio of the means.
+Needs the console and vision extras, and selenium and Chromium for the page.
 """
 
 import argparse
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Collection
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' browser
 
@@ -40,47 +54,21 @@ from tests.browser import chromium, wait_for
 
 from tiltrack.cli import _with_vision
 from tiltrack.console.operator import ConsoleOperator
-from tiltrack.console.process import ConsoleProcess
+from tiltrack.console.process import ConsoleProcess, console_placement
 from tiltrack.console.server import PacedOperator
 from tiltrack.params import Scenario
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.loop import run_loop
 from tiltrack.vision.camera import RenderedCamera, camera_seed
 
-SKIP_STEPS = 15  # each run's first half second: its start-up (the JIT's caches, the page's)
+DROP = 4  # each segment's first steps: the switch between A and B falls in them
+SKIP_S = 1.0  # the latency run's first second: its start-up (the JIT's caches, the page's)
 
-
-def scenario_at(width: int, seconds: float) -> Scenario:
-    """`straight` through the blob detector, its camera scaled to `width` px wide."""
-    base = _with_vision(load_builtin("straight"), "blob")
-    scale = width / base.camera.image_width
-    c = base.camera
-    camera = dataclasses.replace(c, image_width=width, image_height=round(c.image_height * scale),
-                                 fx=c.fx * scale, fy=c.fy * scale, cx=c.cx * scale,
-                                 cy=c.cy * scale)
-    controller = dataclasses.replace(base.controller, desired=tuple(
-        v * scale for v in base.controller.desired))
-    return dataclasses.replace(base, camera=camera, controller=controller,
-                               simulation=dataclasses.replace(base.simulation, duration=seconds))
-
-
-class NoConsole:
-    """The baseline's `StatePublisher`: a paced run with no console at all (no state made)."""
-
-    def __init__(self, operator: ConsoleOperator) -> None:
-        self.operator = operator
-
-    def publish_step(self, t: float, record: Any) -> None:
-        pass
-
-    def hand_over(self) -> None:
-        pass
-
-
-# A page elsewhere: a WebSocket client in a process of its own that takes every message and
-# decodes nothing; it gives the latency from a frame's render to its arrival [ms].
+# A page elsewhere: a WebSocket client that takes every message and decodes nothing; it
+# gives each frame's arrival time and render time [ms].
 SOCKET_CLIENT = """
-import json, sys, time
+import json, sys
+import time
 from websockets.sync.client import connect
 from tiltrack.console.server import FRAME_HEADER
 arrived = []
@@ -98,61 +86,158 @@ print(json.dumps(arrived))
 """
 
 
-def paced_run(scenario: Scenario, client: Any | None, niceness: int = 19) -> dict[str, Any]:
-    """One paced run; with a `client` (a Chromium driver, or "socket"), its console served
-    (from its own process, as `tiltrack run --console` serves it) and watched by it."""
-    operator = ConsoleOperator(scenario)
-    console = ConsoleProcess(operator, None) if client is not None else None
-    pacer = PacedOperator(console if console is not None else NoConsole(operator),
-                          keep_busy=True)
-    camera = RenderedCamera(scenario, camera_seed(scenario, 0), console,
-                            None if console is None else console.frame_buffer)
-    driver = None if client == "socket" else client
-    socket = None
-    out: dict[str, Any] = {}
-    try:
-        if driver is not None and console is not None:
+def scenario_at(width: int, seconds: float) -> Scenario:
+    """`straight` through the blob detector, its camera scaled to `width` px wide."""
+    base = _with_vision(load_builtin("straight"), "blob")
+    scale = width / base.camera.image_width
+    c = base.camera
+    camera = dataclasses.replace(c, image_width=width, image_height=round(c.image_height * scale),
+                                 fx=c.fx * scale, fy=c.fy * scale, cx=c.cx * scale,
+                                 cy=c.cy * scale)
+    x, y, d = base.controller.desired
+    controller = dataclasses.replace(base.controller, desired=(x * scale, y * scale, d * scale))
+    return dataclasses.replace(base, camera=camera, controller=controller,
+                               simulation=dataclasses.replace(base.simulation, duration=seconds))
+
+
+class Alternating:
+    """A `StatePublisher`: the console served in segments of `steps` steps in the order
+    ABBA ABBA ... (A: suspended, a run without it; B: serving)."""
+
+    def __init__(self, console: ConsoleProcess, steps: int) -> None:
+        self.console, self.operator, self.steps = console, console.operator, steps
+        self._handed = 0
+
+    @staticmethod
+    def serving(segment: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Whether segments are B (the console serving)."""
+        return np.isin(segment % 4, (1, 2))
+
+    def hand_over(self) -> None:
+        if self._handed % self.steps == 0:
+            if self.serving(np.array(self._handed // self.steps)):
+                self.console.resume()
+            else:
+                self.console.suspend()
+        self.console.hand_over()
+        self._handed += 1
+
+    def publish_step(self, t: float, record: Any) -> None:
+        self.console.publish_step(t, record)
+
+
+class Client:
+    """What watches the console: the page in a Chromium driver, or the socket client."""
+
+    def __init__(self, driver: Any | None, console: ConsoleProcess, niceness: int) -> None:
+        self.driver, self._socket = driver, None
+        if driver is not None:
             driver.get(f"http://{console.address}/?role=viewer")
             wait_for(driver, "return document.getElementById('role').textContent === 'viewer'")
-        if client == "socket" and console is not None:
-            socket = subprocess.Popen(["nice", "-n", str(niceness), sys.executable, "-c",
-                                       SOCKET_CLIENT,
-                                       f"ws://{console.address}/ws?role=viewer"],
-                                      stdout=subprocess.PIPE, text=True)
-            assert socket.stdout is not None and socket.stdout.readline() == "open\n"
+            return
+        aside = None if console.placement is None else console.placement[1]
+
+        def lower() -> None:
+            os.nice(niceness)
+            if aside is not None:
+                os.sched_setaffinity(0, aside)
+
+        self._socket = subprocess.Popen(
+            [sys.executable, "-c", SOCKET_CLIENT, f"ws://{console.address}/ws?role=viewer"],
+            stdout=subprocess.PIPE, text=True, preexec_fn=lower)
+        assert self._socket.stdout is not None and self._socket.stdout.readline() == "open\n"
+
+    def mark(self) -> Any:
+        """Where the page stands now (its frames painted, its clock, its latencies)."""
+        if self.driver is None:
+            return None
+        return self.driver.execute_script(
+            "return [window.tiltrack.frames, performance.now(), "
+            "window.tiltrack.latencies.length]")
+
+    def frames(self, since: Any, started: float) -> tuple[float, NDArray[np.float64]]:
+        """The frames per second and the latencies [ms] since `mark`'s `since` (the page) or
+        after `started` + SKIP_S (the socket client, which ends here)."""
+        if self.driver is not None:
+            f0, w0, skip = since
+            f1, w1, latencies = self.driver.execute_script(
+                "return [window.tiltrack.frames, performance.now(), window.tiltrack.latencies]")
+            return (f1 - f0) / ((w1 - w0) / 1000.0), np.asarray(latencies[skip:], float)
+        assert self._socket is not None
+        stdout, _ = self._socket.communicate(timeout=90)
+        arrived = np.asarray(json.loads(stdout.splitlines()[-1]), float).reshape(-1, 2)
+        later = arrived[arrived[:, 0] > (started + SKIP_S) * 1000.0]
+        return ((len(later) - 1) / ((later[-1, 0] - later[0, 0]) / 1000.0),
+                later[:, 0] - later[:, 1])
+
+    def close(self) -> None:
+        if self._socket is not None and self._socket.poll() is None:
+            self._socket.kill()
+            self._socket.wait()
+
+
+def paced_run(scenario: Scenario, driver: Any | None, niceness: int, cpus: str,
+              segment: int | None = None) -> dict[str, Any]:
+    """One paced run with its console served (on `cpus`, `ConsoleProcess`'s) and watched
+    (`segment`: in alternating segments of that many steps, for the cost; None: throughout,
+    for the frames)."""
+    operator = ConsoleOperator(scenario)
+    console = ConsoleProcess(operator, None, cpus=cpus)
+    publisher = console if segment is None else Alternating(console, segment)
+    pacer = PacedOperator(publisher, keep_busy=True)
+    camera = RenderedCamera(scenario, camera_seed(scenario, 0), console, console.frame_buffer)
+    out: dict[str, Any] = {"placement": console.placement}
+    with ExitStack() as stack:
+        stack.callback(console.stop)
+        client = Client(driver, console, niceness)
+        stack.callback(client.close)
         loop = threading.Thread(target=lambda: run_loop([scenario], None, {0: camera},
                                                         controller=pacer))
         started = time.time()
         loop.start()
-        if driver is not None:
-            time.sleep(1.0)  # the start-up's frames are left out
-            skip, (f0, w0) = driver.execute_script(
-                "return [window.tiltrack.latencies.length, "
-                "[window.tiltrack.frames, performance.now()]]")
+        time.sleep(SKIP_S)
+        since = client.mark()
         loop.join()
-        if driver is not None:
-            f1, w1, latencies = driver.execute_script(
-                "return [window.tiltrack.frames, performance.now(), window.tiltrack.latencies]")
-            out["fps"] = (f1 - f0) / ((w1 - w0) / 1000.0)
-            out["latency_ms"] = np.asarray(latencies[skip:], float)
-    finally:
-        if console is not None:
-            console.stop()
-    if socket is not None:
-        stdout, _ = socket.communicate(timeout=30)
-        arrived = np.asarray(json.loads(stdout.splitlines()[-1]), float).reshape(-1, 2)
-        later = arrived[arrived[:, 0] > (started + 1.0) * 1000.0]
-        out["fps"] = (len(later) - 1) / ((later[-1, 0] - later[0, 0]) / 1000.0)
-        out["latency_ms"] = later[:, 0] - later[:, 1]
-    busy = np.asarray(pacer.busy_s)
-    out["busy_ms"] = busy * 1e3
+        console.stop()
+        if segment is None:
+            out["fps"], out["latency_ms"] = client.frames(since, started)
+    out["busy_ms"] = np.asarray(pacer.busy_s) * 1e3
     return out
+
+
+def cost(busy_ms: NDArray[np.float64], segment: int, rng: np.random.Generator
+         ) -> dict[str, Any]:
+    """The console's cost from an alternating run's busy times (`Alternating`)."""
+    step = np.arange(1, busy_ms.size + 1)  # busy_s[i]: step i + 1 (the first has none)
+    seg = step // segment
+    kept = (step % segment >= DROP) & (seg >= 4)  # after the first ABBA: the start-up
+    served = Alternating.serving(seg)
+    without, served_steps = busy_ms[kept & ~served], busy_ms[kept & served]
+    ratios = []
+    for s in range(4, int(seg.max()), 2):  # neighbours: (A, B) then (B, A)
+        a, b = busy_ms[kept & (seg == s)], busy_ms[kept & (seg == s + 1)]
+        if a.size and b.size:
+            ratios.append(np.median(b) / np.median(a) if not served[s]
+                          else np.median(a) / np.median(b))
+    pairs = np.asarray(ratios)
+    low, high = np.percentile([np.median(rng.choice(pairs, pairs.size)) for _ in range(2000)],
+                              [2.5, 97.5])
+    return {"busy_ms_without": float(np.median(without)),
+            "busy_ms_with": float(np.median(served_steps)),
+            "ratio_of_medians": float(np.median(served_steps) / np.median(without)),
+            "ratio_of_means": float(served_steps.mean() / without.mean()),
+            "pair_ratio_median": float(np.median(pairs)),
+            "pair_ratio_median_95": [float(low), float(high)], "pairs": int(pairs.size)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=4.0, help="each run's length [s]")
-    parser.add_argument("--pairs", type=int, default=20, help="baseline and console runs")
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="the latency run's length [s]")
+    parser.add_argument("--cost-seconds", type=float, default=90.0,
+                        help="the cost run's length [s]")
+    parser.add_argument("--segment", type=int, default=15,
+                        help="the cost run's segments [steps] (15: half a second)")
     parser.add_argument("--widths", type=int, nargs="+", default=[640, 320],
                         help="the camera's widths [px] (4:3)")
     parser.add_argument("--json", type=Path, help="write the figures here too")
@@ -161,52 +246,43 @@ def main() -> None:
                         "WebSocket client (a page elsewhere: it takes the messages, decodes "
                         "and paints nothing; latency to arrival)")
     parser.add_argument("--niceness", type=int, default=19,
-                        help="Chromium's niceness (19: lowest priority, standing for the remote "
-                        "computer; 0: the same as the loop's)")
+                        help="the client's niceness (19: lowest priority, standing for the "
+                        "remote computer)")
+    parser.add_argument("--console-cpus", choices=("auto", "none"), default="auto",
+                        help="where the console's process runs (ConsoleProcess's cpus; none: "
+                        "not apart from the loop)")
     args = parser.parse_args()
     report: dict[str, Any] = {}
     rng = np.random.default_rng(0)  # the ratios' bootstrap
-    with chromium(niceness=args.niceness) as driver:
+    placement = console_placement(os.sched_getaffinity(0), args.console_cpus)  # (its own)
+    aside: Collection[int] | None = None if placement is None else placement[1]
+    with ExitStack() as stack:
+        driver = (stack.enter_context(chromium(niceness=args.niceness, cpus=aside))
+                  if args.client == "page" else None)
         for width in args.widths:
-            scenario = scenario_at(width, args.seconds)
-            # Baseline and console in the order ABBA ABBA ...: a drift of the machine's speed
-            # over minutes (seen here: a fifth) falls on both alike.
-            with_page = [k % 4 in (1, 2) for k in range(2 * args.pairs)]
-            watcher = driver if args.client == "page" else "socket"
-            runs = [paced_run(scenario, watcher if page else None, args.niceness)
-                    for page in with_page]
-            busy = [r.pop("busy_ms")[SKIP_STEPS:] for r in runs]
-            base = [b for b, page in zip(busy, with_page, strict=True) if not page]
-            served = [b for b, page in zip(busy, with_page, strict=True) if page]
-            pairs = np.array([np.median(c) / np.median(b)
-                              for b, c in zip(base, served, strict=True)])
-            pooled = [np.concatenate(base), np.concatenate(served)]
-            medians = [float(np.median(p)) for p in pooled]
-            ratio = medians[1] / medians[0]
-            low, high = np.percentile([np.median(rng.choice(pairs, pairs.size))
-                                       for _ in range(2000)], [2.5, 97.5])
-            consoles = [r for r, page in zip(runs, with_page, strict=True) if page]
-            late = np.concatenate([r["latency_ms"] for r in consoles])
-            fps = [r["fps"] for r in consoles]
+            frames = paced_run(scenario_at(width, args.seconds), driver, args.niceness,
+                               args.console_cpus)
+            scenario = scenario_at(width, args.cost_seconds)
+            costs = cost(paced_run(scenario, driver, args.niceness, args.console_cpus,
+                                   args.segment)["busy_ms"], args.segment, rng)
+            late, fps = frames["latency_ms"], frames["fps"]
             size = f"{width}x{scenario.camera.image_height}"
             report[size] = {
-                "client": args.client,
+                "client": args.client, "placement": [sorted(p) for p in placement or ()],
                 "latency_ms": {"median": float(np.median(late)),
                                "p95": float(np.percentile(late, 95)),
                                "max": float(late.max()), "frames": int(late.size)},
-                "fps": {"min": float(min(fps)), "median": float(np.median(fps))},
-                "busy_ms_baseline": medians[0], "busy_ms_console": medians[1],
-                "cost_ratio": ratio, "pair_ratios": pairs.tolist(),
-                "pair_ratio_median": float(np.median(pairs)),
-                "pair_ratio_median_95": [float(low), float(high)]}
+                "fps": float(fps), "cost": costs}
             reach = "paint" if args.client == "page" else "arrival"
             print(f"{size}: frame to {reach} median {np.median(late):.1f} ms, p95 "
                   f"{np.percentile(late, 95):.1f} ms, max {late.max():.1f} ms over {late.size} "
-                  f"frames of {len(consoles)} runs; painted {min(fps):.1f} to {max(fps):.1f} fps")
-            print(f"{size}: loop busy per step (median) {medians[0]:.3f} ms without the console, "
-                  f"{medians[1]:.3f} ms with it: ratio {ratio:.3f}; {pairs.size} pairs' ratios: "
-                  f"median {np.median(pairs):.3f} (95 % interval {low:.3f} to {high:.3f}), "
-                  f"from {pairs.min():.3f} to {pairs.max():.3f}")
+                  f"frames; {fps:.1f} fps")
+            low, high = costs["pair_ratio_median_95"]
+            print(f"{size}: loop busy per step (median) {costs['busy_ms_without']:.3f} ms "
+                  f"without the console, {costs['busy_ms_with']:.3f} ms with it: ratio "
+                  f"{costs['ratio_of_medians']:.3f}; {costs['pairs']} neighbouring segments' "
+                  f"ratios: median {costs['pair_ratio_median']:.3f} (95 % interval {low:.3f} "
+                  f"to {high:.3f}); ratio of the means {costs['ratio_of_means']:.3f}")
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1))
 

@@ -7,7 +7,7 @@ there, so a page that needed a script or a style from elsewhere would fail to lo
 
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -38,10 +38,12 @@ def find_chromium() -> tuple[str, str]:
 
 
 @contextmanager
-def chromium(*flags: str, niceness: int = 0) -> Iterator[Any]:
+def chromium(*flags: str, niceness: int = 0,
+             cpus: Collection[int] | None = None) -> Iterator[Any]:
     """A headless Chromium under Selenium (its WebDriver given: Selenium downloads nothing);
-    `niceness` > 0 runs it at that lower priority (a benchmark's stand-in for a remote
-    computer, whose browser does not take the robot's cores)."""
+    `niceness` > 0 runs it at that lower priority and `cpus` on those CPUs only (a
+    benchmark's stand-in for a remote computer, whose browser does not take the robot's
+    cores)."""
     webdriver = require_extra("selenium.webdriver")
     service_module = require_extra("selenium.webdriver.chrome.service")
     binary, driver_path = find_chromium()
@@ -49,8 +51,14 @@ def chromium(*flags: str, niceness: int = 0) -> Iterator[Any]:
     options.binary_location = binary
     for flag in (*CHROMIUM_FLAGS, *flags):
         options.add_argument(flag)
-    lower = {"preexec_fn": lambda: os.nice(niceness)} if niceness > 0 else {}
-    service = service_module.Service(driver_path, popen_kw=lower)
+    def lower() -> None:
+        if niceness > 0:
+            os.nice(niceness)
+        if cpus is not None:
+            os.sched_setaffinity(0, cpus)
+
+    aside = {"preexec_fn": lower} if niceness > 0 or cpus is not None else {}
+    service = service_module.Service(driver_path, popen_kw=aside)
     driver = webdriver.Chrome(options=options, service=service)
     try:
         yield driver
