@@ -21,14 +21,16 @@ nothing. Reports:
   whose segments of --segment steps go in the order ABBA ABBA ...:
   A, the run without the console: its process stopped (SIGSTOP: it takes no CPU time),
   nothing handed over, the loop on all the CPUs with OpenCV's threads as they were
-  (`ConsoleProcess.suspend`);
+  (`ConsoleProcess.suspend`), and the client's processes stopped too (a browser idling on
+  this machine would slow the loop on the CPUs it now shares);
   B, the console serving the client.
   Each segment's first DROP steps are left out (the switch falls in them). This machine's
   speed drifts by a fifth over minutes, and one run's differs from the next by more than the
-  console's cost; neighbouring half seconds see the same machine. Given: the ratio of the
-  medians of all B steps and all A steps (the median: a scheduler's hiccup on a loaded
-  machine moves a mean by more than the console), the median of the ratios of neighbouring
-  A and B segments with its 95 % bootstrap interval, and the ratio of the means.
+  console's cost; neighbouring half seconds see the same machine. Given: the median of the
+  ratios of neighbouring A and B segments' medians, with its 95 % bootstrap interval (the
+  figure: the machine's drift falls out of each ratio; medians, as a scheduler's hiccup on a
+  loaded machine moves a mean by more than the console); beside it the ratio of the medians
+  of all B steps and all A steps, and of their means (both moved by the drift).
 Needs the console and vision extras, and selenium and Chromium for the page.
 """
 
@@ -36,6 +38,7 @@ import argparse
 import dataclasses
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -102,11 +105,20 @@ def scenario_at(width: int, seconds: float) -> Scenario:
 
 class Alternating:
     """A `StatePublisher`: the console served in segments of `steps` steps in the order
-    ABBA ABBA ... (A: suspended, a run without it; B: serving)."""
+    ABBA ABBA ... (A: a run without it, the console suspended and the client's `processes`
+    stopped; B: serving them)."""
 
-    def __init__(self, console: ConsoleProcess, steps: int) -> None:
+    def __init__(self, console: ConsoleProcess, steps: int, processes: list[int]) -> None:
         self.console, self.operator, self.steps = console, console.operator, steps
+        self.processes = processes
         self._handed = 0
+
+    def signal_client(self, number: int) -> None:
+        for pid in self.processes:
+            try:
+                os.kill(pid, number)
+            except ProcessLookupError:
+                pass
 
     @staticmethod
     def serving(segment: NDArray[np.int64]) -> NDArray[np.bool_]:
@@ -116,9 +128,11 @@ class Alternating:
     def hand_over(self) -> None:
         if self._handed % self.steps == 0:
             if self.serving(np.array(self._handed // self.steps)):
+                self.signal_client(signal.SIGCONT)
                 self.console.resume()
             else:
                 self.console.suspend()
+                self.signal_client(signal.SIGSTOP)
         self.console.hand_over()
         self._handed += 1
 
@@ -146,6 +160,24 @@ class Client:
             [sys.executable, "-c", SOCKET_CLIENT, f"ws://{console.address}/ws?role=viewer"],
             stdout=subprocess.PIPE, text=True, preexec_fn=lower)
         assert self._socket.stdout is not None and self._socket.stdout.readline() == "open\n"
+
+    def processes(self) -> list[int]:
+        """The client's processes: the socket client, or the WebDriver and its browser's."""
+        if self._socket is not None:
+            return [self._socket.pid]
+        children: dict[int, list[int]] = {}
+        for entry in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            children.setdefault(int(stat.rsplit(")", 1)[1].split()[1]), []).append(int(entry))
+        assert self.driver is not None
+        found, todo = [], [self.driver.service.process.pid]
+        while todo:
+            found.append(todo.pop())
+            todo.extend(children.get(found[-1], []))
+        return found
 
     def mark(self) -> Any:
         """Where the page stands now (its frames painted, its clock, its latencies)."""
@@ -183,14 +215,17 @@ def paced_run(scenario: Scenario, driver: Any | None, niceness: int, cpus: str,
     for the frames)."""
     operator = ConsoleOperator(scenario)
     console = ConsoleProcess(operator, None, cpus=cpus)
-    publisher = console if segment is None else Alternating(console, segment)
-    pacer = PacedOperator(publisher, keep_busy=True)
     camera = RenderedCamera(scenario, camera_seed(scenario, 0), console, console.frame_buffer)
     out: dict[str, Any] = {"placement": console.placement}
     with ExitStack() as stack:
         stack.callback(console.stop)
         client = Client(driver, console, niceness)
         stack.callback(client.close)
+        publisher: Any = console
+        if segment is not None:
+            publisher = Alternating(console, segment, client.processes())
+            stack.callback(publisher.signal_client, signal.SIGCONT)  # (it may end in an A)
+        pacer = PacedOperator(publisher, keep_busy=True)
         loop = threading.Thread(target=lambda: run_loop([scenario], None, {0: camera},
                                                         controller=pacer))
         started = time.time()
@@ -198,6 +233,8 @@ def paced_run(scenario: Scenario, driver: Any | None, niceness: int, cpus: str,
         time.sleep(SKIP_S)
         since = client.mark()
         loop.join()
+        if isinstance(publisher, Alternating):
+            publisher.signal_client(signal.SIGCONT)
         console.stop()
         if segment is None:
             out["fps"], out["latency_ms"] = client.frames(since, started)
@@ -278,11 +315,12 @@ def main() -> None:
                   f"{np.percentile(late, 95):.1f} ms, max {late.max():.1f} ms over {late.size} "
                   f"frames; {fps:.1f} fps")
             low, high = costs["pair_ratio_median_95"]
-            print(f"{size}: loop busy per step (median) {costs['busy_ms_without']:.3f} ms "
-                  f"without the console, {costs['busy_ms_with']:.3f} ms with it: ratio "
-                  f"{costs['ratio_of_medians']:.3f}; {costs['pairs']} neighbouring segments' "
-                  f"ratios: median {costs['pair_ratio_median']:.3f} (95 % interval {low:.3f} "
-                  f"to {high:.3f}); ratio of the means {costs['ratio_of_means']:.3f}")
+            print(f"{size}: the loop's busy time per step with the console against without "
+                  f"it, {costs['pairs']} neighbouring segments: median ratio "
+                  f"{costs['pair_ratio_median']:.3f} (95 % interval {low:.3f} to {high:.3f}); "
+                  f"all steps: medians {costs['busy_ms_with']:.3f} against "
+                  f"{costs['busy_ms_without']:.3f} ms (ratio {costs['ratio_of_medians']:.3f}), "
+                  f"ratio of the means {costs['ratio_of_means']:.3f}")
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1))
 

@@ -17,10 +17,10 @@ overlay, the JPEG, the sending, a browser's own on this machine) falls in the lo
 
 Being in the wait was not enough. The loop sleeps most of each period, and the scheduler often
 ran the console on the loop's CPU: the loop's next step then ran slower, by how much changing
-from run to run (at 320 x 240 on this two-core machine, x1.00 to x1.14 in seven runs). So while
-it serves, the console's process runs on a CPU of its own and the loop's threads on the others
-(`console_placement`), OpenCV's with them: x0.98 to x1.03 in ten runs
-(`benchmarks/bench_console.py`).
+from run to run (at 320 x 240 on this two-core machine, up to x1.14). So while it serves, the
+console's process runs on a CPU of its own and the loop's threads on the others
+(`console_placement`), OpenCV's with them: x0.985 to x1.025 in 13 runs at 640 x 480 and
+320 x 240 (`benchmarks/bench_console.py`; the README gives each).
 
 Measured in the loop on this two-core machine, at 320 x 240 (a step of 1.6 to 1.9 ms), and
 not done for that: pickling the frame's detection (its numpy scalars), 0.13 ms; the page's
