@@ -216,7 +216,7 @@ def paced_run(scenario: Scenario, driver: Any | None, niceness: int, cpus: str,
     operator = ConsoleOperator(scenario)
     console = ConsoleProcess(operator, None, cpus=cpus)
     camera = RenderedCamera(scenario, camera_seed(scenario, 0), console, console.frame_buffer)
-    out: dict[str, Any] = {"placement": console.placement}
+    out: dict[str, Any] = {}
     with ExitStack() as stack:
         stack.callback(console.stop)
         client = Client(driver, console, niceness)

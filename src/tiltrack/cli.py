@@ -105,18 +105,13 @@ PORT = NumberArgument(0, 65_535, integer=True)
 
 
 def console_cpus_argument(text: str) -> str | frozenset[int]:
-    """An argparse type: --console-cpus, 'auto', 'none' or CPU numbers ('3', '2,3'); the CPUs
-    are checked against this process's when the console starts (`console_placement`)."""
-    if text in ("auto", "none"):
-        return text
+    """An argparse type: --console-cpus as `console_placement` takes it, CPU numbers ('3',
+    '2,3') as a set, a word as it is (`console_placement` checks both when the console starts,
+    and refuses what it does not take in one line)."""
     try:
-        cpus = frozenset(int(c) for c in text.split(","))
+        return frozenset(int(c) for c in text.split(","))
     except ValueError:
-        cpus = frozenset([-1])
-    if min(cpus) < 0:
-        raise argparse.ArgumentTypeError(f"must be 'auto', 'none' or CPU numbers such as 3 or "
-                                         f"2,3; got {text!r}")
-    return cpus
+        return text
 
 
 def _resolve(spec: str) -> Scenario:

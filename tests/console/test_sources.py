@@ -160,8 +160,7 @@ def test_tiltrack_live_console_stops_the_live_robot(extras: None, tmp_path: Path
 
 
 @pytest.mark.parametrize("cpus, reason", [
-    ("last", "argument --console-cpus: must be 'auto', 'none' or CPU numbers such as 3 or 2,3; "
-             "got 'last'"),
+    ("last", "--console-cpus: must be 'auto', 'none' or CPU numbers; got 'last'"),
     ("4096", "--console-cpus: must be some of this process's CPUs"),
 ])
 def test_console_cpus_that_cannot_be_had_get_a_one_line_error(extras: None, tmp_path: Path,

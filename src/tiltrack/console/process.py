@@ -301,7 +301,7 @@ class ConsoleProcess:
         else:
             self.placement = None
         self._unpinned: tuple[frozenset[int], int | None] | None = None  # (CPUs, OpenCV's)
-        self._suspended = False
+        self._suspended = self._stopped = False
         self.operator, self.then = operator, then
         self.detector_of: Any = None
         self._latest: FrameInfo | None = None
@@ -501,6 +501,7 @@ class ConsoleProcess:
                 return
 
     def _end_child(self) -> None:
+        self._stopped = True
         self._unpin_loop()
         if self._suspended:  # it must run to hear "stop"
             self._signal(signal.SIGCONT)
@@ -521,7 +522,7 @@ class ConsoleProcess:
     def stop(self) -> None:
         """Stop serving: the console's process ends, the shared memory is freed, this process's
         threads and OpenCV get back the CPUs they had. Again: nothing more."""
-        if self._shared.memory.buf is None:  # (closed: stopped before)
+        if self._stopped:
             return
         self._end_child()
         self._applier.join(10)
