@@ -114,18 +114,27 @@ def console_cpus_argument(text: str) -> str | frozenset[int]:
         return text
 
 
-def _resolve(spec: str) -> Scenario:
+def _scenario_table(spec: str) -> tuple[dict[str, Any], str]:
+    """A built-in name's or a file's table as read, and its default name."""
+    from tiltrack.files import read_toml
     from tiltrack.params import did_you_mean
-    from tiltrack.scenario import builtin_names, load_builtin, load_scenario
+    from tiltrack.scenario import builtin_names, builtin_table
 
     names = builtin_names()
     if spec in names and not Path(spec).exists():
-        return load_builtin(spec)
+        return builtin_table(spec), spec
     if not Path(spec).exists() and not spec.endswith(".toml") and "/" not in spec:
         raise ParameterError(f"scenario: {spec!r} is neither a built-in scenario"
                              f"{did_you_mean(spec, names)} nor a file (built-ins: "
                              f"{', '.join(names)})")
-    return load_scenario(spec)
+    return read_toml(Path(spec), "scenario file"), Path(spec).stem
+
+
+def _resolve(spec: str) -> Scenario:
+    from tiltrack.scenario import scenario_from_dict
+
+    table, name = _scenario_table(spec)
+    return scenario_from_dict(table, default_name=name)
 
 
 def _require_vision(what: str) -> None:
@@ -703,8 +712,13 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
             from tiltrack.vision.live import calibration_intrinsics
 
             intrinsics = calibration_intrinsics(args.calibration)
-        ros_main.run_controller(_resolve(args.scenario), args.detector, args.duration,
-                                args.stats, ros_args, intrinsics)
+        from tiltrack.ros.settings import limits_given
+        from tiltrack.scenario import scenario_from_dict
+
+        table, name = _scenario_table(args.scenario)
+        ros_main.run_controller(scenario_from_dict(table, default_name=name), args.detector,
+                                args.duration, args.stats, ros_args, intrinsics,
+                                limits_given(table))
         return 0
     if args.node == "console":
         from tiltrack.params import Scenario as ScenarioType

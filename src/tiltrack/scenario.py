@@ -43,6 +43,7 @@ from tiltrack.params import (
 
 __all__ = [
     "builtin_names",
+    "builtin_table",
     "convert_field",
     "idealized",
     "legacy_tracking",
@@ -251,12 +252,27 @@ def load_builtin(name: str) -> Scenario:
     -------
     Scenario
     """
+    return scenario_from_dict(builtin_table(name), default_name=name)
+
+
+def builtin_table(name: str) -> dict[str, Any]:
+    """A built-in scenario's file as read (sections of the keys it gives).
+
+    Parameters
+    ----------
+    name : str
+        One of `builtin_names()`.
+
+    Returns
+    -------
+    dict
+    """
     names = builtin_names()
     if name not in names:
         raise ParameterError(f"scenario: unknown built-in {name!r}{did_you_mean(name, names)} "
                              f"(allowed: {', '.join(names)})")
     text = (resources.files("tiltrack") / "scenarios" / f"{name}.toml").read_text("utf-8")
-    return scenario_from_dict(tomllib.loads(text), default_name=name)
+    return tomllib.loads(text)
 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:

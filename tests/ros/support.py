@@ -11,6 +11,11 @@ from typing import Any
 
 _domains = itertools.count()
 
+UNLIMITED = ("-p", "max_wheel_speed:=.inf", "-p", "max_wheel_accel:=.inf", "-p",
+             "max_tilt_rate:=.inf", "-p", "tilt_min:=-1.5", "-p", "tilt_max:=1.5")
+"""The controller node's limits given as the pure loop's (none, and `Actuators`' end stops):
+without them the node starts with a robot's safe defaults."""
+
 
 def fresh_domain() -> int:
     """A ROS_DOMAIN_ID for one test: unique within the run, spread over runs by the pid."""

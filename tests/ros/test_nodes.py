@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import require_extra
-from tests.ros.support import Probe, fresh_domain, start, stop, wait_for_line
+from tests.ros.support import UNLIMITED, Probe, fresh_domain, start, stop, wait_for_line
 
 require_extra("rclpy")
 
@@ -50,15 +50,19 @@ def read_trace(folder: Path) -> np.ndarray:
 
 
 def run_pair(tmp_path: Path, sim_args: list[str], duration: float, timeout: float,
-             controller_args: tuple[str, ...] = (), ros_args: tuple[str, ...] = ()
-             ) -> np.ndarray:
+             controller_args: tuple[str, ...] = (), ros_args: tuple[str, ...] = UNLIMITED,
+             world: str = "paper") -> np.ndarray:
+    """The controller node and `ros sim WORLD` in their own processes; the trace.
+
+    `ros_args` are the controller's; by default its limits are the pure loop's.
+    """
     domain = fresh_domain()
     ctl_log, sim_log = tmp_path / "controller.log", tmp_path / "sim.log"
     controller = start(["ros", "controller", *controller_args, "--ros-args", "-p",
                         "use_sim_time:=true", *ros_args], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
-        sim = start(["ros", "sim", "paper", "--duration", str(duration), "--out",
+        sim = start(["ros", "sim", world, "--duration", str(duration), "--out",
                      str(tmp_path / "out"), *sim_args], domain, sim_log)
         assert sim.wait(timeout) == 0, sim_log.read_text()
     finally:
@@ -96,7 +100,8 @@ def test_the_controller_node_publishes_commands_within_the_robot_limits(tmp_path
     # the controller limits it), and a controller told the wheels take 0.05 m/s.
     duration = 15.0
     ros = run_pair(tmp_path, ["--lockstep"], duration, 120,
-                   ros_args=("-p", "max_wheel_speed:=0.05", "-p", "max_wheel_accel:=0.5"))
+                   ros_args=(*UNLIMITED, "-p", "max_wheel_speed:=0.05", "-p",
+                             "max_wheel_accel:=0.5"))
     half = 0.5 * load_builtin("paper").robot.wheel_base
     v, w = ros[:, TRACE_COLUMNS.index("v")], ros[:, TRACE_COLUMNS.index("w")]
     wheels = np.stack([v + half * w, v - half * w], axis=1)
@@ -105,6 +110,65 @@ def test_the_controller_node_publishes_commands_within_the_robot_limits(tmp_path
     assert np.max(np.abs(wheels)) >= 0.05 - csv  # it wanted more: the limit acted
     # The node's period comes from /clock, in whole nanoseconds.
     assert np.max(np.abs(np.diff(wheels, axis=0))) <= 0.5 * (1 / 30 + 1e-9) + 2 * csv
+
+
+FAR_AND_FAST = """
+name = "far_and_fast"
+[target]
+motion = "constant_velocity"
+z = 4.0
+x = 0.4
+y = 0.3
+velocity = [-0.8, 0.0, 0.6]
+[simulation]
+duration = 6.0
+"""
+"""A world whose robot has no limits of its own: the trace holds the commands as sent."""
+
+
+def wheel_speeds(trace: np.ndarray, wheel_base: float) -> np.ndarray:
+    v, w = trace[:, TRACE_COLUMNS.index("v")], trace[:, TRACE_COLUMNS.index("w")]
+    return np.stack([v + 0.5 * wheel_base * w, v - 0.5 * wheel_base * w], axis=1)
+
+
+@pytest.mark.parametrize("asked", ["nothing", "inf"])
+def test_a_robot_is_safe_by_default_and_unlimited_only_when_asked(tmp_path: Path,
+                                                                  asked: str) -> None:
+    from tiltrack.ros.settings import ROBOT_DEFAULT_LIMITS as SAFE
+
+    world = tmp_path / "far_and_fast.toml"
+    world.write_text(FAR_AND_FAST)
+    controller_args: tuple[str, ...] = ()
+    if asked == "inf":  # the controller's scenario asks for no limits, by name
+        mine = tmp_path / "unlimited.toml"
+        mine.write_text("[actuators]\nmax_wheel_speed = inf\nmax_wheel_accel = inf\n"
+                        "max_tilt_rate = inf\n")
+        controller_args = ("--scenario", str(mine))
+    ros = run_pair(tmp_path, ["--lockstep"], 6.0, 120, controller_args, ros_args=(),
+                   world=str(world))
+    log = (tmp_path / "controller.log").read_text()
+    wheels = np.abs(wheel_speeds(ros, load_builtin("paper").robot.wheel_base))
+    w_t = np.abs(ros[:, TRACE_COLUMNS.index("w_t")])
+    phi = ros[:, TRACE_COLUMNS.index("tilt")]
+    csv = 1e-11  # [m/s]: trace.csv keeps 12 significant digits
+    if asked == "nothing":
+        assert ("command limits: wheels 0.3 m/s (default), wheel acceleration 1 m/s^2 "
+                "(default), tilt rate 1 rad/s (default), end stops -0.6 to 0.6 rad "
+                "(default)") in log
+        assert "unlimited" not in log
+        # From the first command on: within the speed, acceleration and tilt limits.
+        accel = np.abs(np.diff(np.vstack([[0.0, 0.0], wheels]), axis=0))
+        assert np.max(accel) <= SAFE["max_wheel_accel"] * (1 / 30 + 1e-9) + 2 * csv
+        assert np.max(wheels) <= SAFE["max_wheel_speed"] + csv
+        assert np.max(w_t) <= SAFE["max_tilt_rate"] + csv
+        assert np.all((phi >= SAFE["tilt_min"] - 1e-9) & (phi <= SAFE["tilt_max"] + 1e-9))
+        assert np.max(wheels) >= SAFE["max_wheel_speed"] - csv  # it wanted more: it acted
+    else:
+        assert "command limits: wheels inf m/s, wheel acceleration inf m/s^2, tilt rate inf " \
+            "rad/s, end stops -0.6 to 0.6 rad (default)" in log
+        assert "[WARN]" in log and "unlimited motion, as asked: max_wheel_speed, " \
+            "max_wheel_accel, max_tilt_rate = inf" in log
+        assert np.max(wheels) > 2 * SAFE["max_wheel_speed"]  # lifted
 
 
 def test_image_path_over_dds_is_the_pure_loop_through_pixels(tmp_path: Path) -> None:

@@ -116,3 +116,49 @@ def test_the_belief_limits_are_the_nominal_ones(paper: Scenario) -> None:
     assert values["max_wheel_speed"] == 0.1 and values["max_wheel_accel"] == 1.0
     assert values["tilt_max"] == 0.8 and values["wheel_base"] == paper.robot.wheel_base
     assert values["max_tilt_rate"] == float("inf")
+
+
+def test_a_robot_starts_with_the_safe_limits_where_none_is_given(paper: Scenario) -> None:
+    from tiltrack.ros.settings import ROBOT_DEFAULT_LIMITS, limits_report, with_robot_defaults
+
+    belief = with_robot_defaults(belief_scenario(paper), given=())
+    act = belief.actuators
+    assert (act.max_wheel_speed, act.max_wheel_accel, act.max_tilt_rate, act.tilt_min,
+            act.tilt_max) == (0.3, 1.0, 1.0, -0.6, 0.6)
+    assert set(ROBOT_DEFAULT_LIMITS) == set(paper.nominal.LIMITS)
+    line, warning = limits_report(belief, given=())
+    assert line == ("command limits: wheels 0.3 m/s (default), wheel acceleration 1 m/s^2 "
+                    "(default), tilt rate 1 rad/s (default), end stops -0.6 to 0.6 rad "
+                    "(default)")
+    assert warning is None
+
+
+def test_a_given_limit_stays_and_an_explicit_inf_warns(paper: Scenario) -> None:
+    import math
+
+    from tiltrack.ros.settings import limits_given, limits_report, with_robot_defaults
+    from tiltrack.scenario import scenario_from_dict
+
+    table = {"actuators": {"max_wheel_speed": math.inf, "tilt_max": 1.0},
+             "nominal": {"max_tilt_rate": 2.0}, "loss": {"timeout": 1.0}}
+    given = limits_given(table)
+    assert given == {"max_wheel_speed", "tilt_max", "max_tilt_rate"}
+    belief = with_robot_defaults(belief_scenario(scenario_from_dict(table)), given)
+    act = belief.actuators
+    assert math.isinf(act.max_wheel_speed) and act.max_wheel_accel == 1.0
+    assert act.max_tilt_rate == 2.0 and (act.tilt_min, act.tilt_max) == (-0.6, 1.0)
+    line, warning = limits_report(belief, given)
+    assert "wheels inf m/s," in line and "end stops -0.6 to 1 rad," not in line
+    assert line.endswith("end stops -0.6 to 1 rad")  # one of the two given: not "(default)"
+    assert warning is not None and "max_wheel_speed = inf" in warning
+    assert "max_tilt_rate" not in warning
+
+
+def test_an_end_stop_that_contradicts_the_default_other_names_both(paper: Scenario) -> None:
+    from tiltrack.ros.settings import with_robot_defaults
+
+    belief, _ = apply_parameters(belief_scenario(paper), NodeSettings(), {"tilt_min": 0.8})
+    with pytest.raises(ParameterError) as info:
+        with_robot_defaults(belief, given={"tilt_min"})
+    text = str(info.value)
+    assert "tilt_max" in text and "give both" in text and "\n" not in text

@@ -28,7 +28,7 @@ validated on every change; a refused change keeps the old value and gives the re
 import math
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import Any
 
 import numpy as np
@@ -61,11 +61,14 @@ from tiltrack.ros.convert import (
 )
 from tiltrack.ros.settings import (
     NODE_PARAMETERS,
+    ROBOT_DEFAULT_LIMITS,
     ROS_PARAMETERS,
     NodeSettings,
     apply_parameters,
     belief_scenario,
+    limits_report,
     parameter_values,
+    with_robot_defaults,
 )
 
 __all__ = ["INPUT_QOS", "ControllerNode", "interpolate_history"]
@@ -91,10 +94,6 @@ _DESCRIPTIONS = {
     "si_threshold": "SI [px] below which the fallback takes over",
     "hysteresis": "SI above the threshold [px] at which the law takes back over",
     "loss_timeout": "seconds without an accepted detection before the target counts as lost",
-    "tilt_min": "lower tilt end stop [rad]", "tilt_max": "upper tilt end stop [rad]",
-    "max_tilt_rate": "tilt rate limit on tilt/velocity [rad/s] (.inf: none)",
-    "max_wheel_speed": "wheel rim speed limit on cmd_vel through wheel_base [m/s] (.inf: none)",
-    "max_wheel_accel": "wheel acceleration limit on cmd_vel [m/s^2] (.inf: none)",
     "wheel_base": "distance D between the drive wheels [m]",
     "watchdog_timeout": "wall-clock seconds without a detection before zero commands",
     "detection_latency": "seconds from a frame's capture to its box's arrival",
@@ -105,6 +104,14 @@ _DESCRIPTIONS = {
                     "limits) or ros2_control (Float64MultiArray on tilt_command_topic)",
     "tilt_command_topic": "the ros2_control output's topic",
     "tilt_command_interface": "what the ros2_control output sends: velocity or position",
+} | {  # a robot's safe start, where nothing gives a limit
+    name: f"{text}; default {ROBOT_DEFAULT_LIMITS[name]:g}" for name, text in {
+        "tilt_min": "lower tilt end stop [rad]", "tilt_max": "upper tilt end stop [rad]",
+        "max_tilt_rate": "tilt rate limit on tilt/velocity [rad/s] (.inf: none)",
+        "max_wheel_speed": "wheel rim speed limit on cmd_vel through wheel_base [m/s] "
+                           "(.inf: none)",
+        "max_wheel_accel": "wheel acceleration limit on cmd_vel [m/s^2] (.inf: none)",
+    }.items()
 }
 
 
@@ -159,28 +166,39 @@ class ControllerNode(Node):
     intrinsics : dict, optional
         fx, fy, cx, cy, image_width, image_height of a calibration file: over the parameters.
         A CameraInfo on `camera_info` replaces them when one arrives.
+    limits_given : collection of str
+        The command limits that `scenario`'s file gave (`tiltrack.ros.settings.limits_given`).
+        Those that neither it nor a ROS parameter gives are
+        `tiltrack.ros.settings.ROBOT_DEFAULT_LIMITS`; the limits are logged at start, and
+        a warning names any asked to be none (``inf``).
     **node_kwargs
         Passed to `rclpy.node.Node` (parameter overrides, a context, ...).
     """
 
     def __init__(self, scenario: Scenario, detector: str | None = None,
                  settings: NodeSettings | None = None, node_name: str = "tiltrack_controller",
-                 intrinsics: dict[str, float] | None = None, **node_kwargs: Any) -> None:
+                 intrinsics: dict[str, float] | None = None,
+                 limits_given: Collection[str] = (), **node_kwargs: Any) -> None:
         # Undeclared names reach the set-parameters callback, which refuses them with the
         # closest known name (rclpy's own refusal names none).
         super().__init__(node_name, allow_undeclared_parameters=True, **node_kwargs)
-        belief = belief_scenario(scenario)
         defaults = settings or NodeSettings(control_rate=scenario.simulation.control_rate)
         builtin = set(self._parameters)  # rclpy's own: use_sim_time
-        # Typed by our checks, not rclpy's: a wrong type is refused with the one-line reason.
-        for name, value in parameter_values(belief, defaults).items():
-            self.declare_parameter(name, value, ParameterDescriptor(
-                name=name, description=_DESCRIPTIONS.get(name, ""), dynamic_typing=True))
         # Values given at start (--ros-args -p name:=value, --params-file) go through the same
         # checks, unknown names included. rclpy keeps them in _parameter_overrides only.
         overrides = {name: p.value for name, p in self._parameter_overrides.items()
                      if name not in builtin}
+        given = {*limits_given, *overrides}
+        belief = with_robot_defaults(belief_scenario(scenario), given)
+        # Typed by our checks, not rclpy's: a wrong type is refused with the one-line reason.
+        for name, value in parameter_values(belief, defaults).items():
+            self.declare_parameter(name, value, ParameterDescriptor(
+                name=name, description=_DESCRIPTIONS.get(name, ""), dynamic_typing=True))
         self.belief, self.settings = apply_parameters(belief, defaults, overrides)
+        line, unlimited = limits_report(self.belief, given)
+        self.get_logger().info(line)
+        if unlimited:
+            self.get_logger().warning(unlimited)
         if intrinsics:  # a calibration file's, over the parameters
             self.belief, _ = apply_parameters(self.belief, self.settings, intrinsics)
             self.set_parameters([rclpy.parameter.Parameter(name, value=value)

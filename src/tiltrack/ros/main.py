@@ -8,7 +8,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,8 @@ def _init(ros_args: Sequence[str]) -> Any:
 
 def run_controller(scenario: Scenario, detector: str | None, duration: float | None,
                    stats: Path | None, ros_args: Sequence[str],
-                   intrinsics: dict[str, float] | None = None) -> None:
+                   intrinsics: dict[str, float] | None = None,
+                   limits_given: Collection[str] = ()) -> None:
     """Run the controller node until interrupted (or for `duration` wall seconds).
 
     Parameters
@@ -88,6 +89,9 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
     intrinsics : dict, optional
         fx, fy, cx, cy (and the image size) of a calibration file: over the parameters, under
         a CameraInfo on `camera_info`.
+    limits_given : collection of str
+        The command limits the scenario's file gave (`ControllerNode`); the others are
+        the robot's safe defaults unless a ROS parameter gives them.
     """
     from tiltrack.ros.controller_node import ControllerNode
 
@@ -95,7 +99,8 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
         raise ParameterError(f"--duration: must be > 0 s (got {duration})")
     context = _init(ros_args)
     try:
-        node = ControllerNode(scenario, detector, intrinsics=intrinsics, context=context)
+        node = ControllerNode(scenario, detector, intrinsics=intrinsics, context=context,
+                              limits_given=limits_given)
     except ParameterError:
         rclpy.try_shutdown(context=context)
         raise

@@ -8,7 +8,7 @@ bad value is refused with their one-line reason and the old value stays.
 import dataclasses
 import math
 import typing
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,12 +17,16 @@ from tiltrack.scenario import convert_field
 
 __all__ = [
     "NODE_PARAMETERS",
+    "ROBOT_DEFAULT_LIMITS",
     "ROS_PARAMETERS",
     "TILT_COMMANDS",
     "NodeSettings",
     "apply_parameters",
     "belief_scenario",
+    "limits_given",
+    "limits_report",
     "parameter_values",
+    "with_robot_defaults",
 ]
 
 ROS_PARAMETERS: dict[str, tuple[str, str]] = {
@@ -56,6 +60,17 @@ ROS_PARAMETERS: dict[str, tuple[str, str]] = {
 }
 """ROS parameter name -> (scenario section, field) of the controller's belief."""
 
+
+ROBOT_DEFAULT_LIMITS: dict[str, float] = {
+    "max_wheel_speed": 0.3,  # [m/s]
+    "max_wheel_accel": 1.0,  # [m/s^2]
+    "max_tilt_rate": 1.0,  # [rad/s]
+    "tilt_min": -0.6,  # [rad]
+    "tilt_max": 0.6,  # [rad]
+}
+"""The controller node's command limits where neither its scenario (``[actuators]``,
+``[nominal]``) nor its ROS parameters give one: a robot's safe start. A scenario's omitted key
+means no limit in a simulation; on a robot, no limit must be asked for (``inf``)."""
 
 MAX_WAIT_S = 3600.0
 """Longest wall time the simulator node waits for a controller before it starts [s]."""
@@ -201,6 +216,87 @@ def belief_scenario(scenario: Scenario) -> Scenario:
         estimator = Estimator()
     return _anchored(scenario, camera=camera, target=target, robot=robot, actuators=actuators,
                      nominal=Nominal(), sensing=Sensing(), estimator=estimator)
+
+
+def limits_given(table: Mapping[str, Any]) -> frozenset[str]:
+    """The command limits (`ROBOT_DEFAULT_LIMITS`' names) that a scenario file's table gives.
+
+    Parameters
+    ----------
+    table : mapping
+        The scenario file as read (sections of keys), before defaults fill it.
+
+    Returns
+    -------
+    frozenset of str
+        The names given in ``[actuators]`` or ``[nominal]`` (the controller's own limits).
+    """
+    return frozenset(name for section in ("actuators", "nominal")
+                     for name in table.get(section, {}) if name in ROBOT_DEFAULT_LIMITS)
+
+
+def with_robot_defaults(belief: Scenario, given: Collection[str]) -> Scenario:
+    """The controller's belief with `ROBOT_DEFAULT_LIMITS` where a limit was not given.
+
+    Parameters
+    ----------
+    belief : Scenario
+        The controller's belief (`belief_scenario`).
+    given : collection of str
+        The limits given by the scenario or the ROS parameters (an explicit ``inf`` counts).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ParameterError
+        A given end stop that the default other one contradicts (a tilt_min above 0.6 rad
+        with no tilt_max, say): one line naming both.
+    """
+    missing = {k: v for k, v in ROBOT_DEFAULT_LIMITS.items() if k not in given}
+    if not missing:
+        return belief
+    try:
+        return apply_parameters(belief, NodeSettings(), missing)[0]
+    except ParameterError as exc:
+        raise ParameterError(f"{exc}; the default end stops are "
+                             f"{ROBOT_DEFAULT_LIMITS['tilt_min']:g} and "
+                             f"{ROBOT_DEFAULT_LIMITS['tilt_max']:g} rad: give both") from exc
+
+
+def limits_report(belief: Scenario, given: Collection[str]) -> tuple[str, str | None]:
+    """The node's command limits in one line, and a warning line when any is unlimited.
+
+    Parameters
+    ----------
+    belief : Scenario
+        The controller's belief, limits resolved.
+    given : collection of str
+        The limits that were given (the others are `ROBOT_DEFAULT_LIMITS`').
+
+    Returns
+    -------
+    line : str
+    warning : str or None
+        Names the limits asked to be none (``inf``).
+    """
+    act = belief.actuators
+
+    def mark(*names: str) -> str:
+        return "" if any(n in given for n in names) else " (default)"
+
+    line = (f"command limits: wheels {act.max_wheel_speed:g} m/s{mark('max_wheel_speed')}, "
+            f"wheel acceleration {act.max_wheel_accel:g} m/s^2{mark('max_wheel_accel')}, "
+            f"tilt rate {act.max_tilt_rate:g} rad/s{mark('max_tilt_rate')}, end stops "
+            f"{act.tilt_min:g} to {act.tilt_max:g} rad{mark('tilt_min', 'tilt_max')}")
+    unlimited = [n for n in ("max_wheel_speed", "max_wheel_accel", "max_tilt_rate")
+                 if math.isinf(getattr(act, n))]
+    warning = None if not unlimited else (
+        f"unlimited motion, as asked: {', '.join(unlimited)} = inf; the robot moves as fast "
+        "as the law commands")
+    return line, warning
 
 
 def _plain(value: Any) -> Any:
