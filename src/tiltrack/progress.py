@@ -6,6 +6,7 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
+from typing import Any
 
 from tqdm import tqdm
 
@@ -28,7 +29,8 @@ def progress_bar(total: int, description: str, unit: str = "step", shown: bool =
     shown : bool
         False: no bar even on a terminal (a caller's own choice).
     defer_interrupt : bool
-        Take Ctrl-C (SIGINT) at the next update instead of wherever the main thread is: the
+        Take Ctrl-C (SIGINT), and a process manager's SIGTERM as the same, at the next
+        update instead of wherever the main thread is: the
         `KeyboardInterrupt` then comes from the update, inside the loop that turns it into a
         partial result, and never from a finalizer or a library's handler that would swallow
         it. A second Ctrl-C before that update interrupts at once. Only in the main thread;
@@ -43,14 +45,15 @@ def progress_bar(total: int, description: str, unit: str = "step", shown: bool =
                disable=None if shown else True,
                leave=False, dynamic_ncols=True, mininterval=0.2)
     pending: list[int] = []
-    previous = None
+    previous: dict[int, Any] = {}
     if defer_interrupt and threading.current_thread() is threading.main_thread():
         def note(signum: int, frame: FrameType | None) -> None:
             if pending:
                 raise KeyboardInterrupt
             pending.append(signum)
 
-        previous = signal.signal(signal.SIGINT, note)
+        # SIGTERM's default ends the process at once and writes nothing.
+        previous = {n: signal.signal(n, note) for n in (signal.SIGINT, signal.SIGTERM)}
 
     def update(done: int) -> None:
         bar.update(done - bar.n)
@@ -61,5 +64,5 @@ def progress_bar(total: int, description: str, unit: str = "step", shown: bool =
         yield update
     finally:
         bar.close()
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

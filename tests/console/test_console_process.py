@@ -204,10 +204,12 @@ def test_a_console_that_cannot_start_says_why(extras: None, tmp_path: Any) -> No
         _console(scenario, certfile=tmp_path / "console.crt")
 
 
-def test_ctrl_c_stops_a_run_and_its_console_process_cleanly(extras: None, tmp_path: Any) -> None:
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_stops_a_run_and_its_console_process_cleanly(extras: None, tmp_path: Any,
+                                                           signal_name: str) -> None:
     # The terminal's Ctrl-C reaches the console's process too: it leaves the stopping to the
     # run, which writes its partial results and ends the console (no traceback, no shared
-    # memory left behind).
+    # memory left behind). A process manager's SIGTERM to the run does the same.
     from tests.terminal import Terminal
     from tiltrack.scenario import scenario_to_toml
 
@@ -217,7 +219,10 @@ def test_ctrl_c_stops_a_run_and_its_console_process_cleanly(extras: None, tmp_pa
     term = Terminal(["run", str(path), "--out", str(out), "--console", "--port", "0"], tmp_path)
     term.wait_for(rb"console: http://127\.0\.0\.1:\d+/", 120)
     term.wait_for(rb" [1-9]\d+/1800 ", 120)  # (paced at real time: ten steps or more)
-    term.interrupt()
+    if signal_name == "SIGINT":
+        term.interrupt()
+    else:
+        term.process.terminate()
     assert term.finish(120) == 130
     assert b"interrupted after" in term.shown
     for said in (b"Traceback", b"KeyboardInterrupt", b"leaked"):
