@@ -1,7 +1,7 @@
 # The two commands of the README: `make demo` (set up, run the paper's experiment)
 # and `make test` (set up, lint, type-check, run the tests). `make robustness` runs the
 # robustness studies, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it),
-# `make fuzz` the scenario and CLI fuzz tests with FUZZ_EXAMPLES examples (make test runs 300),
+# `make fuzz` the scenario, CLI and console-message fuzz tests with FUZZ_EXAMPLES examples (make test runs 300),
 # `make soak` SOAK_TRIALS seeded fault-injection trials of 60 s, checked (make test runs 384).
 PYTHON ?= python3
 VENV   ?= .venv
@@ -48,7 +48,8 @@ test: $(VENV)/.installed-test
 
 fuzz: $(VENV)/.installed-test
 	TILTRACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(BIN)/python -m pytest -q \
-		tests/property/test_scenario_fuzz.py tests/property/test_cli_fuzz.py
+		tests/property/test_scenario_fuzz.py tests/property/test_cli_fuzz.py \
+		tests/property/test_protocol_fuzz.py
 
 soak: $(VENV)/.installed
 	$(BIN)/python -m tiltrack.experiments.soak --trials $(SOAK_TRIALS)

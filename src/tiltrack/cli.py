@@ -165,12 +165,14 @@ class ConsoleOptions:
     talk_play: str | None = None
     talk_record: str | None = None
     cpus: str | frozenset[int] = "auto"  # --console-cpus (a console in its own process)
+    allow_hosts: tuple[str, ...] = ()  # --allow-host
 
     @classmethod
     def of(cls, args: argparse.Namespace) -> "ConsoleOptions":
         """The options a command line gave."""
         return cls(args.host, args.port, args.token_file, args.certfile, args.keyfile,
-                   args.talk_play, args.talk_record, getattr(args, "console_cpus", "auto"))
+                   args.talk_play, args.talk_record, getattr(args, "console_cpus", "auto"),
+                   tuple(args.allow_host or ()))
 
 
 def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True) -> None:
@@ -187,6 +189,9 @@ def _add_console_arguments(parser: argparse.ArgumentParser, switch: bool = True)
     parser.add_argument("--port", type=PORT, default=8800, help="the console's port (0: any)")
     parser.add_argument("--token-file", type=Path, help="the console's token (else one is "
                         "made beyond loopback, printed once)")
+    parser.add_argument("--allow-host", action="append", metavar="NAME", help="a Host name "
+                        "the console answers to besides loopback's and --host's (repeatable; "
+                        "any other is refused)")
     parser.add_argument("--certfile", type=Path, help="serve the console over TLS: its PEM "
                         "certificate (with --keyfile)")
     parser.add_argument("--keyfile", type=Path, help="the PEM private key of --certfile")
@@ -203,9 +208,12 @@ def _console_access(options: ConsoleOptions) -> tuple[str | None, Any]:
     except ImportError as exc:
         raise ParameterError(f"--console: needs the console extra ({install_hint('console')}): "
                              f"{exc}") from exc
-    from tiltrack.console.access import console_token
+    from tiltrack.console.access import console_token, token_file_warning
 
     token = console_token(options.host, options.token_file)
+    warning = token_file_warning(options.token_file)
+    if warning is not None:
+        print(f"tiltrack: warning: {warning}", file=sys.stderr)
     talk = None
     if options.talk_play is not None or options.talk_record is not None:
         from tiltrack.console.talk import TalkSettings
@@ -214,9 +222,15 @@ def _console_access(options: ConsoleOptions) -> tuple[str | None, Any]:
     return token, talk
 
 
-def _print_console(url: str, token: str | None) -> None:
-    # The token is printed this once; whoever reads this line can operate the robot.
-    print(f"console: {url}" + (f"?token={token}" if token else ""), flush=True)
+def _print_console(url: str, token: str | None, options: ConsoleOptions) -> None:
+    # A token generated here is printed this once, in the address's fragment (never sent to
+    # a server, and the page takes it out of the address): whoever reads this line can
+    # operate the robot. One from --token-file is not printed at all.
+    if token is not None and options.token_file is None:
+        print(f"console: {url}#token={token}", flush=True)
+    else:
+        print(f"console: {url}" + (f" (add #token= and the token of {options.token_file})"
+                                   if token is not None else ""), flush=True)
 
 
 def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
@@ -227,8 +241,8 @@ def _serve_console(operator: Any, options: ConsoleOptions) -> Any:
 
     hub = ConsoleHub(operator, token, talk=None if talk is None else RobotTalk(talk))
     running = serve(hub, options.host, options.port, certfile=options.certfile,
-                    keyfile=options.keyfile)
-    _print_console(running.url, token)
+                    keyfile=options.keyfile, allow_hosts=options.allow_hosts)
+    _print_console(running.url, token, options)
     return running, hub
 
 
@@ -242,8 +256,8 @@ def _console(scenario: Scenario, options: ConsoleOptions, then: Any = None) -> A
 
     console = ConsoleProcess(ConsoleOperator(scenario), token, options.host, options.port,
                              options.certfile, options.keyfile, talk, then,
-                             cpus=options.cpus)
-    _print_console(console.url, token)
+                             cpus=options.cpus, allow_hosts=options.allow_hosts)
+    _print_console(console.url, token, options)
     return console, PacedOperator(console)
 
 

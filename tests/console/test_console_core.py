@@ -172,3 +172,55 @@ def test_the_rate_limit_never_lets_more_through_than_burst_plus_rate_times_time(
         now += gap
         taken += limit.allow(now)
     assert taken <= 40 + 20.0 * now + 1e-9
+
+
+def test_a_freed_seat_goes_to_the_oldest_client_that_asked() -> None:
+    seat = OperatorSeat()
+    assert [seat.claim(c) for c in ("a", "b", "c", "d")] == ["operator"] + ["viewer"] * 3
+    seat.release("c")  # it left the line
+    seat.release("a")
+    assert seat.holder == "b" and seat.role("b") == "operator" and seat.role("d") == "viewer"
+    seat.release("b")
+    assert seat.holder == "d" and seat.waiting == []
+    seat.release("d")
+    assert seat.holder is None
+
+
+def test_one_bucket_per_address_and_credential() -> None:
+    from tiltrack.console.access import RateLimits
+
+    limits = RateLimits(rate=1.0, burst=3, capacity=2)
+    me, other = ("127.0.0.1", "t"), ("127.0.0.2", "t")
+    assert [limits.allow(me, 0.0) for _ in range(4)] == [True] * 3 + [False]
+    assert limits.allow(other, 0.0)  # another address: its own bucket
+    assert not limits.allow(me, 0.5)  # the same client, later: half a command refilled
+    assert limits.allow(me, 1.0)
+    limits.allow(("127.0.0.3", None), 1.0)  # over capacity: the least recent goes
+    assert len(limits._buckets) == 2 and other not in limits._buckets
+
+
+def test_a_token_file_readable_by_others_is_warned_of(tmp_path: Path) -> None:
+    from tiltrack.console.access import token_file_warning
+
+    path = tmp_path / "token"
+    path.write_text("s3cret-token-of-20ch\n")
+    path.chmod(0o600)
+    assert token_file_warning(path) is None and token_file_warning(None) is None
+    path.chmod(0o644)
+    warning = token_file_warning(path)
+    assert warning is not None and "mode 0644" in warning and "chmod 600" in warning
+    assert "\n" not in warning
+
+
+def test_the_token_is_printed_only_when_made_and_in_the_fragment(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tiltrack.cli import ConsoleOptions, _print_console
+
+    _print_console("http://0.0.0.0:8800/", "made-here-0123456789", ConsoleOptions("0.0.0.0"))
+    assert capsys.readouterr().out == "console: http://0.0.0.0:8800/#token=made-here-0123456789\n"
+    given = ConsoleOptions("0.0.0.0", token_file=tmp_path / "token")
+    _print_console("http://0.0.0.0:8800/", "from-a-file-0123456789", given)
+    out = capsys.readouterr().out
+    assert "from-a-file" not in out and out.startswith("console: http://0.0.0.0:8800/ (")
+    _print_console("http://127.0.0.1:8800/", None, ConsoleOptions())
+    assert capsys.readouterr().out == "console: http://127.0.0.1:8800/\n"

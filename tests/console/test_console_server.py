@@ -1,7 +1,8 @@
-"""The console's server (issue 13, begun) on loopback, a real uvicorn and real WebSocket
-clients: the token on every request and WebSocket, one operator, the emergency stop over the
-socket, and a flood of bad messages that closes only its own connections while the robot's
-loop runs exactly as without a console.
+"""The console's server on loopback, a real uvicorn and real WebSocket clients: the token on
+the state and every WebSocket, one operator, the emergency stop over the socket, and a flood of
+bad messages that closes only its own connections while the robot's loop runs exactly as
+without a console. As an attacker tries it (issue 28): foreign Host names, a silent operator,
+crafted and oversized messages, reconnect floods, idle and slow connections.
 (The page itself, in a browser: test_page.py.)"""
 
 import itertools
@@ -41,11 +42,11 @@ def serving(hub: Any) -> Iterator[str]:
         console.stop()
 
 
-def _hub(scenario: Any, token: str | None = TOKEN) -> Any:
+def _hub(scenario: Any, token: str | None = TOKEN, **kwargs: Any) -> Any:
     from tiltrack.console.operator import ConsoleOperator
     from tiltrack.console.server import ConsoleHub
 
-    return ConsoleHub(ConsoleOperator(scenario), token)
+    return ConsoleHub(ConsoleOperator(scenario), token, **kwargs)
 
 
 def _get(url: str, headers: dict[str, str] | None = None) -> tuple[int, bytes]:
@@ -57,16 +58,20 @@ def _get(url: str, headers: dict[str, str] | None = None) -> tuple[int, bytes]:
         return refused.code, b""
 
 
-def test_every_http_request_shows_the_token(extras: None) -> None:
+def test_the_state_shows_the_token_and_the_page_holds_none(extras: None) -> None:
     hub = _hub(load_builtin("static"))
     hub.publish({"t": 1.5, "mode": "tracking"})
     with serving(hub) as address:
-        for path in ("/", "/console.js", "/console.css", "/state"):
-            assert _get(f"http://{address}{path}")[0] == 401
-            assert _get(f"http://{address}{path}?token=wrong-{TOKEN}")[0] == 401
-            assert _get(f"http://{address}{path}", {"Authorization": "Bearer nope"})[0] == 401
-            assert _get(f"http://{address}{path}?token={TOKEN}")[0] == 200
-        status, page = _get(f"http://{address}/", {"Authorization": f"Bearer {TOKEN}"})
+        path = "/state"
+        assert _get(f"http://{address}{path}")[0] == 401
+        assert _get(f"http://{address}{path}?token=wrong-{TOKEN}")[0] == 401
+        assert _get(f"http://{address}{path}", {"Authorization": "Bearer nope"})[0] == 401
+        assert _get(f"http://{address}{path}?token={TOKEN}")[0] == 200
+        for path in ("/", "/console.js", "/console.css"):  # nothing secret: open to all
+            assert _get(f"http://{address}{path}")[0] == 200
+        with urllib.request.urlopen(f"http://{address}/?token={TOKEN}", timeout=10) as answer:
+            assert answer.headers.get("Set-Cookie") is None  # no credential in a cookie
+        status, page = _get(f"http://{address}/")
         assert status == 200 and b"Emergency stop" in page
         assert b"http://" not in page and b"https://" not in page  # nothing from elsewhere
         assert b"http://" not in _get(f"http://{address}/console.js?token={TOKEN}")[1]
@@ -103,9 +108,13 @@ def test_a_websocket_needs_the_token_and_one_client_operates(extras: None) -> No
         with _connect(address, TOKEN) as first, _connect(address, TOKEN) as second:
             assert _reply(first) == {"type": "hello", "role": "operator"}
             assert _reply(second) == {"type": "hello", "role": "viewer"}
-            second.send('{"type": "stop"}')
+            second.send('{"type": "pause"}')
             assert _reply(second)["reason"] == "viewer: another client operates"
-            assert not hub.operator.stopped
+            assert not hub.operator.stopped and not hub.operator.paused
+            second.send('{"type": "stop"}')  # the emergency stop is everyone's
+            assert _reply(second) == {"type": "done"} and hub.operator.stopped
+            first.send('{"type": "resume"}')
+            assert _reply(first) == {"type": "done"} and not hub.operator.stopped
             first.send('{"type": "stop"}')
             assert _reply(first) == {"type": "done"} and hub.operator.stopped
             first.send('{"type": "set", "parameters": {"rho": [-1, 1, 1]}}')
@@ -117,8 +126,7 @@ def test_a_websocket_needs_the_token_and_one_client_operates(extras: None) -> No
 
 
 def test_past_the_rate_limit_commands_are_refused_but_never_the_stop(extras: None) -> None:
-    hub = _hub(load_builtin("static"))
-    hub.rate, hub.burst = 1.0, 3
+    hub = _hub(load_builtin("static"), rate=1.0, burst=3)
     with serving(hub) as address, _connect(address, TOKEN) as ws:
         _reply(ws)
         replies = []
@@ -262,32 +270,36 @@ def test_the_page_gets_the_camera_at_its_frame_rate(extras: None) -> None:
     assert all(a.tobytes() != b.tobytes() for a, b in itertools.pairwise(pictures))
 
 
-def test_the_page_keeps_its_token_in_a_strict_cookie_and_refuses_other_origins(
+def test_a_page_hands_its_token_in_its_first_message_and_other_origins_are_refused(
         extras: None) -> None:
-    # The page's script and WebSocket show the token by a cookie no script reads and no other
-    # site's page sends; a WebSocket from a page of another origin is refused even with it.
-    from http.cookies import SimpleCookie
+    # No cookie: the page's WebSocket shows the token in its first message. A WebSocket from
+    # a page of another origin is refused even with it.
+    import json
 
     from websockets.exceptions import ConnectionClosed, InvalidStatus
     from websockets.sync.client import connect
 
     hub = _hub(load_builtin("static"))
     with serving(hub) as address:
-        with urllib.request.urlopen(f"http://{address}/?token={TOKEN}", timeout=10) as answer:
-            cookie = SimpleCookie(answer.headers["Set-Cookie"])["tiltrack_token"]
+        with urllib.request.urlopen(f"http://{address}/", timeout=10) as answer:
             policy = answer.headers["Content-Security-Policy"]
-        assert cookie.value == TOKEN and cookie["httponly"] and cookie["samesite"] == "strict"
         assert "script-src 'self'" in policy and "frame-ancestors 'none'" in policy
-        sent = {"Cookie": f"tiltrack_token={TOKEN}"}
-        assert _get(f"http://{address}/console.js", sent)[0] == 200
-        assert _get(f"http://{address}/console.js", {"Cookie": "tiltrack_token=x"})[0] == 401
-        with connect(f"ws://{address}/ws", additional_headers=sent, open_timeout=10,
+        with connect(f"ws://{address}/ws", open_timeout=10,
                      origin=f"http://{address}") as ws:  # type: ignore[arg-type]
+            ws.send(json.dumps({"type": "auth", "token": TOKEN}))
             assert _reply(ws)["type"] == "hello"
-        with pytest.raises((InvalidStatus, ConnectionClosed)):
-            with connect(f"ws://{address}/ws", additional_headers=sent, open_timeout=10,
-                         origin="http://evil.example") as ws:  # type: ignore[arg-type]
-                ws.recv(timeout=10)
+        for first in (json.dumps({"type": "auth", "token": "wrong" * 5}), '{"type": "stop"}'):
+            with pytest.raises(ConnectionClosed) as closed:
+                with connect(f"ws://{address}/ws", open_timeout=10) as ws:
+                    ws.send(first)
+                    ws.recv(timeout=10)
+            assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
+        assert not hub.operator.stopped
+        for origin in ("http://evil.example", f"https://{address}"):  # a site, a scheme
+            with pytest.raises((InvalidStatus, ConnectionClosed)):
+                with connect(f"ws://{address}/ws?token={TOKEN}", open_timeout=10,
+                             origin=origin) as ws:  # type: ignore[arg-type]
+                    ws.recv(timeout=10)
 
 
 def test_the_paced_operator_waits_for_each_step_and_counts_only_the_loops_own_time(

@@ -43,7 +43,7 @@ class Console:
 
     @property
     def url(self) -> str:
-        return f"http://{self.address}/?token={TOKEN}"
+        return f"http://{self.address}/#token={TOKEN}"  # as `tiltrack run --console` prints
 
 
 @contextmanager
@@ -108,8 +108,11 @@ def test_the_page_loads_offline_and_shows_the_camera_plots_and_state(
 
     scenario = with_simulation(_with_vision(load_builtin("straight"), "blob"), duration=14.0)
     with console(scenario, vision=True) as c, chromium() as driver:
-        driver.get(f"http://{c.address}/")
-        assert "token required" in driver.find_element("tag name", "body").text
+        driver.get(f"http://{c.address}/")  # the page, without the token: nothing reaches it
+        wait_for(driver, "return document.getElementById('link').textContent"
+                 ".startsWith('closed (1008')", timeout=30)
+        assert driver.execute_script("return window.tiltrack.frames + window.tiltrack.states") \
+            == 0
         driver.get(c.url)
         wait_for(driver, "return window.tiltrack.frames > 10")
         assert "token" not in driver.current_url  # taken out of the address bar
@@ -177,9 +180,9 @@ def test_the_emergency_stop_zeroes_the_commands_within_100_ms_latched_one_operat
         driver.switch_to.new_window("tab")  # a second page views only
         driver.get(c.url)
         wait_for(driver, "return document.getElementById('role').textContent === 'viewer'")
-        driver.find_element("id", "stop").click()
+        driver.find_element("id", "pause").click()
         assert _reply_after(driver, 1)["reason"] == "viewer: another client operates"
-        assert not c.hub.operator.stopped
+        assert not c.hub.operator.stopped and not c.hub.operator.paused
         driver.close()
         driver.switch_to.window(operator_tab)
 
@@ -247,3 +250,53 @@ def test_a_desired_feature_set_on_the_page_reaches_the_controller(extras: None) 
     assert 20 < k < len(replay[0]) - 20
     np.testing.assert_array_equal(c.trace[0][0][:k], unchanged[0][:k])
     assert not np.array_equal(c.trace[0][0][k + 1:], unchanged[0][k + 1:], equal_nan=True)
+
+
+def test_a_foreign_host_is_refused_in_the_browser(extras: None) -> None:
+    # DNS rebinding: a stranger's name resolved to this machine. The page, and so its
+    # WebSocket, never load under that name; under the console's own name they do.
+    scenario = with_simulation(load_builtin("static"), duration=30.0)
+    with console(scenario) as c, chromium(
+            "--host-resolver-rules=MAP attacker.example 127.0.0.1",
+            "--proxy-bypass-list=attacker.example") as driver:
+        port = c.address.rsplit(":", 1)[1]
+        driver.get(f"http://attacker.example:{port}/#token={TOKEN}")
+        assert "host not allowed" in driver.find_element("tag name", "body").text
+        assert driver.execute_script("return window.tiltrack === undefined")
+        assert c.hub.operator.stopped is False
+        driver.get(f"http://localhost:{port}/#token={TOKEN}")
+        wait_for(driver, "return window.tiltrack.states > 2")
+
+
+def test_the_credential_never_reaches_a_server_on_another_port(extras: None) -> None:
+    # Another web service on the robot's address: the page's token must never reach it (a
+    # cookie would: cookies are not scoped by port). It is not left in the address either.
+    import http.server
+
+    seen: list[str] = []
+
+    class Recording(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            seen.append(f"{self.path}\n{self.headers}")
+            self.send_response(200)
+            self.end_headers()
+            self.wfile.write(b"elsewhere")
+
+        def log_message(self, *args: Any) -> None:
+            pass
+
+    other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Recording)
+    threading.Thread(target=other.serve_forever, daemon=True).start()
+    scenario = with_simulation(load_builtin("static"), duration=30.0)
+    try:
+        with console(scenario) as c, chromium() as driver:
+            driver.get(c.url)
+            wait_for(driver, "return window.tiltrack.states > 2")
+            assert driver.find_element("id", "role").text == "operator"
+            assert TOKEN not in driver.current_url  # taken out of the address
+            driver.get(f"http://127.0.0.1:{other.server_address[1]}/anything")
+            assert "elsewhere" in driver.find_element("tag name", "body").text
+    finally:
+        other.shutdown()
+        other.server_close()
+    assert seen and all(TOKEN not in request for request in seen), seen

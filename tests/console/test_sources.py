@@ -53,10 +53,9 @@ def _self_signed(folder: Path) -> tuple[Path, Path]:
     return cert, pem_key
 
 
-def test_the_console_serves_https_and_wss_with_a_secure_cookie(extras: None,
-                                                                 tmp_path: Path) -> None:
-    from http.cookies import SimpleCookie
-
+def test_the_console_serves_https_and_wss_and_refuses_an_http_origin(extras: None,
+                                                                       tmp_path: Path) -> None:
+    from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
 
     from tiltrack.console.operator import ConsoleOperator
@@ -68,16 +67,20 @@ def test_the_console_serves_https_and_wss_with_a_secure_cookie(extras: None,
     try:
         assert served.url.startswith("https://127.0.0.1:")
         trusted = ssl.create_default_context(cafile=str(cert))
-        with urllib.request.urlopen(f"{served.url}?token={TOKEN}", context=trusted,
-                                    timeout=10) as answer:
-            assert answer.status == 200
-            assert SimpleCookie(answer.headers["Set-Cookie"])["tiltrack_token"]["secure"]
+        with urllib.request.urlopen(served.url, context=trusted, timeout=10) as answer:
+            assert answer.status == 200 and answer.headers.get("Set-Cookie") is None
         with pytest.raises(urllib.error.URLError):  # a client that does not trust it
             urllib.request.urlopen(f"{served.url}?token={TOKEN}", timeout=10)
         with pytest.raises((urllib.error.URLError, ConnectionError)):  # plain http: no page
             urllib.request.urlopen(f"http://{served.address}/?token={TOKEN}", timeout=10)
+        # A page served over plain http (another server on this name) is another origin.
+        with pytest.raises(InvalidStatus):
+            with connect(f"wss://{served.address}/ws?role=operator&token={TOKEN}",
+                         ssl=trusted, open_timeout=10,
+                         origin=f"http://{served.address}") as ws:  # type: ignore[arg-type]
+                ws.recv(timeout=10)
         with connect(f"wss://{served.address}/ws?role=operator&token={TOKEN}", ssl=trusted,
-                     open_timeout=10) as ws:
+                     open_timeout=10, origin=f"https://{served.address}") as ws:  # type: ignore[arg-type]
             assert json.loads(ws.recv(timeout=10)) == {"type": "hello", "role": "operator"}
             ws.send('{"type": "stop"}')
             while json.loads(ws.recv(timeout=10))["type"] == "state":

@@ -43,7 +43,7 @@ import multiprocessing
 import os
 import signal
 import threading
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from multiprocessing.connection import Connection
 from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
@@ -266,6 +266,8 @@ class ConsoleProcess:
         Linux), "auto" pins nothing.
     start_timeout : float
         Seconds to wait for the console to listen [s].
+    allow_hosts : sequence of str
+        Host names it answers to besides loopback's and `host` (`server.serve`).
 
     Attributes
     ----------
@@ -289,7 +291,7 @@ class ConsoleProcess:
                  port: int = 0, certfile: Path | None = None, keyfile: Path | None = None,
                  talk: Any = None, then: Sink | None = None,
                  niceness: int = CHILD_NICENESS, cpus: str | Collection[int] | None = "auto",
-                 start_timeout: float = 30.0) -> None:
+                 start_timeout: float = 30.0, allow_hosts: Sequence[str] = ()) -> None:
         from tiltrack.console.server import check_tls
 
         check_tls(certfile, keyfile)
@@ -323,7 +325,7 @@ class ConsoleProcess:
             target=_child_main, name="tiltrack-console", daemon=True,
             args=(child_control, child_commands, self._shared.memory.name, layout,
                   operator.scenario, token, talk, host, port, certfile, keyfile, niceness,
-                  None if self.placement is None else self.placement[1]))
+                  None if self.placement is None else self.placement[1], tuple(allow_hosts)))
         self._child.start()
         child_control.close()
         child_commands.close()
@@ -550,7 +552,7 @@ class _LinkedOperator:
 def _child_main(control: Connection, commands: Connection, memory_name: str, layout: _Layout,
                 scenario: Scenario, token: str | None, talk: Any, host: str, port: int,
                 certfile: Path | None, keyfile: Path | None, niceness: int,
-                cpus: frozenset[int] | None) -> None:
+                cpus: frozenset[int] | None, allow_hosts: tuple[str, ...]) -> None:
     """The console's process: serve, take the loop's frames and steps, until told to stop
     (or the loop's process is gone)."""
     # A Ctrl-C at the terminal reaches the whole process group: the loop's process takes it
@@ -572,7 +574,8 @@ def _child_main(control: Connection, commands: Connection, memory_name: str, lay
     hub = ConsoleHub(_LinkedOperator(commands, scenario), token, talk=robot_talk)
     frames = ConsoleFrames(hub, scenario) if layout.frame_bytes else None
     try:
-        running = serve(hub, host, port, certfile=certfile, keyfile=keyfile)
+        running = serve(hub, host, port, certfile=certfile, keyfile=keyfile,
+                        allow_hosts=allow_hosts)
     except ParameterError as exc:
         control.send(("error", str(exc)))
         shared.close()

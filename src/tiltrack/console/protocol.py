@@ -72,12 +72,39 @@ def _refuse(constant: str) -> Any:
     raise ProtocolError(f"message: {constant} is not a number JSON allows")
 
 
-def _depth(value: Any) -> int:
-    """Containers nested in `value` (a number: 0, [1] : 1, {"a": [1]}: 2)."""
-    if isinstance(value, dict | list):
-        children = value.values() if isinstance(value, dict) else value
-        return 1 + max((_depth(v) for v in children), default=0)
-    return 0
+def _nested_deeper(raw: str, limit: int) -> bool:
+    """Whether JSON text nests containers deeper than `limit`, read without parsing it (so no
+    nesting, however deep, reaches a recursive parser)."""
+    depth, in_string, escaped = 0, False, False
+    for char in raw:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            if depth > limit:
+                return True
+        elif char in "]}":
+            depth -= 1
+    return False
+
+
+MAX_NUMBER_CHARS = 32
+"""The longest number a message may hold, in characters: no parameter needs more, and a
+400-digit integer is no float."""
+
+
+def _parse_number(text: str) -> float:
+    if len(text) > MAX_NUMBER_CHARS:
+        raise ProtocolError(f"message: numbers must be at most {MAX_NUMBER_CHARS} characters "
+                            f"(got {len(text)})")
+    return float(text)
 
 
 def _number(value: Any) -> bool:
@@ -117,15 +144,22 @@ def parse_command(raw: str | bytes, image_size: tuple[int, int]) -> Command:
     if size > MAX_TALK_BYTES:
         raise ProtocolError(_too_large(size))
     try:
-        data = json.loads(raw, parse_constant=_refuse)
+        text = raw if isinstance(raw, str) else raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ProtocolError("message: must be a JSON object (UTF-8 text)") from None
+    if _nested_deeper(text, MAX_DEPTH):
+        raise ProtocolError(f"message: must be nested at most {MAX_DEPTH} deep")
+    try:
+        # Every number a float: a 400-digit integer is refused by its length, 1e999 as
+        # infinite below, and nothing overflows later.
+        data = json.loads(text, parse_constant=_refuse, parse_int=_parse_number,
+                          parse_float=_parse_number)
     except ProtocolError:
         raise
-    except (ValueError, RecursionError):  # not JSON, not UTF-8
+    except (ValueError, RecursionError):  # not JSON
         raise ProtocolError("message: must be a JSON object") from None
     if not isinstance(data, dict):
         raise ProtocolError("message: must be a JSON object")
-    if _depth(data) > MAX_DEPTH:
-        raise ProtocolError(f"message: must be nested at most {MAX_DEPTH} deep")
     kind = data.get("type")
     if kind not in COMMANDS:
         raise ProtocolError(f"type: must be one of {', '.join(COMMANDS)} "

@@ -1,29 +1,41 @@
 """The console's web server (Starlette on uvicorn; the `console` extra): the page, the robot's
 state and the operator's commands, over HTTP and one WebSocket.
 
-Every request and WebSocket shows the token when the console has one (`?token=`,
-``Authorization: Bearer`` or the HttpOnly, SameSite=Strict cookie the page sets), compared in
-constant time; without it, HTTP answers 401 and a WebSocket is closed before it opens, as is a
-WebSocket from a page of another origin. The page (`static/`: its HTML, script and style,
-written small, no library) comes from the project only, under a strict content policy.
+- **Host.** Every request and WebSocket must name one of the console's own hosts
+  (`access.HostRule`: the loopback names, the bound address, `--allow-host`); any other is
+  refused (400, or a WebSocket closed before it opens), so a rebound domain reaches nothing.
+- **The credential** never travels in a cookie (a cookie goes to every port of the host). The
+  page's address carries the token in its fragment (``#token=``), which no browser sends to a
+  server or keeps after the page cleans it; the page hands it to the WebSocket in its first
+  message, ``{"type": "auth", "token": ...}``. A script may show it as ``Authorization:
+  Bearer`` or ``?token=`` on `/ws` and `/state`. The page's own files are served to anyone;
+  `/state` and `/ws` need the token. A WebSocket from a page of another origin (its scheme
+  included) is refused.
+- **Roles.** The first client that asks (``?role=operator``) operates and everyone else views;
+  when the seat frees, the oldest that asked gets it and is told (``{"type": "role"}``). The
+  emergency stop is anyone's, never rate-limited, and stops arriving together are carried out
+  once. An operator's other messages are rate-limited per address and credential, parsed
+  (`protocol.parse_command`) and carried out (`operator.ConsoleOperator.apply`), each answered
+  with ``{"type": "done"}`` or ``{"type": "refused", "reason": ...}``.
+- **Bounds.** A message that is not valid closes its connection with 1007 and one log line;
+  one too large is refused by the WebSocket layer (1009) before it is buffered. A dead client
+  misses its pings and is dropped within `transport.LIVENESS_TIMEOUT_S`; headers must arrive
+  within `transport.HEADER_TIMEOUT_S`; connections and WebSockets are capped.
 
-On the WebSocket the first client that asks (``?role=operator``) operates and everyone else
-views; an operator's messages are rate-limited, parsed (`protocol.parse_command`) and carried
-out (`operator.ConsoleOperator.apply`), each answered with ``{"type": "done"}`` or
-``{"type": "refused", "reason": ...}`` (a viewer's, and one past the rate limit: the emergency
-stop never is). A malformed or oversized message closes that connection and nothing else. The
-loop is never waited on: it publishes its steps (`StatePublisher.publish_step`) and its frames,
-and the server sends the latest to each client.
+The loop is never waited on: it publishes its steps (`StatePublisher.publish_step`) and its
+frames, and the server sends the latest to each client.
 """
 
 import asyncio
 import contextlib
 import itertools
+import json
+import logging
 import math
 import struct
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
@@ -37,30 +49,35 @@ from starlette.responses import JSONResponse, Response
 from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from tiltrack.console.access import OperatorSeat, RateLimiter, token_matches
-from tiltrack.console.protocol import ProtocolError, parse_command
+from tiltrack.console.access import HostRule, OperatorSeat, RateLimits, token_matches
+from tiltrack.console.protocol import MAX_TALK_BYTES, Command, ProtocolError, parse_command
 from tiltrack.sim.loop import Delivery
 
 __all__ = ["STATE_PERIOD_S", "ConsoleHub", "PacedOperator", "RunningConsole", "StatePublisher",
            "check_tls", "console_app", "serve"]
 
 STATE_PERIOD_S = 0.1  # the state is sent to each client ten times a second
+AUTH_TIMEOUT_S = 5.0  # a page's first message, its token, within this [s]
+MAX_CLIENTS = 32  # WebSockets open at once
 CLOSE_POLICY = 1008  # WebSocket close codes (RFC 6455): a policy violation (no token, a flood)
 CLOSE_BAD_DATA = 1007  # a message that is not one
+CLOSE_ERROR = 1011  # the server failed
+CLOSE_FULL = 1013  # try again later: too many clients
+
+_log = logging.getLogger("tiltrack.console")
 
 STATIC = {  # what the page is made of: served by the project, nothing from elsewhere
     "/": ("index.html", "text/html; charset=utf-8"),
     "/console.js": ("console.js", "text/javascript; charset=utf-8"),
     "/console.css": ("console.css", "text/css; charset=utf-8"),
 }
-COOKIE = "tiltrack_token"
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; "
                                "img-src 'self' blob:; connect-src 'self'; media-src 'self' "
                                "blob:; frame-ancestors 'none'; base-uri 'none'; form-action "
                                "'none'",
     "X-Content-Type-Options": "nosniff",
-    "Referrer-Policy": "no-referrer",  # the token may be in the address
+    "Referrer-Policy": "no-referrer",
     "Cache-Control": "no-store",
 }
 FRAME_HEADER = struct.Struct("<dd")  # a frame message: rendered [ms since the epoch], t [s]
@@ -81,7 +98,7 @@ class ConsoleHub:
     token : str or None
         The token every request must show (`access.console_token`); None: none.
     rate, burst : float, int
-        Each operator connection's command rate limit (`access.RateLimiter`).
+        Each client's command rate limit (`access.RateLimits`: per address and credential).
     talk : RobotTalk, optional
         The robot's side of two-way audio (`tiltrack.console.talk`); None: no sound.
     """
@@ -91,8 +108,9 @@ class ConsoleHub:
         self.operator = operator
         self.talk = talk
         self.token = token
-        self.rate, self.burst = rate, burst
+        self.limits = RateLimits(rate, burst)
         self.seat = OperatorSeat()
+        self._stopping: asyncio.Future[str | None] | None = None  # the stop being carried out
         self.state: dict[str, Any] = {}
         self.frame: tuple[int, bytes] | None = None  # (number, the message: header, JPEG)
         self.refused_messages = 0
@@ -163,154 +181,249 @@ class ConsoleHub:
         """A new connection's id."""
         return f"client-{next(self._ids)}"
 
+    async def emergency_stop(self, command: Command) -> str | None:
+        """Carry out an emergency stop, once for all the stops that arrive while it runs.
 
-def _token_of(headers: Any, query: Any, cookies: Any) -> str | None:
+        In a worker thread: the ROS operator waits for the controller node's answer, and the
+        server's other connections must not wait with it.
+
+        Parameters
+        ----------
+        command : Command
+            The stop.
+
+        Returns
+        -------
+        str or None
+            The operator's refusal, or None.
+        """
+        if self._stopping is None or self._stopping.done():
+            self._stopping = asyncio.ensure_future(asyncio.to_thread(self.operator.apply,
+                                                                     command))
+        return await asyncio.shield(self._stopping)
+
+
+def _token_of(headers: Any, query: Any) -> str | None:
+    """A script's token: ``Authorization: Bearer`` or ``?token=`` (a page's comes in its
+    first WebSocket message)."""
     auth = headers.get("authorization", "")
     if auth.lower().startswith("bearer "):
         return str(auth[7:].strip())
-    given = query.get("token", cookies.get(COOKIE))
+    given = query.get("token")
     return None if given is None else str(given)
 
 
-def _same_origin(headers: Any) -> bool:
+def _same_origin(headers: Any, tls: bool) -> bool:
     """A browser's WebSocket comes from a page of this console (no Origin: not a browser's).
 
-    A page elsewhere could open a WebSocket here with the console's cookie (cross-site
-    WebSocket hijacking); its Origin names that other site.
+    A page elsewhere could open a WebSocket here (cross-site WebSocket hijacking); its Origin
+    names that other site, or this one over the other scheme.
     """
     origin = headers.get("origin")
-    return origin is None or urlsplit(origin).netloc == headers.get("host")
+    if origin is None:
+        return True
+    parts = urlsplit(str(origin))
+    return bool(parts.scheme == ("https" if tls else "http")
+                and parts.netloc == str(headers.get("host")))
 
 
-def console_app(hub: ConsoleHub) -> Starlette:
+def _auth_token(raw: str | bytes | None) -> str | None:
+    """The token of a page's first message, ``{"type": "auth", "token": T}``; else None."""
+    if raw is None or len(raw) > 1024:
+        return None
+    try:
+        data = json.loads(raw)
+    except ValueError:
+        return None
+    if not (isinstance(data, dict) and data.get("type") == "auth"
+            and isinstance(data.get("token"), str)):
+        return None
+    return str(data["token"])
+
+
+class _HostGuard:
+    """ASGI middleware: a request or WebSocket whose Host is not the console's is refused
+    before any route sees it."""
+
+    def __init__(self, app: Any, hosts: HostRule) -> None:
+        self.app, self.hosts = app, hosts
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] in ("http", "websocket"):
+            host = next((v.decode("latin-1") for k, v in scope["headers"] if k == b"host"),
+                        None)
+            if not self.hosts.allows(host):
+                if scope["type"] == "http":
+                    await Response("host not allowed\n", status_code=400)(scope, receive, send)
+                else:
+                    await send({"type": "websocket.close", "code": CLOSE_POLICY})
+                return
+        await self.app(scope, receive, send)
+
+
+def console_app(hub: ConsoleHub, hosts: HostRule | None = None, tls: bool = False) -> Any:
     """The console's ASGI application.
 
     Parameters
     ----------
     hub : ConsoleHub
+    hosts : HostRule, optional
+        The Host names it answers to; default: loopback's only.
+    tls : bool
+        It is served over TLS: a page's Origin must be https.
 
     Returns
     -------
-    starlette.applications.Starlette
+    ASGI application
+        Starlette's, behind the Host check.
     """
-
-    def allowed(request: Request) -> bool:
-        return token_matches(hub.token, _token_of(request.headers, request.query_params,
-                                                  request.cookies))
-
     files = {path: (_static(name), kind) for path, (name, kind) in STATIC.items()}
 
     async def static(request: Request) -> Response:
-        if not allowed(request):
-            return Response("token required\n", status_code=401)
+        # The page's own files hold nothing secret: anyone on an allowed Host may load them.
         body, kind = files[request.url.path]
-        answer = Response(body, media_type=kind, headers=SECURITY_HEADERS)
-        if hub.token is not None and request.url.path == "/":
-            # The page's script, style and WebSocket show the token by this cookie: never to
-            # a script (HttpOnly), never from another site's page (SameSite).
-            answer.set_cookie(COOKIE, hub.token, httponly=True, samesite="strict",
-                              secure=request.url.scheme == "https")
-        return answer
+        return Response(body, media_type=kind, headers=SECURITY_HEADERS)
 
     async def state(request: Request) -> Response:
-        if not allowed(request):
+        if not token_matches(hub.token, _token_of(request.headers, request.query_params)):
             return Response("token required\n", status_code=401)
         return JSONResponse(hub.state, headers=SECURITY_HEADERS)
 
     async def socket(ws: WebSocket) -> None:
-        if not (token_matches(hub.token, _token_of(ws.headers, ws.query_params, ws.cookies))
-                and _same_origin(ws.headers)):
+        if not _same_origin(ws.headers, tls) or hub.clients >= MAX_CLIENTS:
+            await ws.close(code=CLOSE_POLICY if hub.clients < MAX_CLIENTS else CLOSE_FULL)
+            return
+        shown = _token_of(ws.headers, ws.query_params)
+        if hub.token is not None and shown is None:
+            # A page's token comes in its first message (never in an address or a cookie).
+            await ws.accept()
+            with contextlib.suppress(TimeoutError, WebSocketDisconnect, RuntimeError):
+                first = await asyncio.wait_for(ws.receive(), AUTH_TIMEOUT_S)
+                shown = _auth_token(first.get("text") or first.get("bytes"))
+            if not token_matches(hub.token, shown):
+                with contextlib.suppress(RuntimeError):
+                    await ws.close(code=CLOSE_POLICY)
+                return
+        elif not token_matches(hub.token, shown):
             await ws.close(code=CLOSE_POLICY)
             return
-        await ws.accept()
+        else:
+            await ws.accept()
+        address = ws.client.host if ws.client else "?"
         hub.clients += 1
         client = hub.client_id()
-        role = hub.seat.claim(client) if ws.query_params.get("role") == "operator" else "viewer"
-        limit = RateLimiter(hub.rate, hub.burst)
-        await ws.send_json({"type": "hello", "role": role})
-
-        async def push() -> None:
-            # Each new frame as a binary message once it is there (a slow client skips frames
-            # rather than queue them), the state ten times a second.
-            hub._server_loop = asyncio.get_running_loop()
-            new_frame = asyncio.Event()
-            hub._frame_waiters.add(new_frame)
-            sent_state, sent_frame = -math.inf, 0
-            try:
-                while True:
-                    frame = hub.frame
-                    if frame is not None and frame[0] != sent_frame:
-                        sent_frame = frame[0]
-                        await ws.send_bytes(frame[1])
-                    now = time.monotonic()
-                    if now - sent_state >= STATE_PERIOD_S:
-                        sent_state = now
-                        await ws.send_json({"type": "state", "state": hub.state})
-                    new_frame.clear()
-                    if hub.frame is None or hub.frame[0] == sent_frame:
-                        with contextlib.suppress(TimeoutError):
-                            await asyncio.wait_for(new_frame.wait(),
-                                                   sent_state + STATE_PERIOD_S - now)
-            finally:
-                hub._frame_waiters.discard(new_frame)
-
-        talking = False
-
-        async def talk(command: Any) -> str | None:
-            if hub.talk is None:
-                return "talk: this console has no sound (--talk-play, --talk-record)"
-            if command.kind == "hangup":
-                await hub.talk.hangup()
-                return None
-            try:
-                answer = await hub.talk.answer(command.sdp)
-            except Exception as exc:  # aiortc and FFmpeg raise their own kinds
-                await hub.talk.hangup()
-                return f"talk: the call failed ({type(exc).__name__}: {str(exc)[:80]})"
-            await ws.send_json({"type": "talk-answer", "sdp": answer})
-            return None
-
-        pusher = asyncio.create_task(push())
+        wants = ws.query_params.get("role") == "operator"
+        role = hub.seat.claim(client) if wants else "viewer"
         try:
-            while True:
-                message = await ws.receive()
-                if message["type"] == "websocket.disconnect":
-                    break
-                text, data = message.get("text"), message.get("bytes")
-                raw: str | bytes = text if isinstance(text, str) else bytes(data or b"")
-                try:
-                    command = parse_command(raw, hub.image_size)
-                except ProtocolError as exc:
-                    hub.refused_messages += 1
-                    await ws.close(code=CLOSE_BAD_DATA, reason=str(exc)[:120])
-                    break
-                if role != "operator":
-                    reason: str | None = "viewer: another client operates"
-                elif command.kind != "stop" and not limit.allow(time.monotonic()):
-                    # (the emergency stop is never rate-limited)
-                    reason = f"rate: at most {hub.burst} commands at once, {hub.rate:g} a second"
-                elif command.kind in ("talk", "hangup"):
-                    reason = await talk(command)
-                    talking = command.kind == "talk" and reason is None
-                    if talking:
-                        continue  # answered with the SDP
-                else:
-                    # In a worker thread: the ROS operator waits for the controller node's
-                    # answer, and the server's other connections must not wait with it.
-                    reason = await asyncio.to_thread(hub.operator.apply, command)
-                await ws.send_json({"type": "done"} if reason is None
-                                   else {"type": "refused", "reason": reason})
-        except WebSocketDisconnect:
-            pass
+            await _serve_client(ws, hub, client, (address, shown), role)
         finally:
-            pusher.cancel()
-            if talking and hub.talk is not None:
-                await hub.talk.hangup()
             hub.seat.release(client)
             hub.clients -= 1
 
-    return Starlette(routes=[*(Route(path, static) for path in STATIC), Route("/state", state),
-                             WebSocketRoute("/ws", socket)])
+    app = Starlette(routes=[*(Route(path, static) for path in STATIC), Route("/state", state),
+                            WebSocketRoute("/ws", socket)])
+    return _HostGuard(app, hosts or HostRule.of("127.0.0.1"))
+
+
+async def _serve_client(ws: WebSocket, hub: ConsoleHub, client: str,
+                        credential: tuple[str, str | None], role: str) -> None:
+    """One accepted WebSocket: its frames and state out, its commands in, until it ends."""
+    await ws.send_json({"type": "hello", "role": role})
+    announced = role
+
+    async def push() -> None:
+        # Each new frame as a binary message once it is there (a slow client skips frames
+        # rather than queue them), the state ten times a second, a change of role at once.
+        nonlocal announced
+        hub._server_loop = asyncio.get_running_loop()
+        new_frame = asyncio.Event()
+        hub._frame_waiters.add(new_frame)
+        sent_state, sent_frame = -math.inf, 0
+        try:
+            while True:
+                now_role = hub.seat.role(client)
+                if now_role != announced:
+                    announced = now_role
+                    await ws.send_json({"type": "role", "role": now_role})
+                frame = hub.frame
+                if frame is not None and frame[0] != sent_frame:
+                    sent_frame = frame[0]
+                    await ws.send_bytes(frame[1])
+                now = time.monotonic()
+                if now - sent_state >= STATE_PERIOD_S:
+                    sent_state = now
+                    await ws.send_json({"type": "state", "state": hub.state})
+                new_frame.clear()
+                if hub.frame is None or hub.frame[0] == sent_frame:
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(new_frame.wait(),
+                                               sent_state + STATE_PERIOD_S - now)
+        finally:
+            hub._frame_waiters.discard(new_frame)
+
+    talking = False
+
+    async def talk(command: Any) -> str | None:
+        if hub.talk is None:
+            return "talk: this console has no sound (--talk-play, --talk-record)"
+        if command.kind == "hangup":
+            await hub.talk.hangup()
+            return None
+        try:
+            answer = await hub.talk.answer(command.sdp)
+        except Exception as exc:  # aiortc and FFmpeg raise their own kinds
+            await hub.talk.hangup()
+            return f"talk: the call failed ({type(exc).__name__}: {str(exc)[:80]})"
+        await ws.send_json({"type": "talk-answer", "sdp": answer})
+        return None
+
+    pusher = asyncio.create_task(push())
+    try:
+        while True:
+            message = await ws.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            text, data = message.get("text"), message.get("bytes")
+            raw: str | bytes = text if isinstance(text, str) else bytes(data or b"")
+            try:
+                command = parse_command(raw, hub.image_size)
+            except ProtocolError as exc:
+                hub.refused_messages += 1
+                _log.warning("%s: message refused, connection closed: %s", client,
+                             str(exc)[:160])
+                await ws.close(code=CLOSE_BAD_DATA, reason=str(exc)[:120])
+                break
+            operating = hub.seat.role(client) == "operator"
+            if command.kind == "stop":  # anyone's, never rate-limited
+                reason = await hub.emergency_stop(command)
+            elif not operating:
+                reason = "viewer: another client operates"
+            elif not hub.limits.allow(credential, time.monotonic()):
+                reason = (f"rate: at most {hub.limits.burst} commands at once, "
+                          f"{hub.limits.rate:g} a second")
+            elif command.kind in ("talk", "hangup"):
+                reason = await talk(command)
+                talking = command.kind == "talk" and reason is None
+                if talking:
+                    continue  # answered with the SDP
+            else:
+                # In a worker thread: the ROS operator waits for the controller node's
+                # answer, and the server's other connections must not wait with it.
+                reason = await asyncio.to_thread(hub.operator.apply, command)
+            await ws.send_json({"type": "done"} if reason is None
+                               else {"type": "refused", "reason": reason})
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        pass  # the client went: nothing to say
+    except Exception as exc:  # one line, never a traceback per client
+        _log.error("%s: connection closed on %s: %s", client, type(exc).__name__,
+                   str(exc)[:160])
+        with contextlib.suppress(Exception):
+            await ws.close(code=CLOSE_ERROR)
+    finally:
+        pusher.cancel()
+        await asyncio.gather(pusher, return_exceptions=True)  # its end, retrieved
+        if talking and hub.talk is not None:
+            await hub.talk.hangup()
 
 
 class StatePublisher(Protocol):
@@ -445,7 +558,7 @@ def check_tls(certfile: Path | None, keyfile: Path | None) -> None:
 
 def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
           start_timeout: float = 30.0, certfile: Path | None = None,
-          keyfile: Path | None = None) -> RunningConsole:
+          keyfile: Path | None = None, allow_hosts: Sequence[str] = ()) -> RunningConsole:
     """Serve the console in a background thread; returns once it listens.
 
     Parameters
@@ -459,6 +572,8 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
         Seconds to wait for it to listen [s].
     certfile, keyfile : Path, optional
         Serve over TLS (https, wss) with this PEM certificate and key (`check_tls`).
+    allow_hosts : sequence of str
+        Host names it answers to besides loopback's and `host` (`access.HostRule`).
 
     Returns
     -------
@@ -478,8 +593,21 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
     if hub.token is None and not is_loopback(host):
         raise ParameterError(f"--host: {host!r} is beyond loopback: the console needs a token")
     check_tls(certfile, keyfile)
+    from tiltrack.console.transport import (
+        LIVENESS_TIMEOUT_S,
+        PING_INTERVAL_S,
+        ConsoleHttp,
+        ConsoleWebSocket,
+    )
+
+    tls = certfile is not None
     server = uvicorn.Server(uvicorn.Config(
-        console_app(hub), host=host, port=port, log_level="error", ws="websockets-sansio",
+        console_app(hub, HostRule.of(host, allow_hosts), tls), host=host, port=port,
+        log_level="error", http=ConsoleHttp, ws=ConsoleWebSocket,
+        ws_ping_interval=PING_INTERVAL_S, ws_ping_timeout=LIVENESS_TIMEOUT_S,
+        # The size bound holds before a message is buffered; no compression, so none is
+        # inflated (the frames are JPEG, the state small).
+        ws_max_size=MAX_TALK_BYTES, ws_per_message_deflate=False,
         ssl_certfile=None if certfile is None else str(certfile),
         ssl_keyfile=None if keyfile is None else str(keyfile)))
 

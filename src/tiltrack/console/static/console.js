@@ -21,12 +21,19 @@ const probe = window.tiltrack = {
 
 const $ = (id) => document.getElementById(id);
 const query = new URLSearchParams(location.search);
-const token = query.get("token");
-if (token !== null) {
-  // The cookie the page set holds it now; keep it out of the address bar and the history.
+// The token comes in the address's fragment, which the browser never sends to a server; the
+// page keeps it in memory only, takes it out of the address (and so the history) and hands
+// it to the WebSocket in its first message. No cookie: a cookie reaches every port.
+const fragment = new URLSearchParams(location.hash.slice(1));
+const token = fragment.get("token") ?? query.get("token");
+if (fragment.has("token") || query.has("token")) {
+  fragment.delete("token");
   query.delete("token");
-  history.replaceState(null, "", location.pathname + (query.toString() ? "?" + query : ""));
+  history.replaceState(null, "", location.pathname + (query.toString() ? "?" + query : "")
+    + (fragment.toString() ? "#" + fragment : ""));
 }
+// An address with a new token pasted over an open page changes only its fragment: start over.
+window.addEventListener("hashchange", () => { if (location.hash.includes("token=")) location.reload(); });
 const history_ = [];
 let ws = null;
 
@@ -35,14 +42,17 @@ function connect() {
   const role = query.get("role") || "operator";
   ws = new WebSocket(`${scheme}://${location.host}/ws?role=${encodeURIComponent(role)}`);
   ws.binaryType = "arraybuffer";
-  ws.onopen = () => { $("link").textContent = "open"; };
+  ws.onopen = () => {
+    if (token !== null) ws.send(JSON.stringify({ type: "auth", token }));
+    $("link").textContent = "open";
+  };
   ws.onclose = (event) => {
     $("link").textContent = `closed (${event.code}${event.reason ? ": " + event.reason : ""})`;
   };
   ws.onmessage = (event) => {
     if (event.data instanceof ArrayBuffer) { frameArrived(event.data); return; }
     const message = JSON.parse(event.data);
-    if (message.type === "hello") $("role").textContent = message.role;
+    if (message.type === "hello" || message.type === "role") $("role").textContent = message.role;
     else if (message.type === "state") stateArrived(message.state);
     else if (message.type === "talk-answer") answered(message.sdp);
     else reply(message);
