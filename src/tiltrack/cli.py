@@ -224,7 +224,7 @@ def _console_access(options: ConsoleOptions) -> tuple[str | None, Any]:
 
 def _print_console(url: str, token: str | None, options: ConsoleOptions) -> None:
     # A token generated here is printed this once, in the address's fragment (never sent to
-    # a server, and the page takes it out of the address): whoever reads this line can
+    # a server; the page takes it out of the address bar): whoever reads this line can
     # operate the robot. One from --token-file is not printed at all.
     if token is not None and options.token_file is None:
         print(f"console: {url}#token={token}", flush=True)

@@ -6,11 +6,11 @@ state and the operator's commands, over HTTP and one WebSocket.
   refused (400, or a WebSocket closed before it opens), so a rebound domain reaches nothing.
 - **The credential** never travels in a cookie (a cookie goes to every port of the host). The
   page's address carries the token in its fragment (``#token=``), which no browser sends to a
-  server or keeps after the page cleans it; the page hands it to the WebSocket in its first
-  message, ``{"type": "auth", "token": ...}``. A script may show it as ``Authorization:
-  Bearer`` or ``?token=`` on `/ws` and `/state`. The page's own files are served to anyone;
-  `/state` and `/ws` need the token. A WebSocket from a page of another origin (its scheme
-  included) is refused.
+  server (it still records the address in its history); the page takes it out of the address
+  bar and hands it to the WebSocket in its first message, ``{"type": "auth", "token": ...}``.
+  A script may show it as ``Authorization: Bearer`` or ``?token=`` on `/ws` and `/state`.
+  The page's own files are served to anyone; `/state` and `/ws` need the token. A WebSocket
+  from a page of another origin (its scheme included) is refused.
 - **Roles.** The first client that asks (``?role=operator``) operates and everyone else views;
   when the seat frees, the oldest that asked gets it and is told (``{"type": "role"}``). The
   emergency stop is anyone's, never rate-limited, and stops arriving together are carried out

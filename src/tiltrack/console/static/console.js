@@ -22,8 +22,8 @@ const probe = window.tiltrack = {
 const $ = (id) => document.getElementById(id);
 const query = new URLSearchParams(location.search);
 // The token comes in the address's fragment, which the browser never sends to a server; the
-// page keeps it in memory only, takes it out of the address (and so the history) and hands
-// it to the WebSocket in its first message. No cookie: a cookie reaches every port.
+// page keeps it in memory only, takes it out of the address bar and hands it to the
+// WebSocket in its first message. No cookie: a cookie reaches every port.
 const fragment = new URLSearchParams(location.hash.slice(1));
 const token = fragment.get("token") ?? query.get("token");
 if (fragment.has("token") || query.has("token")) {
