@@ -290,8 +290,9 @@ def console_app(hub: ConsoleHub, hosts: HostRule | None = None, tls: bool = Fals
         return JSONResponse(hub.state, headers=SECURITY_HEADERS)
 
     async def socket(ws: WebSocket) -> None:
-        if not _same_origin(ws.headers, tls) or hub.clients >= MAX_CLIENTS:
-            await ws.close(code=CLOSE_POLICY if hub.clients < MAX_CLIENTS else CLOSE_FULL)
+        full = hub.clients >= MAX_CLIENTS
+        if full or not _same_origin(ws.headers, tls):
+            await ws.close(code=CLOSE_FULL if full else CLOSE_POLICY)
             return
         shown = _token_of(ws.headers, ws.query_params)
         if hub.token is not None and shown is None:
