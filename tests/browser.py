@@ -72,3 +72,15 @@ def wait_for(driver: Any, script: str, timeout: float = 20.0) -> Any:
 
     return WebDriverWait(driver, timeout, poll_frequency=0.02).until(
         lambda d: d.execute_script(script))
+
+
+def open_console(driver: Any, url: str, token: str | None) -> None:
+    """Load the console's page at `url` and, when it asks, type `token` into it as a user
+    does (the token is never in the address)."""
+    driver.get(url)
+    if token is None:
+        return
+    wait_for(driver, "return !document.getElementById('sign-in').hidden")
+    field = driver.find_element("id", "token")
+    field.send_keys(token)
+    field.send_keys("\n")

@@ -223,14 +223,16 @@ def _console_access(options: ConsoleOptions) -> tuple[str | None, Any]:
 
 
 def _print_console(url: str, token: str | None, options: ConsoleOptions) -> None:
-    # A token generated here is printed this once, in the address's fragment (never sent to
-    # a server; the page takes it out of the address bar): whoever reads this line can
-    # operate the robot. One from --token-file is not printed at all.
-    if token is not None and options.token_file is None:
-        print(f"console: {url}#token={token}", flush=True)
+    # A token generated here is printed this once, beside the address and never in it (a
+    # browser keeps addresses): whoever reads this line can operate the robot. One from
+    # --token-file is not printed at all.
+    if token is None:
+        print(f"console: {url}", flush=True)
+    elif options.token_file is None:
+        print(f"console: {url} token: {token} (type it into the page)", flush=True)
     else:
-        print(f"console: {url}" + (f" (add #token= and the token of {options.token_file})"
-                                   if token is not None else ""), flush=True)
+        print(f"console: {url} (type the token of {options.token_file} into the page)",
+              flush=True)
 
 
 def _serve_console(operator: Any, options: ConsoleOptions) -> Any:

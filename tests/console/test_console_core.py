@@ -212,12 +212,13 @@ def test_a_token_file_readable_by_others_is_warned_of(tmp_path: Path) -> None:
     assert "\n" not in warning
 
 
-def test_the_token_is_printed_only_when_made_and_in_the_fragment(
+def test_the_token_is_printed_only_when_made_and_never_in_the_address(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from tiltrack.cli import ConsoleOptions, _print_console
 
     _print_console("http://0.0.0.0:8800/", "made-here-0123456789", ConsoleOptions("0.0.0.0"))
-    assert capsys.readouterr().out == "console: http://0.0.0.0:8800/#token=made-here-0123456789\n"
+    assert capsys.readouterr().out == ("console: http://0.0.0.0:8800/ token: made-here-0123456789"
+                                       " (type it into the page)\n")
     given = ConsoleOptions("0.0.0.0", token_file=tmp_path / "token")
     _print_console("http://0.0.0.0:8800/", "from-a-file-0123456789", given)
     out = capsys.readouterr().out

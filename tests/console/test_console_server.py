@@ -104,6 +104,8 @@ def test_a_websocket_needs_the_token_and_one_client_operates(extras: None) -> No
         for token in (None, "wrong", TOKEN + "x"):
             with pytest.raises((InvalidStatus, ConnectionClosed)):
                 with _connect(address, token) as ws:
+                    if token is None:  # asked for it (a page's user types it in), then closed
+                        assert _reply(ws) == {"type": "auth-required"}
                     ws.recv(timeout=10)
         with _connect(address, TOKEN) as first, _connect(address, TOKEN) as second:
             assert _reply(first) == {"type": "hello", "role": "operator"}
@@ -270,7 +272,7 @@ def test_the_page_gets_the_camera_at_its_frame_rate(extras: None) -> None:
     assert all(a.tobytes() != b.tobytes() for a, b in itertools.pairwise(pictures))
 
 
-def test_a_page_hands_its_token_in_its_first_message_and_other_origins_are_refused(
+def test_a_page_hands_its_token_in_its_first_message_when_asked_and_other_origins_are_refused(
         extras: None) -> None:
     # No cookie: the page's WebSocket shows the token in its first message. A WebSocket from
     # a page of another origin is refused even with it.
@@ -286,12 +288,14 @@ def test_a_page_hands_its_token_in_its_first_message_and_other_origins_are_refus
         assert "script-src 'self'" in policy and "frame-ancestors 'none'" in policy
         with connect(f"ws://{address}/ws", open_timeout=10,
                      origin=f"http://{address}") as ws:  # type: ignore[arg-type]
+            assert _reply(ws) == {"type": "auth-required"}
             ws.send(json.dumps({"type": "auth", "token": TOKEN}))
             assert _reply(ws)["type"] == "hello"
         for first in (json.dumps({"type": "auth", "token": "wrong" * 5}), '{"type": "stop"}'):
             with pytest.raises(ConnectionClosed) as closed:
                 with connect(f"ws://{address}/ws", open_timeout=10) as ws:
                     ws.send(first)
+                    assert _reply(ws) == {"type": "auth-required"}
                     ws.recv(timeout=10)
             assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
         assert not hub.operator.stopped

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.browser import chromium, wait_for
+from tests.browser import chromium, open_console, wait_for
 from tests.conftest import require_extra, with_simulation
 from tiltrack.params import Scenario
 from tiltrack.scenario import load_builtin
@@ -43,7 +43,7 @@ class Console:
 
     @property
     def url(self) -> str:
-        return f"http://{self.address}/#token={TOKEN}"  # as `tiltrack run --console` prints
+        return f"http://{self.address}/"  # as `tiltrack run --console` prints it
 
 
 @contextmanager
@@ -108,14 +108,18 @@ def test_the_page_loads_offline_and_shows_the_camera_plots_and_state(
 
     scenario = with_simulation(_with_vision(load_builtin("straight"), "blob"), duration=14.0)
     with console(scenario, vision=True) as c, chromium() as driver:
-        driver.get(f"http://{c.address}/")  # the page, without the token: nothing reaches it
-        wait_for(driver, "return document.getElementById('link').textContent"
-                 ".startsWith('closed (1008')", timeout=30)
+        # The page asks for its token; a wrong one is refused and nothing reaches the page.
+        driver.get(c.url)
+        wait_for(driver, "return !document.getElementById('sign-in').hidden")
+        driver.find_element("id", "token").send_keys(f"wrong-{TOKEN}\n")
+        wait_for(driver, "return document.getElementById('sign-in-note').textContent"
+                 " === 'token refused'")
         assert driver.execute_script("return window.tiltrack.frames + window.tiltrack.states") \
             == 0
-        driver.get(c.url)
+        driver.find_element("id", "token").send_keys(f"{TOKEN}\n")
         wait_for(driver, "return window.tiltrack.frames > 10")
-        assert "token" not in driver.current_url  # taken out of the address bar
+        assert "token" not in driver.current_url
+        assert driver.find_element("id", "sign-in").get_attribute("hidden") is not None
         loaded = driver.execute_script(
             "return performance.getEntriesByType('resource').map((e) => e.name)")
         assert loaded and all(url.startswith(f"http://{c.address}/") for url in loaded), loaded
@@ -174,11 +178,11 @@ def test_the_emergency_stop_zeroes_the_commands_within_100_ms_latched_one_operat
         extras: None) -> None:
     scenario = with_simulation(load_builtin("static"), duration=12.0)
     with console(scenario) as c, chromium() as driver:
-        driver.get(c.url)
+        open_console(driver, c.url, TOKEN)
         wait_for(driver, "return window.tiltrack.states > 3")
         operator_tab = driver.current_window_handle
         driver.switch_to.new_window("tab")  # a second page views only
-        driver.get(c.url)
+        open_console(driver, c.url, TOKEN)
         wait_for(driver, "return document.getElementById('role').textContent === 'viewer'")
         driver.find_element("id", "pause").click()
         assert _reply_after(driver, 1)["reason"] == "viewer: another client operates"
@@ -219,7 +223,7 @@ def test_a_desired_feature_set_on_the_page_reaches_the_controller(extras: None) 
 
     scenario = with_simulation(load_builtin("static"), duration=5.0)
     with console(scenario) as c, chromium() as driver:
-        driver.get(c.url)
+        open_console(driver, c.url, TOKEN)
         wait_for(driver, "return document.getElementById('desired-2').value !== ''")
         while c.steps[-1][1] < 1.0:
             time.sleep(0.05)
@@ -260,17 +264,20 @@ def test_a_foreign_host_is_refused_in_the_browser(extras: None) -> None:
             "--host-resolver-rules=MAP attacker.example 127.0.0.1",
             "--proxy-bypass-list=attacker.example") as driver:
         port = c.address.rsplit(":", 1)[1]
-        driver.get(f"http://attacker.example:{port}/#token={TOKEN}")
+        driver.get(f"http://attacker.example:{port}/")
         assert "host not allowed" in driver.find_element("tag name", "body").text
         assert driver.execute_script("return window.tiltrack === undefined")
         assert c.hub.operator.stopped is False
-        driver.get(f"http://localhost:{port}/#token={TOKEN}")
+        open_console(driver, f"http://localhost:{port}/", TOKEN)
         wait_for(driver, "return window.tiltrack.states > 2")
 
 
-def test_the_credential_never_reaches_a_server_on_another_port(extras: None) -> None:
+def test_the_credential_reaches_neither_another_port_nor_the_browser_s_profile(
+        extras: None, tmp_path: Path) -> None:
     # Another web service on the robot's address: the page's token must never reach it (a
-    # cookie would: cookies are not scoped by port). It is not left in the address either.
+    # cookie would: cookies are not scoped by port). Nor is it in any file of the browser's
+    # profile once it has quit (history, sessions, top sites, caches: an address with the
+    # token in it, fragment or query, would be kept there).
     import http.server
 
     seen: list[str] = []
@@ -288,15 +295,28 @@ def test_the_credential_never_reaches_a_server_on_another_port(extras: None) -> 
     other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Recording)
     threading.Thread(target=other.serve_forever, daemon=True).start()
     scenario = with_simulation(load_builtin("static"), duration=30.0)
+    profile = tmp_path / "profile"
     try:
-        with console(scenario) as c, chromium() as driver:
-            driver.get(c.url)
+        with console(scenario) as c, chromium(f"--user-data-dir={profile}") as driver:
+            # A token in the address is not used, and the page says so.
+            driver.get(f"{c.url}#token=put-in-the-address")
+            wait_for(driver, "return !document.getElementById('sign-in').hidden")
+            assert "not used" in driver.find_element("id", "sign-in-note").text
+            open_console(driver, c.url, TOKEN)
             wait_for(driver, "return window.tiltrack.states > 2")
             assert driver.find_element("id", "role").text == "operator"
-            assert TOKEN not in driver.current_url  # taken out of the address
+            driver.refresh()  # a reload asks again: the token was in the page's memory only
+            wait_for(driver, "return !document.getElementById('sign-in').hidden")
+            open_console(driver, c.url, TOKEN)
+            wait_for(driver, "return window.tiltrack.states > 2")
             driver.get(f"http://127.0.0.1:{other.server_address[1]}/anything")
             assert "elsewhere" in driver.find_element("tag name", "body").text
     finally:
         other.shutdown()
         other.server_close()
     assert seen and all(TOKEN not in request for request in seen), seen
+    files = [path for path in profile.rglob("*") if path.is_file()]
+    assert any(path.name == "History" for path in files)  # the profile was written
+    kept = [path for path in files if TOKEN.encode() in path.read_bytes()
+            or TOKEN.encode("utf-16-le") in path.read_bytes()]
+    assert kept == []

@@ -90,6 +90,45 @@ def test_the_console_serves_https_and_wss_and_refuses_an_http_origin(extras: Non
         served.stop()
 
 
+def test_a_tls_handshake_that_never_ends_is_closed_within_its_timeout(
+        extras: None, tmp_path: Path) -> None:
+    # Connections that send nothing, or a TLS record's header and no more, hold the console's
+    # sockets only for the handshake timeout (asyncio's default would be 60 s).
+    import socket
+    import time
+
+    from tiltrack.console.operator import ConsoleOperator
+    from tiltrack.console.server import ConsoleHub, serve
+    from tiltrack.console.transport import TLS_HANDSHAKE_TIMEOUT_S
+
+    cert, key = _self_signed(tmp_path)
+    served = serve(ConsoleHub(ConsoleOperator(load_builtin("static")), TOKEN), certfile=cert,
+                   keyfile=key)
+    port = int(served.address.rsplit(":", 1)[1])
+    try:
+        stalled = [socket.create_connection(("127.0.0.1", port), timeout=30) for _ in range(8)]
+        start = time.monotonic()
+        for s in stalled[::2]:
+            s.sendall(b"\x16\x03\x01\x02\x00")  # a handshake record of 512 bytes, never sent
+        ended: dict[int, float] = {}
+        for k, s in enumerate(stalled):
+            s.settimeout(TLS_HANDSHAKE_TIMEOUT_S + 10)
+            try:
+                while s.recv(4096):
+                    pass
+            except OSError:
+                pass
+            ended[k] = time.monotonic() - start
+            s.close()
+        assert max(ended.values()) <= TLS_HANDSHAKE_TIMEOUT_S + 2.5, ended
+        assert min(ended.values()) >= TLS_HANDSHAKE_TIMEOUT_S - 0.5, ended
+        trusted = ssl.create_default_context(cafile=str(cert))
+        with urllib.request.urlopen(served.url, context=trusted, timeout=10) as answer:
+            assert answer.status == 200  # and the console still serves
+    finally:
+        served.stop()
+
+
 @pytest.mark.parametrize("flags, reason", [
     (["--certfile", "{cert}"], "--certfile: TLS needs --certfile and --keyfile together"),
     (["--certfile", "{key}", "--keyfile", "{key}"], "do not load as a PEM certificate"),

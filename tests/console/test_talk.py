@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.browser import chromium, wait_for
+from tests.browser import chromium, open_console, wait_for
 from tests.conftest import require_extra
 from tiltrack.scenario import load_builtin
 
@@ -60,7 +60,7 @@ def test_the_page_and_the_robot_hear_each_other(loopback_ice: None, tmp_path: Pa
                       f"--use-file-for-fake-audio-capture={microphone}",
                       "--allow-loopback-in-peer-connection",
                       "--disable-features=WebRtcHideLocalIpsWithMdns") as driver:
-            driver.get(f"{served.url}#token={TOKEN}")
+            open_console(driver, served.url, TOKEN)
             wait_for(driver, "return document.getElementById('role').textContent === "
                      "'operator'")
             driver.find_element("id", "talk").click()

@@ -5,9 +5,10 @@ state and the operator's commands, over HTTP and one WebSocket.
   (`access.HostRule`: the loopback names, the bound address, `--allow-host`); any other is
   refused (400, or a WebSocket closed before it opens), so a rebound domain reaches nothing.
 - **The credential** never travels in a cookie (a cookie goes to every port of the host). The
-  page's address carries the token in its fragment (``#token=``), which no browser sends to a
-  server (it still records the address in its history); the page takes it out of the address
-  bar and hands it to the WebSocket in its first message, ``{"type": "auth", "token": ...}``.
+  page's user types the token into the page, which keeps it in memory only and hands it to
+  the WebSocket when asked (``{"type": "auth-required"}``), in its first message,
+  ``{"type": "auth", "token": ...}``: it is never in an address, which a browser records in
+  its history and sessions, fragment and query alike.
   A script may show it as ``Authorization: Bearer`` or ``?token=`` on `/ws` and `/state`.
   The page's own files are served to anyone; `/state` and `/ws` need the token. A WebSocket
   from a page of another origin (its scheme included) is refused.
@@ -205,7 +206,7 @@ class ConsoleHub:
 
 def _token_of(headers: Any, query: Any) -> str | None:
     """A script's token: ``Authorization: Bearer`` or ``?token=`` (a page's comes in its
-    first WebSocket message)."""
+    WebSocket's first message)."""
     auth = headers.get("authorization", "")
     if auth.lower().startswith("bearer "):
         return str(auth[7:].strip())
@@ -296,13 +297,15 @@ def console_app(hub: ConsoleHub, hosts: HostRule | None = None, tls: bool = Fals
             return
         shown = _token_of(ws.headers, ws.query_params)
         if hub.token is not None and shown is None:
-            # A page's token comes in its first message (never in an address or a cookie).
+            # A page's token, typed into it, comes in its first message once asked for
+            # (never in an address or a cookie).
             await ws.accept()
             with contextlib.suppress(TimeoutError, WebSocketDisconnect, RuntimeError):
+                await ws.send_json({"type": "auth-required"})
                 first = await asyncio.wait_for(ws.receive(), AUTH_TIMEOUT_S)
                 shown = _auth_token(first.get("text") or first.get("bytes"))
             if not token_matches(hub.token, shown):
-                with contextlib.suppress(RuntimeError):
+                with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                     await ws.close(code=CLOSE_POLICY)
                 return
         elif not token_matches(hub.token, shown):
@@ -605,6 +608,7 @@ def serve(hub: ConsoleHub, host: str = "127.0.0.1", port: int = 0,
     server = uvicorn.Server(uvicorn.Config(
         console_app(hub, HostRule.of(host, allow_hosts), tls), host=host, port=port,
         log_level="error", http=ConsoleHttp, ws=ConsoleWebSocket,
+        loop="tiltrack.console.transport:ConsoleLoop",
         ws_ping_interval=PING_INTERVAL_S, ws_ping_timeout=LIVENESS_TIMEOUT_S,
         # The size bound holds before a message is buffered; no compression, so none is
         # inflated (the frames are JPEG, the state small).

@@ -8,6 +8,8 @@ never drains, so the application never hears of it. These protocol classes close
 - `ConsoleHttp`: a request's headers must be complete within `HEADER_TIMEOUT_S` of the
   connection's start or of the last response; at most `MAX_CONNECTIONS` connections are open
   (a new one beyond is closed at once).
+- `ConsoleLoop`: a TLS handshake must be done within `TLS_HANDSHAKE_TIMEOUT_S` (asyncio's
+  default is 60 s, and uvicorn passes none).
 - `ConsoleWebSocket`: a WebSocket that misses its pong is aborted, so the application sees it
   end and frees what it held (the operator's seat) at once; a text message that is not UTF-8
   closes it with 1007 and one log line (uvicorn's own logs a traceback).
@@ -22,10 +24,12 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 __all__ = ["HEADER_TIMEOUT_S", "LIVENESS_TIMEOUT_S", "MAX_CONNECTIONS", "PING_INTERVAL_S",
-           "ConsoleHttp", "ConsoleWebSocket"]
+           "TLS_HANDSHAKE_TIMEOUT_S", "ConsoleHttp", "ConsoleLoop", "ConsoleWebSocket"]
 
 HEADER_TIMEOUT_S = 5.0
 """Seconds a connection may take to send a request's headers."""
+TLS_HANDSHAKE_TIMEOUT_S = 5.0
+"""Seconds a connection to the TLS console may take to finish its handshake."""
 PING_INTERVAL_S = 1.0
 """Seconds between a WebSocket's pings."""
 LIVENESS_TIMEOUT_S = 3.0
@@ -34,6 +38,17 @@ MAX_CONNECTIONS = 64
 """Connections open at once, HTTP and WebSocket together."""
 
 _log = logging.getLogger("tiltrack.console")
+
+
+class ConsoleLoop(asyncio.SelectorEventLoop):
+    """asyncio's event loop, whose TLS servers give a handshake `TLS_HANDSHAKE_TIMEOUT_S`
+    (uvicorn takes it by name: ``loop="tiltrack.console.transport:ConsoleLoop"``)."""
+
+    async def create_server(self, *args: Any, **kwargs: Any) -> asyncio.Server:
+        """As asyncio's, with the console's handshake timeout where TLS is served."""
+        if kwargs.get("ssl") is not None:
+            kwargs.setdefault("ssl_handshake_timeout", TLS_HANDSHAKE_TIMEOUT_S)
+        return await super().create_server(*args, **kwargs)
 
 
 class ConsoleHttp(H11Protocol):

@@ -21,39 +21,61 @@ const probe = window.tiltrack = {
 
 const $ = (id) => document.getElementById(id);
 const query = new URLSearchParams(location.search);
-// The token comes in the address's fragment, which the browser never sends to a server; the
-// page keeps it in memory only, takes it out of the address bar and hands it to the
-// WebSocket in its first message. No cookie: a cookie reaches every port.
-const fragment = new URLSearchParams(location.hash.slice(1));
-const token = fragment.get("token") ?? query.get("token");
-if (fragment.has("token") || query.has("token")) {
-  fragment.delete("token");
-  query.delete("token");
-  history.replaceState(null, "", location.pathname + (query.toString() ? "?" + query : "")
-    + (fragment.toString() ? "#" + fragment : ""));
+// The token is typed into the page, kept in memory only and handed to the WebSocket when the
+// console asks for it. It is never in an address: a browser keeps addresses, fragment and
+// query alike, in its history and sessions. No cookie either: a cookie reaches every port.
+let token = null;
+let asked = false;  // this socket was asked for the token
+if (/(^|[#&?])token=/.test(location.hash + location.search)) {
+  $("sign-in-note").textContent = "the token in this address is not used (the browser keeps "
+    + "addresses in its history): type it here, and take it out of the address";
 }
-// An address with a new token pasted over an open page changes only its fragment: start over.
-window.addEventListener("hashchange", () => { if (location.hash.includes("token=")) location.reload(); });
 const history_ = [];
 let ws = null;
+
+function signIn(note) {
+  $("sign-in").hidden = false;
+  if (note) $("sign-in-note").textContent = note;
+  $("token").focus();
+}
+
+function tokenTyped() {
+  const typed = $("token").value.trim();
+  if (!typed) return;
+  token = typed;
+  $("token").value = "";
+  $("sign-in").hidden = true;
+  if (ws !== null) { ws.onclose = null; ws.close(); }
+  connect();
+}
+
+$("sign-in-button").addEventListener("click", tokenTyped);
+$("token").addEventListener("keydown", (event) => { if (event.key === "Enter") tokenTyped(); });
 
 function connect() {
   const scheme = location.protocol === "https:" ? "wss" : "ws";
   const role = query.get("role") || "operator";
   ws = new WebSocket(`${scheme}://${location.host}/ws?role=${encodeURIComponent(role)}`);
   ws.binaryType = "arraybuffer";
-  ws.onopen = () => {
-    if (token !== null) ws.send(JSON.stringify({ type: "auth", token }));
-    $("link").textContent = "open";
-  };
+  asked = false;
+  ws.onopen = () => { $("link").textContent = "open"; };
   ws.onclose = (event) => {
     $("link").textContent = `closed (${event.code}${event.reason ? ": " + event.reason : ""})`;
+    if (event.code === 1008 && asked) {  // no token, or not this console's
+      signIn(token === null ? "" : "token refused");
+      token = null;
+    }
   };
   ws.onmessage = (event) => {
     if (event.data instanceof ArrayBuffer) { frameArrived(event.data); return; }
     const message = JSON.parse(event.data);
-    if (message.type === "hello" || message.type === "role") $("role").textContent = message.role;
-    else if (message.type === "state") stateArrived(message.state);
+    if (message.type === "auth-required") {
+      asked = true;
+      if (token !== null) ws.send(JSON.stringify({ type: "auth", token }));
+      else signIn("");
+    } else if (message.type === "hello" || message.type === "role") {
+      $("role").textContent = message.role;
+    } else if (message.type === "state") stateArrived(message.state);
     else if (message.type === "talk-answer") answered(message.sdp);
     else reply(message);
   };
