@@ -10,6 +10,16 @@ from tests.strategies import reals
 from tiltrack.params import Actuators, Estimator, Nominal, Sensing, Simulation, Supervisor
 from tiltrack.scenario import load_builtin
 
+
+@st.composite
+def actuators(draw: st.DrawFn) -> Actuators:
+    """Wheel and tilt limits, with a wheel quantum no coarser than the speed limit (as
+    `Actuators` requires: its levels are the quantum's multiples within the limit)."""
+    speed = draw(reals(0.01, 2.0))
+    return Actuators(max_wheel_speed=speed, wheel_quantum=draw(reals(0, min(0.05, speed))),
+                     max_tilt_rate=draw(reals(0.1, 3.0)))
+
+
 faults = st.fixed_dictionaries({
     "sensing": st.builds(Sensing, noise_px=reals(0, 20), drop_probability=reals(0, 0.9),
                          drop_burst=reals(1, 20), latency_frames=st.integers(0, 10),
@@ -18,8 +28,7 @@ faults = st.fixed_dictionaries({
                                                             "none"])),
     "nominal": st.builds(Nominal, fx_error=reals(-0.5, 0.5), width_error=reals(-0.5, 0.5),
                          wheel_base_error=reals(-0.5, 0.5)),
-    "actuators": st.builds(Actuators, max_wheel_speed=reals(0.01, 2.0),
-                           wheel_quantum=reals(0, 0.05), max_tilt_rate=reals(0.1, 3.0)),
+    "actuators": actuators(),
     "supervisor": st.builds(Supervisor, enabled=st.booleans()),
     "seed": st.integers(0, 2**31),
     "name": st.sampled_from(["paper", "straight", "singular", "lost"]),
