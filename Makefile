@@ -20,8 +20,8 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install -e .
 	touch $@
 
-$(VENV)/.installed-test: $(VENV)/.installed $(VENV)/.installed-chromium
-	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console]'
+$(VENV)/.installed-test: $(VENV)/.installed $(VENV)/.installed-chromium $(VENV)/.installed-egl
+	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console,physics]'
 	touch $@
 
 # The console's page is tested in Debian's chromium under its chromium-driver (Selenium is
@@ -32,6 +32,15 @@ $(VENV)/.installed-chromium: $(BIN)/python
 	@if [ -n "$$CHROMIUM" ] || { command -v chromium && command -v chromedriver; } >/dev/null; then :; \
 	else $(SUDO) apt-get install -y -q chromium chromium-driver \
 	  || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q chromium chromium-driver; }; fi
+	touch $@
+
+# MuJoCo renders offscreen through EGL on Mesa's software renderer (no GPU, no display):
+# Debian's libegl1, libegl-mesa0 and libgl1-mesa-dri, installed as Chromium is when missing.
+EGL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
+$(VENV)/.installed-egl: $(BIN)/python
+	@if dpkg -s $(EGL_PACKAGES) >/dev/null 2>&1; then :; \
+	else $(SUDO) apt-get install -y -q $(EGL_PACKAGES) \
+	  || { $(SUDO) apt-get update -q && $(SUDO) apt-get install -y -q $(EGL_PACKAGES); }; fi
 	touch $@
 
 demo: $(VENV)/.installed

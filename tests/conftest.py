@@ -1,6 +1,11 @@
 """Shared fixtures. Hypothesis runs derandomized, so every run draws the same examples."""
 
 import dataclasses
+import os
+
+# MuJoCo picks its OpenGL backend when first imported: offscreen on Mesa, as tiltrack.physics
+# sets it, whichever test imports mujoco first.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 from hypothesis import settings

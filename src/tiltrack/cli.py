@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from tiltrack.extras import install_hint
-from tiltrack.params import ParameterError, Scenario
+from tiltrack.params import WORLD_ENGINES, ParameterError, Scenario
 from tiltrack.ros.settings import MAX_WAIT_S
 from tiltrack.sim.result import EXIT_INTERRUPTED
 
@@ -151,6 +151,34 @@ def _with_vision(scenario: Scenario, detector: str) -> Scenario:
     # Through Scenario's own checks (an ideal scenario's 'continuous' hold, say).
     return dataclasses.replace(scenario, vision=dataclasses.replace(scenario.vision,
                                                                     detector=detector))
+
+
+def _with_world(scenario: Scenario, engine: str | None) -> Scenario:
+    """The scenario in the world `engine` names (None: its own), checked before any work."""
+    import dataclasses
+
+    if engine is not None:
+        scenario = dataclasses.replace(scenario, world=dataclasses.replace(scenario.world,
+                                                                           engine=engine))
+    if scenario.world.engine == "mujoco":
+        import importlib.util
+
+        if importlib.util.find_spec("mujoco") is None:  # (imported by tiltrack.physics only:
+            # it reads MUJOCO_GL then)
+            raise ParameterError(f"world.engine: 'mujoco' needs the physics extra "
+                                 f"({install_hint('physics')})")
+    return scenario
+
+
+def _world(args: argparse.Namespace) -> None:
+    """`tiltrack world export`: a scenario's robot as an MJCF file MuJoCo loads."""
+    scenario = _with_world(_resolve(args.name), "mujoco")
+    from tiltrack.io import text_writer, write_file_atomically
+    from tiltrack.physics.mjcf import robot_mjcf
+
+    write_file_atomically(args.out, text_writer(robot_mjcf(scenario)))
+    print(f"world: wrote {args.out} (MuJoCo's viewer: python -m mujoco.viewer "
+          f"--mjcf={args.out})")
 
 
 @dataclass(frozen=True)
@@ -303,10 +331,10 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         sees: Any = sink if served is None or scenario.vision.detector == "none" else served
         camera = None
         if sees is not None:
-            from tiltrack.vision.camera import RenderedCamera, camera_seed
+            from tiltrack.vision.camera import scene_camera
 
-            camera = RenderedCamera(scenario, camera_seed(scenario, 0), sees,
-                                    None if sees is not served else served.frame_buffer)
+            camera = scene_camera(scenario, 0, sees,
+                                  None if sees is not served else served.frame_buffer)
         if served is not None:
             served.attach(camera)
         # Ctrl-C at a step's end, so the loop always turns it into a partial result.
@@ -602,6 +630,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, type=Path, help="output folder")
     run.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
                      help="see through rendered frames and this detector (overrides [vision])")
+    run.add_argument("--world", choices=list(WORLD_ENGINES),
+                     help="the world the robot moves in (overrides [world] engine)")
     run.add_argument("--video", type=Path, help="write the camera's view with an overlay "
                      "(.mp4, or a lossless .avi)")
     run.add_argument("--gif", type=Path, help="write the start of the run as an animated GIF")
@@ -682,6 +712,8 @@ def _parser() -> argparse.ArgumentParser:
                       "scenario's)")
     rsim.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
                       help="see through rendered frames and this detector (overrides [vision])")
+    rsim.add_argument("--world", choices=list(WORLD_ENGINES),
+                      help="the world the robot moves in (overrides [world] engine)")
     rsim.add_argument("--image", action="store_true", help="publish the rendered frames on "
                       "camera/image_raw")
     rsim.add_argument("--tilt-command", choices=["velocity", "position", "ros2_control"],
@@ -705,6 +737,12 @@ def _parser() -> argparse.ArgumentParser:
     rcon.add_argument("--duration", type=SECONDS, help="wall seconds to run (default: until "
                       "interrupted)")
     _add_console_arguments(rcon, switch=False)
+    wor = sub.add_parser("world", help="the physics world's tools (the physics extra)")
+    wor_sub = wor.add_subparsers(dest="tool", required=True)
+    export = wor_sub.add_parser("export", help="write a scenario's robot, camera, target and "
+                                "floor as a MuJoCo model (MJCF)")
+    export.add_argument("name", help="a built-in name or a scenario file")
+    export.add_argument("--out", required=True, type=Path, help="the model file (.xml)")
     sub.add_parser("scenarios", help="list the built-in scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved TOML")
     show.add_argument("name", help="a built-in name or a scenario file")
@@ -750,7 +788,7 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
                              serve_console, args.video, args.controller_node, args.duration,
                              ros_args)
         return 0
-    scenario = _resolve(args.scenario)
+    scenario = _with_world(_resolve(args.scenario), args.world)
     if args.vision is not None:
         scenario = _with_vision(scenario, args.vision)
     if scenario.vision.detector != "none" or args.image:
@@ -790,6 +828,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = _resolve(args.scenario)
             if args.vision is not None:
                 scenario = _with_vision(scenario, args.vision)
+            scenario = _with_world(scenario, args.world)
             console = ConsoleOptions.of(args) if args.console else None
             return _run_and_write(scenario, args.out, args.video, args.gif, args.raw,
                                   args.gif_seconds, console)
@@ -799,6 +838,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _vision(args)
         elif args.command == "calibrate":
             _calibrate(args)
+        elif args.command == "world":
+            _world(args)
         elif args.command == "robustness":
             _robustness(args.out, args.trials)
         elif args.command == "suite":

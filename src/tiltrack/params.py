@@ -33,6 +33,7 @@ __all__ = [
     "Supervisor",
     "Target",
     "Vision",
+    "World",
     "did_you_mean",
 ]
 
@@ -43,6 +44,10 @@ NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
 VISION_DETECTORS = ("none", "blob", "aruco", "face")
 SEARCH_PATTERNS = ("predicted", "last_seen")
+WORLD_ENGINES = ("kinematic", "mujoco")  # where each is built: tiltrack.sim.world.ENGINES
+TILT_SERVOS = ("velocity", "position")
+HEAD_BOX_M = (0.02, 0.03, 0.02)  # [m] the head's half sizes (forward, side, up) in the physics world
+CASTER_MASS_KG = 0.001  # [kg] each of its two casters (frictionless balls that hold the body up)
 CONTROLLER_KINDS = ("tsai_song", "ibvs", "pid", "pbvs")  # codes: tiltrack.control.baselines
 MAX_STEPS = 20_000_000
 MAX_FOCAL_PX = 1e5  # [px]: a focal length beyond any camera's (an 8k sensor's telephoto)
@@ -870,6 +875,136 @@ class Vision:
 
 
 @dataclass(frozen=True)
+class World:
+    """The world the robot moves in: the paper's kinematics, or a physics engine.
+
+    'kinematic' is eq. 1 with the true parameters (`tiltrack.sim.loop`). 'mujoco' builds the
+    robot from the scenario in MuJoCo (`tiltrack.physics`, the `physics` extra): two driven
+    wheels at `robot.wheel_base` on hinge joints with velocity servos, two frictionless casters,
+    a body with mass and inertia, the tilt joint at the head with the camera `camera.dy` above
+    it, on a floor with friction. The other keys describe that robot; the kinematic world
+    ignores them. Defaults: a small indoor robot.
+
+    Attributes
+    ----------
+    engine : str
+        'kinematic' or 'mujoco'.
+    wheel_radius : float
+        Drive wheel radius [m], in [0.005, 0.5]; the odometry counts the wheels' turns
+        through it.
+    head_height : float
+        Height of the tilt axis (the head centre, the paper's y = 0) above the floor [m], in
+        [0.02, 3]; at least the wheel radius.
+    body_mass : float
+        The body's mass [kg], in [0.01, 500] (a box of `body_length` by the wheel base by
+        `body_height`).
+    body_length, body_height : float
+        The body box's length and height [m], in [0.02, 5].
+    wheel_mass : float
+        Each drive wheel's mass [kg], in [0.001, 50] (a solid disc).
+    head_mass : float
+        The tilting head's mass with its camera [kg], in [0.001, 50].
+    wheel_gain : float
+        The wheel velocity servo's gain k_v [N m s/rad], in (0, 1e4]: torque
+        k_v (omega_command - omega). With the inertia it sets the wheels' time constant.
+    wheel_torque : float
+        The wheel motors' torque limit [N m], in (0, 1e4].
+    wheel_armature, tilt_armature : float
+        The motors' rotor inertia as the joint sees it through the gears [kg m^2], in
+        [0, 10]. The servos are integrated explicitly: a servo's gain times `timestep` must
+        stay under twice its joint's inertia (a one-line error says so).
+    tilt_servo : str
+        'velocity' (the tilt rate command drives a velocity servo) or 'position' (it is
+        integrated into an angle that a position servo holds, as a hobby servo).
+    tilt_gain : float
+        The tilt servo's gain, in (0, 1e4]: k_v [N m s/rad] ('velocity') or k_p [N m/rad]
+        ('position').
+    tilt_torque : float
+        The tilt motor's torque limit [N m], in (0, 1e4].
+    friction : float
+        Sliding friction between the wheels and the floor, in [0.01, 5].
+    timestep : float
+        The physics step [s], in [1e-4, 0.02]; a control period is a whole number of them
+        (the nearest, at least one).
+    """
+
+    engine: str = "kinematic"
+    wheel_radius: float = 0.035
+    head_height: float = 0.20
+    body_mass: float = 2.0
+    body_length: float = 0.30
+    body_height: float = 0.08
+    wheel_mass: float = 0.10
+    head_mass: float = 0.20
+    wheel_gain: float = 0.05
+    wheel_torque: float = 0.6
+    wheel_armature: float = 2e-4
+    tilt_servo: str = "velocity"
+    tilt_gain: float = 0.05
+    tilt_torque: float = 0.5
+    tilt_armature: float = 2e-4
+    friction: float = 1.0
+    timestep: float = 0.005
+
+    def __post_init__(self) -> None:
+        _require(self.engine in WORLD_ENGINES, "world.engine",
+                 f"one of {', '.join(WORLD_ENGINES)}", self.engine)
+        _in_range("world.wheel_radius", self.wheel_radius, 0.005, 0.5, "m")
+        _in_range("world.head_height", self.head_height, 0.02, 3.0, "m")
+        _require(self.head_height >= self.wheel_radius, "world.head_height",
+                 f">= world.wheel_radius ({self.wheel_radius:g} m)", self.head_height)
+        _in_range("world.body_mass", self.body_mass, 0.01, 500.0, "kg")
+        for name in ("body_length", "body_height"):
+            _in_range(f"world.{name}", getattr(self, name), 0.02, 5.0, "m")
+        for name in ("wheel_mass", "head_mass"):
+            _in_range(f"world.{name}", getattr(self, name), 0.001, 50.0, "kg")
+        _up_to("world.wheel_gain", self.wheel_gain, 1e4, "N m s/rad")
+        _up_to("world.wheel_torque", self.wheel_torque, 1e4, "N m")
+        _require(self.tilt_servo in TILT_SERVOS, "world.tilt_servo",
+                 f"one of {', '.join(TILT_SERVOS)}", self.tilt_servo)
+        _up_to("world.tilt_gain", self.tilt_gain, 1e4,
+               "N m s/rad" if self.tilt_servo == "velocity" else "N m/rad")
+        _up_to("world.tilt_torque", self.tilt_torque, 1e4, "N m")
+        for name in ("wheel_armature", "tilt_armature"):
+            _in_range(f"world.{name}", getattr(self, name), 0.0, 10.0, "kg m^2")
+        _in_range("world.friction", self.friction, 0.01, 5.0)
+        _in_range("world.timestep", self.timestep, 1e-4, 0.02, "s")
+        # The servos' damping is explicit (MuJoCo's Euler): stable while gain * step < 2 I,
+        # with I the joint's own inertia (a wheel that lifts off carries no body).
+        for servo, inertia in (("wheel", self.wheel_inertia), ("tilt", self.head_inertia)):
+            damping = getattr(self, f"{servo}_gain")
+            if servo == "tilt" and self.tilt_servo == "position":  # critically damped
+                damping = 2.0 * math.sqrt(damping * inertia)
+            bound = 2.0 * inertia / damping
+            _require(self.timestep < bound, "world.timestep",
+                     f"< {bound:.3g} s for a stable {servo} servo (2 x its joint's inertia / its "
+                     f"damping; lower world.{servo}_gain or raise world.{servo}_armature)",
+                     self.timestep)
+
+    @property
+    def wheel_inertia(self) -> float:
+        """A drive wheel's inertia about its axle with its motor's armature [kg m^2] (a solid
+        disc)."""
+        return 0.5 * self.wheel_mass * self.wheel_radius ** 2 + self.wheel_armature
+
+    @property
+    def robot_mass(self) -> float:
+        """The whole robot's mass: body, wheels, head and casters [kg]."""
+        return self.body_mass + 2 * self.wheel_mass + self.head_mass + 2 * CASTER_MASS_KG
+
+    @property
+    def wheel_time_constant(self) -> float:
+        """The wheel servos' time constant as both drive the robot straight [s]: each turns its
+        own inertia and carries half the robot's mass, (I + M r^2 / 2) / k_v."""
+        return (self.wheel_inertia + self.robot_mass * self.wheel_radius ** 2 / 2) / self.wheel_gain
+
+    @property
+    def head_inertia(self) -> float:
+        """The head's inertia about the tilt axis with its motor's armature [kg m^2]."""
+        return self.head_mass * (HEAD_BOX_M[0] ** 2 + HEAD_BOX_M[2] ** 2) / 3.0 + self.tilt_armature
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole experiment: camera, robot, target, controller and simulation settings.
 
@@ -893,6 +1028,7 @@ class Scenario:
     supervisor: Supervisor = field(default_factory=Supervisor)
     loss: Loss = field(default_factory=Loss)
     vision: Vision = field(default_factory=Vision)
+    world: World = field(default_factory=World)
 
     @property
     def is_ideal(self) -> bool:
@@ -905,13 +1041,13 @@ class Scenario:
         return (self.nominal.is_exact and self.sensing.is_ideal and self.actuators.is_ideal
                 and self.estimator.kind == "true" and self.estimator.velocity_scale == 1.0
                 and not self.supervisor.enabled and not self.controller.integral
-                and self.vision.detector == "none")
+                and self.vision.detector == "none" and self.world.engine == "kinematic")
 
     def __post_init__(self) -> None:
         self._check_initial_view()
         _require(self.simulation.hold == "zoh" or self.is_ideal, "simulation.hold",
                  "'zoh' unless the loop is ideal ([estimator] kind = 'true', [supervisor] "
-                 "enabled = false, no faults or errors)", self.simulation.hold)
+                 "enabled = false, no faults or errors, the kinematic world)", self.simulation.hold)
         _require(self.simulation.hold == "zoh" or self.controller.kind == "tsai_song",
                  "simulation.hold", "'zoh' with a baseline controller (the continuous hold "
                  "evaluates eq. 12 only)", self.simulation.hold)

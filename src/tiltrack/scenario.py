@@ -38,6 +38,7 @@ from tiltrack.params import (
     Supervisor,
     Target,
     Vision,
+    World,
     did_you_mean,
 )
 
@@ -67,6 +68,7 @@ SECTIONS: dict[str, type] = {
     "supervisor": Supervisor,
     "loss": Loss,
     "vision": Vision,
+    "world": World,
 }
 TOP_LEVEL = ("name", "description")
 MAX_DISTANCE = 100.0

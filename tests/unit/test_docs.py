@@ -22,6 +22,7 @@ MODULES = [
     "tiltrack.sensing",
     "tiltrack.actuation",
     "tiltrack.sim.loop",
+    "tiltrack.sim.world",
     "tiltrack.experiments.theorem2",
     "tiltrack.experiments.robustness",
     "tiltrack.scenario",
@@ -45,6 +46,12 @@ try:  # the vision extra; installed by `make test`
     MODULES += ["tiltrack.vision.render", "tiltrack.vision.detect", "tiltrack.vision.camera",
                 "tiltrack.vision.video", "tiltrack.vision.live", "tiltrack.console.frames",
                 "tiltrack.console.process"]
+except ImportError:
+    pass
+try:  # the physics extra; installed by `make test`
+    import mujoco  # noqa: F401
+
+    MODULES += ["tiltrack.physics.mjcf", "tiltrack.physics.world"]
 except ImportError:
     pass
 try:  # the console extra; installed by `make test`
@@ -106,7 +113,8 @@ def readme_synopsis() -> dict[str, set[str]]:
     for line in block.splitlines():
         words = line.split("#", 1)[0].split()
         if words and words[0] == "tiltrack":
-            command = " ".join(words[1:3] if words[1] in ("ros", "vision") else words[1:2])
+            command = " ".join(words[1:3] if words[1] in ("ros", "vision", "world")
+                               else words[1:2])
             flags.setdefault(command, set())
         flags[command] |= set(re.findall(r"--[a-z][a-z-]*", line.split("#", 1)[0]))
     return flags

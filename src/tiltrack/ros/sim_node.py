@@ -329,10 +329,9 @@ class SimulatorNode(Node):
         """
         cameras = None
         if self.publish_image:
-            from tiltrack.vision.camera import RenderedCamera, camera_seed
+            from tiltrack.vision.camera import scene_camera
 
-            cameras = {0: RenderedCamera(self.scenario, camera_seed(self.scenario, 0),
-                                         self._keep_frame)}
+            cameras = {0: scene_camera(self.scenario, 0, self._keep_frame)}
         try:
             traces, _ = run_loop([self.scenario], 1, cameras, controller=self, progress=progress)
         except RunInterrupted as stop:

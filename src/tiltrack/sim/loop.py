@@ -64,9 +64,10 @@ from tiltrack.sim import layout as L  # noqa: N812
 from tiltrack.sim import tally
 from tiltrack.sim.result import RunInterrupted
 from tiltrack.sim.tally import TALLY, final_steps, initial_tally, tally_close, tally_step
+from tiltrack.sim.world import World, WorldStep, physics_world
 
 __all__ = ["SUMMARY_ROW", "TRACE_ROW", "WORLD_PARAMS", "WORLD_STATE", "ClosedLoop", "Delivery",
-           "LoopController", "run_loop"]
+           "KinematicWorld", "LoopArrays", "LoopController", "Timing", "run_loop"]
 
 TRACE_ROW = np.dtype([(name, "f8") for name in L.TRACE_COLUMNS])
 """One trace row with its columns named (`layout.TRACE_COLUMNS`); a trace of these rows views
@@ -132,7 +133,8 @@ WORLD_STATE = np.dtype([
     ("rz", "f8"), ("rx", "f8"), ("th", "f8"), ("phi", "f8"),  # the plant
     ("sin_th", "f8"), ("cos_th", "f8"), ("sin_phi", "f8"), ("cos_phi", "f8"),  # this step's
     ("oz", "f8"), ("ox", "f8"), ("oth", "f8"),                # the odometry
-    ("wheels", "f8", (2,)),            # the speeds applied last period (right, left)
+    ("wheels", "f8", (2,)),            # the limited speeds of the last period (right, left)
+    ("applied", "f8", (2,)),           # this period's speeds after quantization (right, left)
     ("residual", "f8", (2,)),          # the quantizer's carried error
     ("meas", "f8", (_HISTORY, 3)),     # ring buffers for the latency: the measured features,
     ("valid", "u1", (_HISTORY,)),      # whether they were a detection (numba: no bool arrays),
@@ -208,11 +210,50 @@ def _whole_pixel_features(f: Vector, wp: Record) -> Any:
     f[2] = right - left
 
 
+class Timing(NamedTuple):
+    """A batch's step settings, as the compiled phases take them."""
+
+    dt: float          # the control period [s]
+    n_steps: int
+    substeps: int      # RK4 steps per period of the continuous hold
+    continuous: bool   # the continuous hold (an ideal run)
+    stride: int        # keep every stride-th trace row
+
+
+class LoopArrays(NamedTuple):
+    """Every array of a batch that the compiled phases read or write, one bundle (a new array
+    is a new field here, not a new argument in each phase)."""
+
+    world: Any         # WORLD_PARAMS, (n,)
+    state: Any         # WORLD_STATE, (n,)
+    ctrl_state: Any    # the controller's state (`controller.initial_controller_state`), (n,)
+    ctrl_params: Any   # its parameters (`controller.controller_params`), (n,)
+    output: Any        # STEP_OUTPUT, (n,)
+    waypoints: Any     # (n, rows, 4): the targets' waypoint tables
+    dropped: Any       # the pre-drawn sensing (`BatchDraws`), (n, steps or 1, ...)
+    noise: Any
+    outlier: Any
+    offset: Any
+    hidden: Any
+    traces: Any        # TRACE_ROW, (n, rows)
+    summary: Any       # SUMMARY_ROW, (n,)
+
+
 @register_jitable
-def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, noise: Vector,
-                 outlier: Vector, offset: Vector, j: int) -> Any:
-    """Steps 1-2 up to the sensor: the target, the exact features, the captured box (with row j
-    of the trial's drawn faults; rows, not views of them, so that a step makes no array)."""
+def _draw_row(k: int, a: Any) -> int:
+    """The row of the pre-drawn sensing at step k (a batch without faults has one of zeros)."""
+    return k if a.dropped.shape[1] > 1 else 0
+
+
+@register_jitable
+def _waypoints(a: Any, i: int) -> Any:
+    return a.waypoints[i, :a.world[i].n_waypoints]
+
+
+@register_jitable
+def _kinematic_truth(t: float, wp: Record, ws: Record, waypoints: Vector) -> Any:
+    """Step 1 in the kinematic world: the target's closed-form state and the exact features
+    (eq. 2) from the plant's pose."""
     tgt = ws.target
     tgt[0], tgt[1], tgt[2], tgt[3], tgt[4], tgt[5] = target_state(
         t, wp.motion, wp.target_start, wp.target_motion, waypoints)
@@ -222,25 +263,33 @@ def _sense_world(k: int, t: float, wp: Record, ws: Record, waypoints: Vector, no
     ws.sin_phi, ws.cos_phi = math.sin(ws.phi), math.cos(ws.phi)
     x_c, y_c, z_c = camera_coordinates_rotated(ws.rz, ws.rx, ws.sin_th, ws.cos_th, ws.sin_phi,
                                                ws.cos_phi, tgt[0], tgt[1], tgt[2], wp.dy)
-    ahead = z_c > MIN_DEPTH
-    f0, f1, f2 = features_from_camera(x_c, y_c, z_c if ahead else 1.0, wp.fx, wp.fy, wp.width)
     tf = ws.true_f
-    if ahead:
-        tf[0], tf[1], tf[2] = f0, f1, f2
+    if z_c > MIN_DEPTH:
+        tf[0], tf[1], tf[2] = features_from_camera(x_c, y_c, z_c, wp.fx, wp.fy, wp.width)
     else:
         tf[0], tf[1], tf[2] = np.nan, np.nan, np.nan
+
+
+@register_jitable
+def _sense(wp: Record, ws: Record, noise: Vector, outlier: Vector, offset: Vector,
+           j: int) -> Any:
+    """Step 2 up to the sensor: the captured box from the exact features (NaN: behind the
+    camera), with row j of the trial's drawn faults (rows, not views of them, so that a step
+    makes no array)."""
+    tf = ws.true_f
+    ahead = not np.isnan(tf[2])
+    f0, f1, f2 = (tf[0], tf[1], tf[2]) if ahead else (0.0, 0.0, 0.0)
     u, v = wp.cx + f0, wp.cy - f1
     ws.detected = (ahead and u >= 0 and u <= wp.image_w and v >= 0 and v <= wp.image_h
                    and f2 > 0)
     # The detection in the controller's pixel convention (its own principal point).
-    g0, g1, g2 = (f0, f1, f2) if ahead else (0.0, 0.0, 0.0)
     c = ws.captured
-    c[0] = g0 + wp.shift[0] + noise[j, 0]
-    c[1] = g1 + wp.shift[1] + noise[j, 1]
-    c[2] = g2 + noise[j, 2]
+    c[0] = f0 + wp.shift[0] + noise[j, 0]
+    c[1] = f1 + wp.shift[1] + noise[j, 1]
+    c[2] = f2 + noise[j, 2]
     ws.wrong[0] = c[0] + offset[j, 0]
     ws.wrong[1] = c[1] + offset[j, 1]
-    ws.wrong[2] = g2 * offset[j, 2]
+    ws.wrong[2] = f2 * offset[j, 2]
     if outlier[j]:
         c[0], c[1], c[2] = ws.wrong[0], ws.wrong[1], ws.wrong[2]
     c[2] = max(c[2], 1.0)  # a box is at least a pixel wide
@@ -328,45 +377,66 @@ def _rk4_period(t0: float, dt: float, substeps: int, wp: Record, cp: Record, way
 
 
 @register_jitable
-def _actuate(k: int, t: float, dt: float, n_steps: int, substeps: int, continuous: bool,
-             stride: int, wp: Record, ws: Record, cp: Record, out: Record, waypoints: Vector,
-             trace: Vector, summary: Record) -> Any:
-    """Steps 4-5: wheels, the trace row, the plant and the odometry over the period."""
-    u = out.command
+def _apply(k: int, t: float, tm: Timing, wp: Record, ws: Record, out: Record, trace: Vector,
+           summary: Record) -> Any:
+    """Step 4 and the trace: the wheel speeds through the nominal wheel base, the robot's
+    limits and quantization (`applied`), the trace row and the tally."""
+    u, dt = out.command, tm.dt
     right, left = wheels_from_unicycle(u[0], u[1], wp.nominal.wheel_base)
     right, left = limit_wheels(right, left, ws.wheels[0], ws.wheels[1], wp.max_wheel_speed,
                                wp.max_wheel_accel, dt, False)
     ws.wheels[0], ws.wheels[1] = right, left
-    right_q, ws.residual[0] = quantize_speed(right, wp.quantum, ws.residual[0],
-                                             wp.error_feedback, wp.max_wheel_speed)
-    left_q, ws.residual[1] = quantize_speed(left, wp.quantum, ws.residual[1], wp.error_feedback,
-                                            wp.max_wheel_speed)
-    v_true, w_true = unicycle_from_wheels(right_q, left_q, wp.wheel_base)
-    v_odo, w_odo = unicycle_from_wheels(right_q, left_q, wp.nominal.wheel_base)
+    ws.applied[0], ws.residual[0] = quantize_speed(right, wp.quantum, ws.residual[0],
+                                                   wp.error_feedback, wp.max_wheel_speed)
+    ws.applied[1], ws.residual[1] = quantize_speed(left, wp.quantum, ws.residual[1],
+                                                   wp.error_feedback, wp.max_wheel_speed)
+    right_q, left_q = ws.applied[0], ws.applied[1]
     ws.min_si = np.fmin(ws.min_si, out.si)
     if out.status != STATUS_OK:
         ws.stopped += 1.0
-    if k % stride == 0 and k // stride < trace.shape[0]:
-        _record(trace[k // stride], t, ws, out, right_q, left_q)
-    tally_step(ws.tally, k, t, dt, n_steps, wp.final_from, wp.image_w, wp.image_h, wp.cx, wp.cy,
-               wp.desired, ws.true_f, u, out.mode, right_q, left_q)
-    if k == n_steps - 1:
+    if k % tm.stride == 0 and k // tm.stride < trace.shape[0]:
+        _record(trace[k // tm.stride], t, ws, out, right_q, left_q)
+    tally_step(ws.tally, k, t, dt, tm.n_steps, wp.final_from, wp.image_w, wp.image_h, wp.cx,
+               wp.cy, wp.desired, ws.true_f, u, out.mode, right_q, left_q)
+    if k == tm.n_steps - 1:
         _summarize(summary, wp, ws, out)
-        tally_close(ws.tally, summary, dt, n_steps)
-    if continuous:
-        # An ideal run: exact parameters, so the odometry is the plant.
-        _rk4_period(t, dt, substeps, wp, cp, waypoints, ws)
-        ws.oz, ws.ox, ws.oth = ws.rz, ws.rx, ws.th
+        tally_close(ws.tally, summary, dt, tm.n_steps)
+
+
+@register_jitable
+def _odometry(wp: Record, ws: Record, right: float, left: float, dt: float, exact: bool,
+              z: float, x: float, th: float) -> Any:
+    """The odometry over the period from the wheel speeds its encoders give, through the
+    nominal wheel base; `exact`: the plant moved by the same arc from the same pose, to
+    (z, x, th) (the same numbers, without their rounding)."""
+    if exact:
+        ws.oz, ws.ox, ws.oth = z, x, th
     else:
-        rz, rx, th = ws.rz, ws.rx, ws.th
-        ws.rz, ws.rx, ws.th = unicycle_arc_turned(rz, rx, th, ws.sin_th, ws.cos_th, v_true,
-                                                  w_true, dt)
-        ws.phi = tilt_after(ws.phi, u[2], wp.max_tilt_rate, wp.tilt_min, wp.tilt_max, dt)
-        if (v_odo == v_true and w_odo == w_true and ws.oz == rz and ws.ox == rx
-                and ws.oth == th):
-            ws.oz, ws.ox, ws.oth = ws.rz, ws.rx, ws.th  # exact odometry: the same arc
-        else:
-            ws.oz, ws.ox, ws.oth = unicycle_arc(ws.oz, ws.ox, ws.oth, v_odo, w_odo, dt)
+        v_odo, w_odo = unicycle_from_wheels(right, left, wp.nominal.wheel_base)
+        ws.oz, ws.ox, ws.oth = unicycle_arc(ws.oz, ws.ox, ws.oth, v_odo, w_odo, dt)
+
+
+@register_jitable
+def _kinematic_advance(t: float, tm: Timing, wp: Record, ws: Record, cp: Record,
+                       out: Record, waypoints: Vector) -> Any:
+    """Step 5 in the kinematic world: the plant over the period (eq. 1 through the true wheel
+    base: the exact arc under the zero-order hold, or RK4 with the law of eq. 12 at every
+    stage) and the tilt joint; then the odometry."""
+    dt = tm.dt
+    if tm.continuous:
+        # An ideal run: exact parameters, so the odometry is the plant.
+        _rk4_period(t, dt, tm.substeps, wp, cp, waypoints, ws)
+        ws.oz, ws.ox, ws.oth = ws.rz, ws.rx, ws.th
+        return
+    right, left = ws.applied[0], ws.applied[1]
+    v_true, w_true = unicycle_from_wheels(right, left, wp.wheel_base)
+    v_odo, w_odo = unicycle_from_wheels(right, left, wp.nominal.wheel_base)
+    rz, rx, th = ws.rz, ws.rx, ws.th
+    ws.rz, ws.rx, ws.th = unicycle_arc_turned(rz, rx, th, ws.sin_th, ws.cos_th, v_true, w_true,
+                                              dt)
+    ws.phi = tilt_after(ws.phi, out.command[2], wp.max_tilt_rate, wp.tilt_min, wp.tilt_max, dt)
+    _odometry(wp, ws, right, left, dt, v_odo == v_true and w_odo == w_true and ws.oz == rz
+              and ws.ox == rx and ws.oth == th, ws.rz, ws.rx, ws.th)
 
 
 @register_jitable
@@ -401,19 +471,19 @@ def _summarize(summary: Record, wp: Record, ws: Record, out: Record) -> Any:
 
 
 @register_jitable
-def _steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous: bool, stride: int,
-           wp: Record, ws: Record, cs: Record, cp: Record, out: Record, waypoints: Vector,
-           dropped: Vector, noise: Vector, outlier: Vector, offset: Vector, hidden: Vector,
-           trace: Vector, summary: Record) -> Any:
-    """Steps k0 .. k1 - 1 of one trial."""
+def _steps(k0: int, k1: int, tm: Timing, a: LoopArrays, i: int) -> Any:
+    """Steps k0 .. k1 - 1 of trial i in the kinematic world, every phase compiled."""
+    wp, ws, cs, cp, out = a.world[i], a.state[i], a.ctrl_state[i], a.ctrl_params[i], a.output[i]
+    waypoints = _waypoints(a, i)
     for k in range(k0, k1):
-        t = k * dt
-        j = k if dropped.shape[0] > 1 else 0  # a batch without faults has one row of zeros
-        _sense_world(k, t, wp, ws, waypoints, noise, outlier, offset, j)
-        _deliver(k, t, dt, wp, ws, dropped[j], hidden[j])
-        _control(t, dt, wp, ws, cs, cp, out)
-        _actuate(k, t, dt, n_steps, substeps, continuous, stride, wp, ws, cp, out, waypoints,
-                 trace, summary)
+        t = k * tm.dt
+        j = _draw_row(k, a)
+        _kinematic_truth(t, wp, ws, waypoints)
+        _sense(wp, ws, a.noise[i], a.outlier[i], a.offset[i], j)
+        _deliver(k, t, tm.dt, wp, ws, a.dropped[i, j], a.hidden[i, j])
+        _control(t, tm.dt, wp, ws, cs, cp, out)
+        _apply(k, t, tm, wp, ws, out, a.traces[i], a.summary[i])
+        _kinematic_advance(t, tm, wp, ws, cp, out, waypoints)
 
 
 _SOURCES = (*SOURCES, actuation, sensing, L, tally, sys.modules[__name__])
@@ -422,45 +492,75 @@ _parallel = compiled_kernel(*_SOURCES, parallel=True)
 
 
 @_parallel
-def _run_steps(k0: int, k1: int, dt: float, n_steps: int, substeps: int, continuous: bool,
-               stride: int, wp: Any, ws: Any, cs: Any, cp: Any, out: Any, waypoints: Any,
-               dropped: Any, noise: Any, outlier: Any, offset: Any, hidden: Any, traces: Any,
-               summary: Any) -> None:
-    for i in prange(wp.shape[0]):
-        _steps(k0, k1, dt, n_steps, substeps, continuous, stride, wp[i], ws[i], cs[i], cp[i],
-               out[i], waypoints[i, :wp[i].n_waypoints], dropped[i], noise[i], outlier[i],
-               offset[i], hidden[i], traces[i], summary[i])
+def _run_steps(k0: int, k1: int, tm: Timing, a: LoopArrays) -> None:
+    for i in prange(a.world.shape[0]):
+        _steps(k0, k1, tm, a, i)
+
+
+# The phases one step at a time, for all trials, with Python between them (a camera, an
+# outside controller, a world that is not compiled).
+
+@_kernel
+def _truth_batch(k: int, tm: Timing, a: LoopArrays) -> None:
+    for i in range(a.world.shape[0]):
+        _kinematic_truth(k * tm.dt, a.world[i], a.state[i], _waypoints(a, i))
 
 
 @_kernel
-def _sense_batch(k: int, dt: float, wp: Any, ws: Any, waypoints: Any, noise: Any, outlier: Any,
-                 offset: Any) -> None:
-    for i in range(wp.shape[0]):
-        j = k if noise.shape[1] > 1 else 0
-        _sense_world(k, k * dt, wp[i], ws[i], waypoints[i, :wp[i].n_waypoints], noise[i],
-                     outlier[i], offset[i], j)
+def _sense_batch(k: int, a: LoopArrays) -> None:
+    j = _draw_row(k, a)
+    for i in range(a.world.shape[0]):
+        _sense(a.world[i], a.state[i], a.noise[i], a.outlier[i], a.offset[i], j)
 
 
 @_kernel
-def _deliver_batch(k: int, dt: float, wp: Any, ws: Any, dropped: Any, hidden: Any) -> None:
-    for i in range(wp.shape[0]):
-        j = k if dropped.shape[1] > 1 else 0
-        _deliver(k, k * dt, dt, wp[i], ws[i], dropped[i, j], hidden[i, j])
+def _deliver_batch(k: int, tm: Timing, a: LoopArrays) -> None:
+    j = _draw_row(k, a)
+    for i in range(a.world.shape[0]):
+        _deliver(k, k * tm.dt, tm.dt, a.world[i], a.state[i], a.dropped[i, j], a.hidden[i, j])
 
 
 @_kernel
-def _control_batch(k: int, dt: float, wp: Any, ws: Any, cs: Any, cp: Any, out: Any) -> None:
-    for i in range(wp.shape[0]):
-        _control(k * dt, dt, wp[i], ws[i], cs[i], cp[i], out[i])
+def _control_batch(k: int, tm: Timing, a: LoopArrays) -> None:
+    for i in range(a.world.shape[0]):
+        _control(k * tm.dt, tm.dt, a.world[i], a.state[i], a.ctrl_state[i], a.ctrl_params[i],
+                 a.output[i])
 
 
 @_kernel
-def _actuate_batch(k: int, dt: float, n_steps: int, substeps: int, continuous: bool,
-                   stride: int, wp: Any, ws: Any, cp: Any, out: Any, waypoints: Any,
-                   traces: Any, summary: Any) -> None:
-    for i in range(wp.shape[0]):
-        _actuate(k, k * dt, dt, n_steps, substeps, continuous, stride, wp[i], ws[i], cp[i],
-                 out[i], waypoints[i, :wp[i].n_waypoints], traces[i], summary[i])
+def _apply_batch(k: int, tm: Timing, a: LoopArrays) -> None:
+    for i in range(a.world.shape[0]):
+        _apply(k, k * tm.dt, tm, a.world[i], a.state[i], a.output[i], a.traces[i],
+               a.summary[i])
+
+
+@_kernel
+def _advance_batch(k: int, tm: Timing, a: LoopArrays) -> None:
+    for i in range(a.world.shape[0]):
+        _kinematic_advance(k * tm.dt, tm, a.world[i], a.state[i], a.ctrl_params[i],
+                           a.output[i], _waypoints(a, i))
+
+
+@_kernel
+def _odometry_batch(tm: Timing, a: LoopArrays, wheel_speeds: Any, slip_free: Any,
+                    pose: Any) -> None:
+    """A world's step: the odometry from its encoders (the truth still the period's start)."""
+    for i in range(a.world.shape[0]):
+        wp, ws = a.world[i], a.state[i]
+        exact = (slip_free[i] and wp.nominal.wheel_base == wp.wheel_base and ws.oz == ws.rz
+                 and ws.ox == ws.rx and ws.oth == ws.th)
+        _odometry(wp, ws, wheel_speeds[i, 0], wheel_speeds[i, 1], tm.dt, exact, pose[i, 0],
+                  pose[i, 1], pose[i, 2])
+
+
+@_kernel
+def _pose_trig_batch(a: LoopArrays) -> None:
+    """The sines and cosines of a world's heading and tilt, as the kinematic truth takes
+    them."""
+    for i in range(a.world.shape[0]):
+        ws = a.state[i]
+        ws.sin_th, ws.cos_th = math.sin(ws.th), math.cos(ws.th)
+        ws.sin_phi, ws.cos_phi = math.sin(ws.phi), math.cos(ws.phi)
 
 
 def _chunk_steps(n_trials: int) -> int:
@@ -547,10 +647,14 @@ class ClosedLoop:
         Index of the first of them in a larger batch (picks their seeds).
     reuse : BatchDraws, optional
         The draws' arrays of the batch's previous block, to draw into.
+    physics : World, optional
+        A world in Python (`tiltrack.sim.world`) for these trials, stepped by `step_around`;
+        None: the kinematic world, compiled into the loop.
     """
 
     def __init__(self, scenarios: Sequence[Scenario], record_stride: int | None = 1,
-                 first_trial: int = 0, reuse: BatchDraws | None = None) -> None:
+                 first_trial: int = 0, reuse: BatchDraws | None = None,
+                 physics: "World | None" = None) -> None:
         # The records are built once per distinct scenario object ([s] * 10_000 is one).
         by_id = {id(s): s for s in scenarios}  # in the order they first appear
         slot = {key: i for i, key in enumerate(by_id)}
@@ -575,30 +679,48 @@ class ClosedLoop:
         self.draws = sensing_draws(scenarios, first_trial, reuse)
         self.traces = np.zeros((n, self.n_rec), TRACE_ROW)
         self.summary = np.zeros(n, SUMMARY_ROW)
+        self.timing = Timing(sim.dt, n_steps, sim.substeps, sim.hold == "continuous",
+                             self.stride)
+        d = self.draws
+        self.arrays = LoopArrays(world, self.world_state, self.state, params, self.output,
+                                 self.waypoints, d.dropped, d.noise, d.outlier, d.offset,
+                                 d.hidden, self.traces, self.summary)
+        self.physics = physics
+        self._truth: WorldStep | None = None
         self.done = 0
 
     def run(self, k1: int) -> None:
-        """Simulate up to (not including) step k1."""
-        sim, d = self.simulation, self.draws
-        _run_steps(self.done, k1, self.dt, self.n_steps, sim.substeps,
-                   sim.hold == "continuous", self.stride, self.world, self.world_state,
-                   self.state, self.params, self.output, self.waypoints, d.dropped, d.noise,
-                   d.outlier, d.offset, d.hidden, self.traces, self.summary)
+        """Simulate up to (not including) step k1 (the kinematic world, every phase compiled)."""
+        if self.physics is not None:
+            raise RuntimeError("ClosedLoop.run: a world that is not compiled steps with "
+                               "step_around")
+        _run_steps(self.done, k1, self.timing, self.arrays)
         self.done = k1
 
     def step_around(self, cameras: Mapping[int, Any],
                     controller: "LoopController | None") -> None:
-        """Simulate the next step with cameras and/or an outside controller in Python.
+        """Simulate the next step with cameras, an outside controller or a world in Python.
 
         The same phases as `run`, with each camera's detection in place of the exact features
-        of its trial (a miss is a dropped frame; an outlier still replaces it), and the
-        commands of `controller` (all trials) in place of the onboard controller's.
+        of its trial (a miss is a dropped frame; an outlier still replaces it), the commands of
+        `controller` (all trials) in place of the onboard controller's, and the world's truth
+        and motion from `physics` (`tiltrack.sim.world.World`) where it is not kinematic.
         """
         if self.done == 0:
             self._compile_phases()
-        k, dt, sim, d = self.done, self.dt, self.simulation, self.draws
+            for i, eye in cameras.items():  # a camera of the world's own renders its trial
+                bind = getattr(eye, "bind_world", None)
+                if bind is not None and self.physics is not None:
+                    bind(self.physics, i)
+        k, dt, tm, a, d = self.done, self.dt, self.timing, self.arrays, self.draws
         ws, out = self.world_state, self.output
-        _sense_batch(k, dt, self.world, ws, self.waypoints, d.noise, d.outlier, d.offset)
+        if self.physics is None:
+            _truth_batch(k, tm, a)
+        else:
+            truth = self.physics.reset() if k == 0 else self._truth
+            assert truth is not None  # (advanced at the step before)
+            self._take_truth(truth)
+        _sense_batch(k, a)
         for i, eye in cameras.items():
             w = ws[i]
             box = eye.see(k * dt, k, (float(w["rz"]), float(w["rx"]), float(w["th"]),
@@ -609,9 +731,9 @@ class ClosedLoop:
                 w["captured"] = (box[0] + shift[0], box[1] + shift[1], box[2])
             elif box is not None:
                 w["captured"] = w["wrong"]
-        _deliver_batch(k, dt, self.world, ws, d.dropped, d.hidden)
+        _deliver_batch(k, tm, a)
         if controller is None:
-            _control_batch(k, dt, self.world, ws, self.state, self.params, out)
+            _control_batch(k, tm, a)
         else:
             answer = controller.step(
                 k * dt, dt, Delivery(ws["z"].copy(), ws["delivered"].copy(), ws["t_cap"].copy(),
@@ -619,21 +741,43 @@ class ClosedLoop:
                 np.stack([ws["oz"], ws["ox"], ws["oth"]], axis=1), ws["phi"].copy(),
                 ws["target"][:, 3:6].copy())
             out[:] = answer
-        _actuate_batch(k, dt, self.n_steps, sim.substeps, sim.hold == "continuous", self.stride,
-                       self.world, ws, self.params, out, self.waypoints, self.traces,
-                       self.summary)
+        _apply_batch(k, tm, a)
+        if self.physics is None:
+            _advance_batch(k, tm, a)
+        else:
+            truth = self._truth = self.physics.advance(ws["applied"].copy(),
+                                                       out["command"][:, 2].copy())
+            _odometry_batch(tm, a, np.ascontiguousarray(truth.wheel_speeds, np.float64),
+                            np.ascontiguousarray(truth.slip_free, np.bool_),
+                            np.ascontiguousarray(truth.pose, np.float64))
         self.done = k + 1
+
+    def _take_truth(self, truth: "WorldStep") -> None:
+        """A world's truth at this step into the loop's state (what `_kinematic_truth` gives in
+        the kinematic world)."""
+        ws = self.world_state
+        for j, name in enumerate(("rz", "rx", "th", "phi")):
+            ws[name] = truth.pose[:, j]
+        _pose_trig_batch(self.arrays)
+        ws["target"] = truth.target
+        ws["true_f"] = truth.features
 
     def _compile_phases(self) -> None:
         """Compile (or load) the phase kernels on copies of the state: a loop paced by the wall
         clock (the ROS 2 simulator node) must not wait for the compiler after its first step."""
-        sim, d, ws, out = self.simulation, self.draws, self.world_state.copy(), self.output.copy()
-        _sense_batch(0, self.dt, self.world, ws, self.waypoints, d.noise, d.outlier, d.offset)
-        _deliver_batch(0, self.dt, self.world, ws, d.dropped, d.hidden)
-        _control_batch(0, self.dt, self.world, ws, self.state.copy(), self.params, out)
-        _actuate_batch(0, self.dt, self.n_steps, sim.substeps, False, self.stride, self.world,
-                       ws, self.params, out, self.waypoints, self.traces.copy(),
-                       self.summary.copy())
+        tm = self.timing._replace(continuous=False)
+        a = self.arrays._replace(state=self.world_state.copy(),
+                                 ctrl_state=self.state.copy(), output=self.output.copy(),
+                                 traces=self.traces.copy(), summary=self.summary.copy())
+        _truth_batch(0, tm, a)
+        _sense_batch(0, a)
+        _deliver_batch(0, tm, a)
+        _control_batch(0, tm, a)
+        _apply_batch(0, tm, a)
+        _advance_batch(0, tm, a)
+        _odometry_batch(tm, a, np.zeros((self.n_trials, 2)), np.zeros(self.n_trials, np.bool_),
+                        np.zeros((self.n_trials, 4)))
+        _pose_trig_batch(a)
 
     def result(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(traces, summary) as float arrays of the steps done (`layout` columns)."""
@@ -645,6 +789,47 @@ class ClosedLoop:
                                                             len(L.SUMMARY_COLUMNS))
             return traces, summary.copy()
         return traces, _partial_summary(traces, self.world, self.world_state)
+
+
+class KinematicWorld:
+    """The kinematic world (eq. 1 with the true parameters) through the `World` protocol: the
+    same compiled truth and plant as the loop's own kernels, on arrays of its own. The loop
+    never needs it (it compiles this world in); it shows that the seam carries the same loop.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        One per trial (the zero-order hold).
+    first_trial : int
+        Their place in a larger batch (the kinematic world draws nothing).
+    """
+
+    def __init__(self, scenarios: Sequence[Scenario], first_trial: int = 0) -> None:
+        self._own = ClosedLoop(scenarios, None, first_trial)
+        self._k = 0
+
+    def reset(self) -> WorldStep:
+        own = self._own
+        own.world_state[:] = initial_world_state(own.world)
+        self._k = 0
+        _truth_batch(0, own.timing, own.arrays)
+        return self._step(np.zeros((own.n_trials, 2)))
+
+    def advance(self, wheel_speeds: NDArray[np.float64],
+                tilt_command: NDArray[np.float64]) -> WorldStep:
+        own = self._own
+        own.world_state["applied"] = wheel_speeds
+        own.output["command"][:, 2] = tilt_command
+        _advance_batch(self._k, own.timing, own.arrays)
+        self._k += 1
+        _truth_batch(self._k, own.timing, own.arrays)
+        return self._step(np.array(wheel_speeds, np.float64))  # its encoders are exact
+
+    def _step(self, wheel_speeds: NDArray[np.float64]) -> WorldStep:
+        ws = self._own.world_state
+        return WorldStep(np.stack([ws["rz"], ws["rx"], ws["th"], ws["phi"]], axis=1),
+                         ws["target"].copy(), ws["true_f"].copy(), wheel_speeds,
+                         np.ones(len(ws), np.bool_))
 
 
 def batch_simulation(scenarios: Sequence[Scenario]) -> Simulation:
@@ -712,15 +897,17 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
         raise ParameterError("simulation.hold: a loop through a camera or an outside "
                              "controller runs under the zero-order hold (got 'continuous')")
     block = n
-    if record_stride is None and not eyes and controller is None:
+    if record_stride is None and not eyes and controller is None \
+            and all(s.world.engine == "kinematic" for s in scenarios):
         block = max(1, min(n, _DRAW_BYTES // (n_steps * _DRAWN_PER_STEP)))
     summaries: list[NDArray[np.float64]] = []
     draws = None
     for first in range(0, n, block):
-        loop = ClosedLoop(scenarios[first:first + block], record_stride, first_trial + first,
-                          draws)
+        part = scenarios[first:first + block]
+        loop = ClosedLoop(part, record_stride, first_trial + first, draws,
+                          physics_world(part, first_trial + first))
         draws = loop.draws
-        around = bool(eyes) or controller is not None
+        around = bool(eyes) or controller is not None or loop.physics is not None
         chunk = 1 if around else (n_steps if progress is None else _chunk_steps(loop.n_trials))
         try:
             while loop.done < n_steps:
@@ -748,12 +935,12 @@ def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
     if all(s.vision.detector == "none" for s in scenarios):
         return {}
     try:
-        from tiltrack.vision.camera import RenderedCamera, camera_seed
+        from tiltrack.vision.camera import scene_camera
     except ImportError as exc:
         raise ParameterError(f"vision.detector: needs the vision extra "
                              f"({install_hint('vision')}): {exc}") from exc
 
-    return {i: RenderedCamera(s, camera_seed(s, i)) for i, s in enumerate(scenarios)
+    return {i: scene_camera(s, i) for i, s in enumerate(scenarios)
             if s.vision.detector != "none"}
 
 
