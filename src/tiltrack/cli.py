@@ -493,6 +493,8 @@ def _live(args: argparse.Namespace) -> int:
 
 
 def _robustness(out: Path, trials: int) -> None:
+    import importlib.util
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -503,12 +505,18 @@ def _robustness(out: Path, trials: int) -> None:
 
     writers: dict[str, Any] = {}
     numbers: dict[str, Any] = {}
-    names = ("estimator", "noise", "quantization", "singularity", "loss", "occlusion",
-             "theorem2")
-    with progress_bar(len(names), "robustness", unit="study") as progress:
-        for done, name in enumerate(names, 1):
-            run = getattr(studies, f"{name}_study")
-            study = run(trials=trials) if name == "theorem2" else run()
+    names = ("estimator", "noise", "quantization", "singularity", "loss", "occlusion")
+    runners: dict[str, Any] = {name: getattr(studies, f"{name}_study") for name in names}
+    runners["theorem2"] = lambda: studies.theorem2_study(trials=trials)
+    if importlib.util.find_spec("mujoco") is not None:  # the physics extra
+        from tiltrack.experiments.physics import physics_study
+
+        runners["physics"] = physics_study
+    else:
+        print(f"  physics: left out (needs the physics extra: {install_hint('physics')})")
+    with progress_bar(len(runners), "robustness", unit="study") as progress:
+        for done, (name, run) in enumerate(runners.items(), 1):
+            study = run()
             numbers[name] = study.metrics
             figures = {name: getattr(plotting, f"{name}_figure")(study)}
             if name == "theorem2":
@@ -538,10 +546,23 @@ def _robustness(out: Path, trials: int) -> None:
     t2 = numbers["theorem2"]["moving"]
     print(f"theorem 2: steady x_e offset {t2['steady_offset_px'][0]:.3g} px plain, "
           f"{t2['steady_offset_with_integral_px'][0]:.3g} px with integral action")
+    if "physics" in numbers:
+        from tiltrack.experiments.physics import ERROR_SCENARIO, LOSS_SCENARIO
+
+        ph = numbers["physics"]
+        rms, lost = ph[ERROR_SCENARIO], ph[LOSS_SCENARIO]
+        print(f"physics: paper's path within {1000 * ph['paper']['path_gap_max_m']:.1f} mm of "
+              f"the kinematic world's; over the wheels' time constants and the frictions, "
+              f"{ERROR_SCENARIO}'s RMS image error {np.min(rms['rms_error_px']):.2f}-"
+              f"{np.max(rms['rms_error_px']):.2f} px (kinematic "
+              f"{rms['kinematic_rms_error_px']:.2f}), {LOSS_SCENARIO}'s time lost "
+              f"{np.min(lost['time_lost_s']):.2f}-{np.max(lost['time_lost_s']):.2f} s "
+              f"(kinematic {lost['kinematic_time_lost_s']:.2f})")
     print(f"wrote {len(written)} files to {out}")
 
 
-def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
+def _suite(out: Path, controllers: Sequence[str] | None, seeds: int,
+           engine: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -556,9 +577,10 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int) -> None:
         if kind not in CONTROLLER_KINDS:
             raise ParameterError(f"--controllers: must be among {', '.join(CONTROLLER_KINDS)} "
                                  f"(got {kind!r})")
+    world = _with_world(Scenario(), engine).world.engine  # (the physics extra checked)
     total = len(suite.SUITE) * len(kinds) * seeds
     with progress_bar(total, "suite", unit="trial") as progress:
-        rows = suite.run_suite(kinds, seeds, progress=progress)
+        rows = suite.run_suite(kinds, seeds, progress=progress, engine=world)
     names, scenarios, mean, spread = suite.summary_table(rows)
     columns = suite.rows_columns(rows)
     writers: dict[str, Any] = {"suite.csv": text_writer(columns_csv(columns)),
@@ -680,6 +702,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="controller kinds (default: all: tsai_song ibvs pid pbvs)")
     su.add_argument("--seeds", type=TRIALS, default=4,
                     help="seeded trials per controller and scenario (default 4)")
+    su.add_argument("--world", choices=list(WORLD_ENGINES),
+                    help="the world every trial runs in (default kinematic)")
     su.add_argument("--out", required=True, type=Path, help="output folder")
     sw = sub.add_parser("sweep", help="a Monte Carlo sweep over scenario keys, on Dask")
     sw.add_argument("spec", help="the sweep spec (TOML), or the name of one that ships: "
@@ -843,7 +867,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "robustness":
             _robustness(args.out, args.trials)
         elif args.command == "suite":
-            _suite(args.out, args.controllers, args.seeds)
+            _suite(args.out, args.controllers, args.seeds, args.world)
         elif args.command == "sweep":
             _sweep(args)
         elif args.command == "ros":

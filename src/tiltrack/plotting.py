@@ -447,3 +447,50 @@ def sweep_maps(spec: Any, points: list[tuple[float, ...]], mean: NDArray[np.floa
         ax.set_title(title)
     fig.suptitle(f"Sweep of '{spec.base.name}', {spec.trials} trials a point")
     return fig
+
+
+def physics_figure(study: Any) -> Figure:
+    """The physics study (`tiltrack.experiments.physics`): the paper's run in the kinematic
+    and the MuJoCo world (paths; the image errors' difference), the `square` walk's image
+    error and the `lost` dash's time lost against the wheels' time constant, per floor
+    friction, with the kinematic world's value."""
+    fig = Figure(figsize=(15, 4.2), layout="constrained")
+    axes = fig.subplots(1, 4)
+    k, p = study.kinematic, study.physical
+    ax = axes[0]
+    ax.plot(k["robot_x"], k["robot_z"], color="k", lw=1.0, label="robot, kinematic")
+    ax.plot(p["robot_x"], p["robot_z"], color="tab:blue", lw=1.0, ls="--",
+            label="robot, MuJoCo")
+    ax.plot(k["target_x"], k["target_z"], color="tab:red", lw=0.8, ls=":", label="target")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.invert_xaxis()  # +x is to the left in the paper's frame
+    ax.set_xlabel("x [m] (left)")
+    ax.set_ylabel("z [m] (forward)")
+    ax.set_title("(a) 'paper': paths in both worlds")
+    ax.legend(fontsize="x-small")
+    ax.grid(alpha=0.3)
+    t = k["t"]
+    colors = ("tab:blue", "tab:orange", "tab:green")
+    for i, (name, color) in enumerate(zip(ERROR_NAMES, colors, strict=True)):
+        axes[1].plot(t, p.errors[:, i] - k.errors[:, i], color=color, lw=1.0, label=name)
+    _time_axes(axes[1], "(b) 'paper': image errors, MuJoCo - kinematic", "[px]")
+    ticks = list(study.time_constants)
+    for ax, data, base, title, unit in (
+            (axes[2], study.rms_px, study.kinematic_rms_px, "(c) 'square': RMS image error",
+             "[px] (second half)"),
+            (axes[3], study.time_lost_s, study.kinematic_time_lost_s, "(d) 'lost': time lost",
+             "[s]")):
+        for row, friction in zip(data, study.frictions, strict=True):
+            ax.plot(ticks, row, marker="o", ms=4, lw=1.0, label=f"MuJoCo, friction {friction:g}")
+        ax.axhline(base, color="k", ls="--", lw=1.0, label="kinematic world")
+        ax.set_xscale("log")
+        ax.set_xticks(ticks, [f"{tau:g}" for tau in ticks])
+        ax.minorticks_off()
+        ax.set_xlabel("wheel time constant [s]")
+        ax.set_ylabel(unit)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small")
+    fig.suptitle("The physics world: a body with mass, motors with a bandwidth, a floor with "
+                 "friction (MuJoCo), against the kinematic world of eq. 1")
+    return fig

@@ -317,6 +317,7 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
                     "d_x_meas": np.where(valid, z_meas[:, 2], np.nan),
                     "wheel_r": right_q, "wheel_l": left_q, "status": status, "mode": mode,
                     "noise_px_est": out.noise_px,
+                    "odom_z": oz, "odom_x": ox, "odom_theta": oth,
                 }
                 if k % stride == 0 and n_rec:
                     traces[:, k // stride] = np.stack([rec[c] for c in L.TRACE_COLUMNS], axis=1)

@@ -200,3 +200,21 @@ def test_the_law_in_the_default_physics_world(mujoco: Any) -> None:
     speed = np.hypot(np.diff(lost["robot_z"][stop:stop + 3]),
                      np.diff(lost["robot_x"][stop:stop + 3])) / dt
     assert np.all(speed < 0.005), speed
+
+
+def test_the_traces_odometry_is_the_encoders_and_drifts_where_the_wheels_slip(
+        mujoco: Any) -> None:
+    # The paper's first 30 s: exact in the kinematic world (its wheels never slip and the
+    # wheel base is the true one); within millimetres of MuJoCo's truth on the default floor;
+    # centimetres off on friction 0.05, where starting and turning slip the wheels.
+    paper = load_builtin("paper")
+    paper = dataclasses.replace(paper, simulation=dataclasses.replace(paper.simulation,
+                                                                      duration=30.0))
+
+    def drift(scenario: Scenario) -> float:
+        r = simulate(scenario)
+        return float(np.max(np.hypot(r["odom_z"] - r["robot_z"], r["odom_x"] - r["robot_x"])))
+
+    assert drift(paper) == 0.0
+    assert drift(in_mujoco(paper)) < 0.005
+    assert drift(in_mujoco(paper, friction=0.05)) > 0.02

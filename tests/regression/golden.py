@@ -15,15 +15,20 @@ from numpy.typing import NDArray
 
 from tiltrack.scenario import builtin_names, load_builtin
 from tiltrack.sim.engine import simulate_batch
+from tiltrack.sim.layout import TRACE_COLUMNS
 
 TRIALS = 3
 STRIDE = 30  # [steps]: a row a second at 30 Hz
+GOLDEN_COLUMNS = TRACE_COLUMNS[:TRACE_COLUMNS.index("noise_px_est") + 1]
+"""The trace's columns when the traces were recorded (columns are appended since: the test
+compares these)."""
 FACE_SECONDS = 10.0
 PATH = Path(__file__).with_name("golden_traces.npz")
 
 
 def golden_batch(name: str) -> NDArray[np.float64]:
-    """(trials, rows, columns): the kept rows of a built-in scenario's golden batch."""
+    """(trials, rows, columns): the kept rows of a built-in scenario's golden batch, in
+    `GOLDEN_COLUMNS`."""
     scenario = load_builtin(name)
     trials = TRIALS
     if scenario.vision.detector != "none":
@@ -32,7 +37,7 @@ def golden_batch(name: str) -> NDArray[np.float64]:
             scenario.simulation, duration=FACE_SECONDS))
     traces = simulate_batch([scenario] * trials).traces
     keep = np.unique(np.r_[np.arange(0, traces.shape[1], STRIDE), traces.shape[1] - 1])
-    return traces[:, keep]
+    return traces[:, keep][:, :, [TRACE_COLUMNS.index(c) for c in GOLDEN_COLUMNS]]
 
 
 def record(path: Path = PATH) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import require_extra
-from tests.regression.golden import PATH, TRIALS, golden_batch
+from tests.regression.golden import GOLDEN_COLUMNS, PATH, TRIALS, golden_batch
 from tiltrack.scenario import builtin_names, load_builtin
 from tiltrack.sim.layout import TRACE_COLUMNS
 
@@ -22,7 +22,8 @@ def golden() -> dict[str, np.ndarray]:
 def test_every_built_in_scenario_has_golden_traces(golden: dict[str, np.ndarray]) -> None:
     assert set(golden) == set(builtin_names())
     for name, traces in golden.items():
-        assert traces.shape[2] == len(TRACE_COLUMNS), name
+        assert traces.shape[2] == len(GOLDEN_COLUMNS), name
+    assert TRACE_COLUMNS[:len(GOLDEN_COLUMNS)] == GOLDEN_COLUMNS  # only appended since
     # The trials of a batch draw their faults apart: the golden traces hold several draws.
     noisy = golden["noisy"]
     assert noisy.shape[0] == TRIALS

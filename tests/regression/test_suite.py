@@ -43,6 +43,25 @@ def test_the_mirrored_circle_gives_the_mirrored_result(kind: str) -> None:
         assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9), metric
 
 
+def test_the_mirrored_circle_in_the_physics_world_gives_the_mirrored_result() -> None:
+    # MuJoCo's robot is symmetric about its axis, as its floor is: from the same unperturbed
+    # start, the mirrored circles' metrics are the same there too (to 1e-12 here).
+    require_extra("mujoco")
+    import dataclasses
+
+    for kind in ("tsai_song", "pid"):
+        left, right = (simulate_batch([dataclasses.replace(s, world=dataclasses.replace(
+            s.world, engine="mujoco"))], record_stride=None).metrics(0)
+            for s in (suite.suite_scenario(name, kind) for name in ("circle_left",
+                                                                    "circle_right")))
+        for metric in suite.METRICS:
+            assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9), metric
+    # run_suite's trials run in the world it is given.
+    physical = suite.run_suite(["tsai_song"], 1, ["circle_left"], engine="mujoco")[0].metrics
+    kinematic = suite.run_suite(["tsai_song"], 1, ["circle_left"])[0].metrics
+    assert physical["rms_error_px"] != kinematic["rms_error_px"]
+
+
 @pytest.mark.parametrize("kind", CONTROLLER_KINDS)
 def test_the_loop_tallies_the_metrics_of_its_trace(kind: str) -> None:
     # Kept without a trace, step by step in the compiled loop (`tiltrack.sim.tally`), the

@@ -323,3 +323,33 @@ def test_a_sweep_on_a_separate_scheduler_and_worker_is_the_sweep_in_process(
     assert main(["sweep", str(spec), "--out", str(tmp_path / "here"), "--in-process"]) == 0
     tables = [(tmp_path / d / "trials.csv").read_text() for d in ("remote", "here")]
     assert tables[0] == tables[1] and len(list(csv.DictReader(tables[0].splitlines()))) == 18
+
+
+PHYSICS_SPEC = """
+base = "base.toml"
+trials = 2
+chunk = 3
+[[axis]]
+key = "world.friction"
+values = [0.05, 1.0]
+[[axis]]
+key = "world.wheel_gain"
+values = [0.01, 0.05]
+"""
+
+
+def test_a_sweep_over_the_physics_worlds_keys_on_dask_is_the_sweep_in_process(
+        tmp_path: Path) -> None:
+    # `world.*` keys as axes, on a base in MuJoCo (the physics extra): the same numbers on a
+    # local Dask cluster as in process, and the floor and the motors change them.
+    require_extra("mujoco")
+    require_extra("dask.distributed")
+    folder = tmp_path / "spec"
+    path = write_spec(folder, spec=PHYSICS_SPEC)
+    (folder / "base.toml").write_text(BASE + '[world]\nengine = "mujoco"\n')
+    spec = sweep.load_spec(path, _resolve)
+    here = sweep.run_sweep(spec, tmp_path / "here", in_process=True)
+    on_dask = sweep.run_sweep(spec, tmp_path / "dask", workers=2)
+    np.testing.assert_array_equal(plain(here), plain(on_dask))
+    errors = here["rms_error_px"].reshape(4, 2)  # (points, trials)
+    assert len({round(float(e), 9) for e in errors[:, 0]}) == 4

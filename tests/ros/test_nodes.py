@@ -34,13 +34,15 @@ from tiltrack.sim.loop import run_loop  # noqa: E402
 READY = "tracking on"
 
 
-def pure_trace(duration: float) -> np.ndarray:
+def pure_trace(duration: float, engine: str = "kinematic") -> np.ndarray:
     """The pure simulation of what the two nodes run: the world of `tiltrack ros sim paper`
-    and the controller node's belief (the paper's, with the Kalman estimate)."""
+    (in `engine`'s world) and the controller node's belief (the paper's, with the Kalman
+    estimate)."""
     paper = load_builtin("paper")
     world = ros_world(dataclasses.replace(paper, simulation=dataclasses.replace(
         paper.simulation, duration=duration)))
-    world = dataclasses.replace(world, estimator=belief_scenario(paper).estimator)
+    world = dataclasses.replace(world, estimator=belief_scenario(paper).estimator,
+                                world=dataclasses.replace(world.world, engine=engine))
     return run_loop([world], 1)[0][0]
 
 
@@ -86,6 +88,18 @@ def test_lockstep_run_over_dds_is_the_pure_simulation(tmp_path: Path) -> None:
     assert np.all(np.abs(errors[0]) > [60, 30, 9])
     tail = ros[:, 0] >= duration - 10
     assert np.all(np.max(np.abs(errors[tail]), axis=0) < [1.1, 0.2, 0.1])
+
+
+def test_lockstep_run_in_the_mujoco_world_is_its_pure_simulation(tmp_path: Path) -> None:
+    # `ros sim --world mujoco`: the physics world behind the topics, the same controller node.
+    require_extra("mujoco")
+    duration = 10.0
+    ros = run_pair(tmp_path, ["--lockstep", "--world", "mujoco"], duration, 120)
+    pure = pure_trace(duration, "mujoco")
+    assert ros.shape == pure.shape
+    assert np.max(np.abs(features(ros) - features(pure))) < 1e-3
+    kinematic = pure_trace(duration)
+    assert np.max(np.abs(features(pure) - features(kinematic))) > 1e-3  # another world
 
 
 def test_real_time_run_converges_as_the_pure_simulation(tmp_path: Path) -> None:

@@ -1,7 +1,9 @@
 """The real-robot settings: every one validated with a one-line error, exit status 2 from the
 CLI, the nominal parameters resolved, and the CLI's robustness command."""
 
+import importlib.util
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -104,11 +106,19 @@ def test_run_of_a_real_robot_scenario_prints_its_robustness(tmp_path: Path,
         assert column in header
 
 
-def test_robustness_command_writes_its_figures_and_numbers(tmp_path: Path) -> None:
-    assert main(["robustness", "--out", str(tmp_path), "--trials", "1"]) == 0
-    names = {p.name for p in tmp_path.iterdir()}
+def test_robustness_command_writes_its_figures_and_numbers(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     studies = {"estimator", "noise", "quantization", "singularity", "loss", "occlusion",
                "theorem2"}
+    if importlib.util.find_spec("mujoco") is not None or os.environ.get(
+            "TILTRACK_REQUIRE_EXTRAS") == "1":  # the physics extra: its study, one cell here
+        from tiltrack.experiments import physics
+
+        monkeypatch.setattr(physics, "WHEEL_TIME_CONSTANTS_S", (0.04,))
+        monkeypatch.setattr(physics, "FRICTIONS", (1.0,))
+        studies.add("physics")
+    assert main(["robustness", "--out", str(tmp_path), "--trials", "1"]) == 0
+    names = {p.name for p in tmp_path.iterdir()}
     assert {f"{name}.png" for name in studies} | {"integral.png", "robustness.json"} <= names
     numbers = json.loads((tmp_path / "robustness.json").read_text())
     assert set(numbers) == studies

@@ -169,7 +169,8 @@ class TrialRow:
 
 def run_suite(controllers: Sequence[str] = CONTROLLER_KINDS, seeds: int = 4,
               scenarios: Sequence[str] | None = None,
-              progress: Callable[[int], None] | None = None) -> list[TrialRow]:
+              progress: Callable[[int], None] | None = None,
+              engine: str = "kinematic") -> list[TrialRow]:
     """Every controller on every suite scenario, `seeds` seeded trials each: trial i starts the
     robot from a pose drawn within `START_SPREAD` of the scenario's (`random_trials`, seeded
     with `SUITE_SEED`) and draws its faults from the seed sequence (seed, i), so that every
@@ -185,6 +186,8 @@ def run_suite(controllers: Sequence[str] = CONTROLLER_KINDS, seeds: int = 4,
         Keys of `SUITE` (default: all).
     progress : callable, optional
         Called with the number of trials done so far.
+    engine : str
+        The world every trial runs in (`[world] engine`: the physics world's defaults there).
 
     Returns
     -------
@@ -194,8 +197,11 @@ def run_suite(controllers: Sequence[str] = CONTROLLER_KINDS, seeds: int = 4,
     rows: list[TrialRow] = []
     for name in names:
         for kind in controllers:
-            batch = simulate_batch(random_trials(suite_scenario(name, kind), seeds, SUITE_SEED,
-                                                 *START_SPREAD), record_stride=None)
+            scenario = suite_scenario(name, kind)
+            scenario = dataclasses.replace(scenario, world=dataclasses.replace(scenario.world,
+                                                                               engine=engine))
+            batch = simulate_batch(random_trials(scenario, seeds, SUITE_SEED, *START_SPREAD),
+                                   record_stride=None)
             for i in range(seeds):
                 rows.append(TrialRow(kind, name, i, _suite_metrics(batch, i)))
             if progress is not None:

@@ -13,12 +13,15 @@ TRACE_COLUMNS = (
     "x_i", "y_i", "d_x", "v", "w", "w_t", "si", "det_b",
     "target_vx_est", "target_vy_est", "target_vz_est", "x_i_meas", "y_i_meas", "d_x_meas",
     "wheel_r", "wheel_l", "status", "mode", "noise_px_est",
+    "odom_z", "odom_x", "odom_theta",
 )
 """Columns of a trace row: the true state at the control step and the exact features there; the
 command (v, w, w_t) the controller computed, held until the next step, with the SI and det B_i
 it saw; the target velocity it used as feed-forward; the features as it measured them (NaN when
 no detection arrived); the wheel speeds actually applied; the status and the mode; the pixel
-noise its filter assumed (its online estimate; NaN without a filter)."""
+noise its filter assumed (its online estimate; NaN without a filter); the robot's pose as its
+odometry has it (its encoders through the nominal wheel base; the truth's in an exact world).
+New columns are appended, so a trace recorded earlier holds the first ones."""
 INTEGER_COLUMNS = ("status", "mode")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
 

@@ -442,7 +442,7 @@ def _kinematic_advance(t: float, tm: Timing, wp: Record, ws: Record, cp: Record,
 @register_jitable
 def _record(row: Record, t: float, ws: Record, out: Record, wheel_r: float, wheel_l: float) -> Any:
     """The trace row at a step: the true state and features, the command, what the
-    controller saw and measured, the wheels."""
+    controller saw and measured, the wheels, the odometry."""
     row.t, row.robot_z, row.robot_x, row.robot_theta, row.tilt = t, ws.rz, ws.rx, ws.th, ws.phi
     row.target_x, row.target_y, row.target_z = ws.target[0], ws.target[1], ws.target[2]
     row.target_vx, row.target_vy, row.target_vz = ws.target[3], ws.target[4], ws.target[5]
@@ -457,6 +457,7 @@ def _record(row: Record, t: float, ws: Record, out: Record, wheel_r: float, whee
     row.wheel_r, row.wheel_l = wheel_r, wheel_l
     row.status, row.mode = float(out.status), float(out.mode)
     row.noise_px_est = out.noise_px
+    row.odom_z, row.odom_x, row.odom_theta = ws.oz, ws.ox, ws.oth
 
 
 @register_jitable
