@@ -27,7 +27,8 @@ tiltrack_controller:
     # Gains (Table I's) and the loss and watchdog times.
     rho: [0.0625, 0.125, 0.0625]
     beta: [5.0, 6.0, 4.0]
-    loss_timeout: 0.5          # s without a detection: the target is lost, the robot ramps down
+    loss_timeout: 0.5          # s without an accepted detection: coast on the prediction (up to
+                               # coast_horizon), then lost: ramp down, search
     watchdog_timeout: 1.0      # s without a box or odometry: zero commands
     detection_latency: 0.05    # s from capture to the box's arrival
     control_rate: 30.0         # Hz, the camera's frame rate

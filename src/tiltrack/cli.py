@@ -393,7 +393,8 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         noise = m["noise_estimate"]
         if noise["final_px"] is not None:
             print(f"  detector noise estimate: {noise['median_second_half_px']:.3g} px "
-                  f"(median, second half; configured {noise['configured_px']:g} px)")
+                  f"(median, second half; the filter's assumed measurement noise "
+                  f"{noise['assumed_px']:g} px, [estimator] measurement_noise_px)")
         if scenario.vision.detector != "none" and m["detection_rate"] is not None:
             fe = m["feature_error_px"]
             errs = ", ".join(f"{k} {v['rms']:.2f}" for k, v in fe.items() if v is not None)
@@ -716,7 +717,10 @@ def _parser() -> argparse.ArgumentParser:
     ros = sub.add_parser("ros", help="ROS 2 nodes (the ros extra); ROS arguments follow "
                          "--ros-args")
     ros_sub = ros.add_subparsers(dest="node", required=True)
-    ctl = ros_sub.add_parser("controller", help="the tracking controller on a robot's topics")
+    ros_args = ("--ros-args ...: everything after it goes to the node (rclpy): remappings "
+                "-r from:=to, parameters -p name:=value, --params-file F.yaml")
+    ctl = ros_sub.add_parser("controller", epilog=ros_args,
+                             help="the tracking controller on a robot's topics")
     ctl.add_argument("--scenario", default="paper", help="scenario file or built-in name for "
                      "the controller's defaults (default: paper)")
     ctl.add_argument("--detector", choices=["blob", "aruco", "face"],
@@ -726,7 +730,8 @@ def _parser() -> argparse.ArgumentParser:
     ctl.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML) "
                      "for the intrinsics (a CameraInfo on camera_info replaces them)")
     ctl.add_argument("--stats", type=Path, help="write the step latency statistics (JSON)")
-    rsim = ros_sub.add_parser("sim", help="a scenario's world, publishing what a robot would")
+    rsim = ros_sub.add_parser("sim", epilog=ros_args,
+                              help="a scenario's world, publishing what a robot would")
     rsim.add_argument("scenario", help="a scenario TOML file, or a built-in name")
     rsim.add_argument("--rate-factor", type=RATE_FACTOR, default=1.0,
                       help="simulated seconds per wall second (default 1: real time)")
@@ -750,7 +755,7 @@ def _parser() -> argparse.ArgumentParser:
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
     rsim.add_argument("--wait", type=WAIT_SECONDS, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
-    rcon = ros_sub.add_parser("console", help="the remote console on a controller node's "
+    rcon = ros_sub.add_parser("console", epilog=ros_args, help="the remote console on a controller node's "
                               "topics and parameters (the console extra)")
     rcon.add_argument("--scenario", help="the controller's scenario: its camera, set point "
                       "and gains, as the console starts knowing them (default: the defaults)")

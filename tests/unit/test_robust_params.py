@@ -100,6 +100,7 @@ def test_run_of_a_real_robot_scenario_prints_its_robustness(tmp_path: Path,
     # 3 s occlusion: coasting on the prediction from 0.5 s on, tracking again at its end.
     assert metrics["time_lost_s"] == 0.0 and 2.4 < metrics["time_coasting_s"] < 2.6
     assert "coasting 2.5" in text and "detector noise estimate" in text
+    assert "assumed measurement noise" in text and "configured" not in text
     header = (tmp_path / "trace.csv").read_text().splitlines()[0].split(",")
     for column in ("mode", "target_vx_est", "target_vy_est", "target_vz_est", "x_i_meas",
                    "y_i_meas", "d_x_meas", "wheel_r", "wheel_l"):

@@ -129,12 +129,13 @@ def noise_estimate(result: SimulationResult) -> dict[str, float | None]:
     Returns
     -------
     dict
-        configured_px, final_px, median_second_half_px.
+        assumed_px (the filter's measurement noise as configured, `[estimator]
+        measurement_noise_px`), final_px, median_second_half_px (its online estimate).
     """
     noise, t = result["noise_px_est"], result["t"]
     if not np.any(np.isfinite(noise)):
-        return {"configured_px": None, "final_px": None, "median_second_half_px": None}
-    return {"configured_px": result.scenario.estimator.measurement_noise_px,
+        return {"assumed_px": None, "final_px": None, "median_second_half_px": None}
+    return {"assumed_px": result.scenario.estimator.measurement_noise_px,
             "final_px": float(noise[-1]),
             "median_second_half_px": float(np.nanmedian(noise[t >= t[-1] / 2]))}
 
