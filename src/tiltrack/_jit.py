@@ -75,7 +75,28 @@ def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F
         # error_model="numpy": a division by zero gives inf or NaN, as in numpy, which the
         # controller's safe stop then refuses; numba's default would raise inside the kernel.
         with _numba_cache_dir(folder):
-            return cast(F, njit(cache=True, nogil=True, parallel=parallel, error_model="numpy")(
-                function))
+            kernel = njit(cache=True, nogil=True, parallel=parallel, error_model="numpy")(
+                function)
+        setattr(kernel, "_tiltrack_cache_folder", folder)  # noqa: B010 (for `is_cached`)
+        return cast(F, kernel)
 
     return decorate
+
+
+def is_cached(kernel: Callable[..., Any]) -> bool:
+    """Whether a kernel of `compiled_kernel` has machine code in its cache (numba then loads
+    it in well under a second instead of compiling it, which takes tens of seconds).
+
+    Parameters
+    ----------
+    kernel : callable
+        A kernel `compiled_kernel` made.
+
+    Returns
+    -------
+    bool
+        Its cache holds an index for it (for the argument types it was called with before).
+    """
+    folder = getattr(kernel, "_tiltrack_cache_folder", None)
+    name = getattr(kernel, "__name__", "")
+    return folder is not None and any(Path(folder).rglob(f"*.{name}-*.nbi"))

@@ -422,13 +422,28 @@ def _calibrate(args: argparse.Namespace) -> None:
     board = parse_board(args.board, args.square, args.charuco)
     if args.out.suffix.lower() not in (".yaml", ".yml", ".xml"):
         raise ParameterError(f"--out: must end in .yaml, .yml or .xml (got {str(args.out)!r})")
-    result = calibrate(source_frames(args.source), board, args.stride)
+    result = calibrate(source_frames(args.source), board, args.stride, args.free_k3)
     write_file_atomically(args.out, lambda path: write_calibration(result, path))
-    k, d = result.camera_matrix, result.distortion
+    k, d, std = result.camera_matrix, result.distortion, result.std or {}
     print(f"calibrate: {result.views} views of {result.frames} used; RMS reprojection error "
           f"{result.rms_px:.3f} px")
     print(f"  fx {k[0, 0]:.2f}  fy {k[1, 1]:.2f}  cx {k[0, 2]:.2f}  cy {k[1, 2]:.2f} px;  "
-          f"distortion {' '.join(f'{v:+.4f}' for v in d)}")
+          f"distortion {' '.join(f'{v:+.4f}' for v in d)}"
+          f"{'' if result.free_k3 else ' (k3 held at 0: --free-k3 fits it)'}")
+    print("  standard deviations: " + ", ".join(f"{name} {std[name]:.3g}" for name in std
+                                                if result.free_k3 or name != "k3"))
+    worst = int(np.argmax(result.per_view_px))
+    print(f"  per view: RMS {min(result.per_view_px):.3f} to {max(result.per_view_px):.3f} px "
+          f"(the worst: view {worst})")
+    assert result.covered is not None
+    print(f"  coverage of the image ({result.covered.shape[1]} x {result.covered.shape[0]} "
+          f"cells, # a cell with board corners): {100 * result.coverage_share:.0f} %")
+    for row in result.covered:
+        print("    " + "".join("#" if cell else "." for cell in row))
+    if not result.corners_covered:
+        print("tiltrack: warning: calibrate: no view puts the board in every corner of the "
+              "image: the distortion there is extrapolated, not measured; add views with the "
+              "board near each corner", file=sys.stderr)
     print(f"wrote {args.out}")
 
 
@@ -692,6 +707,8 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--charuco", action="store_true", help="a ChArUco board (dictionary "
                      "5x5_100, markers 0.7 of a square)")
     cal.add_argument("--stride", type=STRIDE, default=1, help="use every N-th frame (default 1)")
+    cal.add_argument("--free-k3", action="store_true", help="fit the third radial distortion "
+                     "coefficient too (held at 0 by default, as ROS's camera_calibration does)")
     cal.add_argument("--out", required=True, type=Path, help="the calibration file (.yaml, "
                      "or .xml), as `live --calibration` reads it")
     rob = sub.add_parser("robustness", help="run the robustness studies (figures, numbers)")
@@ -836,6 +853,35 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
                             args.wait, ros_args, tilt)
 
 
+COMPILE_SECONDS = 60
+"""[s] About how long compiling the loop's kernels takes here (2 cores, an empty kernel
+cache: `tiltrack paper`)."""
+
+
+def _compile_notice(args: argparse.Namespace) -> None:
+    """Say so before a first compile: a command otherwise sits silent for a minute."""
+    command = args.command
+    if command not in ("paper", "run", "live", "robustness", "suite", "sweep", "ros"):
+        return
+    from tiltrack.control import controller
+    from tiltrack.sim import loop
+
+    if command == "ros" and args.node == "console":
+        return
+    if command == "ros" and args.node == "controller":
+        cached = controller.kernels_cached()
+    elif command in ("live", "ros") or (command == "run" and (
+            args.console or args.vision not in (None, "none") or args.world == "mujoco"
+            or args.video is not None or args.gif is not None)):
+        cached = loop.kernels_cached(phases=True)  # (a scenario's own [vision] or [world]
+        # may ask for them too: a run from a file then compiles without this line)
+    else:
+        cached = loop.kernels_cached(phases=False)
+    if not cached:
+        print(f"tiltrack: compiling the kernels (once, about {COMPILE_SECONDS} s)",
+              file=sys.stderr, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `tiltrack` command; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -849,6 +895,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as stop:  # --help (0), or a bad argument in one line (2)
         return stop.code if isinstance(stop.code, int) else EXIT_BAD_INPUT
     try:
+        _compile_notice(args)
         if args.command == "paper":
             from tiltrack.scenario import load_builtin
 

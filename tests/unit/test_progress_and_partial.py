@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -78,3 +79,32 @@ def test_a_deferred_ctrl_c_comes_from_the_next_update() -> None:
             os.kill(os.getpid(), signal.SIGINT)
             raise AssertionError("the second Ctrl-C did not raise")  # pragma: no cover
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_a_first_compile_is_announced_and_a_cached_one_is_not(
+        tmp_path: Path, monkeypatch: Any, capsys: Any) -> None:
+    # `_jit.is_cached` on a kernel of its own cache folder: False before its first call,
+    # True after; the CLI's line comes exactly when the kernels a command needs are not cached.
+    import tiltrack._jit as jit
+    from tiltrack.cli import _compile_notice, _parser
+    from tiltrack.sim import loop
+
+    monkeypatch.setenv("TILTRACK_KERNEL_CACHE", str(tmp_path / "cache"))
+
+    def double(x: float) -> float:
+        return 2.0 * x
+
+    kernel = jit.compiled_kernel(sys.modules[__name__])(double)
+    assert not jit.is_cached(kernel)
+    assert kernel(1.5) == 3.0
+    assert jit.is_cached(kernel)
+    for cached in (False, True):
+        monkeypatch.setattr(loop, "kernels_cached", lambda phases, c=cached: c)
+        for argv in (["paper", "--out", "x"], ["run", "static", "--world", "mujoco", "--out",
+                                               "x"]):
+            _compile_notice(_parser().parse_args(argv))
+            said = capsys.readouterr().err
+            assert (said == "tiltrack: compiling the kernels (once, about 60 s)\n") != cached
+            assert cached or said.count("\n") == 1
+    _compile_notice(_parser().parse_args(["scenarios"]))  # nothing to compile: no line
+    assert capsys.readouterr().err == ""

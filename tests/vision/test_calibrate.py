@@ -108,3 +108,67 @@ def test_bad_arguments_are_one_line(tmp_path: Path, argv: list[str], reason: str
     assert main(["calibrate", *[x for kv in args.items() for x in kv]]) == 2
     err = capsys.readouterr().err
     assert reason in err and err.count("\n") == 1
+
+
+def _corner_error_px(intrinsics: dict[str, float], distortion: np.ndarray) -> float:
+    """How far the calibration puts the image's four corner pixels, undistorted, from where
+    the true lens puts them (cv2.undistortPoints, each with its own camera matrix) [px]."""
+    corners = np.array([[[0.0, 0.0]], [[SIZE[0], 0.0]], [[0.0, SIZE[1]]], [[SIZE[0], SIZE[1]]]])
+    fitted = np.array([[intrinsics["fx"], 0, intrinsics["cx"]],
+                       [0, intrinsics["fy"], intrinsics["cy"]], [0, 0, 1]])
+    true = cv2.undistortPoints(corners, TRUE_K, TRUE_D, P=TRUE_K)
+    found = cv2.undistortPoints(corners, fitted, np.asarray(distortion, float), P=fitted)
+    return float(np.max(np.hypot(*(true - found).reshape(-1, 2).T)))
+
+
+def test_views_that_leave_the_corners_empty_are_warned_of_and_k3_is_held(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 14 views about the centre, none near the image's corners: the calibration says so, with
+    # the coverage grid, the per-view errors and the standard deviations; k3 is held at 0
+    # unless --free-k3.
+    board = Board(9, 6, 0.025)
+    folder = write_views(tmp_path / "views", views(board, 14, seed=4))
+    argv = ["calibrate", "--source", str(folder), "--board", "9x6", "--square", "0.025"]
+    assert main([*argv, "--out", str(tmp_path / "held.yaml")]) == 0
+    said = capsys.readouterr()
+    assert "no view puts the board in every corner" in said.err
+    assert "coverage of the image (6 x 4 cells" in said.out and "standard deviations: fx" in said.out
+    assert "per view: RMS" in said.out and "k3 held at 0" in said.out
+    grid = [line.strip() for line in said.out.splitlines() if set(line.strip()) <= {"#", "."}
+            and len(line.strip()) == 6]
+    assert len(grid) == 4 and grid[0][0] == "." and grid[-1][-1] == "."
+    _, held = read_calibration(tmp_path / "held.yaml")
+    assert held is not None and held[4] == 0.0
+    assert main([*argv, "--free-k3", "--out", str(tmp_path / "free.yaml")]) == 0
+    capsys.readouterr()
+    _, free = read_calibration(tmp_path / "free.yaml")
+    assert free is not None and free[4] != 0.0
+
+
+def test_views_that_reach_every_corner_are_not_warned_of_and_fit_the_corners(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 17 views, three near each corner of the image and five about its middle, 0.45 to 0.75 m
+    # away and tilted up to 30 degrees: every cell covered, no warning, and with k3 held at 0
+    # the corners' undistorted pixels within 2 px of the true lens's (1.0 px measured).
+    board = Board(9, 6, 0.025)
+    sx, sy = board.squares
+    centre = np.array([sx, sy]) * board.square / 2 - board.square
+    rng = np.random.default_rng(3)
+    frames = []
+    for u, v in [(-1, -1), (1, -1), (-1, 1), (1, 1)] * 3 + [(0, 0), (0, -1), (-1, 0), (1, 0),
+                                                            (0, 1)]:
+        rvec = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)])
+        rotation, _ = cv2.Rodrigues(rvec)
+        z = rng.uniform(0.45, 0.75)
+        at = np.array([0.3 * z * u, 0.22 * z * v, z])
+        frames.append(render_board_view(board, TRUE_K, TRUE_D, rvec,
+                                        at - rotation @ np.array([*centre, 0.0]), SIZE))
+    folder = write_views(tmp_path / "views", frames)
+    assert main(["calibrate", "--source", str(folder), "--board", "9x6", "--square", "0.025",
+                 "--out", str(tmp_path / "c.yaml")]) == 0
+    said = capsys.readouterr()
+    assert "no view puts the board" not in said.err and "views of 17 used" in said.out
+    assert "coverage of the image (6 x 4 cells, # a cell with board corners): 100 %" in said.out
+    intrinsics, distortion = read_calibration(tmp_path / "c.yaml")
+    assert distortion is not None and distortion[4] == 0.0
+    assert _corner_error_px(intrinsics, distortion) <= 2.0

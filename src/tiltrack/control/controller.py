@@ -34,7 +34,7 @@ from numba.extending import register_jitable
 from numpy.typing import NDArray
 
 from tiltrack import actuation
-from tiltrack._jit import Record, Vector, compiled_kernel
+from tiltrack._jit import Record, Vector, compiled_kernel, is_cached
 from tiltrack.control import actuators, baselines, laws, modes, supervision, tsai_song
 from tiltrack.control.actuators import LIMIT_PARAMS, limit_command
 from tiltrack.control.baselines import KIND_PID, KIND_TSAI_SONG, baseline_command, pid_advance
@@ -97,7 +97,7 @@ from tiltrack.params import CONTROLLER_KINDS, Scenario
 
 __all__ = ["CONTROLLER_PARAMS", "CONTROLLER_STATE", "NOMINAL", "SOURCES", "STEP_OUTPUT",
            "ControllerStepper", "controller_params", "controller_step",
-           "initial_controller_state"]
+           "initial_controller_state", "kernels_cached"]
 
 NOMINAL = np.dtype([(name, "f8") for name in ("fx", "fy", "cx", "cy", "width", "dy",
                                                "wheel_base")])
@@ -533,6 +533,11 @@ def _step_one(state: Any, prm: Any, t: float, dt: float, z: Any, valid: bool, t_
     controller_step(state[0], prm[0], t, dt, z, valid, t_cap, pose, oz, ox, oth, phi,
                     math.sin(oth), math.cos(oth), math.sin(phi), math.cos(phi), true_velocity,
                     out[0])
+
+
+def kernels_cached() -> bool:
+    """Whether the one-robot step's kernel is compiled already (`_jit.is_cached`)."""
+    return is_cached(_step_one)
 
 
 class ControllerStepper:

@@ -31,7 +31,7 @@ from numba.extending import register_jitable
 from numpy.typing import NDArray
 
 from tiltrack import actuation, sensing
-from tiltrack._jit import Record, Vector, compiled_kernel
+from tiltrack._jit import Record, Vector, compiled_kernel, is_cached
 from tiltrack.actuation import limit_wheels, quantize_speed, tilt_after
 from tiltrack.control.controller import (
     NOMINAL,
@@ -67,7 +67,8 @@ from tiltrack.sim.tally import TALLY, final_steps, initial_tally, tally_close, t
 from tiltrack.sim.world import World, WorldStep, physics_world
 
 __all__ = ["SUMMARY_ROW", "TRACE_ROW", "WORLD_PARAMS", "WORLD_STATE", "ClosedLoop", "Delivery",
-           "KinematicWorld", "LoopArrays", "LoopController", "Timing", "run_loop"]
+           "KinematicWorld", "LoopArrays", "LoopController", "Timing", "kernels_cached",
+           "run_loop"]
 
 TRACE_ROW = np.dtype([(name, "f8") for name in L.TRACE_COLUMNS])
 """One trace row with its columns named (`layout.TRACE_COLUMNS`); a trace of these rows views
@@ -562,6 +563,25 @@ def _pose_trig_batch(a: LoopArrays) -> None:
         ws = a.state[i]
         ws.sin_th, ws.cos_th = math.sin(ws.th), math.cos(ws.th)
         ws.sin_phi, ws.cos_phi = math.sin(ws.phi), math.cos(ws.phi)
+
+
+def kernels_cached(phases: bool) -> bool:
+    """Whether the loop's kernels are compiled already (`_jit.is_cached`): where not, the
+    first run waits for the compiler (`tiltrack.cli` says so first).
+
+    Parameters
+    ----------
+    phases : bool
+        The kernels by phase (`ClosedLoop.step_around`: a camera, an outside controller, a
+        world in Python); False: the fused one (`ClosedLoop.run`).
+
+    Returns
+    -------
+    bool
+    """
+    kernels = ((_truth_batch, _sense_batch, _deliver_batch, _control_batch, _apply_batch,
+                _advance_batch, _odometry_batch, _pose_trig_batch) if phases else (_run_steps,))
+    return all(is_cached(k) for k in kernels)
 
 
 def _chunk_steps(n_trials: int) -> int:

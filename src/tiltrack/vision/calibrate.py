@@ -16,10 +16,15 @@ from numpy.typing import NDArray
 from tiltrack.params import ParameterError
 from tiltrack.vision.boards import Board
 
-__all__ = ["IMAGE_SUFFIXES", "MIN_VIEWS", "Calibration", "calibrate", "find_board",
-           "source_frames", "write_calibration"]
+__all__ = ["COVERAGE_GRID", "IMAGE_SUFFIXES", "MIN_VIEWS", "Calibration", "calibrate",
+           "coverage", "find_board", "source_frames", "write_calibration"]
 
 MIN_VIEWS = 5  # views of the board needed: fewer leave the intrinsics poorly determined
+COVERAGE_GRID = (6, 4)
+"""(columns, rows) of the grid over the image whose cells the views' corners must reach: the
+distortion is fitted where there are points and extrapolated elsewhere."""
+PARAMETERS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+"""The intrinsics as calibrateCameraExtended orders their standard deviations."""
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 _SUBPIX = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
 
@@ -41,6 +46,16 @@ class Calibration:
         Views with the board found, used.
     frames : int
         Frames looked at.
+    per_view_px : tuple of float
+        Each view's RMS reprojection error [px].
+    std : dict of str to float
+        The standard deviations of `PARAMETERS` (px, or none for the distortion's); k3's is 0
+        when it was held at 0.
+    covered : ndarray of bool, shape (rows, columns) of `COVERAGE_GRID`
+        The grid's cells that hold a board corner of some view.
+    free_k3 : bool
+        k3 was fitted (else held at 0, as ROS's camera_calibration does: with views that do
+        not reach the image's edges a free k3 bends the edges wildly).
     """
 
     camera_matrix: NDArray[np.float64]
@@ -49,6 +64,21 @@ class Calibration:
     rms_px: float
     views: int
     frames: int
+    per_view_px: tuple[float, ...] = ()
+    std: dict[str, float] | None = None
+    covered: NDArray[np.bool_] | None = None
+    free_k3: bool = False
+
+    @property
+    def coverage_share(self) -> float:
+        """The share of the coverage grid's cells the views reach."""
+        return float(np.mean(self.covered)) if self.covered is not None else 0.0
+
+    @property
+    def corners_covered(self) -> bool:
+        """Each of the image's four corner cells holds a board corner."""
+        c = self.covered
+        return bool(c is not None and c[0, 0] and c[0, -1] and c[-1, 0] and c[-1, -1])
 
 
 def source_frames(source: str, max_frames: int = 2000) -> Iterator[NDArray[np.uint8]]:
@@ -129,8 +159,37 @@ def find_board(image: NDArray[np.uint8], board: Board
     return grid, corners.astype(np.float32)
 
 
-def calibrate(frames: Iterator[NDArray[np.uint8]], board: Board, stride: int = 1) -> Calibration:
-    """Calibrate from the views in which the board is found.
+def coverage(points: list[NDArray[np.float32]], size: tuple[int, int],
+             grid: tuple[int, int] = COVERAGE_GRID) -> NDArray[np.bool_]:
+    """The cells of a (columns, rows) grid over the image that hold a detected corner.
+
+    Parameters
+    ----------
+    points : list of ndarray, each shape (n, 1, 2)
+        The views' corners [px].
+    size : tuple of int
+        The image's (width, height) [px].
+    grid : tuple of int
+        (columns, rows).
+
+    Returns
+    -------
+    ndarray of bool, shape (rows, columns)
+    """
+    columns, rows = grid
+    covered = np.zeros((rows, columns), bool)
+    for view in points:
+        uv = view.reshape(-1, 2)
+        col = np.clip((uv[:, 0] * columns / size[0]).astype(int), 0, columns - 1)
+        row = np.clip((uv[:, 1] * rows / size[1]).astype(int), 0, rows - 1)
+        covered[row, col] = True
+    return covered
+
+
+def calibrate(frames: Iterator[NDArray[np.uint8]], board: Board, stride: int = 1,
+              free_k3: bool = False) -> Calibration:
+    """Calibrate from the views in which the board is found (OpenCV's
+    calibrateCameraExtended, k3 held at 0 unless `free_k3`).
 
     Parameters
     ----------
@@ -139,6 +198,8 @@ def calibrate(frames: Iterator[NDArray[np.uint8]], board: Board, stride: int = 1
     board : Board
     stride : int
         Look at every `stride`-th frame (a video's neighbouring frames add little).
+    free_k3 : bool
+        Fit k3 too.
 
     Returns
     -------
@@ -169,9 +230,15 @@ def calibrate(frames: Iterator[NDArray[np.uint8]], board: Board, stride: int = 1
     if len(objects) < MIN_VIEWS or size is None:
         raise ParameterError(f"calibrate: the {board.cols}x{board.rows} {kind} was found in "
                              f"{len(objects)} of {looked} views; needs at least {MIN_VIEWS}")
-    rms, matrix, distortion, _, _ = cv2.calibrateCamera(objects, points, size, None, None)
+    flags = 0 if free_k3 else cv2.CALIB_FIX_K3
+    rms, matrix, distortion, _, _, std, _, per_view = cv2.calibrateCameraExtended(
+        objects, points, size, None, None, flags=flags)
+    deviations = np.asarray(std, float).ravel()
     return Calibration(np.asarray(matrix, float), np.asarray(distortion, float).ravel()[:5],
-                       size, float(rms), len(objects), looked)
+                       size, float(rms), len(objects), looked,
+                       tuple(float(e) for e in np.asarray(per_view).ravel()),
+                       {name: float(deviations[i]) for i, name in enumerate(PARAMETERS)},
+                       coverage(points, size), free_k3)
 
 
 def write_calibration(calibration: Calibration, path: Path) -> None:
@@ -190,4 +257,10 @@ def write_calibration(calibration: Calibration, path: Path) -> None:
     storage.write("distortion_coefficients", calibration.distortion.reshape(1, -1))
     storage.write("avg_reprojection_error", calibration.rms_px)
     storage.write("views", calibration.views)
+    if calibration.per_view_px:
+        storage.write("per_view_reprojection_errors",
+                      np.asarray(calibration.per_view_px, float).reshape(1, -1))
+    if calibration.std is not None:
+        storage.write("std_deviations_intrinsics",
+                      np.array([calibration.std[name] for name in PARAMETERS]).reshape(1, -1))
     storage.release()
