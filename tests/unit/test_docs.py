@@ -116,7 +116,7 @@ def readme_synopsis() -> dict[str, set[str]]:
             command = " ".join(words[1:3] if words[1] in ("ros", "vision", "world")
                                else words[1:2])
             flags.setdefault(command, set())
-        flags[command] |= set(re.findall(r"--[a-z][a-z-]*", line.split("#", 1)[0]))
+        flags[command] |= set(re.findall(r"--[a-z][a-z0-9-]*", line.split("#", 1)[0]))
     return flags
 
 
