@@ -406,9 +406,26 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
 
 def _vision(args: argparse.Namespace) -> None:
     _require_vision("vision")
-    from tiltrack.vision.colour import parse_box, pick_colour, read_frame
+    from tiltrack.vision.colour import gridded, parse_box, pick_colour, read_frame
 
     image = read_frame(args.source, args.frame)
+    if args.tool == "frame":
+        import cv2
+
+        from tiltrack.io import write_file_atomically
+
+        if args.out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+            raise ParameterError(f"--out: must end in .png or .jpg (got {str(args.out)!r})")
+        picture = image if args.no_grid else gridded(image)
+
+        def write(path: Path) -> None:
+            if not cv2.imwrite(str(path), picture):
+                raise ParameterError(f"--out: cannot write {str(args.out)!r}")
+
+        write_file_atomically(args.out, write)
+        print(f"vision: frame {args.frame} ({image.shape[1]} x {image.shape[0]} px"
+              f"{'' if args.no_grid else ', a grid every 50 px'}) written to {args.out}")
+        return
     box = parse_box(args.box, image.shape[1], image.shape[0])
     print(pick_colour(image, box).toml(), end="")
 
@@ -697,6 +714,13 @@ def _parser() -> argparse.ArgumentParser:
     pick.add_argument("--source", required=True, help="an image or a video file")
     pick.add_argument("--frame", type=FRAME_INDEX, default=0, help="the video's frame (default 0)")
     pick.add_argument("--box", required=True, help="X,Y,W,H [px]: a box around the ball")
+    frame = vis_sub.add_parser("frame", help="write a frame of an image or a video, with a "
+                               "pixel grid to read pick-colour's box off")
+    frame.add_argument("--source", required=True, help="an image or a video file")
+    frame.add_argument("--frame", type=FRAME_INDEX, default=0,
+                       help="the video's frame (default 0)")
+    frame.add_argument("--out", required=True, type=Path, help="the picture (.png or .jpg)")
+    frame.add_argument("--no-grid", action="store_true", help="the frame as it is")
     cal = sub.add_parser("calibrate", help="calibrate a camera from views of a chessboard "
                          "or a ChArUco board (the vision extra)")
     cal.add_argument("--source", required=True, help="a folder of images, a video file or a "

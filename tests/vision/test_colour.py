@@ -133,3 +133,31 @@ def test_live_applies_the_scenario_s_colour(tmp_path: Path) -> None:
         run = run_live(str(clip), "blob", scenario, None, None, None)
         seen[name] = np.isfinite(run.commands[:, COMMAND_COLUMNS.index("x_i_meas")])
     assert seen["red"].all() and not seen["default"].any()
+
+
+def test_a_frame_is_written_with_a_grid_to_read_the_box_off(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # `vision frame`: frame 3 of a video as a picture, with a labelled grid every 50 px (the
+    # frame itself under it) or without one; a box read off the grid then picks the colour.
+    scene = make_scene("ball", 320, 240, seed=5, clutter=0, ball_bgr=RED)
+    frames = [frame_of(scene, TARGET + np.array([0.02 * k, 0.0, 0.0]), k) for k in range(5)]
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (320, 240))
+    for frame in frames:
+        writer.write(frame)
+    writer.release()
+    out, plain = tmp_path / "frame3.png", tmp_path / "plain.png"
+    assert main(["vision", "frame", "--source", str(video), "--frame", "3", "--out",
+                 str(out)]) == 0
+    assert "frame 3 (320 x 240 px, a grid every 50 px)" in capsys.readouterr().out
+    assert main(["vision", "frame", "--source", str(video), "--frame", "3", "--no-grid",
+                 "--out", str(plain)]) == 0
+    gridded, bare = cv2.imread(str(out)), cv2.imread(str(plain))
+    np.testing.assert_array_equal(bare, frames[3])  # a lossless clip: the frame itself
+    lines = np.all(gridded == 255, axis=2)
+    assert np.all(lines[:, 50]) and np.all(lines[100, :]) and not np.all(lines[:, 51])
+    same = ~np.any(gridded != bare, axis=2)
+    assert same.mean() > 0.9  # the rest is the frame
+    assert main(["vision", "frame", "--source", str(video), "--out",
+                 str(tmp_path / "f.txt")]) == 2
+    assert "--out: must end in .png or .jpg" in capsys.readouterr().err

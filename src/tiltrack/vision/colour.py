@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 
 from tiltrack.params import ParameterError, Vision
 
-__all__ = ["HUE_MARGIN_DEG", "ColourPick", "parse_box", "pick_colour", "read_frame"]
+__all__ = ["GRID_STEP_PX", "HUE_MARGIN_DEG", "ColourPick", "gridded", "parse_box", "pick_colour",
+           "read_frame"]
 
 HUE_MARGIN_DEG = 6.0  # [degrees] added on each side of the ball's hue spread
 _LOW_MARGIN = 0.08  # taken off the saturation and value floors (shading on the ball's edge)
@@ -183,3 +184,34 @@ def pick_colour(image: NDArray[np.uint8], box: tuple[int, int, int, int]) -> Col
                       int(np.count_nonzero(ball)))
     Vision(hue=pick.hue, min_saturation=pick.min_saturation, min_value=pick.min_value)
     return pick
+
+
+GRID_STEP_PX = 50
+"""Spacing of the grid `gridded` draws over a frame, labelled in pixels, to read a box off."""
+
+
+def gridded(image: NDArray[np.uint8], step: int = GRID_STEP_PX) -> NDArray[np.uint8]:
+    """A copy of a frame with a labelled pixel grid, to read `pick-colour`'s box off.
+
+    Parameters
+    ----------
+    image : ndarray, shape (h, w, 3), uint8
+        BGR.
+    step : int
+        Grid spacing [px].
+
+    Returns
+    -------
+    ndarray, shape (h, w, 3), uint8
+        The frame, lines every `step` pixels in both directions, each labelled with its x or y.
+    """
+    out = image.copy()
+    h, w = out.shape[:2]
+    for x in range(step, w, step):
+        cv2.line(out, (x, 0), (x, h - 1), (255, 255, 255), 1)
+        cv2.putText(out, str(x), (x + 2, 12), cv2.FONT_HERSHEY_PLAIN, 0.8, (255, 255, 255), 1)
+    for y in range(step, h, step):
+        cv2.line(out, (0, y), (w - 1, y), (255, 255, 255), 1)
+        cv2.putText(out, str(y), (2, y - 2), cv2.FONT_HERSHEY_PLAIN, 0.8, (255, 255, 255), 1)
+    return np.asarray(out, dtype=np.uint8)
+
