@@ -102,6 +102,19 @@ def test_lockstep_run_in_the_mujoco_world_is_its_pure_simulation(tmp_path: Path)
     assert np.max(np.abs(features(pure) - features(kinematic))) > 1e-3  # another world
 
 
+def test_a_servo_that_reports_no_position_tracks_on_its_own_commands(tmp_path: Path) -> None:
+    # tilt_estimate:=commands, and no joint_states at all (remapped away): the node integrates
+    # its tilt commands as the joint's estimate, from the scenario's tilt. The simulated joint
+    # follows them exactly, so the run is the pure simulation's.
+    duration = 20.0
+    ros = run_pair(tmp_path, ["--lockstep"], duration, 120, ros_args=(
+        *UNLIMITED, "-p", "tilt_estimate:=commands", "-r", "joint_states:=no_joint_states"))
+    pure = pure_trace(duration)
+    assert ros.shape == pure.shape
+    assert np.max(np.abs(features(ros) - features(pure))) < 1e-3
+    assert "no joint_states" not in (tmp_path / "controller.log").read_text()
+
+
 def test_real_time_run_converges_as_the_pure_simulation(tmp_path: Path) -> None:
     duration = 12.0
     ros = run_pair(tmp_path, ["--rate-factor", "2"], duration, 60)

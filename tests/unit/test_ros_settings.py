@@ -162,3 +162,14 @@ def test_an_end_stop_that_contradicts_the_default_other_names_both(paper: Scenar
         with_robot_defaults(belief, given={"tilt_min"})
     text = str(info.value)
     assert "tilt_max" in text and "give both" in text and "\n" not in text
+
+
+def test_the_tilt_estimate_is_one_of_its_two_sources() -> None:
+    from tiltrack.ros.settings import NODE_PARAMETERS, NodeSettings
+
+    assert "tilt_estimate" in NODE_PARAMETERS
+    assert NodeSettings().tilt_estimate == "joint_states"
+    assert NodeSettings(tilt_estimate="commands").tilt_estimate == "commands"
+    with pytest.raises(ParameterError, match=r"^tilt_estimate: must be one of joint_states, "
+                                             r"commands \(got 'servo'\)$"):
+        NodeSettings(tilt_estimate="servo")

@@ -9,7 +9,8 @@ topic                  type                                  use
 ``target/roi``         sensor_msgs/RegionOfInterest (in)     the target's box; empty = no target
 ``camera/image_raw``   sensor_msgs/Image (in, --detector)    frames for a built-in detector
 ``odom``               nav_msgs/Odometry (in)                the robot's pose (REP 103)
-``joint_states``       sensor_msgs/JointState (in)           the tilt joint's angle phi
+``joint_states``       sensor_msgs/JointState (in)           the tilt joint's angle phi (or
+                                                             tilt_estimate: commands)
 ``camera_info``        sensor_msgs/CameraInfo (in)           the camera's intrinsics, when sent
 ``cmd_vel``            geometry_msgs/Twist (out)             linear.x = v, angular.z = w
 ``tilt/velocity``      std_msgs/Float64 (out)                the tilt rate w_t [rad/s], or:
@@ -104,6 +105,8 @@ _DESCRIPTIONS = {
                     "limits) or ros2_control (Float64MultiArray on tilt_command_topic)",
     "tilt_command_topic": "the ros2_control output's topic",
     "tilt_command_interface": "what the ros2_control output sends: velocity or position",
+    "tilt_estimate": "where the tilt comes from: joint_states, or commands (the node's own "
+                     "tilt commands integrated, for a servo that reports no position)",
 } | {  # a robot's safe start, where nothing gives a limit
     name: f"{text}; default {ROBOT_DEFAULT_LIMITS[name]:g}" for name, text in {
         "tilt_min": "lower tilt end stop [rad]", "tilt_max": "upper tilt end stop [rad]",
@@ -223,7 +226,13 @@ class ControllerNode(Node):
         self.tilt_pub = self._tilt_publisher()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Odometry, "odom", self._on_odom, INPUT_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joint_state, INPUT_QOS)
+        self._tilt_rate = 0.0  # the tilt rate last commanded (tilt_estimate 'commands')
+        if self.settings.tilt_estimate == "commands":
+            # No joint to read: the tilt starts where the scenario puts it and moves as commanded.
+            self._tilt.append((self.get_clock().now().nanoseconds * 1e-9, self.belief.robot.tilt))
+        else:
+            self.create_subscription(JointState, "joint_states", self._on_joint_state,
+                                     INPUT_QOS)
         # The ROS convention: a camera's intrinsics come on camera_info, beside its frames.
         self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, INPUT_QOS)
         self._detector_kind = detector
@@ -355,6 +364,8 @@ class ControllerNode(Node):
             return
         now = self.get_clock().now().nanoseconds * 1e-9
         t = max(now, self._odom[-1][0], self._tilt[-1][0])
+        if self.settings.tilt_estimate == "commands":
+            self._integrate_tilt(t)
         nominal_dt = 1.0 / self.settings.control_rate
         dt = t - self._t_last if self._t_last is not None and t > self._t_last else nominal_dt
         if capture is None:
@@ -378,6 +389,15 @@ class ControllerNode(Node):
         self.step_seconds.append(time.perf_counter() - arrived)
         self._publish_diagnostics(t, out, reason)
 
+    def _integrate_tilt(self, t: float) -> None:
+        """The tilt estimate at `t`: the last one moved by the tilt rate commanded since, within
+        the end stops (tilt_estimate 'commands')."""
+        t_last, phi = self._tilt[-1]
+        if t > t_last:
+            act = self.belief.actuators
+            self._tilt.append((t, min(max(phi + self._tilt_rate * (t - t_last), act.tilt_min),
+                                      act.tilt_max)))
+
     def _tilt_publisher(self) -> Any:
         """The tilt's output, as `tilt_command` selects it (`NodeSettings`)."""
         settings = self.settings
@@ -398,6 +418,7 @@ class ControllerNode(Node):
             v = w = w_t = 0.0
         self.cmd_pub.publish(twist_message(v, w))
         settings = self.settings
+        self._tilt_rate = w_t if dt > 0 else 0.0  # (a stop's zeros hold the joint)
         value = self._tilt_position(w_t, dt) if settings.tilt_is_position else w_t
         if settings.tilt_command == "ros2_control":
             self.tilt_pub.publish(Float64MultiArray(data=[value]))

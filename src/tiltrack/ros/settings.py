@@ -20,6 +20,7 @@ __all__ = [
     "ROBOT_DEFAULT_LIMITS",
     "ROS_PARAMETERS",
     "TILT_COMMANDS",
+    "TILT_ESTIMATES",
     "NodeSettings",
     "apply_parameters",
     "belief_scenario",
@@ -77,6 +78,8 @@ MAX_WAIT_S = 3600.0
 
 TILT_COMMANDS = ("velocity", "position", "ros2_control")
 """The tilt's outputs (`NodeSettings.tilt_command`)."""
+TILT_ESTIMATES = ("joint_states", "commands")
+"""Where the node's tilt comes from (`NodeSettings.tilt_estimate`)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,12 @@ class NodeSettings:
         The topic of 'ros2_control'.
     tilt_command_interface : str
         What 'ros2_control' sends: 'velocity' or 'position'.
+    tilt_estimate : str
+        Where the tilt phi comes from (`TILT_ESTIMATES`): 'joint_states', the joint's
+        measured position; 'commands', the node's own tilt commands integrated from the
+        scenario's `robot.tilt` within the end stops, for a servo that reports no position (a
+        hobby servo). It is then only as good as the servo follows: a servo that lags or
+        misses steps leaves the estimate wrong, and the law acts on the wrong tilt.
     emergency_stop : bool
         While true the node publishes zero commands, at once and then every watchdog period,
         latched until it is set false (the remote console's stop).
@@ -119,6 +128,7 @@ class NodeSettings:
     tilt_command: str = "velocity"
     tilt_command_topic: str = "tilt_controller/commands"
     tilt_command_interface: str = "velocity"
+    tilt_estimate: str = "joint_states"
     emergency_stop: bool = False
 
     def __post_init__(self) -> None:
@@ -142,6 +152,9 @@ class NodeSettings:
         if self.tilt_command_interface not in ("velocity", "position"):
             raise bad("tilt_command_interface", "velocity or position",
                       self.tilt_command_interface)
+        if self.tilt_estimate not in TILT_ESTIMATES:
+            raise bad("tilt_estimate", f"one of {', '.join(TILT_ESTIMATES)}",
+                      self.tilt_estimate)
         topic = self.tilt_command_topic
         if not (isinstance(topic, str) and topic and all(
                 part and (part[0].isalpha() or part[0] == "_")
