@@ -130,3 +130,40 @@ def test_same_seed_same_frame() -> None:
     np.testing.assert_array_equal(render_frame(a, *args), render_frame(b, *args))
     c = make_scene("marker", 320, 240, seed=2)
     assert not np.array_equal(render_frame(a, *args), render_frame(c, *args))
+
+
+def test_a_ball_that_returns_nearer_is_found_again_at_once() -> None:
+    # The clip: a ball 50 px wide leaves the image to the left, and comes back from
+    # the left 1.1 s later much nearer, 118 px wide. Found again within 0.1 s (3 frames) of
+    # being wholly in view: after a miss, the track's size rule relaxes with the frames since
+    # the last detection (it was made for a ball in view, not for one coming back).
+    cam = Camera(fx=294.0, fy=312.0, cx=160.0, cy=120.0, image_width=320, image_height=240)
+    scene = make_scene("ball", 320, 240, seed=3)
+    det = make_detector("blob", cam)
+    far, near = cam.fx * 0.12 / 50.0, cam.fx * 0.12 / 118.0  # the depths of 50 and 118 px
+    rate, frames = 30.0, []
+    for k in range(120):
+        t = k / rate
+        if t < 1.0:  # in view, then leaving to the left (x > 0 is the left)
+            z, x = far, max(0.0, t - 0.3) * 0.9
+        else:  # back from the left at 118 px, wholly in view 1.1 s after it left
+            z, x = near, max(0.0, 0.28 - (t - 1.6) * 0.5) if t >= 1.6 else 0.28
+        frames.append((t, np.array([x, 0.0, z])))
+    first_whole = None
+    found_at = None
+    for k, (t, target) in enumerate(frames):
+        frame = render_frame(scene, cam.fx, cam.fy, cam.cx, cam.cy, cam.dy, 0.0, 0.0, 0.0, 0.0,
+                             target, np.pi, 0.12, t, k)
+        x_c, y_c, z_c = camera_coordinates(0.0, 0.0, 0.0, 0.0, *target, cam.dy)
+        x_i, _, d_x = features_from_camera(x_c, y_c, z_c, cam.fx, cam.fy, 0.12)
+        whole = abs(x_i) + d_x / 2 <= cam.cx - 1
+        found = det.detect(frame)
+        if t < 0.3:
+            assert found is not None and abs(found.width - 50.0) < 3.0, k
+        if t >= 1.6 and whole and first_whole is None:
+            first_whole = t
+        if first_whole is not None and found is not None and found_at is None:
+            found_at = t
+            assert abs(found.width - 118.0) < 6.0
+    assert first_whole is not None and found_at is not None
+    assert found_at - first_whole <= 0.1

@@ -92,9 +92,11 @@ class BlobDetector:
     `min_area` pixels:
     - compactness: its area against its enclosing circle's, at least `min_compactness` (a disc
       is about 1, a square 0.64, a bar or a ball cut in half by the frame's edge 0.5 or less);
-    - while a ball was found in the last `memory` frames: a width within a factor `size_ratio`
-      of its width, and a centre within (2 + misses / 5) of its widths of its last centre (the
-      gate opens slowly while the ball stays unseen).
+    - while a ball was found in the last `memory` frames: a width within a factor
+      size_ratio ** (1 + misses / size_relax) of its width, and a centre within
+      (2 + misses / 5) of its widths of its last centre. Both gates open while the ball stays
+      unseen: one that left the view and comes back nearer or farther is found by its look,
+      not by the size it had when it left; they are gone with the track.
 
     Of those, the one nearest the track (in widths of distance plus the log of the size ratio),
     or the largest without a track. The centre is the blob's centroid; d_x is the width of the
@@ -113,17 +115,21 @@ class BlobDetector:
     min_compactness : float
         Least area / (pi r^2) of the enclosing circle.
     size_ratio : float
-        Largest width change against the track, as a factor.
+        Largest width change against the track from one frame to the next, as a factor.
     memory : int
         Frames a track is kept without a detection.
+    size_relax : float
+        Missed frames over which the size gate's exponent grows by one (10: after a third of
+        a second at 30 Hz the ball may be 2.25 times as wide or as narrow, after a second 32
+        times).
     """
 
     def __init__(self, hue: tuple[float, float] = (6.0, 44.0), min_saturation: float = 0.47,
                  min_value: float = 0.314, min_area: int = 12, min_compactness: float = 0.7,
-                 size_ratio: float = 1.5, memory: int = 45) -> None:
+                 size_ratio: float = 1.5, memory: int = 45, size_relax: float = 10.0) -> None:
         self.ranges = hsv_ranges(hue, min_saturation, min_value)
         self.min_area, self.min_compactness = min_area, min_compactness
-        self.size_ratio, self.memory = size_ratio, memory
+        self.size_ratio, self.memory, self.size_relax = size_ratio, memory, size_relax
         self.track: Detection | None = None  # the last ball found, kept `memory` frames
         self.misses = 0  # frames since it was found
 
@@ -158,11 +164,12 @@ class BlobDetector:
         if track is None:
             return max(candidates, key=lambda d: d.box[2] * d.box[3], default=None)
         reach = (2.0 + self.misses / 5.0) * track.width
+        widest = self.size_ratio ** (1.0 + self.misses / self.size_relax)
         best, best_cost = None, np.inf
         for d in candidates:
             ratio = d.width / track.width
             distance = float(np.hypot(d.u - track.u, d.v - track.v))
-            if not (1.0 / self.size_ratio <= ratio <= self.size_ratio and distance <= reach):
+            if not (1.0 / widest <= ratio <= widest and distance <= reach):
                 continue
             cost = distance / track.width + abs(np.log(ratio))
             if cost < best_cost:
