@@ -399,7 +399,9 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
             fe = m["feature_error_px"]
             errs = ", ".join(f"{k} {v['rms']:.2f}" for k, v in fe.items() if v is not None)
             print(f"  {scenario.vision.detector} detector: detection rate "
-                  f"{m['detection_rate']:.3f}; RMS feature error [px]: {errs}")
+                  f"{m['detection_rate']:.3f} of the frames with the target in view "
+                  f"({m['detection_rate_all_frames']:.3f} of all frames); RMS feature error "
+                  f"[px]: {errs}")
     print(f"wrote {len(written)} files to {out}{' (partial)' if interrupted else ''}")
     return 0 if interrupted is None else EXIT_INTERRUPTED
 
@@ -520,7 +522,8 @@ def _live(args: argparse.Namespace) -> int:
     write_atomically(args.out, {"commands.csv": text_writer(buffer.getvalue())})
     rate = np.mean(np.isfinite(run["x_i_meas"])) if run.frames else 0.0
     print(f"live: {run.frames} frames at {run.scenario.simulation.control_rate:g} Hz, "
-          f"{args.detector} detections in {100 * rate:.1f} % of them; wrote "
+          f"{args.detector} detections in {100 * rate:.1f} % of them (all frames: live, "
+          f"nothing says when the target was in view); wrote "
           f"{args.out / 'commands.csv'}{' (interrupted: the frames done)' if run.interrupted else ''}")
     return EXIT_INTERRUPTED if run.interrupted else 0
 

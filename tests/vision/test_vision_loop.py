@@ -96,7 +96,9 @@ def test_run_with_vision_writes_the_detector_statistics(tmp_path: Path,
                                                         capsys: pytest.CaptureFixture[str]
                                                         ) -> None:
     assert main(["run", "static", "--vision", "blob", "--out", str(tmp_path)]) == 0
-    assert "blob detector: detection rate" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "blob detector: detection rate 1.000 of the frames with the target in view " \
+           "(1.000 of all frames)" in printed
     metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
     assert metrics["detection_rate"] == 1.0
     assert metrics["feature_error_px"]["x_i"]["rms"] < 0.2
@@ -110,3 +112,15 @@ def test_unknown_detector_is_refused(tmp_path: Path, capsys: pytest.CaptureFixtu
     bad.write_text('[vision]\ndetector = "sift"\n')
     assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "vision.detector: must be one of none, blob, aruco, face" in capsys.readouterr().err
+
+
+def test_the_detection_rate_counts_the_frames_in_view_and_all_of_them(tmp_path: Path) -> None:
+    # `lost`: the ball dashes out of view and the robot searches for it. In view it is found
+    # in (nearly) every frame; over all frames the rate is the share of frames with a box.
+    assert main(["run", "lost", "--vision", "blob", "--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
+    with (tmp_path / "trace.csv").open() as f:
+        measured = np.array([float(r["x_i_meas"]) for r in csv.DictReader(f)])
+    assert metrics["detection_rate_all_frames"] == pytest.approx(np.mean(np.isfinite(measured)))
+    assert metrics["detection_rate"] >= 0.95
+    assert metrics["detection_rate_all_frames"] < metrics["detection_rate"] - 0.02

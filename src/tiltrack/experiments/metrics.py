@@ -260,6 +260,7 @@ def feature_statistics(result: SimulationResult) -> dict[str, Any]:
     -------
     dict
         detection_rate: delivered detections over the steps with the target in the image;
+        detection_rate_all_frames: delivered detections over all the steps;
         feature_error_px: mean, RMS and largest |error| of x_i, y_i, d_x as measured minus
         exact, over the steps with both (in the controller's pixel convention: a wrong
         nominal principal point shows up here as a mean error).
@@ -276,7 +277,9 @@ def feature_statistics(result: SimulationResult) -> dict[str, Any]:
         stats[name] = ({"mean": float(np.mean(e)), "rms": float(np.sqrt(np.mean(e**2))),
                         "max_abs": float(np.max(np.abs(e)))} if e.size else None)
     rate = float(np.count_nonzero(both) / np.count_nonzero(seen)) if np.any(seen) else None
-    return {"detection_rate": rate, "feature_error_px": stats}
+    return {"detection_rate": rate,
+            "detection_rate_all_frames": float(np.mean(delivered)) if delivered.size else None,
+            "feature_error_px": stats}
 
 
 def fitted_decay_rate(t: NDArray[np.float64], error: NDArray[np.float64]) -> float | None:
