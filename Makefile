@@ -1,6 +1,7 @@
 # The two commands of the README: `make demo` (set up, run the paper's experiment)
 # and `make test` (set up, lint, type-check, run the tests). `make robustness` runs the
 # robustness studies, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it),
+# `make ros-interop` the controller against a robot on ROS 2 Jazzy's wheels,
 # `make fuzz` the scenario, CLI and console-message fuzz tests with FUZZ_EXAMPLES examples (make test runs 300),
 # `make soak` SOAK_TRIALS seeded fault-injection trials of 60 s, checked (make test runs 384).
 PYTHON ?= python3
@@ -10,7 +11,7 @@ OUT    ?= out/paper
 FUZZ_EXAMPLES ?= 100000
 SOAK_TRIALS ?= 100000
 
-.PHONY: demo robustness test fuzz soak bench bench-ros bench-console clean
+.PHONY: demo robustness test fuzz soak bench bench-ros bench-console ros-interop clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -66,6 +67,15 @@ soak: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py
 	$(BIN)/python benchmarks/bench_one_loop.py
+
+# The ros extra's wheels are Kilted's; ROS 2 Jazzy's are on PyPI too: a robot on them, in a venv
+# of its own, against this controller over loopback DDS (downloads Jazzy's wheels once).
+JAZZY_WHEELS := "ros-rclpy==7.1.6" "ros-rmw-fastrtps-cpp<9" "ros-geometry-msgs<5.4" \
+	"ros-sensor-msgs<5.4" "ros-nav-msgs<5.4" "ros-std-msgs<5.4"
+ros-interop: $(VENV)/.installed-test
+	[ -x .venv-jazzy/bin/python ] || $(PYTHON) -m venv .venv-jazzy
+	.venv-jazzy/bin/python -m pip install -q $(JAZZY_WHEELS)
+	$(BIN)/python tests/ros/distro_interop.py .venv-jazzy/bin/python
 
 bench-ros: $(VENV)/.installed-test
 	$(BIN)/python benchmarks/bench_ros.py
