@@ -57,6 +57,7 @@ def console(scenario: Scenario, vision: bool = False) -> Iterator[Console]:
 
     hub = ConsoleProcess(ConsoleOperator(scenario), TOKEN)
     shared = Console(hub.address, hub)
+    finished = threading.Event()  # the test is done: the rest of the run goes unpaced
 
     class Recording(PacedOperator):
         def step(self, t: float, *args: Any) -> Any:
@@ -72,13 +73,15 @@ def console(scenario: Scenario, vision: bool = False) -> Iterator[Console]:
         shared.camera = cameras[0] = RenderedCamera(scenario, camera_seed(scenario, 0), hub,
                                                             hub.frame_buffer)
         hub.attach(shared.camera)
+    paced = Recording(hub, sleep=lambda seconds: finished.wait(seconds))
     loop = threading.Thread(target=lambda: shared.trace.append(
-        run_loop([scenario], 1, cameras, controller=Recording(hub))[0]), daemon=True)
+        run_loop([scenario], 1, cameras, controller=paced)[0]), daemon=True)
     loop.start()
     try:
         yield shared
     finally:
         hub.operator.apply(_stop())  # (a loop still running stops at once)
+        finished.set()
         loop.join(120)
         hub.stop()
 
