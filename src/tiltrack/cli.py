@@ -493,28 +493,30 @@ def _live(args: argparse.Namespace) -> int:
         console["served"].attach(camera)
         return console["controller"]
 
+    from tiltrack.control.modes import MODE_NAMES
+
+    def line(row: Any) -> str:
+        t, frame, v, w, w_t = row[:5]
+        mode = MODE_NAMES[int(row[COMMAND_COLUMNS.index("mode")])]
+        seen = "" if math.isfinite(row[COMMAND_COLUMNS.index("x_i_meas")]) else "  (no detection)"
+        return (f"t {t:8.3f} s  frame {int(frame):6d}  v {v:+.4f} m/s  w {w:+.4f} rad/s  "
+                f"w_t {w_t:+.4f} rad/s  {mode}{seen}")
+
+    def each_frame(row: Any) -> None:  # as it happens, not all at the end
+        print(line(row), flush=True)
+
     wanted = args.video is not None or args.console
     try:
         run = run_live(args.source, args.detector, scenario, args.calibration, args.duration,
-                       args.fps, make_sink if wanted else None, progress=True,
-                       make_controller=make_controller if args.console else None)
+                       args.fps, make_sink if wanted else None, progress=args.quiet,
+                       make_controller=make_controller if args.console else None,
+                       each_frame=None if args.quiet else each_frame)
     finally:
         if "served" in console:
             console["served"].stop()
     for sink in sinks:
         for path in sink.close():
             print(f"wrote {path}")
-    from tiltrack.control.modes import MODE_NAMES
-
-    lines = []
-    for row in run.commands:
-        t, frame, v, w, w_t = row[:5]
-        mode = MODE_NAMES[int(row[COMMAND_COLUMNS.index("mode")])]
-        seen = "" if math.isfinite(row[COMMAND_COLUMNS.index("x_i_meas")]) else "  (no detection)"
-        lines.append(f"t {t:8.3f} s  frame {int(frame):6d}  v {v:+.4f} m/s  w {w:+.4f} rad/s  "
-                     f"w_t {w_t:+.4f} rad/s  {mode}{seen}")
-    if not args.quiet:
-        print("\n".join(lines))
     buffer = io.StringIO()
     fmt = ["%d" if c in ("frame", "mode", "status") else "%.10g" for c in COMMAND_COLUMNS]
     np.savetxt(buffer, run.commands, delimiter=",", header=",".join(COMMAND_COLUMNS),

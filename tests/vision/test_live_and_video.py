@@ -133,6 +133,44 @@ def test_live_cli_writes_one_command_per_frame(rendered: tuple, tmp_path: Path,
     assert rows[0].startswith("t,frame,v,w,w_t") and len(rows) == len(result["t"]) + 1
 
 
+def test_live_hands_each_frames_commands_over_as_they_are_computed(rendered: tuple) -> None:
+    # Each frame's row reaches `each_frame` once its step is done, in order: the rows the
+    # run returns at its end, bit for bit; the CLI prints each line from there, flushed.
+    s, video, _, _ = rendered
+    rows: list[np.ndarray] = []
+    live = run_live(str(video), "blob", s, each_frame=rows.append)
+    np.testing.assert_array_equal(np.array(rows), live.commands)
+
+
+def test_live_lines_stream_while_the_run_goes_on(rendered: tuple, tmp_path: Path) -> None:
+    # Piped, at the file's own frame rate (with the console): the first frame's line arrives
+    # while the 8 s run still has seconds to go, not all at its end.
+    import subprocess
+    import sys
+    import time
+
+    _, video, _, _ = rendered
+    require_extra("starlette")
+    start = time.monotonic()
+    with subprocess.Popen([sys.executable, "-m", "tiltrack.cli", "live", "--source", str(video),
+                           "--detector", "blob", "--scenario", "straight", "--out",
+                           str(tmp_path / "out"), "--console", "--port", "0"],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as process:
+        try:
+            assert process.stdout is not None
+            line = process.stdout.readline()
+            while not line.startswith("t "):
+                line = process.stdout.readline()
+            first = time.monotonic() - start
+            assert process.poll() is None and line.startswith("t    0.000 s  frame      0")
+            _, err = process.communicate(timeout=120)
+            total = time.monotonic() - start
+            assert process.returncode == 0, err
+        finally:
+            process.kill()
+    assert total - first > 4.0  # most of the 8 s still to come when the first line came
+
+
 def test_calibration_file_gives_the_intrinsics(rendered: tuple, tmp_path: Path) -> None:
     s, video, _, result = rendered
     path = tmp_path / "camera.yaml"

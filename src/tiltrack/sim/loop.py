@@ -872,7 +872,8 @@ def batch_simulation(scenarios: Sequence[Scenario]) -> Simulation:
 def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
              cameras: Mapping[int, Any] | None = None,
              controller: "LoopController | None" = None,
-             progress: Callable[[int], None] | None = None, first_trial: int = 0
+             progress: Callable[[int], None] | None = None, first_trial: int = 0,
+             each_step: Callable[[NDArray[np.float64]], None] | None = None
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Simulate trials of the one loop; returns their traces and summaries.
 
@@ -899,6 +900,10 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
     first_trial : int
         Index of the first trial in a larger set run in parts: trial i here draws its faults
         from (seed, first_trial + i), so that the parts give the numbers of the whole.
+    each_step : callable, optional
+        Called with trial 0's trace row (`TRACE_COLUMNS`) after each step of a loop stepped
+        one step at a time (cameras, an outside controller, a world in Python; every row
+        kept): a live run's lines as they happen.
 
     Returns
     -------
@@ -934,6 +939,8 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
             while loop.done < n_steps:
                 if around:
                     loop.step_around(eyes, controller)
+                    if each_step is not None and loop.stride == 1:
+                        each_step(loop.traces[0:1, loop.done - 1].view(np.float64).copy())
                 else:
                     loop.run(min(n_steps, loop.done + chunk))
                 if progress is not None:

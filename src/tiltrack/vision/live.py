@@ -188,7 +188,8 @@ def run_live(source: str, detector: str, scenario: Scenario,
              fps: float | None = None,
              make_sink: Callable[[Scenario], Sink] | None = None,
              progress: bool = False,
-             make_controller: Callable[[Scenario, VideoCamera], Any] | None = None) -> LiveRun:
+             make_controller: Callable[[Scenario, VideoCamera], Any] | None = None,
+             each_frame: Callable[[NDArray[np.float64]], None] | None = None) -> LiveRun:
     """Run the detector and the controller on every frame of a video source.
 
     Parameters
@@ -215,6 +216,9 @@ def run_live(source: str, detector: str, scenario: Scenario,
         Given the scenario run and its camera, returns the `tiltrack.sim.loop.LoopController`
         that turns each frame's detection into commands (the console's operator) instead of
         the onboard controller.
+    each_frame : callable, optional
+        Called with each frame's row of `commands` (`COMMAND_COLUMNS`) as soon as its commands
+        are computed.
 
     Returns
     -------
@@ -261,13 +265,24 @@ def run_live(source: str, detector: str, scenario: Scenario,
         with progress_bar(live.simulation.n_steps, "live", unit="frame", shown=progress,
                           defer_interrupt=True) as bar:
             try:
-                traces, _ = run_loop([live], 1, {0: camera}, controller, progress=bar)
+                traces, _ = run_loop([live], 1, {0: camera}, controller, progress=bar,
+                                     each_step=None if each_frame is None else (
+                                         lambda row: each_frame(_command_row(
+                                             row, live.simulation.dt))))
             except RunInterrupted as stop:  # keep the frames done
                 (traces, _), interrupted = stop.partial, True
     finally:
         capture.release()
     done = min(camera.frames_read, traces.shape[1])
-    trace = traces[0][:done]
-    commands = np.stack([trace[:, COL["t"]], np.arange(len(trace), dtype=float)]
-                        + [trace[:, COL[c]] for c in COMMAND_COLUMNS[2:]], axis=1)
+    commands = _command_row(traces[0][:done], live.simulation.dt)
     return LiveRun(live, commands, done, interrupted)
+
+
+def _command_row(trace: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """`COMMAND_COLUMNS` of trace rows, shape (n, columns) or one row (then one row back): the
+    frame index is the step, t / dt."""
+    rows = np.atleast_2d(trace)
+    t = rows[:, COL["t"]]
+    out = np.stack([t, np.rint(t / dt)] + [rows[:, COL[c]] for c in COMMAND_COLUMNS[2:]],
+                   axis=1)
+    return out[0] if trace.ndim == 1 else out
