@@ -882,9 +882,9 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
                             args.wait, ros_args, tilt)
 
 
-COMPILE_SECONDS = 60
-"""[s] About how long compiling the loop's kernels takes here (2 cores, an empty kernel
-cache: `tiltrack paper`)."""
+COMPILE_SECONDS = 45
+"""[s] About how long compiling the kernels takes here (2 cores, an empty kernel cache:
+`tiltrack paper` 43 s, then `run static --vision blob`, by phase, 39 s)."""
 
 
 def _compile_notice(args: argparse.Namespace) -> None:
