@@ -906,6 +906,8 @@ def _compile_notice(args: argparse.Namespace) -> None:
         # may ask for them too: a run from a file then compiles without this line)
     else:
         cached = loop.kernels_cached(phases=False)
+    if command in ("run", "live") and args.console:  # its operator's own step, compiled first
+        cached = cached and controller.kernels_cached()
     if not cached:
         print(f"tiltrack: compiling the kernels (once, about {COMPILE_SECONDS} s)",
               file=sys.stderr, flush=True)

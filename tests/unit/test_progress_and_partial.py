@@ -108,3 +108,11 @@ def test_a_first_compile_is_announced_and_a_cached_one_is_not(
             assert cached or said.count("\n") == 1
     _compile_notice(_parser().parse_args(["scenarios"]))  # nothing to compile: no line
     assert capsys.readouterr().err == ""
+    # With the console, its operator's one-robot step is compiled before its address shows.
+    from tiltrack.control import controller
+
+    monkeypatch.setattr(controller, "kernels_cached", lambda: False)
+    _compile_notice(_parser().parse_args(["run", "static", "--console", "--out", "x"]))
+    assert "compiling the kernels" in capsys.readouterr().err
+    _compile_notice(_parser().parse_args(["run", "static", "--out", "x"]))
+    assert capsys.readouterr().err == ""
