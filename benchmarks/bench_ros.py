@@ -10,7 +10,9 @@ alone). This process feeds odometry, the tilt joint and boxes, and reports:
 - round trip: box published here to its cmd_vel received here, for the controller and the
   echo node, and their ratio;
 - sustained rate: boxes answered per second when each box is sent as soon as the last was
-  answered (ping-pong), and when boxes are sent at 1 kHz without waiting (flood).
+  answered (ping-pong), and when boxes are sent at 1 kHz without waiting (flood);
+- at a camera's pace: boxes at 30 Hz for 10 s to a fresh node, its own box-to-commands time
+  and the round trips (the node idles between boxes, as on a robot).
 Needs the ros extra.
 """
 
@@ -170,6 +172,43 @@ def measure(node_args: list[str], domain: int, boxes: int, echo: bool, folder: P
             "flood": {"sent": sent, "answered": answered, "answers_per_s": flood_rate}}
 
 
+def measure_paced(domain: int, folder: Path, rate: float, seconds: float) -> dict[str, Any]:
+    """The controller fed boxes at a camera's `rate` [Hz] (and the odometry and joint with
+    each): its own box-to-commands time (a fresh node's --stats: these boxes only) and the
+    round trips, at the pace a robot's camera sets rather than as fast as it answers."""
+    stats_file = folder / "paced_stats.json"
+    log = folder / "paced.log"
+    process = _start(["-m", "tiltrack.cli", "ros", "controller", "--stats", str(stats_file)],
+                     domain, log)
+    feeder = Feeder(domain)
+    trips = []
+    try:
+        _wait_ready(log)
+        feeder.wait_connected()
+        feeder.ping_pong(50)  # warm up (the first steps page the code in)
+        start = time.perf_counter()
+        for k in range(int(rate * seconds)):
+            due = start + k / rate
+            while time.perf_counter() < due:
+                feeder.executor.spin_once(timeout_sec=max(0.0, due - time.perf_counter()))
+            feeder.feed_state()
+            have = len(feeder.answers)
+            sent = time.perf_counter()
+            feeder.roi.publish(feeder.box)
+            while len(feeder.answers) == have and time.perf_counter() - sent < 1.0:
+                feeder.executor.spin_once(timeout_sec=0.0005)
+            if len(feeder.answers) > have:
+                trips.append(feeder.answers[have] - sent)
+    finally:
+        feeder.close()
+        process.terminate()
+        process.wait(20)
+    from tiltrack.ros.main import latency_stats
+
+    return {"rate_hz": rate, "in_node": json.loads(stats_file.read_text()),
+            "round_trip": latency_stats(trips)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", type=Path, help="also write the numbers here")
@@ -188,9 +227,10 @@ def main() -> None:
         in_node = json.loads(stats_file.read_text())
         echo = measure([str(Path(__file__).resolve()), "--echo-node", str(domain)], domain,
                        args.boxes, True, folder)
+        paced = measure_paced(domain, folder, 30.0, 10.0)
     out = {"in_node": in_node, "controller": controller, "echo_baseline": echo,
            "round_trip_ratio_median": controller["round_trip"]["median_ms"]
-           / echo["round_trip"]["median_ms"]}
+           / echo["round_trip"]["median_ms"], "paced_30_hz": paced}
     c, e = controller, echo
     print(f"in the node, box to commands: median {in_node['median_ms']:.3f} ms, "
           f"p99 {in_node['p99_ms']:.3f} ms ({in_node['count']} boxes)")
@@ -201,6 +241,10 @@ def main() -> None:
               f"{r['flood']['answers_per_s']:.0f} answers/s "
               f"({r['flood']['answered']}/{r['flood']['sent']})")
     print(f"round trip, controller / echo: x{out['round_trip_ratio_median']:.2f}")
+    pn, pr = paced["in_node"], paced["round_trip"]
+    print(f"at a camera's 30 Hz: in the node median {pn['median_ms']:.3f} ms, p99 "
+          f"{pn['p99_ms']:.3f} ms ({pn['count']} boxes); round trip median "
+          f"{pr['median_ms']:.3f} ms, p99 {pr['p99_ms']:.3f} ms")
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
 
