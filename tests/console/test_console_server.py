@@ -214,10 +214,14 @@ def test_tiltrack_run_console_stops_the_simulated_robot_from_the_socket(
                         seen = message["state"]["t"]
                 ws.send('{"type": "stop"}')
                 assert _reply(ws) == {"type": "done"}
-            _, err = process.communicate(timeout=60)
+            rest, err = process.communicate(timeout=60)
             assert process.returncode == 0, err
         finally:
             process.kill()
+    # The same metrics as a run without the console (issue 27: it printed one line).
+    for said in ("x_e: decay rate", "steady state (last", "RMS image error, second half",
+                 "time lost", "wrote 7 files"):
+        assert said in rest, rest
     trace = np.genfromtxt(out / "trace.csv", delimiter=",", names=True)
     moving = np.abs(trace["v"]) + np.abs(trace["w"]) + np.abs(trace["w_t"]) > 0
     first_zero = trace["t"][np.flatnonzero(~moving & (trace["t"] > seen))[0]]
