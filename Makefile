@@ -36,8 +36,8 @@ $(VENV)/.installed-chromium: $(BIN)/python
 	touch $@
 
 # MuJoCo renders offscreen through EGL on Mesa's software renderer (no GPU, no display):
-# Debian's libegl1, libegl-mesa0 and libgl1-mesa-dri, installed as Chromium is when missing.
-EGL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
+# Debian's EGL and GL dispatch libraries and Mesa's drivers, installed as Chromium is when missing.
+EGL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libopengl0
 $(VENV)/.installed-egl: $(BIN)/python
 	@if dpkg -s $(EGL_PACKAGES) >/dev/null 2>&1; then :; \
 	else $(SUDO) apt-get install -y -q $(EGL_PACKAGES) \
