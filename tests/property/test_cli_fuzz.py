@@ -29,6 +29,7 @@ REQUIRED = {
     ("run",): ["run", "paper", "--out", "o"],
     ("live",): ["live", "--source", "s", "--detector", "blob", "--out", "o"],
     ("vision", "pick-colour"): ["vision", "pick-colour", "--source", "s", "--box", "1,1,2,2"],
+    ("vision", "frame"): ["vision", "frame", "--source", "s", "--out", "f.png"],
     ("calibrate",): ["calibrate", "--source", "s", "--board", "9x6", "--square", "0.02",
                      "--out", "c.yaml"],
     ("robustness",): ["robustness", "--out", "o"],
