@@ -92,6 +92,15 @@ class Feeder:
             self.executor.spin_once(timeout_sec=0.05)
         self.spin_for(0.5)
 
+    def round_trip(self) -> float | None:
+        """One box sent, waited for (up to 1 s): its round trip [s], or None unanswered."""
+        have = len(self.answers)
+        sent = time.perf_counter()
+        self.roi.publish(self.box)
+        while len(self.answers) == have and time.perf_counter() - sent < 1.0:
+            self.executor.spin_once(timeout_sec=0.0005)
+        return self.answers[have] - sent if len(self.answers) > have else None
+
     def ping_pong(self, n: int) -> tuple[list[float], float]:
         """Round trips of n boxes, each sent when the last was answered; and the rate."""
         trips = []
@@ -99,13 +108,9 @@ class Feeder:
         for k in range(n):
             if k % 10 == 0:
                 self.feed_state()
-            have = len(self.answers)
-            sent = time.perf_counter()
-            self.roi.publish(self.box)
-            while len(self.answers) == have and time.perf_counter() - sent < 1.0:
-                self.executor.spin_once(timeout_sec=0.0005)
-            if len(self.answers) > have:
-                trips.append(self.answers[have] - sent)
+            trip = self.round_trip()
+            if trip is not None:
+                trips.append(trip)
         return trips, len(trips) / (time.perf_counter() - start)
 
     def flood(self, rate: float, seconds: float) -> tuple[int, int, float]:
@@ -192,13 +197,9 @@ def measure_paced(domain: int, folder: Path, rate: float, seconds: float) -> dic
             while time.perf_counter() < due:
                 feeder.executor.spin_once(timeout_sec=max(0.0, due - time.perf_counter()))
             feeder.feed_state()
-            have = len(feeder.answers)
-            sent = time.perf_counter()
-            feeder.roi.publish(feeder.box)
-            while len(feeder.answers) == have and time.perf_counter() - sent < 1.0:
-                feeder.executor.spin_once(timeout_sec=0.0005)
-            if len(feeder.answers) > have:
-                trips.append(feeder.answers[have] - sent)
+            trip = feeder.round_trip()
+            if trip is not None:
+                trips.append(trip)
     finally:
         feeder.close()
         process.terminate()

@@ -21,6 +21,7 @@ from tiltrack.model.projection import MIN_DEPTH, features_from_camera
 from tiltrack.params import Scenario
 from tiltrack.physics.mjcf import (
     CAMERA,
+    JOINTS,
     TARGET,
     TEXTURE_FILE,
     plate_facing,
@@ -69,7 +70,7 @@ class _Trial:
         self.model.opt.timestep = self.dt / self.substeps  # a period is whole steps
         self.data = mujoco.MjData(self.model)
         m = self.model
-        joint = {name: m.joint(name) for name in ("wheel_right", "wheel_left", "tilt")}
+        joint = {name: m.joint(name) for name in JOINTS}
         self.qpos = {name: int(j.qposadr[0]) for name, j in joint.items()}
         self.actuator = {name: m.actuator(name).id for name in joint}
         self.camera = m.camera(CAMERA).id
