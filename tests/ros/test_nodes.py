@@ -3,7 +3,8 @@
 - Lock step: the paper's run over DDS is the pure simulation of the same world (whole-pixel
   boxes, the controller's Kalman estimate): the features agree to 1e-3 px at every step, and
   the image errors fall from (63, -33, 9.8) px to under 1.1 px.
-- Real time (x2): the same run, paced by the wall clock, agrees to 0.5 px.
+- Real time (x2): the same run, paced by the wall clock, agrees to 1e-3 px up to the first answer
+  that came after its period (none on a quiet machine), and converges.
 - Through pixels: the simulator publishes rendered frames, the controller detects the ball in
   them; the run is the pure loop through pixels (`[vision] detector = "blob"`) to 1e-4 px.
 - The watchdog: when the simulator stops, the controller publishes zero commands within
@@ -12,6 +13,7 @@
 """
 
 import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -115,11 +117,20 @@ def test_a_servo_that_reports_no_position_tracks_on_its_own_commands(tmp_path: P
     assert "no joint_states" not in (tmp_path / "controller.log").read_text()
 
 
-def test_real_time_run_converges_as_the_pure_simulation(tmp_path: Path) -> None:
+def test_real_time_run_is_the_pure_simulation_until_an_answer_is_missed(tmp_path: Path) -> None:
+    # Paced by the wall clock, an answer that comes after its period is missed (the step goes on
+    # with the commands that were in): up to the first one the run is the pure simulation's,
+    # and on a loaded machine some are late, so from there on it only has to converge.
     duration = 12.0
     ros = run_pair(tmp_path, ["--rate-factor", "2"], duration, 60)
     pure = pure_trace(duration)
-    assert np.max(np.abs(features(ros) - features(pure))) < 0.5
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["metrics"]
+    first = summary["first_missed_answer_s"]
+    assert (first is None) == (summary["missed_answers"] == 0)
+    on_time = ros[:, 0] < (duration if first is None else first)
+    assert np.max(np.abs(features(ros)[on_time] - features(pure)[on_time]), initial=0) < 1e-3
+    errors = np.abs(np.array([0.0, 0.0, 35.0]) - features(ros))
+    assert np.all(np.max(errors[ros[:, 0] >= duration - 1], axis=0) < 0.15 * errors[0])
 
 
 def test_the_controller_node_publishes_commands_within_the_robot_limits(tmp_path: Path) -> None:

@@ -229,7 +229,7 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
               file=sys.stderr)
         return EXIT_INTERRUPTED
     wall = time.monotonic() - start
-    missed = node.missed_answers
+    missed, first_missed = node.missed_answers, node.first_missed_answer
     node.destroy_node()
     rclpy.try_shutdown(context=context)
     sim = result.scenario.simulation
@@ -241,6 +241,7 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         "wall_s": wall, "simulated_s": steps * sim.dt,
         "real_time_factor": steps * sim.dt / wall if wall > 0 else math.inf,
         "missed_answers": missed,
+        "first_missed_answer_s": first_missed,
         "final_errors_px": final,
         "max_abs_error_last_10s_px": dict(zip(
             ("x_i", "y_i", "d_x"), map(float, np.nanmax(np.abs(errors[tail]), axis=0)),

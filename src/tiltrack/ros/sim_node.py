@@ -24,7 +24,8 @@ Boxes are whole pixels, so the node simulates with `sensing.whole_pixel_box` on;
 sensing faults (noise, drops, latency, occlusions) and actuators apply as in `tiltrack run`.
 It runs `rate_factor` times faster than real time, or in lock step: each period it waits for
 the controller's answer before going on: diagnostics that count one more step, and the
-cmd_vel and tilt/velocity they say that step published.
+cmd_vel and tilt/velocity they say that step published. Either way it counts the answers
+missed: not in within `answer_timeout` in lock step, not in by the period's end in real time.
 """
 
 import dataclasses
@@ -159,6 +160,7 @@ class SimulatorNode(Node):
         self.controller_steps = 0  # the controller's step count in its newest diagnostics
         self._answer = np.zeros(3)  # the command that step published, as its diagnostics say
         self.missed_answers = 0
+        self.first_missed_answer: float | None = None  # the time of the first step missed [s]
         self._wall0: float | None = None
         self._frame: Any = None
 
@@ -260,16 +262,20 @@ class SimulatorNode(Node):
             self._frame = None
         features = delivery.features[0] if bool(delivery.valid[0]) else None
         self.roi_pub.publish(roi_message(features, *self._box_camera))
-        if self.lockstep:
-            # The answer: diagnostics that count one more step, and the cmd_vel and
-            # tilt/velocity they say that step published (three topics arrive in any order,
-            # and a watchdog's zeros from before the step are no answer).
-            steps = self.controller_steps
-            if not self._spin_until(lambda: self.controller_steps > steps and np.allclose(
-                    self.command, self._answer, rtol=1e-8, atol=1e-12),
-                                    time.monotonic() + self.answer_timeout):
-                self.missed_answers += 1
-        else:
+        # The answer: diagnostics that count one more step, and the cmd_vel and tilt/velocity
+        # they say that step published (three topics arrive in any order, and a watchdog's
+        # zeros from before the step are no answer). In lock step it is waited for; in real
+        # time the period ends when it ends, and an answer not in by then is missed (the
+        # step goes on with the commands that were).
+        steps = self.controller_steps
+        if not self._spin_until(lambda: self.controller_steps > steps and np.allclose(
+                self.command, self._answer, rtol=1e-8, atol=1e-12),
+                                time.monotonic() + self.answer_timeout if self.lockstep
+                                else self._wall0 + (t + dt) / self.rate_factor):
+            self.missed_answers += 1
+            if self.first_missed_answer is None:
+                self.first_missed_answer = t
+        if not self.lockstep:
             self._spin_until(lambda: False, self._wall0 + (t + dt) / self.rate_factor)
         out = np.zeros(1, STEP_OUTPUT)
         out["command"], out["mode"], out["si"] = self.command, self.mode, self.si
