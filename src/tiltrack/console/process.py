@@ -386,8 +386,9 @@ class ConsoleProcess:
         """
         if not self._watched or not self._shared.layout.frame_bytes:
             return None
-        self._lent = self._shared.pixels[(self._frame_out + 1) % SLOTS]
-        return self._lent
+        lent: NDArray[np.uint8] = self._shared.pixels[(self._frame_out + 1) % SLOTS]
+        self._lent = lent
+        return lent
 
     def __call__(self, info: FrameInfo) -> None:
         """The camera's sink: a frame for the page, while one is connected (copied into the

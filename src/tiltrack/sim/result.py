@@ -45,7 +45,8 @@ class SimulationResult:
     @property
     def errors(self) -> NDArray[np.float64]:
         """Image errors X_e = X_f - X_i (eq. 6) at each step [px], shape (n, 3)."""
-        return np.asarray(self.scenario.controller.desired) - self.features
+        desired: NDArray[np.float64] = np.asarray(self.scenario.controller.desired, dtype=np.float64)
+        return desired - self.features
 
     @property
     def commands(self) -> NDArray[np.float64]:

@@ -148,7 +148,7 @@ class VideoSink:
     def __call__(self, info: FrameInfo) -> None:
         """Annotate and write one frame."""
         target = (np.nan, np.nan) if info.target is None else (info.target[2], info.target[0])
-        self.trail.append((info.robot[0], info.robot[1], *target))
+        self.trail.append((float(info.robot[0]), float(info.robot[1]), float(target[0]), float(target[1])))
         img = info.frame if self.raw else self.annotate(info)
         self.frames += 1
         if self.writer is not None:
