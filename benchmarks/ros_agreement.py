@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.ros.test_nodes import features, pure_trace, run_pair
 
-from tiltrack.ros.settings import belief_scenario
+from tiltrack.control.settings import belief_scenario
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.loop import run_loop
 

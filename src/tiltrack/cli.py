@@ -30,9 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from tiltrack import __version__
+from tiltrack.arguments import NumberArgument
+from tiltrack.control.settings import MAX_WAIT_S
 from tiltrack.extras import install_hint
 from tiltrack.params import WORLD_ENGINES, ParameterError, Scenario
-from tiltrack.ros.settings import MAX_WAIT_S
 from tiltrack.sim.result import EXIT_INTERRUPTED
 
 EXIT_BAD_INPUT = 2
@@ -43,51 +45,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> Any:  # argparse's hook; never returns
         self.exit(EXIT_BAD_INPUT, f"tiltrack: error: {message} (see {self.prog} --help)\n")
-
-
-@dataclass(frozen=True)
-class NumberArgument:
-    """An argparse type: a number in [lo, hi] (or (lo, hi] with `open_low`), refused in one line
-    that names the range.
-
-    Attributes
-    ----------
-    lo, hi : float
-        The range.
-    unit : str
-        Its unit, for the message.
-    integer : bool
-        Whole numbers only.
-    open_low : bool
-        `lo` itself is out.
-    """
-
-    lo: float
-    hi: float
-    unit: str = ""
-    integer: bool = False
-    open_low: bool = False
-
-    @property
-    def allowed(self) -> str:
-        """The range as the messages give it: "in (0, 1000] Hz"."""
-        unit = f" {self.unit}" if self.unit else ""
-        lo, hi = (f"{self.lo}", f"{self.hi}") if self.integer else (f"{self.lo:g}", f"{self.hi:g}")
-        return f"in {'(' if self.open_low else '['}{lo}, {hi}]{unit}"
-
-    def __call__(self, text: str) -> float | int:
-        """The value of `text`, or `argparse.ArgumentTypeError`."""
-        try:
-            value: float | int = int(text) if self.integer else float(text)
-        except ValueError:
-            kind = "an integer" if self.integer else "a number"
-            raise argparse.ArgumentTypeError(f"must be {kind} {self.allowed} (got {text!r})"
-                                             ) from None
-        finite = self.integer or math.isfinite(value)  # (an int may be too large for a float)
-        if not (finite and (self.lo < value if self.open_low else self.lo <= value)
-                and value <= self.hi):
-            raise argparse.ArgumentTypeError(f"must be {self.allowed} (got {text})")
-        return value
 
 
 # Each numeric option's range, one home: what a robot, a camera and this machine can mean.
@@ -331,7 +288,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         sees: Any = sink if served is None or scenario.vision.detector == "none" else served
         camera = None
         if sees is not None:
-            from tiltrack.vision.camera import scene_camera
+            from tiltrack.sim.world import scene_camera
 
             camera = scene_camera(scenario, 0, sees,
                                   None if sees is not served else served.frame_buffer)
@@ -682,6 +639,7 @@ def _sweep(args: argparse.Namespace) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tiltrack", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action="version", version=f"tiltrack {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     paper = sub.add_parser("paper", help="run the paper's experiment (Table I, Fig. 5)")
     paper.add_argument("--out", required=True, type=Path, help="output folder")
@@ -841,7 +799,7 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
             from tiltrack.vision.live import calibration_intrinsics
 
             intrinsics = calibration_intrinsics(args.calibration)
-        from tiltrack.ros.settings import limits_given
+        from tiltrack.control.settings import limits_given
         from tiltrack.scenario import scenario_from_dict
 
         table, name = _scenario_table(args.scenario)
@@ -873,7 +831,7 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
             scenario.simulation, duration=args.duration))
     if args.out is not None and not args.out.resolve().parent.is_dir():
         raise ParameterError(f"--out: no folder for {str(args.out)!r}")
-    from tiltrack.ros.settings import NodeSettings
+    from tiltrack.control.settings import NodeSettings
 
     given = {"tilt_command": args.tilt_command, "tilt_command_topic": args.tilt_topic,
              "tilt_command_interface": args.tilt_interface}

@@ -14,8 +14,7 @@ from tiltrack.control.modes import (
     MODE_NAMES,
     MODE_SEARCHING,
 )
-from tiltrack.experiments.metrics import ERROR_NAMES
-from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.result import ERROR_NAMES, SimulationResult
 
 __all__ = ["PANELS", "estimator_figure", "fig5", "integral_figure", "loss_figure",
            "noise_figure", "occlusion_figure", "panel_commands", "panel_errors", "panel_paths",

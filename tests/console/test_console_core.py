@@ -27,8 +27,8 @@ from tiltrack.console.protocol import (
     ProtocolError,
     parse_command,
 )
+from tiltrack.control.settings import ROS_PARAMETERS
 from tiltrack.params import ParameterError
-from tiltrack.ros.settings import ROS_PARAMETERS
 
 IMAGE = (320, 240)
 EXAMPLES = int(os.environ.get("TILTRACK_FUZZ_EXAMPLES", "300"))

@@ -17,7 +17,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tiltrack.cli import NumberArgument, _parser
+from tiltrack.arguments import NumberArgument
+from tiltrack.cli import _parser
 from tiltrack.params import ParameterError
 
 EXAMPLES = int(os.environ.get("TILTRACK_FUZZ_EXAMPLES", "300"))
@@ -150,7 +151,7 @@ ROS_VALUES = st.one_of(
 
 @pytest.fixture(scope="module")
 def belief() -> Any:
-    from tiltrack.ros.settings import NodeSettings, belief_scenario
+    from tiltrack.control.settings import NodeSettings, belief_scenario
     from tiltrack.scenario import load_builtin
 
     return belief_scenario(load_builtin("paper")), NodeSettings()
@@ -161,13 +162,13 @@ def belief() -> Any:
 def test_a_ros_parameter_set_at_run_time_is_taken_or_one_line(belief: Any, data: Any) -> None:
     # What the controller node's set-parameters callback runs: a refusal is its reason, one line
     # that starts with the parameter's name; a change taken is a valid belief.
-    from tiltrack.params import Scenario
-    from tiltrack.ros.settings import (
+    from tiltrack.control.settings import (
         NODE_PARAMETERS,
         ROS_PARAMETERS,
         NodeSettings,
         apply_parameters,
     )
+    from tiltrack.params import Scenario
 
     names = st.sampled_from(sorted([*ROS_PARAMETERS, *NODE_PARAMETERS]))
     changes = data.draw(st.dictionaries(st.one_of(names, names, st.text(max_size=6)),

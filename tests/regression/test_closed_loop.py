@@ -6,11 +6,11 @@ import pytest
 from tests.conftest import with_simulation
 from tiltrack.control.tsai_song import tsai_song_command
 from tiltrack.model.projection import camera_coordinates, features_from_camera
-from tiltrack.model.steady_state import steady_state
 from tiltrack.params import Scenario
 from tiltrack.scenario import idealized, load_builtin
 from tiltrack.sim import SimulationResult, simulate
 from tiltrack.sim.engine import simulate_batch
+from tiltrack.sim.steady_state import steady_state
 
 
 def eq9_deviation(result: SimulationResult) -> np.ndarray:

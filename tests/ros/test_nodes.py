@@ -27,7 +27,7 @@ from tests.ros.support import UNLIMITED, Probe, fresh_domain, start, stop, wait_
 require_extra("rclpy")
 
 from tiltrack.control.controller import ControllerStepper  # noqa: E402
-from tiltrack.ros.settings import NodeSettings, apply_parameters, belief_scenario  # noqa: E402
+from tiltrack.control.settings import NodeSettings, apply_parameters, belief_scenario  # noqa: E402
 from tiltrack.ros.sim_node import ros_world  # noqa: E402
 from tiltrack.scenario import load_builtin  # noqa: E402
 from tiltrack.sim.layout import TRACE_COLUMNS  # noqa: E402
@@ -172,7 +172,7 @@ def wheel_speeds(trace: np.ndarray, wheel_base: float) -> np.ndarray:
 @pytest.mark.parametrize("asked", ["nothing", "inf"])
 def test_a_robot_is_safe_by_default_and_unlimited_only_when_asked(tmp_path: Path,
                                                                   asked: str) -> None:
-    from tiltrack.ros.settings import ROBOT_DEFAULT_LIMITS as SAFE
+    from tiltrack.control.settings import ROBOT_DEFAULT_LIMITS as SAFE
 
     world = tmp_path / "far_and_fast.toml"
     world.write_text(FAR_AND_FAST)

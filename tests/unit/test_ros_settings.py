@@ -1,11 +1,10 @@
-"""The controller node's ROS parameters (tiltrack.ros.settings): pure, no rclpy needed."""
+"""The controller node's ROS parameters (tiltrack.control.settings): pure, no rclpy needed."""
 
 import dataclasses
 
 import pytest
 
-from tiltrack.params import ParameterError, Scenario
-from tiltrack.ros.settings import (
+from tiltrack.control.settings import (
     NODE_PARAMETERS,
     ROS_PARAMETERS,
     NodeSettings,
@@ -13,6 +12,7 @@ from tiltrack.ros.settings import (
     belief_scenario,
     parameter_values,
 )
+from tiltrack.params import ParameterError, Scenario
 
 
 def test_belief_takes_the_nominal_values_and_no_truth(paper: Scenario) -> None:
@@ -119,7 +119,7 @@ def test_the_belief_limits_are_the_nominal_ones(paper: Scenario) -> None:
 
 
 def test_a_robot_starts_with_the_safe_limits_where_none_is_given(paper: Scenario) -> None:
-    from tiltrack.ros.settings import ROBOT_DEFAULT_LIMITS, limits_report, with_robot_defaults
+    from tiltrack.control.settings import ROBOT_DEFAULT_LIMITS, limits_report, with_robot_defaults
 
     belief = with_robot_defaults(belief_scenario(paper), given=())
     act = belief.actuators
@@ -136,7 +136,7 @@ def test_a_robot_starts_with_the_safe_limits_where_none_is_given(paper: Scenario
 def test_a_given_limit_stays_and_an_explicit_inf_warns(paper: Scenario) -> None:
     import math
 
-    from tiltrack.ros.settings import limits_given, limits_report, with_robot_defaults
+    from tiltrack.control.settings import limits_given, limits_report, with_robot_defaults
     from tiltrack.scenario import scenario_from_dict
 
     table = {"actuators": {"max_wheel_speed": math.inf, "tilt_max": 1.0},
@@ -155,7 +155,7 @@ def test_a_given_limit_stays_and_an_explicit_inf_warns(paper: Scenario) -> None:
 
 
 def test_an_end_stop_that_contradicts_the_default_other_names_both(paper: Scenario) -> None:
-    from tiltrack.ros.settings import with_robot_defaults
+    from tiltrack.control.settings import with_robot_defaults
 
     belief, _ = apply_parameters(belief_scenario(paper), NodeSettings(), {"tilt_min": 0.8})
     with pytest.raises(ParameterError) as info:
@@ -165,7 +165,7 @@ def test_an_end_stop_that_contradicts_the_default_other_names_both(paper: Scenar
 
 
 def test_the_tilt_estimate_is_one_of_its_two_sources() -> None:
-    from tiltrack.ros.settings import NODE_PARAMETERS, NodeSettings
+    from tiltrack.control.settings import NODE_PARAMETERS, NodeSettings
 
     assert "tilt_estimate" in NODE_PARAMETERS
     assert NodeSettings().tilt_estimate == "joint_states"

@@ -5,7 +5,7 @@
 change what it does from the next step on, and never wait on the loop or hold it up. The
 emergency stop zeroes the commands at once and stays latched until a resume; a pause holds the
 robot still while the controller keeps its estimate; a change of parameters goes through the
-same checks as a ROS parameter (`tiltrack.ros.settings.apply_parameters`), and a refusal is its
+same checks as a ROS parameter (`tiltrack.control.settings.apply_parameters`), and a refusal is its
 one-line reason, the controller unchanged.
 """
 
@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 from tiltrack.console.protocol import Command
 from tiltrack.control.controller import STEP_OUTPUT, ControllerStepper
 from tiltrack.control.modes import MODE_NAMES, STATUS_STOPPED
+from tiltrack.control.settings import ROS_PARAMETERS, NodeSettings, apply_parameters
 from tiltrack.params import ParameterError, Scenario
-from tiltrack.ros.settings import ROS_PARAMETERS, NodeSettings, apply_parameters
 from tiltrack.sim.loop import Delivery
 
 __all__ = ["Applied", "ConsoleOperator", "page_state", "step_state", "with_sections_of"]
@@ -265,7 +265,7 @@ def with_sections_of(scenario: Scenario, changed: Scenario, names: Any) -> Scena
     ----------
     scenario, changed : Scenario
     names : iterable of str
-        Keys of `tiltrack.ros.settings.ROS_PARAMETERS`.
+        Keys of `tiltrack.control.settings.ROS_PARAMETERS`.
 
     Returns
     -------

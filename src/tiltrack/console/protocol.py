@@ -6,7 +6,7 @@ A message is one JSON object of at most `MAX_MESSAGE_BYTES`, nested at most `MAX
 - ``{"type": "pause"}`` and ``{"type": "track"}``: hold the robot still, then track again;
 - ``{"type": "set", "parameters": {NAME: VALUE, ...}}``: the controller's parameters, by their
   ROS names (`CONSOLE_PARAMETERS`); their values are checked later, where every change of the
-  controller's belief is (`tiltrack.ros.settings.apply_parameters`), with the same one-line
+  controller's belief is (`tiltrack.control.settings.apply_parameters`), with the same one-line
   reasons;
 - ``{"type": "aim", "u": U, "v": V}``: a click on the image, in pixels (the blob's colour
   there);
@@ -33,7 +33,7 @@ MAX_DEPTH = 3  # {"type": "set", "parameters": {"desired": [0, 0, 40]}} is 3 dee
 COMMANDS = ("stop", "resume", "pause", "track", "set", "aim", "talk", "hangup")
 CONSOLE_PARAMETERS = ("desired", "rho", "beta", "min_si", "integral", "integral_rate",
                       "si_threshold", "hysteresis", "supervisor_enabled", "search")
-"""The controller parameters a console may set (`tiltrack.ros.settings.ROS_PARAMETERS`' names):
+"""The controller parameters a console may set (`tiltrack.control.settings.ROS_PARAMETERS`' names):
 the set point and the gains; not the camera, the robot or the limits."""
 
 

@@ -8,15 +8,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.control.modes import MODE_COASTING, MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
-from tiltrack.model.steady_state import steady_state
-from tiltrack.sim.result import SimulationResult
+from tiltrack.sim.result import ERROR_NAMES, SimulationResult
+from tiltrack.sim.steady_state import steady_state
 from tiltrack.sim.tally import SETTLE_FLOOR_PX, SETTLE_FRACTION
 
-__all__ = ["ERROR_NAMES", "fallback_entries", "feature_statistics", "fitted_decay_rate",
+__all__ = ["fallback_entries", "feature_statistics", "fitted_decay_rate",
            "in_view", "mode_switches", "noise_estimate", "rms", "robustness_metrics", "settling_time",
            "summarize", "time_coasting", "time_in_fallback", "time_lost", "velocity_error"]
 
-ERROR_NAMES = ("x_e", "y_e", "d_e")
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
 # Fit ln|e| while |e| stays above 2 % of |e(0)| (about four time constants): below that, the
 # zero-order hold's small residual (of order 0.1 % of |e(0)|) would bend the fit.

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.arguments import NumberArgument
 from tiltrack.control.modes import MODE_LOST, MODE_SEARCHING
 from tiltrack.params import (
     CONTROLLER_KINDS,
@@ -325,8 +326,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         0 when clean, 1 with a violation.
     """
-    from tiltrack.cli import NumberArgument  # the command line's ranged numbers
-
     count = NumberArgument(1, 10_000_000, integer=True)
     seed = NumberArgument(0, 2**63 - 1, integer=True)
     parser = argparse.ArgumentParser(prog="python -m tiltrack.experiments.soak",

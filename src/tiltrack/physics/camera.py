@@ -18,7 +18,7 @@ from tiltrack.physics.mjcf import CAMERA
 from tiltrack.vision.camera import FrameInfo, Sink
 from tiltrack.vision.detect import features_from_detection, make_detector
 
-__all__ = ["MujocoCamera"]
+__all__ = ["MujocoCamera", "mujoco_camera"]
 
 
 class MujocoCamera:
@@ -105,3 +105,24 @@ class MujocoCamera:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def mujoco_camera(scenario: Scenario, trial: int, sink: Sink | None = None,
+                  buffers: Callable[[], NDArray[np.uint8] | None] | None = None) -> MujocoCamera:
+    """A MuJoCo world's camera for a trial (the entry point `tiltrack.sim.world.ENGINES` names);
+    the loop binds it to the trial's model (`MujocoCamera.bind_world`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The trial's scenario.
+    trial : int
+        Its index in the batch (bound later, by the loop).
+    sink, buffers : callable, optional
+        As `MujocoCamera` takes them.
+
+    Returns
+    -------
+    MujocoCamera
+    """
+    return MujocoCamera(scenario, sink, buffers)

@@ -7,5 +7,6 @@
   publishing what a robot would and obeying those commands; it also publishes `/clock`.
 - `tiltrack.ros.convert`: messages to arrays and back, in REP 103's frames
   (`tiltrack.geometry`).
-- `tiltrack.ros.settings`: the controller's ROS parameters and their validation (no rclpy).
+
+Their parameters are the controller's live settings, `tiltrack.control.settings` (no rclpy).
 """

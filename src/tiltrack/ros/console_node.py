@@ -31,6 +31,7 @@ from std_msgs.msg import Float64
 
 from tiltrack.console.operator import Applied, page_state, with_sections_of
 from tiltrack.console.protocol import Command
+from tiltrack.control.settings import NodeSettings, apply_parameters, belief_scenario
 from tiltrack.params import Scenario
 from tiltrack.ros.convert import (
     command_from_twist,
@@ -38,7 +39,6 @@ from tiltrack.ros.convert import (
     frame_from_image,
     seconds_from_time,
 )
-from tiltrack.ros.settings import NodeSettings, apply_parameters, belief_scenario
 
 __all__ = ["PARAMETER_TIMEOUT_S", "ConsoleNode", "RosOperator", "state_from_diagnostics"]
 

@@ -22,7 +22,7 @@ topic                  type                                  use
 One control step runs per box (or frame) received; a box with no time stamp was captured
 `detection_latency` before it arrived. A watchdog on the steady clock publishes zero commands
 when no detection (or no odometry) has arrived for `watchdog_timeout` seconds, and says why in
-the log and the diagnostics. Every parameter of `tiltrack.ros.settings` is a ROS parameter,
+the log and the diagnostics. Every parameter of `tiltrack.control.settings` is a ROS parameter,
 validated on every change; a refused change keeps the old value and gives the reason.
 """
 
@@ -48,6 +48,17 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from tiltrack.control.controller import ControllerStepper
 from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING, STATUS_OK
+from tiltrack.control.settings import (
+    NODE_PARAMETERS,
+    ROBOT_DEFAULT_LIMITS,
+    ROS_PARAMETERS,
+    NodeSettings,
+    apply_parameters,
+    belief_scenario,
+    limits_report,
+    parameter_values,
+    with_robot_defaults,
+)
 from tiltrack.geometry import ros_from_paper
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
@@ -59,17 +70,6 @@ from tiltrack.ros.convert import (
     tilt_from_joint_state,
     time_from_seconds,
     twist_message,
-)
-from tiltrack.ros.settings import (
-    NODE_PARAMETERS,
-    ROBOT_DEFAULT_LIMITS,
-    ROS_PARAMETERS,
-    NodeSettings,
-    apply_parameters,
-    belief_scenario,
-    limits_report,
-    parameter_values,
-    with_robot_defaults,
 )
 
 __all__ = ["INPUT_QOS", "ControllerNode", "interpolate_history"]
@@ -159,7 +159,7 @@ class ControllerNode(Node):
     Parameters
     ----------
     scenario : Scenario
-        Gives the controller's defaults (`tiltrack.ros.settings.belief_scenario`).
+        Gives the controller's defaults (`tiltrack.control.settings.belief_scenario`).
     detector : str, optional
         'blob', 'aruco' or 'face': detect in `camera/image_raw` instead of reading
         `target/roi` (needs the vision extra).
@@ -170,9 +170,9 @@ class ControllerNode(Node):
         fx, fy, cx, cy, image_width, image_height of a calibration file: over the parameters.
         A CameraInfo on `camera_info` replaces them when one arrives.
     limits_given : collection of str
-        The command limits that `scenario`'s file gave (`tiltrack.ros.settings.limits_given`).
+        The command limits that `scenario`'s file gave (`tiltrack.control.settings.limits_given`).
         Those that neither it nor a ROS parameter gives are
-        `tiltrack.ros.settings.ROBOT_DEFAULT_LIMITS`; the limits are logged at start, and
+        `tiltrack.control.settings.ROBOT_DEFAULT_LIMITS`; the limits are logged at start, and
         a warning names any asked to be none (``inf``).
     **node_kwargs
         Passed to `rclpy.node.Node` (parameter overrides, a context, ...).

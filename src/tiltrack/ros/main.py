@@ -17,9 +17,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from tiltrack.control.settings import MAX_WAIT_S, NodeSettings
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.progress import progress_bar
-from tiltrack.ros.settings import MAX_WAIT_S, NodeSettings
 from tiltrack.sim.result import EXIT_INTERRUPTED, RunInterrupted
 
 __all__ = ["latency_stats", "run_console", "run_controller", "run_sim"]
@@ -143,8 +143,8 @@ def run_console(scenario: Scenario, serve_console: Any, video: bool, controller_
     ros_args : sequence of str
         ``--ros-args ...``.
     """
+    from tiltrack.control.settings import belief_scenario
     from tiltrack.ros.console_node import ConsoleNode, RosOperator
-    from tiltrack.ros.settings import belief_scenario
 
     context = _init(ros_args)
     operator = RosOperator(scenario)

@@ -47,6 +47,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from tiltrack.control.controller import STEP_OUTPUT
 from tiltrack.control.modes import MODE_NAMES
+from tiltrack.control.settings import NodeSettings
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
     camera_info_message,
@@ -58,7 +59,6 @@ from tiltrack.ros.convert import (
     seconds_from_time,
     time_from_seconds,
 )
-from tiltrack.ros.settings import NodeSettings
 from tiltrack.sim.loop import Delivery, run_loop
 from tiltrack.sim.result import RunInterrupted, SimulationResult
 
@@ -335,7 +335,7 @@ class SimulatorNode(Node):
         """
         cameras = None
         if self.publish_image:
-            from tiltrack.vision.camera import scene_camera
+            from tiltrack.sim.world import scene_camera
 
             cameras = {0: scene_camera(self.scenario, 0, self._keep_frame)}
         try:

@@ -64,7 +64,7 @@ from tiltrack.sim import layout as L  # noqa: N812
 from tiltrack.sim import tally
 from tiltrack.sim.result import RunInterrupted
 from tiltrack.sim.tally import TALLY, final_steps, initial_tally, tally_close, tally_step
-from tiltrack.sim.world import World, WorldStep, physics_world
+from tiltrack.sim.world import World, WorldStep, physics_world, scene_camera
 
 __all__ = ["SUMMARY_ROW", "TRACE_ROW", "WORLD_PARAMS", "WORLD_STATE", "ClosedLoop", "Delivery",
            "KinematicWorld", "LoopArrays", "LoopController", "Timing", "kernels_cached",
@@ -963,13 +963,11 @@ def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
     if all(s.vision.detector == "none" for s in scenarios):
         return {}
     try:
-        from tiltrack.vision.camera import scene_camera
+        return {i: scene_camera(s, i) for i, s in enumerate(scenarios)
+                if s.vision.detector != "none"}
     except ImportError as exc:
         raise ParameterError(f"vision.detector: needs the vision extra "
                              f"({install_hint('vision')}): {exc}") from exc
-
-    return {i: scene_camera(s, i) for i, s in enumerate(scenarios)
-            if s.vision.detector != "none"}
 
 
 def _partial_summary(traces: NDArray[np.float64], wp: NDArray[np.void], ws: NDArray[np.void]

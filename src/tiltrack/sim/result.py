@@ -9,7 +9,10 @@ from numpy.typing import NDArray
 from tiltrack.params import Scenario
 from tiltrack.sim.layout import COL, METRIC_COLUMNS, SUMMARY_COLUMNS, TRACE_COLUMNS
 
-__all__ = ["EXIT_INTERRUPTED", "BatchResult", "RunInterrupted", "SimulationResult"]
+__all__ = ["ERROR_NAMES", "EXIT_INTERRUPTED", "BatchResult", "RunInterrupted", "SimulationResult"]
+
+ERROR_NAMES = ("x_e", "y_e", "d_e")
+"""The image errors' names (eq. 6), the columns of `SimulationResult.errors`."""
 
 EXIT_INTERRUPTED = 130
 """Exit status of a command ended by Ctrl-C or SIGTERM (a shell's code for SIGINT); what it

@@ -16,15 +16,16 @@ Two worlds implement it:
 """
 
 import importlib
-from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.params import ParameterError, Scenario
 
-__all__ = ["ENGINES", "World", "WorldStep", "batch_engine", "physics_world"]
+__all__ = ["ENGINES", "Engine", "World", "WorldStep", "batch_engine", "physics_world",
+           "scene_camera"]
 
 
 class WorldStep(NamedTuple):
@@ -70,11 +71,31 @@ class World(Protocol):
         ...
 
 
+class Engine(NamedTuple):
+    """Where a world and its camera are built: ``"module:name"``, imported only when a scenario
+    names the engine (so this layer imports neither, and an absent extra costs nothing)."""
+
+    world: str
+    """Called with (scenarios, first_trial), gives a `World`; '' for one compiled into the loop."""
+    camera: str
+    """Called with (scenario, trial, sink, buffers), gives the camera that renders the trial and
+    detects the target in its frames."""
+    extra: str
+    """The optional extra the world needs."""
+
+
 ENGINES = {
-    "kinematic": "",  # compiled into the loop
-    "mujoco": "tiltrack.physics.world:MujocoWorld",
+    "kinematic": Engine("", "tiltrack.vision.camera:rendered_camera", "vision"),
+    "mujoco": Engine("tiltrack.physics.world:MujocoWorld", "tiltrack.physics.camera:mujoco_camera",
+                     "physics"),
 }
-"""The worlds a scenario's ``[world] engine`` names: where each is built."""
+"""The worlds a scenario's ``[world] engine`` names: where each and its camera are built."""
+
+
+def _entry_point(where: str) -> Callable[..., Any]:
+    module, name = where.split(":")
+    built: Callable[..., Any] = getattr(importlib.import_module(module), name)
+    return built
 
 
 def batch_engine(scenarios: Sequence[Scenario]) -> str:
@@ -122,16 +143,45 @@ def physics_world(scenarios: Sequence[Scenario], first_trial: int = 0) -> World 
     ParameterError
         For an engine whose extra is not installed.
     """
-    where = ENGINES[batch_engine(scenarios)]
-    if not where:
+    engine = ENGINES[batch_engine(scenarios)]
+    if not engine.world:
         return None
-    module, name = where.split(":")
     try:
-        built = importlib.import_module(module)
+        build = _entry_point(engine.world)
     except ImportError as exc:
         from tiltrack.extras import install_hint
 
-        raise ParameterError(f"world.engine: needs the physics extra "
-                             f"({install_hint('physics')}): {exc}") from exc
-    world: World = getattr(built, name)(scenarios, first_trial)
+        raise ParameterError(f"world.engine: needs the {engine.extra} extra "
+                             f"({install_hint(engine.extra)}): {exc}") from exc
+    world: World = build(scenarios, first_trial)
     return world
+
+
+def scene_camera(scenario: Scenario, trial: int, sink: Callable[[Any], None] | None = None,
+                 buffers: Callable[[], NDArray[np.uint8] | None] | None = None) -> Any:
+    """A simulated trial's camera, as its world renders it: drawn from the true state in the
+    kinematic world (`tiltrack.vision.camera.RenderedCamera`), rendered by MuJoCo
+    (`tiltrack.physics.camera.MujocoCamera`, bound to the trial by the loop) in its.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The trial's scenario: its [world] engine and [vision] detector.
+    trial : int
+        Its index in the batch (the drawn scene's seed).
+    sink : callable, optional
+        Called with each frame's `tiltrack.vision.camera.FrameInfo`.
+    buffers : callable, optional
+        Gives the array to render the next frame into, or None for a new one.
+
+    Returns
+    -------
+    RenderedCamera or MujocoCamera
+
+    Raises
+    ------
+    ImportError
+        Where the vision extra (or the engine's) is not installed.
+    """
+    camera = _entry_point(ENGINES[scenario.world.engine].camera)
+    return camera(scenario, trial, sink, buffers)

@@ -18,7 +18,7 @@ from tiltrack.params import Scenario
 from tiltrack.vision.detect import Detection, features_from_detection, make_detector
 from tiltrack.vision.render import make_scene, render_frame
 
-__all__ = ["FrameInfo", "RenderedCamera", "VideoCamera", "camera_seed", "scene_camera"]
+__all__ = ["FrameInfo", "RenderedCamera", "VideoCamera", "camera_seed", "rendered_camera"]
 
 
 @dataclass(frozen=True)
@@ -141,28 +141,25 @@ class RenderedCamera:
         return None if found is None else features_from_detection(found, c.cx, c.cy)
 
 
-def scene_camera(scenario: Scenario, trial: int, sink: Sink | None = None,
-                 buffers: Callable[[], NDArray[np.uint8] | None] | None = None) -> Any:
-    """A simulated trial's camera: drawn (`RenderedCamera`) in the kinematic world, rendered by
-    MuJoCo (`tiltrack.physics.camera.MujocoCamera`, bound to the trial by the loop) in its.
+def rendered_camera(scenario: Scenario, trial: int, sink: Sink | None = None,
+                    buffers: Callable[[], NDArray[np.uint8] | None] | None = None
+                    ) -> "RenderedCamera":
+    """A kinematic world's camera for a trial (the entry point `tiltrack.sim.world.ENGINES`
+    names): a `RenderedCamera` on the trial's seed (`camera_seed`).
 
     Parameters
     ----------
     scenario : Scenario
-        The trial's scenario: its [world] engine and [vision] detector.
+        The trial's scenario.
     trial : int
-        Its index in the batch (the drawn scene's seed, `camera_seed`).
+        Its index in the batch.
     sink, buffers : callable, optional
         As `RenderedCamera` takes them.
 
     Returns
     -------
-    RenderedCamera or MujocoCamera
+    RenderedCamera
     """
-    if scenario.world.engine == "mujoco":
-        from tiltrack.physics.camera import MujocoCamera
-
-        return MujocoCamera(scenario, sink, buffers)
     return RenderedCamera(scenario, camera_seed(scenario, trial), sink, buffers)
 
 

@@ -1,4 +1,6 @@
-"""The controller node's ROS parameters: names, defaults, validation. Pure Python (no rclpy).
+"""The controller's live settings: names, defaults, validation. Pure Python (no rclpy).
+
+A ROS node's parameters and a console's set points are these settings.
 
 Each ROS parameter is a field of the controller's scenario (`ROS_PARAMETERS`) or of the node
 (`NodeSettings`). A change goes through the same frozen dataclasses as a scenario file, so a
