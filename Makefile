@@ -1,6 +1,6 @@
 # The two commands of the README: `make demo` (set up, run the paper's experiment)
-# and `make test` (set up, lint, type-check, run the tests). `make robustness` runs the
-# robustness studies, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it),
+# and `make test` (set up, lint, type-check, build the docs site, run the tests). `make robustness` runs the
+# robustness studies, `make docs` the documentation site into site/, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it),
 # `make ros-interop` the controller against a robot on ROS 2 Jazzy's wheels,
 # `make fuzz` the scenario, CLI and console-message fuzz tests with FUZZ_EXAMPLES examples (make test runs 300),
 # `make soak` SOAK_TRIALS seeded fault-injection trials of 60 s, checked (make test runs 384).
@@ -11,7 +11,7 @@ OUT    ?= out/paper
 FUZZ_EXAMPLES ?= 100000
 SOAK_TRIALS ?= 100000
 
-.PHONY: demo robustness test fuzz soak bench bench-ros bench-console ros-interop clean
+.PHONY: demo robustness test docs fuzz soak bench bench-ros bench-console ros-interop clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed $(VENV)/.installed-chromium $(VENV)/.installed-egl
-	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console,physics]'
+	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console,physics,docs]'
 	touch $@
 
 # The console's page is tested in Debian's chromium under its chromium-driver (Selenium is
@@ -54,7 +54,13 @@ robustness: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src/tiltrack
+	$(MAKE) docs
 	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest
+
+# The documentation site into site/, strict: a broken link or anchor, a page outside the nav or
+# an API reference that does not resolve fails the build.
+docs: $(VENV)/.installed-test
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
 fuzz: $(VENV)/.installed-test
 	TILTRACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(BIN)/python -m pytest -q \

@@ -145,7 +145,7 @@ def occluded(sensing: Sensing, times: NDArray[np.float64]) -> NDArray[np.bool_]:
     Parameters
     ----------
     sensing : Sensing
-        Holds the intervals [start, end] [s].
+        Holds the intervals [start, end], in seconds.
     times : ndarray
         Times [s].
 

@@ -14,7 +14,7 @@ MODULES = [
     "tiltrack.model.projection",
     "tiltrack.model.image_model",
     "tiltrack.model.kinematics",
-    "tiltrack.model.steady_state",
+    "tiltrack.sim.steady_state",
     "tiltrack.control.tsai_song",
     "tiltrack.sim.engine",
     "tiltrack.sim.batch",
@@ -31,9 +31,10 @@ MODULES = [
     "tiltrack.control.laws",
     "tiltrack.control.actuators",
     "tiltrack.estimation.tracker",
-    "tiltrack.ros.settings",
+    "tiltrack.control.settings",
     "tiltrack.progress",
     "tiltrack.extras",
+    "tiltrack.arguments",
     "tiltrack.experiments.soak",
     "tiltrack.console.protocol",
     "tiltrack.console.access",
@@ -103,21 +104,24 @@ def test_every_argument_is_documented(name: str, function: object) -> None:
 
 
 def readme_synopsis() -> dict[str, set[str]]:
-    """The flags the README's "Commands" block gives each command ('run', 'ros sim', ...)."""
-    from pathlib import Path
-
-    text = (Path(__file__).parents[2] / "README.md").read_text()
+    """The flags the guide's "Commands" block gives each command ('run', 'ros sim', ...)."""
+    text = (DOCS / "getting-started.md").read_text()
     block = text.split("## Commands", 1)[1].split("```sh\n", 1)[1].split("```", 1)[0]
     flags: dict[str, set[str]] = {}
     command = ""
     for line in block.splitlines():
         words = line.split("#", 1)[0].split()
         if words and words[0] == "tiltrack":
-            command = " ".join(words[1:3] if words[1] in ("ros", "vision", "world")
-                               else words[1:2])
+            command = _command_name(words)
             flags.setdefault(command, set())
         flags[command] |= set(re.findall(r"--[a-z][a-z0-9-]*", line.split("#", 1)[0]))
     return flags
+
+
+def _command_name(words: list[str]) -> str:
+    """'run', 'ros sim', ...: the command of a `tiltrack ...` line split into words."""
+    return " ".join(words[1:3] if len(words) > 2 and words[1] in ("ros", "vision", "world")
+                    else words[1:2])
 
 
 def help_flags() -> dict[str, set[str]]:
@@ -140,7 +144,7 @@ def help_flags() -> dict[str, set[str]]:
     return commands(_parser(), "")
 
 
-def test_the_readme_synopsis_is_the_help() -> None:
+def test_the_guide_s_synopsis_is_the_help() -> None:
     readme, helped = readme_synopsis(), help_flags()
     assert set(readme) == set(helped)
     for command, flags in helped.items():
@@ -148,11 +152,79 @@ def test_the_readme_synopsis_is_the_help() -> None:
         assert readme[command] - {"--ros-args"} == flags, command
 
 
+def documented_commands() -> list[tuple[str, str]]:
+    """Every `tiltrack ...` command the README and the site's pages give, in code blocks and
+    inline code: (page, command line)."""
+    found = []
+    for page in [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]:
+        text = page.read_text()
+        blocks = re.findall(r"```(?:sh|bash|console)?\n(.*?)```", text, re.S)
+        lines = [line for block in blocks for line in block.splitlines()]
+        lines += re.findall(r"`(tiltrack [^`]+)`", re.sub(r"```.*?```", "", text, flags=re.S))
+        for line in lines:
+            line = re.sub(r"^\S*/bin/", "", line.split("#", 1)[0].strip().removeprefix("$ "))
+            if line.startswith("tiltrack "):
+                found.append((str(page.relative_to(ROOT)), line))
+    return found
+
+
+def test_every_documented_command_runs_as_its_help_says() -> None:
+    # Each page's commands, not only the synopsis: a command that exists and flags it takes.
+    from tiltrack.cli import _parser
+
+    top = {o for a in _parser()._actions for o in a.option_strings if o.startswith("--")}
+    helped = help_flags() | {"scenarios": set(), "show": set(), "": top}
+    wrong = []
+    for page, line in documented_commands():
+        words = line.split("--ros-args", 1)[0].split()
+        command = "" if words[1].startswith("--") else _command_name(words)
+        if command not in helped and words[1] in ("ros", "vision", "world"):
+            continue  # the group itself ("the `tiltrack ros` nodes")
+        flags = set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", " ".join(words)))
+        if command not in helped or not flags <= helped[command]:
+            wrong.append(f"{page}: {line}")
+    assert not wrong, wrong
+    assert len(documented_commands()) > 80
+
+
+def test_the_readme_is_a_front_door_whose_links_resolve() -> None:
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) < 250
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    assert targets
+    missing = [t for t in targets if "://" not in t and not (ROOT / t).exists()]
+    assert not missing, missing
+
+
+_ISSUE_NUMBER = re.compile(r"\bissues? ?#?\d+", re.IGNORECASE)
+
+
+def test_no_issue_number_in_the_code_or_the_docs() -> None:
+    # A reader knows nothing of the tracker's numbers: the words say what changed, and the
+    # changelog keeps the history.
+    files = [ROOT / "README.md", *DOCS.rglob("*.md"), *(ROOT / "src" / "tiltrack").rglob("*")]
+    named = [f"{path.relative_to(ROOT)}: {match.group()}" for path in files
+             if path.is_file() and path.suffix in {".md", ".py", ".toml", ".js", ".html", ".css"}
+             for match in _ISSUE_NUMBER.finditer(path.read_text())]
+    assert named == []
+    assert _ISSUE_NUMBER.search("as issue 13 asked") and _ISSUE_NUMBER.search("Issues #4")
+
+
+def test_every_public_module_is_in_the_api_reference() -> None:
+    listed = set(re.findall(r"(?m)^::: (tiltrack[\w.]*)$", "".join(
+        page.read_text() for page in (DOCS / "reference").glob("*.md"))))
+    modules = {".".join(path.relative_to(ROOT / "src").with_suffix("").parts)
+               for path in (ROOT / "src" / "tiltrack").rglob("*.py")
+               if not path.name.startswith("_") and path.name != "cli.py"}
+    assert modules - listed == set()
+    assert listed - modules == set()
+
+
 _INTERVAL = re.compile(r"([\[(])\s*([^,\[\]()]+?),\s*([^,\[\]()]+?)\s*([\])])")
 
 
 def _endpoint(text: str) -> float | None:
-    """A README or message endpoint as a number: 1e6, -2 pi, -pi/2, 2^63 - 1; None if it is
+    """A documented or message endpoint as a number: 1e6, -2 pi, -pi/2, 2^63 - 1; None if it is
     not one (a name such as `gate`)."""
     expr = text.replace("^", "**").replace(",", "")
     expr = re.sub(r"(\d)\s*pi", r"\1*pi", expr)
@@ -166,7 +238,7 @@ def _intervals(text: str) -> list[tuple[str, float | None, float | None, str]]:
 
 
 def _readme_row(section: str, key: str) -> str:
-    text = (ROOT / "README.md").read_text()
+    text = (DOCS / "scenarios.md").read_text()
     start = text.index(f"\n`[{section}]`")
     table = text[start:text.index("\n\n", text.index("| --- |", start))]
     rows = [row for row in table.splitlines()
@@ -176,16 +248,17 @@ def _readme_row(section: str, key: str) -> str:
 
 
 ROOT = Path(__file__).resolve().parents[2]
+DOCS = ROOT / "docs"
 
 
-# Ranges that hang on another setting: the README says so in words.
+# Ranges that hang on another setting: the scenario page says so in words.
 DEPENDENT_RANGES = {"camera.cx": "inside the image", "camera.cy": "inside the image",
                     "controller.desired": "inside the image",
                     "estimator.gross_gate": "[`gate`, 1e6]"}
 
 
-def test_the_readme_gives_every_numeric_settings_range() -> None:
-    # Issue 14: the range each one-line error states is in the README's key table.
+def test_the_scenario_page_gives_every_numeric_settings_range() -> None:
+    # The range each one-line error states is in the scenario page's key table.
     from tests.unit.test_bad_inputs import _numeric_settings
     from tiltrack.params import ParameterError, Scenario
     from tiltrack.scenario import scenario_from_dict

@@ -1,4 +1,4 @@
-"""The remote console (issue 13; the paper's remote consulting, Fig. 7): its core so far.
+"""The remote console (the paper's remote consulting, Fig. 7).
 
 `protocol` parses and bounds what a page sends; `access` decides who may connect and act
 (a token beyond loopback, one operator at a time, a rate limit); `operator` carries the

@@ -32,7 +32,7 @@ class ColourPick:
     Attributes
     ----------
     hue : tuple of 2 float
-        [lo, hi] [degrees]; lo > hi wraps through red.
+        [lo, hi] in degrees; lo > hi wraps through red.
     min_saturation, min_value : float
         In [0, 1].
     centre_hue : float

@@ -203,7 +203,7 @@ def hsv_ranges(hue: tuple[float, float], min_saturation: float, min_value: float
     Parameters
     ----------
     hue : tuple of 2 float
-        [lo, hi] [degrees]; lo > hi wraps.
+        [lo, hi] in degrees; lo > hi wraps.
     min_saturation, min_value : float
         In [0, 1].
 
