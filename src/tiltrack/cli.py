@@ -33,6 +33,7 @@ import numpy as np
 from tiltrack import __version__
 from tiltrack.arguments import NumberArgument
 from tiltrack.control.settings import MAX_WAIT_S
+from tiltrack.detectors import DETECTORS, vision_detectors
 from tiltrack.extras import install_hint
 from tiltrack.params import WORLD_ENGINES, ParameterError, Scenario
 from tiltrack.sim.result import EXIT_INTERRUPTED
@@ -646,7 +647,7 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario file")
     run.add_argument("scenario", help="a scenario TOML file, or a built-in name")
     run.add_argument("--out", required=True, type=Path, help="output folder")
-    run.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
+    run.add_argument("--vision", choices=vision_detectors(),
                      help="see through rendered frames and this detector (overrides [vision])")
     run.add_argument("--world", choices=list(WORLD_ENGINES),
                      help="the world the robot moves in (overrides [world] engine)")
@@ -660,7 +661,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="the video without the overlay (a .avi replays exactly in `live`)")
     live = sub.add_parser("live", help="run the detector and the controller on a video source")
     live.add_argument("--source", required=True, help="a video file or a camera index")
-    live.add_argument("--detector", required=True, choices=["blob", "aruco", "face"])
+    live.add_argument("--detector", required=True, choices=list(DETECTORS))
     live.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML)")
     live.add_argument("--scenario", help="scenario file or built-in name for the controller, "
                       "the camera and the initial pose (default: the defaults)")
@@ -727,7 +728,7 @@ def _parser() -> argparse.ArgumentParser:
                              help="the tracking controller on a robot's topics")
     ctl.add_argument("--scenario", default="paper", help="scenario file or built-in name for "
                      "the controller's defaults (default: paper)")
-    ctl.add_argument("--detector", choices=["blob", "aruco", "face"],
+    ctl.add_argument("--detector", choices=list(DETECTORS),
                      help="detect in camera/image_raw instead of reading target/roi")
     ctl.add_argument("--duration", type=SECONDS, help="wall seconds to run (default: until "
                      "interrupted)")
@@ -743,7 +744,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="wait for the controller's answer every period (as fast as it goes)")
     rsim.add_argument("--duration", type=SECONDS, help="simulated seconds (overrides the "
                       "scenario's)")
-    rsim.add_argument("--vision", choices=["none", "blob", "aruco", "face"],
+    rsim.add_argument("--vision", choices=vision_detectors(),
                       help="see through rendered frames and this detector (overrides [vision])")
     rsim.add_argument("--world", choices=list(WORLD_ENGINES),
                       help="the world the robot moves in (overrides [world] engine)")

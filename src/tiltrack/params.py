@@ -10,6 +10,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from tiltrack.detectors import vision_detectors
 from tiltrack.model.projection import (
     MIN_DEPTH,
     camera_coordinates,
@@ -42,7 +43,6 @@ HOLDS = ("zoh", "continuous")
 ESTIMATORS = ("kalman", "turn_rate", "true", "none")
 NOISE_MODELS = ("features", "corners")
 QUANTIZERS = ("error_feedback", "plain")
-VISION_DETECTORS = ("none", "blob", "aruco", "face")
 SEARCH_PATTERNS = ("predicted", "last_seen")
 WORLD_ENGINES = ("kinematic", "mujoco")  # where each is built: tiltrack.sim.world.ENGINES
 TILT_SERVOS = ("velocity", "position")
@@ -859,8 +859,9 @@ class Vision:
     min_value: float = 0.314
 
     def __post_init__(self) -> None:
-        _require(self.detector in VISION_DETECTORS, "vision.detector",
-                 f"one of {', '.join(VISION_DETECTORS)}", self.detector)
+        detectors = vision_detectors()  # the registry, read when checked: one added is known
+        _require(self.detector in detectors, "vision.detector", f"one of {', '.join(detectors)}",
+                 self.detector)
         _in_range("vision.noise_std", self.noise_std, 0.0, 50.0, "grey levels")
         _in_range("vision.brightness", self.brightness, 0.0, 0.5)
         _in_range("vision.brightness_period", self.brightness_period, 0.1, 3600.0, "s")

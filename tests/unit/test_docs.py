@@ -35,6 +35,7 @@ MODULES = [
     "tiltrack.progress",
     "tiltrack.extras",
     "tiltrack.arguments",
+    "tiltrack.detectors",
     "tiltrack.experiments.soak",
     "tiltrack.console.protocol",
     "tiltrack.console.access",

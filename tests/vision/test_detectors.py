@@ -1,7 +1,10 @@
 """Render, then detect: each detector's features against the exact projection (eq. 2), over
 distances from 0.5 m to 3 m and off-centre positions, and its detection rate."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from tests.conftest import require_extra
 
@@ -75,6 +78,7 @@ def test_marker_features_within_a_pixel_or_two_while_it_turns() -> None:
     assert np.max(np.abs(e[found, 2])) < 2.5
 
 
+@pytest.mark.long
 def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
     d, e, _ = _run("face", "face", 0.16, 0.0)
     big = d >= 40.0
@@ -90,6 +94,7 @@ def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
     assert np.max(np.abs(relative)) < 0.10
 
 
+@pytest.mark.long
 def test_the_face_box_alone_is_the_coarser_measure() -> None:
     # The justification of the eyes, in the same run: without them (and without the off-axis
     # correction) the face box's width scatters more than twice as much.
@@ -167,3 +172,56 @@ def test_a_ball_that_returns_nearer_is_found_again_at_once() -> None:
             assert abs(found.width - 118.0) < 6.0
     assert first_whole is not None and found_at is not None
     assert found_at - first_whole <= 0.1
+
+
+TOY_MODULE = '''
+from tiltrack.vision.detect import BlobDetector
+
+
+class Toy:
+    """The blob detector under a name of its own, counting the frames it is shown."""
+
+    def __init__(self, vision):
+        self.inner = BlobDetector(vision.hue, vision.min_saturation, vision.min_value)
+        self.frames = 0
+
+    def detect(self, frame):
+        self.frames += 1
+        return self.inner.detect(frame)
+
+
+def build(camera, vision):
+    return Toy(vision)
+'''
+
+
+def test_a_detector_in_a_module_of_its_own_registered_once_is_known_everywhere(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    from tiltrack.cli import _parser
+    from tiltrack.detectors import DETECTORS, DetectorEntry
+    from tiltrack.params import ParameterError, Vision
+    from tiltrack.scenario import load_builtin
+    from tiltrack.vision.camera import RenderedCamera
+
+    (tmp_path / "toy_detector.py").write_text(TOY_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(DETECTORS, "toy", DetectorEntry("toy_detector:build", "ball",
+                                                        "the blob detector, renamed"))
+    # The scenario's check and the command line's choices read the registry.
+    scenario = dataclasses.replace(load_builtin("static"), vision=Vision(detector="toy"))
+    assert _parser().parse_args(["run", "static", "--vision", "toy", "--out", "o"]).vision == "toy"
+    assert _parser().parse_args(["live", "--source", "v.avi", "--detector", "toy",
+                                 "--out", "o"]).detector == "toy"
+    with pytest.raises(ParameterError, match=r"^vision.detector: must be one of none, blob, "
+                                             r"aruco, face, toy \(got 'nope'\)$"):
+        Vision(detector="nope")
+    # The rendered camera builds it and draws its scene (the ball): it sees what 'blob' sees.
+    toy = RenderedCamera(scenario, 0)
+    blob = RenderedCamera(dataclasses.replace(scenario, vision=Vision(detector="blob")), 0)
+    r, t = scenario.robot, scenario.target
+    pose, target = (r.z, r.x, r.theta, r.tilt), np.array([t.x, t.y, t.z, 0.0, 0.0, 0.0])
+    seen = toy.see(0.0, 0, pose, target, 0)
+    assert type(toy.detector).__name__ == "Toy" and toy.detector.frames == 1
+    assert seen is not None and seen == blob.see(0.0, 0, pose, target, 0)

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from tiltrack.detectors import scene_of
 from tiltrack.params import CASTER_MASS_KG, HEAD_BOX_M, Scenario
 
 __all__ = ["CAMERA", "JOINTS", "SENSOR_SIZE_M", "TARGET", "TEXTURE_FILE", "plate_facing",
@@ -171,12 +172,12 @@ def _ball_rgba() -> str:
 
 def _target_look(scenario: Scenario, texture_file: str) -> tuple[str, str]:
     """The target's geom, and the assets (materials, textures) of the scene."""
-    detector = scenario.vision.detector
+    look = scene_of(scenario.vision.detector)
     floor = ('    <texture name="grid" type="2d" builtin="checker" width="256" height="256" '
              'rgb1="0.5 0.5 0.47" rgb2="0.42 0.42 0.4"/>\n'
              '    <material name="floor" texture="grid" texrepeat="8 8" texuniform="true"/>\n'
              '    <material name="wall" rgba="0.75 0.78 0.8 1"/>')
-    if detector in ("none", "blob"):
+    if look == "ball":
         geom = (f'<geom name="{TARGET}" type="sphere" size="{_f(scenario.target.width / 2)}" '
                 f'contype="0" conaffinity="0" material="{TARGET}"/>')
         # Lit mostly by itself and without a highlight: its rim keeps the colour the blob
@@ -186,7 +187,7 @@ def _target_look(scenario: Scenario, texture_file: str) -> tuple[str, str]:
         return geom, f"  <asset>\n{floor}\n{ball}\n  </asset>"
     from tiltrack.vision.render import MARKER_MARGIN
 
-    half = 0.5 * scenario.target.width * ((1 + 2 * MARKER_MARGIN) if detector == "aruco" else 1)
+    half = 0.5 * scenario.target.width * ((1 + 2 * MARKER_MARGIN) if look == "marker" else 1)
     vertices, faces, texcoords = _plate(half)
     assets = (f"  <asset>\n{floor}\n"
               f'    <texture name="{TARGET}" type="2d" file="{texture_file}"/>\n'
@@ -257,15 +258,16 @@ def _walls(scenario: Scenario) -> str:
         for k, ((z, x), (sz, sx)) in enumerate(walls))
 
 
-def plate_facing(detector: str, target: tuple[float, float, float], heading: float,
+def plate_facing(look: str, target: tuple[float, float, float], heading: float,
                  camera: tuple[float, float, float]) -> float:
     """The yaw [rad] of the target's plate: a marker faces its heading, a face turns to the
     camera (as `tiltrack.vision.render.render_frame` draws them).
 
     Parameters
     ----------
-    detector : str
-        The `[vision]` detector ('aruco' or 'face'; any other has no plate, 0).
+    look : str
+        What the scene shows (`tiltrack.detectors.scene_of`): 'marker' or 'face'; the ball
+        has no plate (0).
     target : tuple of 3 float
         The target's centre (x, y, z) in the paper's frame [m].
     heading : float
@@ -279,9 +281,9 @@ def plate_facing(detector: str, target: tuple[float, float, float], heading: flo
         The plate's normal's yaw in MuJoCo's frame (from its x toward its y), which is the
         paper's heading measure.
     """
-    if detector == "face":
+    if look == "face":
         return math.atan2(camera[0] - target[0], camera[2] - target[2])
-    return heading if detector == "aruco" else 0.0
+    return heading if look == "marker" else 0.0
 
 
 def target_texture(scenario: Scenario) -> bytes | None:
@@ -298,14 +300,14 @@ def target_texture(scenario: Scenario) -> bytes | None:
         For `MjModel.from_xml_string(..., assets={TEXTURE_FILE: ...})`, or a file beside the
         model.
     """
-    detector = scenario.vision.detector
-    if detector not in ("aruco", "face"):
+    look = scene_of(scenario.vision.detector)
+    if look == "ball":
         return None
     import cv2
 
     from tiltrack.vision.render import face_texture, marker_texture
 
-    image = marker_texture(scenario.vision.marker_id) if detector == "aruco" else face_texture()
+    image = marker_texture(scenario.vision.marker_id) if look == "marker" else face_texture()
     ok, png = cv2.imencode(".png", image)
     assert ok
     return bytes(png.tobytes())

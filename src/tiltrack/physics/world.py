@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.detectors import scene_of
 from tiltrack.model.kinematics import MOTION_CODES, target_state
 from tiltrack.model.projection import MIN_DEPTH, features_from_camera
 from tiltrack.params import Scenario
@@ -87,7 +88,7 @@ class _Trial:
         self.waypoints = L.waypoint_table(s.target)
         self.cam = s.camera
         self.width = s.target.width
-        self.look = s.vision.detector
+        self.look = scene_of(s.vision.detector)
 
     def reset(self) -> None:
         m, d = self.model, self.data
@@ -120,7 +121,7 @@ class _Trial:
         d.mocap_pos[self.mocap] = to_mujoco(state[0], state[1], state[2], self.head_height)
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_camlight(self.model, d)
-        if self.look in ("aruco", "face"):  # a plate: turned as its print is seen
+        if self.look in ("marker", "face"):  # a plate: turned as its print is seen
             if state[3] ** 2 + state[5] ** 2 > 1e-12:  # a moving target faces where it goes
                 self.target_heading = math.atan2(state[3], state[5])
             forward, left, up = d.cam_xpos[self.camera]

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.detectors import scene_of
 from tiltrack.params import Scenario
 from tiltrack.vision.detect import Detection, features_from_detection, make_detector
 from tiltrack.vision.render import make_scene, render_frame
@@ -96,9 +97,8 @@ class RenderedCamera:
     def __init__(self, scenario: Scenario, seed: int, sink: Sink | None = None,
                  buffers: Callable[[], NDArray[np.uint8] | None] | None = None) -> None:
         vis, cam = scenario.vision, scenario.camera
-        kind = {"blob": "ball", "aruco": "marker", "face": "face"}[vis.detector]
-        self.scene = make_scene(kind, cam.image_width, cam.image_height, seed, vis.marker_id,
-                                vis.clutter, vis.noise_std, vis.brightness,
+        self.scene = make_scene(scene_of(vis.detector), cam.image_width, cam.image_height, seed,
+                                vis.marker_id, vis.clutter, vis.noise_std, vis.brightness,
                                 vis.brightness_period)
         self.detector = make_detector(vis.detector, cam, vis)
         self.camera, self.width = cam, scenario.target.width

@@ -10,19 +10,22 @@ whole frame when that fails, which keeps the per-frame cost low while tracking.
 notes, sec. 3): x_i = u - c_x, y_i = c_y - v, d_x the target's apparent width.
 """
 
+import importlib
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.detectors import DETECTORS
 from tiltrack.params import Camera, Vision
 from tiltrack.vision.render import ARUCO_DICTIONARY, face_texture
 
-__all__ = ["DETECTORS", "BlobDetector", "Detection", "FaceDetector", "MarkerDetector",
-           "colour_mask", "features_from_detection", "hsv_ranges", "make_detector"]
+__all__ = ["BlobDetector", "Detection", "FaceDetector", "MarkerDetector", "blob_detector",
+           "colour_mask", "face_detector", "features_from_detection", "hsv_ranges",
+           "make_detector", "marker_detector"]
 
-DETECTORS = ("blob", "aruco", "face")
 _WINDOW = 3.0  # the local search window, in box sizes
 # The eyes' search, chosen on the rendered face test for accuracy at little cost (5.5 ms a
 # face): the face box scaled to EYE_NORM_PX wide, eye boxes of EYE_SIZES of it, scale steps of
@@ -451,14 +454,65 @@ class FaceDetector:
         return found
 
 
-def make_detector(kind: str, camera: Camera | None = None, vision: Vision | None = None
-                  ) -> BlobDetector | MarkerDetector | FaceDetector:
-    """A fresh detector of a kind, set up for a camera and a scenario's `[vision]` section.
+def blob_detector(camera: Camera | None, vision: Vision) -> BlobDetector:
+    """The 'blob' detector of `tiltrack.detectors.DETECTORS`: the ball's colour from `vision`.
+
+    Parameters
+    ----------
+    camera : Camera or None
+        Unused (the ball's moments need no intrinsics).
+    vision : Vision
+        Its hue range and least saturation and value.
+
+    Returns
+    -------
+    BlobDetector
+    """
+    return BlobDetector(vision.hue, vision.min_saturation, vision.min_value)
+
+
+def marker_detector(camera: Camera | None, vision: Vision) -> MarkerDetector:
+    """The 'aruco' detector of `tiltrack.detectors.DETECTORS`.
+
+    Parameters
+    ----------
+    camera : Camera or None
+        Its f_x / f_y scales the marker's vertical sides to d_x (1 without a camera).
+    vision : Vision
+        The marker's id.
+
+    Returns
+    -------
+    MarkerDetector
+    """
+    return MarkerDetector(vision.marker_id, 1.0 if camera is None else camera.fx / camera.fy)
+
+
+def face_detector(camera: Camera | None, vision: Vision) -> FaceDetector:
+    """The 'face' detector of `tiltrack.detectors.DETECTORS`.
+
+    Parameters
+    ----------
+    camera : Camera or None
+        Its f_x and c_x give the off-axis correction of the width (none without a camera).
+    vision : Vision
+        Unused.
+
+    Returns
+    -------
+    FaceDetector
+    """
+    return FaceDetector() if camera is None else FaceDetector(fx=camera.fx, cx=camera.cx)
+
+
+def make_detector(kind: str, camera: Camera | None = None, vision: Vision | None = None) -> Any:
+    """A fresh detector of a registered kind (`tiltrack.detectors.DETECTORS`), set up for a
+    camera and a scenario's `[vision]` section.
 
     Parameters
     ----------
     kind : str
-        'blob', 'aruco' or 'face'.
+        A registered detector's name: 'blob', 'aruco', 'face', or one registered since.
     camera : Camera, optional
         Its f_x / f_y (the marker's d_x), f_x and c_x (the face's off-axis correction).
     vision : Vision, optional
@@ -466,13 +520,16 @@ def make_detector(kind: str, camera: Camera | None = None, vision: Vision | None
 
     Returns
     -------
-    BlobDetector, MarkerDetector or FaceDetector
+    object
+        The detector: its ``detect(frame)`` gives a `Detection` or None.
+
+    Raises
+    ------
+    ValueError
+        For a name that is not registered.
     """
-    vision = Vision() if vision is None else vision
-    if kind == "blob":
-        return BlobDetector(vision.hue, vision.min_saturation, vision.min_value)
-    if kind == "aruco":
-        return MarkerDetector(vision.marker_id, 1.0 if camera is None else camera.fx / camera.fy)
-    if kind == "face":
-        return FaceDetector() if camera is None else FaceDetector(fx=camera.fx, cx=camera.cx)
-    raise ValueError(f"detector: must be one of {', '.join(DETECTORS)} (got {kind!r})")
+    if kind not in DETECTORS:
+        raise ValueError(f"detector: must be one of {', '.join(DETECTORS)} (got {kind!r})")
+    module, name = DETECTORS[kind].build.split(":")
+    return getattr(importlib.import_module(module), name)(camera,
+                                                          Vision() if vision is None else vision)
