@@ -16,6 +16,7 @@ from typing import Any, TypeVar, cast
 
 import numba
 from numba import njit
+from numba.core.caching import UserProvidedCacheLocator
 from numba.extending import register_jitable
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -40,14 +41,30 @@ def kernel_math(function: F) -> F:
 
 
 
+class ContentCacheLocator(UserProvidedCacheLocator):
+    """numba's cache locator for a kernel folder of `compiled_kernel`: the folder is keyed on
+    the content of every source (and numba stamps each source by its content), so within it a
+    source is found by its folder's name, not by its absolute path. The same math installed
+    elsewhere (a wheel beside the source tree, a second venv) then loads the same machine code
+    from a shared $TILTRACK_KERNEL_CACHE instead of compiling it again."""
+
+    @classmethod
+    def get_suitable_cache_subpath(cls, py_file: str) -> str:
+        """The source's folder's name (numba's own: that name and a hash of its full path)."""
+        return Path(py_file).parent.name
+
+
 @contextmanager
 def _numba_cache_dir(folder: Path) -> Iterator[None]:
-    previous = getattr(numba.config, "CACHE_DIR")  # noqa: B009 (not in numba's type stubs)
-    setattr(numba.config, "CACHE_DIR", str(folder))  # noqa: B010 (read when a kernel is decorated)
+    # Both are read when a kernel is decorated (not in numba's type stubs: B009, B010).
+    previous = getattr(numba.config, "CACHE_DIR"), getattr(numba.config, "CACHE_LOCATOR_CLASSES")  # noqa: B009
+    setattr(numba.config, "CACHE_DIR", str(folder))  # noqa: B010
+    setattr(numba.config, "CACHE_LOCATOR_CLASSES", f"{__name__}.ContentCacheLocator")  # noqa: B010
     try:
         yield
     finally:
-        setattr(numba.config, "CACHE_DIR", previous)  # noqa: B010
+        setattr(numba.config, "CACHE_DIR", previous[0])  # noqa: B010
+        setattr(numba.config, "CACHE_LOCATOR_CLASSES", previous[1])  # noqa: B010
 
 
 def compiled_kernel(*sources: ModuleType, parallel: bool = False) -> Callable[[F], F]:
