@@ -39,7 +39,8 @@ def _tail(r: SimulationResult, seconds: float) -> np.ndarray:
 
 
 # (scenario, detector, bound on max |x_e|, |y_e| and on |d_e| over the last seconds [px])
-STATIC = [("static", "blob", 0.5, 0.5), ("static", "aruco", 1.0, 1.0), ("face", "face", 4.0, 12.0)]
+STATIC = [("static", "blob", 0.5, 0.5), ("static", "aruco", 1.0, 1.0),
+          pytest.param("face", "face", 4.0, 12.0, marks=pytest.mark.long)]
 
 
 @pytest.mark.parametrize(("name", "detector", "centre", "width"), STATIC)
@@ -58,7 +59,8 @@ def test_static_target_converges_through_pixels(name: str, detector: str, centre
     assert feature_statistics(r)["detection_rate"] >= 0.99
 
 
-CIRCLES = [("paper", "blob", 1.0, 1.0), ("paper", "aruco", 1.5, 1.5), ("face", "face", 6.0, 15.0)]
+CIRCLES = [("paper", "blob", 1.0, 1.0), ("paper", "aruco", 1.5, 1.5),
+           pytest.param("face", "face", 6.0, 15.0, marks=pytest.mark.long)]
 
 
 @pytest.mark.parametrize(("name", "detector", "centre", "width"), CIRCLES)
@@ -77,19 +79,8 @@ def test_the_papers_circle_through_pixels(name: str, detector: str, centre: floa
     assert np.all(np.isfinite(r.commands))
 
 
-def test_the_face_walk_keeps_the_face_centred(tmp_path: Path) -> None:
-    # `tiltrack run face --vision face` as it ships: the face walks a loop with corners, the
-    # eyes measure it. RMS x_i over the last fifth <= 5 px (measured 3.96 px; 9.6 px with the
-    # face box alone, its 4 px of assumed noise and Table I's rates).
-    assert main(["run", "face", "--vision", "face", "--out", str(tmp_path)]) == 0
-    with (tmp_path / "trace.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    t = np.array([float(r["t"]) for r in rows])
-    x = np.array([float(r["x_i"]) for r in rows])
-    last = t >= 0.8 * t[-1]
-    assert np.sqrt(np.mean(x[last] ** 2)) <= 5.0
-    metrics = json.loads((tmp_path / "summary.json").read_text())["metrics"]
-    assert metrics["detection_rate"] == 1.0
+# The face walk as it ships (`tiltrack run face --vision face`) is checked on the installed
+# wheel's run: tests/packaging/test_wheel.py.
 
 
 def test_run_with_vision_writes_the_detector_statistics(tmp_path: Path,
