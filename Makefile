@@ -10,6 +10,8 @@ BIN    := $(VENV)/bin
 OUT    ?= out/paper
 FUZZ_EXAMPLES ?= 100000
 SOAK_TRIALS ?= 100000
+# pytest's worker processes (pytest-xdist): one per core; 0 runs the tests in this process.
+TEST_WORKERS ?= auto
 
 .PHONY: demo robustness test docs fuzz soak bench bench-ros bench-console ros-interop clean
 
@@ -55,7 +57,7 @@ test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src/tiltrack
 	$(MAKE) docs
-	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest
+	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 # The documentation site into site/, strict: a broken link or anchor, a page outside the nav or
 # an API reference that does not resolve fails the build.

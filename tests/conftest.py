@@ -2,6 +2,9 @@
 
 import dataclasses
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 # MuJoCo picks its OpenGL backend when first imported: offscreen on Mesa, as tiltrack.physics
 # sets it, whichever test imports mujoco first.
@@ -18,10 +21,31 @@ settings.register_profile("tiltrack", derandomize=True, deadline=None, max_examp
 settings.load_profile("tiltrack")
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under pytest-xdist, before the workers start: compile the kernels into the cache, one
+    process per group side by side (tests/kernels.py), so no worker compiles them again."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    from tests.kernels import GROUPS
+
+    root = Path(__file__).resolve().parents[1]
+    running = [subprocess.Popen([sys.executable, "-m", "tests.kernels", group], cwd=root)
+               for group in GROUPS]
+    failed = [group for group, p in zip(GROUPS, running, strict=True) if p.wait() != 0]
+    assert not failed, f"compiling the kernels failed: {failed}"
+
+
 @pytest.fixture(scope="session")
 def paper() -> Scenario:
     """The paper's scenario (Table I)."""
     return load_builtin("paper")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The tests marked long first (a stable sort): the workers then share out the rest around
+    them, and none is left to run alone at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
 
 
 def with_simulation(scenario: Scenario, **changes: object) -> Scenario:

@@ -71,6 +71,7 @@ def test_the_rendered_frame_gives_eq2s_features_through_the_detector(extras: Any
     np.testing.assert_allclose(raised, expected_raised, atol=0.5)
 
 
+@pytest.mark.long
 def test_a_face_and_a_marker_are_tracked_through_rendered_frames(extras: Any) -> None:
     # The face walks (the `face` scenario, 640 x 480, the Haar cascade); the marker stands
     # (`static`). Each is tracked as in the kinematic world, which draws its own frames.

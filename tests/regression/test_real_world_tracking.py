@@ -113,6 +113,7 @@ def test_a_target_that_turns_away_while_hidden_stops_the_robot_then_it_searches(
     _assert_safe(r)
 
 
+@pytest.mark.long
 def test_the_face_walks_behind_an_occluder_for_4_s_and_is_tracked_again() -> None:
     require_extra("cv2")
     face = with_simulation(load_builtin("face"), duration=24.0)

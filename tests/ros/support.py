@@ -18,8 +18,13 @@ without them the node starts with a robot's safe defaults."""
 
 
 def fresh_domain() -> int:
-    """A ROS_DOMAIN_ID for one test: unique within the run, spread over runs by the pid."""
-    return 1 + (os.getpid() * 13 + next(_domains)) % 100
+    """A ROS_DOMAIN_ID for one test: unique within the run, spread over runs by the pid; under
+    pytest-xdist each worker draws from a range of its own (ids 1-100 split between them), so
+    no two workers' nodes ever share a domain."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
+    span = 100 // workers
+    return 1 + worker * span + (os.getpid() * 13 + next(_domains)) % span
 
 
 def ros_env(domain: int) -> dict[str, str]:

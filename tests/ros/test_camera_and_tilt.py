@@ -12,6 +12,7 @@ nodes as separate processes, in lock step (so a run is the same run whatever car
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.conftest import require_extra
 from tests.ros.support import Probe, fresh_domain, start, stop, wait_for_line
@@ -66,6 +67,7 @@ def column(trace: np.ndarray, name: str) -> np.ndarray:
     return trace[:, TRACE_COLUMNS.index(name)]
 
 
+@pytest.mark.long
 def test_each_tilt_output_drives_the_same_run(tmp_path: Path) -> None:
     from std_msgs.msg import Float64, Float64MultiArray
 

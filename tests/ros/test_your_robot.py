@@ -49,6 +49,7 @@ def _board_views(folder: Path, cam: Camera) -> Path:
     return folder
 
 
+@pytest.mark.long
 def test_your_robot_followed_from_start_to_finish(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     robot = load_builtin("static")  # the simulated robot, its 320 x 240 camera, a ball ahead

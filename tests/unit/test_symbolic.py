@@ -74,6 +74,7 @@ def test_code_matches_symbolic_derivation_entry_by_entry(
     np.testing.assert_allclose(c, c_ref, rtol=1e-9, atol=1e-9 * (np.max(np.abs(c_ref)) + 1))
 
 
+@pytest.mark.long
 def test_symbolic_det_b_equals_the_closed_form() -> None:
     # In the camera-frame coordinates the derivation gives B_i as a function of (x_c, y_c, z_c,
     # phi); its determinant must simplify to the closed form of det_b (design notes, sec. 1).
