@@ -274,6 +274,17 @@ def _process_state(pid: int) -> str:
     return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
 
 
+def _stopped_within(pid: int, stopped: bool, seconds: float = 10.0) -> bool:
+    """Whether the process is stopped (or running) by `seconds`: a signal takes effect when the
+    kernel next schedules it, which on a loaded machine is not at once."""
+    deadline = time.monotonic() + seconds
+    while (_process_state(pid) == "T") != stopped:
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pins CPUs: Linux only")
 def test_the_console_runs_apart_from_the_loop_until_suspended_or_stopped(extras: None) -> None:
     # Every thread of the console's process on its CPUs, every thread here (one started
@@ -307,12 +318,12 @@ def test_the_console_runs_apart_from_the_loop_until_suspended_or_stopped(extras:
                 console.hand_over()  # (sees the page connected)
                 time.sleep(0.01)
             console.suspend()
-            assert _process_state(console.pid) == "T"
+            assert _stopped_within(console.pid, True)
             console.hand_over()
             assert console.frame_buffer() is None  # nothing handed over while suspended
             assert _affinities(os.getpid()) == {before} and cv2.getNumThreads() == opencv
             console.resume()
-            assert _process_state(console.pid) != "T"
+            assert _stopped_within(console.pid, False)
             console.hand_over()
             assert console.frame_buffer() is not None
             assert _affinities(os.getpid()) == {loop_cpus}
