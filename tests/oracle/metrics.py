@@ -31,8 +31,7 @@ def trial_metrics(r: SimulationResult) -> dict[str, float]:
         "losses": float(np.count_nonzero((mode[1:] == MODE_LOST) & (mode[:-1] != MODE_LOST))),
         "time_lost_s": float(np.count_nonzero((mode == MODE_LOST) | (mode == MODE_SEARCHING))
                              * dt),
-        "settling_time_s": float(t[-1]) if None in settle else float(max(x for x in settle
-                                                                           if x is not None)),
+        "settling_time_s": np.nan if None in settle else float(max(settle)),
         "effort_v_m": float(np.sum(np.abs(r["v"])) * dt),
         "effort_w_rad": float(np.sum(np.abs(r["w"])) * dt),
         "effort_wt_rad": float(np.sum(np.abs(r["w_t"])) * dt),

@@ -26,7 +26,11 @@ def test_the_suite_has_every_cell(rows: list[suite.TrialRow]) -> None:
     controllers, scenarios, _, spread = suite.summary_table(rows)
     assert controllers == list(CONTROLLER_KINDS) and scenarios == list(suite.SUITE)
     for metric in suite.METRICS:
-        assert np.all(np.isfinite(suite.summary_table(rows, metric)[2])), metric
+        table = suite.summary_table(rows, metric)[2]
+        if metric == "settling_time_s":  # NaN: an error never settled (the tally test holds it)
+            assert np.isfinite(table).mean() > 0.5
+            table = np.nan_to_num(table, nan=0.0)
+        assert np.all(np.isfinite(table)), metric
     # The seeds differ (the robot's start is drawn per trial), the controllers meet the same.
     assert np.any(spread > 0)
     starts = {(r.scenario, r.trial) for r in rows}
@@ -40,7 +44,7 @@ def test_the_mirrored_circle_gives_the_mirrored_result(kind: str) -> None:
     left, right = (simulate_batch([suite.suite_scenario(name, kind)], record_stride=None
                                   ).metrics(0) for name in ("circle_left", "circle_right"))
     for metric in suite.METRICS:
-        assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9), metric
+        assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9, nan_ok=True), metric
 
 
 def test_the_mirrored_circle_in_the_physics_world_gives_the_mirrored_result() -> None:
@@ -55,7 +59,7 @@ def test_the_mirrored_circle_in_the_physics_world_gives_the_mirrored_result() ->
             for s in (suite.suite_scenario(name, kind) for name in ("circle_left",
                                                                     "circle_right")))
         for metric in suite.METRICS:
-            assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9), metric
+            assert left[metric] == pytest.approx(right[metric], rel=1e-6, abs=1e-9, nan_ok=True), metric
     # run_suite's trials run in the world it is given.
     physical = suite.run_suite(["tsai_song"], 1, ["circle_left"], engine="mujoco")[0].metrics
     kinematic = suite.run_suite(["tsai_song"], 1, ["circle_left"])[0].metrics

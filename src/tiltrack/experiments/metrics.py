@@ -23,7 +23,9 @@ FIT_FLOOR = 0.02
 
 
 def settling_time(t: NDArray[np.float64], error: NDArray[np.float64]) -> float | None:
-    """The time after which |e| stays within max(2 % |e(0)|, 0.5 px) to the end of the run.
+    """The time after which |e| stays within max(2 % |e(0)|, 0.5 px) to the end of the run:
+    the one definition of a settling time, which the compiled loop tallies for each error
+    (`tiltrack.sim.tally`: its ``settling_time_s`` is the latest of the three, NaN for None).
 
     Parameters
     ----------

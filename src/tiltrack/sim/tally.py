@@ -12,9 +12,10 @@ Per step k (t = k dt) of n, with X_e = X_f - X_i the exact image error:
   (NaN when there are none);
 - in_view: the share of steps with the exact box centre inside the image;
 - losses: entries into MODE_LOST; time_lost_s: steps lost or searching, times dt;
-- settling_time_s: the latest of the three errors' settling times (each: the time after which
-  |e_i| stays within max(SETTLE_FRACTION |e_i(0)|, SETTLE_FLOOR_PX), unseen steps outside),
-  the run's last time t_{n-1} when one never settles;
+- settling_time_s: the latest of the three errors' settling times, each the time after which
+  |e_i| stays within max(SETTLE_FRACTION |e_i(0)|, SETTLE_FLOOR_PX) to the end, unseen steps
+  outside (`tiltrack.experiments.metrics.settling_time` over a trace, its one definition);
+  NaN when one never settles (outside at the last step: that function's None);
 - effort_v_m, effort_w_rad, effort_wt_rad: the sums of |v|, |w|, |w_t| times dt;
 - max_wheel_speed: the largest |wheel speed| applied;
 - failed: 1 when a step of the last second (`final_steps`) had the target out of view or the
@@ -170,7 +171,6 @@ def tally_close(tally: Record, summary: Record, dt: float, n_steps: int) -> Any:
     dt : float
     n_steps : int
     """
-    t_last = (n_steps - 1) * dt
     if tally.late > 0:
         summary.rms_error_px = np.sqrt(tally.late_sq / tally.late)
         summary.max_error_px = tally.late_max
@@ -184,7 +184,7 @@ def tally_close(tally: Record, summary: Record, dt: float, n_steps: int) -> Any:
     for i in range(3):
         last = tally.outside[i]
         if last == n_steps - 1:
-            settle = t_last
+            settle = np.nan  # never settled
             break
         if last >= 0:
             settle = max(settle, (last + 1.0) * dt)
