@@ -1,9 +1,36 @@
-"""The optional extras (vision, ros): how to install one, said the same way everywhere."""
+"""The optional extras (vision, ros, ...): how to install one, said the same way everywhere,
+and the parts that need one, named in registries as ``"module:name"`` and imported when used."""
 
+import importlib
 import json
+from collections.abc import Callable
 from importlib import metadata
+from typing import Any
 
-__all__ = ["install_hint"]
+__all__ = ["entry_point", "install_hint"]
+
+
+def entry_point(where: str) -> Callable[..., Any]:
+    """What a registry names (`tiltrack.sim.world.ENGINES`, `tiltrack.detectors.DETECTORS`),
+    imported now: a registry low in the layers names a part above it without importing it.
+
+    Parameters
+    ----------
+    where : str
+        ``"module:name"``.
+
+    Returns
+    -------
+    callable
+
+    Raises
+    ------
+    ImportError
+        Where the module, or an extra it needs, is not installed.
+    """
+    module, name = where.split(":")
+    found: Callable[..., Any] = getattr(importlib.import_module(module), name)
+    return found
 
 
 def install_hint(extra: str) -> str:

@@ -15,13 +15,13 @@ Two worlds implement it:
   floor with friction, a tilt servo, stepped between the loop's compiled phases.
 """
 
-import importlib
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.extras import entry_point, install_hint
 from tiltrack.params import ParameterError, Scenario
 
 __all__ = ["ENGINES", "Engine", "World", "WorldStep", "batch_engine", "physics_world",
@@ -92,12 +92,6 @@ ENGINES = {
 """The worlds a scenario's ``[world] engine`` names: where each and its camera are built."""
 
 
-def _entry_point(where: str) -> Callable[..., Any]:
-    module, name = where.split(":")
-    built: Callable[..., Any] = getattr(importlib.import_module(module), name)
-    return built
-
-
 def batch_engine(scenarios: Sequence[Scenario]) -> str:
     """The engine a batch's trials share.
 
@@ -147,10 +141,8 @@ def physics_world(scenarios: Sequence[Scenario], first_trial: int = 0) -> World 
     if not engine.world:
         return None
     try:
-        build = _entry_point(engine.world)
+        build = entry_point(engine.world)
     except ImportError as exc:
-        from tiltrack.extras import install_hint
-
         raise ParameterError(f"world.engine: needs the {engine.extra} extra "
                              f"({install_hint(engine.extra)}): {exc}") from exc
     world: World = build(scenarios, first_trial)
@@ -183,5 +175,5 @@ def scene_camera(scenario: Scenario, trial: int, sink: Callable[[Any], None] | N
     ImportError
         Where the vision extra (or the engine's) is not installed.
     """
-    camera = _entry_point(ENGINES[scenario.world.engine].camera)
+    camera = entry_point(ENGINES[scenario.world.engine].camera)
     return camera(scenario, trial, sink, buffers)

@@ -10,7 +10,6 @@ whole frame when that fails, which keeps the per-frame cost low while tracking.
 notes, sec. 3): x_i = u - c_x, y_i = c_y - v, d_x the target's apparent width.
 """
 
-import importlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.detectors import DETECTORS
+from tiltrack.extras import entry_point
 from tiltrack.params import Camera, Vision
 from tiltrack.vision.render import ARUCO_DICTIONARY, face_texture
 
@@ -530,6 +530,4 @@ def make_detector(kind: str, camera: Camera | None = None, vision: Vision | None
     """
     if kind not in DETECTORS:
         raise ValueError(f"detector: must be one of {', '.join(DETECTORS)} (got {kind!r})")
-    module, name = DETECTORS[kind].build.split(":")
-    return getattr(importlib.import_module(module), name)(camera,
-                                                          Vision() if vision is None else vision)
+    return entry_point(DETECTORS[kind].build)(camera, Vision() if vision is None else vision)
