@@ -841,9 +841,10 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
                             args.wait, ros_args, tilt)
 
 
-COMPILE_SECONDS = 45
-"""[s] About how long compiling the kernels takes here (2 cores, an empty kernel cache:
-`tiltrack paper` 43 s, then `run static --vision blob`, by phase, 39 s)."""
+COMPILE_TIME = "45-90 s"
+"""How long compiling the fused loop takes on the project's 2-core machine, an empty kernel
+cache: `tiltrack paper` took 43 s one day and 91 s another (the kernels by phase, for a run
+through a camera, 39 s and 67 s more)."""
 
 
 def _compile_notice(args: argparse.Namespace) -> None:
@@ -868,7 +869,7 @@ def _compile_notice(args: argparse.Namespace) -> None:
     if command in ("run", "live") and args.console:  # its operator's own step, compiled first
         cached = cached and controller.kernels_cached()
     if not cached:
-        print(f"tiltrack: compiling the kernels (once, about {COMPILE_SECONDS} s)",
+        print(f"tiltrack: compiling the kernels (once, {COMPILE_TIME})",
               file=sys.stderr, flush=True)
 
 

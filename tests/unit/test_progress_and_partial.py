@@ -104,7 +104,7 @@ def test_a_first_compile_is_announced_and_a_cached_one_is_not(
                                                "x"]):
             _compile_notice(_parser().parse_args(argv))
             said = capsys.readouterr().err
-            assert (said == "tiltrack: compiling the kernels (once, about 45 s)\n") != cached
+            assert (said == "tiltrack: compiling the kernels (once, 45-90 s)\n") != cached
             assert cached or said.count("\n") == 1
     _compile_notice(_parser().parse_args(["scenarios"]))  # nothing to compile: no line
     assert capsys.readouterr().err == ""
