@@ -123,6 +123,12 @@ def test_a_websocket_needs_the_token_and_one_client_operates(extras: None) -> No
             assert _reply(first)["reason"].startswith("rho refused: controller.rho[0]")
             first.send('{"type": "resume"}')
             assert _reply(first) == {"type": "done"} and not hub.operator.stopped
+        # The seat is given back once the server has seen both close, which on a loaded
+        # machine comes a little after the clients' side has closed.
+        end = time.monotonic() + 10
+        while hub.seat.holder is not None and time.monotonic() < end:
+            time.sleep(0.01)
+        assert hub.seat.holder is None
         with _connect(address, TOKEN) as third:  # the seat was given back
             assert _reply(third)["role"] == "operator"
 
