@@ -56,8 +56,8 @@ robustness: $(VENV)/.installed
 	$(BIN)/tiltrack robustness --out out/robustness
 
 test: $(VENV)/.installed-test
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/mypy src/tiltrack
+	$(BIN)/ruff check src tests benchmarks docs/hooks
+	$(BIN)/mypy src/tiltrack docs/hooks
 	$(MAKE) docs
 	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
 

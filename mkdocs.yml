@@ -4,6 +4,8 @@ repo_url: https://github.com/tiltrack/tiltrack
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  hooks/
 validation:
   omitted_files: warn
   absolute_links: warn
@@ -22,6 +24,8 @@ markdown_extensions:
       permalink: true
   - pymdownx.superfences
   - pymdownx.arithmatex
+hooks:
+  - docs/hooks/scenario_keys.py
 plugins:
   - search
   - mkdocstrings:

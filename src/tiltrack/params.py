@@ -7,8 +7,9 @@ range. Defaults for what the paper leaves open are those of the design notes, se
 
 import difflib
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, fields
+from typing import ClassVar, TypeVar
 
 from tiltrack.detectors import vision_detectors
 from tiltrack.model.projection import (
@@ -24,10 +25,15 @@ __all__ = [
     "Camera",
     "Controller",
     "Estimator",
+    "Flag",
     "Loss",
     "Nominal",
+    "OneOf",
     "ParameterError",
+    "Points",
+    "Range",
     "Robot",
+    "Rule",
     "Scenario",
     "Sensing",
     "Simulation",
@@ -35,7 +41,13 @@ __all__ = [
     "Target",
     "Vision",
     "World",
+    "check_settings",
     "did_you_mean",
+    "integer_in",
+    "limit_up_to",
+    "positive_up_to",
+    "rules_of",
+    "setting",
 ]
 
 MOTIONS = ("static", "constant_velocity", "diff_drive", "waypoints")
@@ -67,10 +79,6 @@ MAX_DURATION_S = MAX_STEPS / MIN_CONTROL_RATE_HZ  # the longest run the step cap
 FULL_TURN = 2 * math.pi  # headings in [-2 pi, 2 pi]: either convention, [-pi, pi] or [0, 2 pi)
 
 
-LIMIT_RANGES = (("max_wheel_speed", MAX_SPEED_M_S, "m/s"), ("max_wheel_accel", MAX_ACCEL_M_S2,
-                                                             "m/s^2"),
-                ("max_tilt_rate", MAX_TILT_RATE_RAD_S, "rad/s"))
-"""The actuator limits' ranges, the robot's (`Actuators`) and the controller's (`Nominal`)."""
 
 
 class ParameterError(ValueError):
@@ -102,43 +110,281 @@ def _require(ok: bool, name: str, allowed: str, value: object) -> None:
 
 def _is_number(value: object) -> bool:
     # (an int is finite, and math.isfinite cannot take one too large for a float)
-    return isinstance(value, int) or (isinstance(value, float) and math.isfinite(value))
+    return (isinstance(value, int) and not isinstance(value, bool)) or \
+        (isinstance(value, float) and math.isfinite(value))
 
 
-def _finite(name: str, value: float) -> None:
-    _require(_is_number(value), name, "a finite number", value)
+Bound = float | str
+"""An end of a range: a number, or the name of another key of the same section."""
 
 
-def _positive(name: str, value: float) -> None:
-    _finite(name, value)
-    _require(value > 0, name, "> 0", value)
+def _number_text(value: float) -> str:
+    return str(value) if isinstance(value, int) else f"{value:g}"
 
 
-def _up_to(name: str, value: float, hi: float, unit: str) -> None:
-    """A positive value at most `hi`: "must be in (0, hi] unit" (NaN and inf too)."""
-    _require(_is_number(value) and 0 < value <= hi, name,
-             f"in (0, {hi:g}]{' ' + unit if unit else ''}", value)
+@dataclass(frozen=True)
+class Range:
+    """The numbers a key allows: an interval, each end closed or open.
+
+    Attributes
+    ----------
+    lo, hi : float or str
+        The ends; a name is another key of the section (its value, checked first). An infinite
+        end leaves that side open ("> 0"); both infinite: any finite number.
+    unit : str
+        The unit, after the interval in messages and in the reference.
+    open_lo, open_hi : bool
+        Whether an end is left out.
+    integer : bool
+        Integers only ("an integer in [lo, hi]").
+    unlimited : bool
+        ``inf`` is allowed too, meaning no limit.
+    shown : str
+        The interval as a reader writes it, where its numbers read badly ("(-pi/2, pi/2)").
+    note : str
+        Words after the unit.
+    """
+
+    lo: Bound = -math.inf
+    hi: Bound = math.inf
+    unit: str = ""
+    open_lo: bool = False
+    open_hi: bool = False
+    integer: bool = False
+    unlimited: bool = False
+    shown: str = ""
+    note: str = ""
+
+    def bounds(self, part: object) -> tuple[float, float]:
+        """The ends as numbers, named keys read from `part` (the section's dataclass)."""
+        return (float(getattr(part, self.lo)) if isinstance(self.lo, str) else self.lo,
+                float(getattr(part, self.hi)) if isinstance(self.hi, str) else self.hi)
+
+    def admits(self, value: object, lo: float, hi: float) -> bool:
+        """Whether `value` is in the range with ends `lo`, `hi`."""
+        if self.integer and (not isinstance(value, int) or isinstance(value, bool)):
+            return False
+        if self.unlimited and isinstance(value, float) and value == math.inf:
+            return True
+        if not _is_number(value):
+            return False
+        v: float = value  # type: ignore[assignment]  # (an int compared as it is: no overflow)
+        return (lo < v if self.open_lo else lo <= v) and (v < hi if self.open_hi else v <= hi)
+
+    def words(self, lo: Bound | None = None, hi: Bound | None = None) -> str:
+        """What a message says it must be: "in (0, 100] m/s or inf (no limit)".
+
+        Parameters
+        ----------
+        lo, hi : float or str, optional
+            The ends to state (a named end's value, in a message); the declared ones by default.
+        """
+        lo = self.lo if lo is None else lo
+        hi = self.hi if hi is None else hi
+
+        def end(value: Bound) -> str:
+            return f"`{value}`" if isinstance(value, str) else _number_text(value)
+
+        if self.integer:
+            return f"an integer in {self.shown or f'[{end(lo)}, {end(hi)}]'}"
+        unit = f" {self.unit}" if self.unit else ""
+        note = f" {self.note}" if self.note else ""
+        if hi == math.inf and lo == -math.inf:
+            return "a finite number"
+        if hi == math.inf:
+            return f"{'>' if self.open_lo else '>='} {end(lo)}{unit}{note}"
+        interval = self.shown or \
+            f"{'(' if self.open_lo else '['}{end(lo)}, {end(hi)}{')' if self.open_hi else ']'}"
+        more = " or inf (no limit)" if self.unlimited else ""
+        return f"in {interval}{unit}{more}{note}"
 
 
-def _in_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
-    _require(_is_number(value) and lo <= value <= hi, name,
-             f"in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}", value)
+def positive_up_to(hi: float, unit: str = "") -> Range:
+    """A number in (0, hi]."""
+    return Range(0.0, hi, unit, open_lo=True)
 
 
-def _count(name: str, value: int, lo: int, hi: int) -> None:
-    _require(isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi, name,
-             f"an integer in [{lo}, {hi}]", value)
+def limit_up_to(hi: float, unit: str) -> Range:
+    """A limit: in (0, hi], or inf for none."""
+    return Range(0.0, hi, unit, open_lo=True, unlimited=True)
 
 
-def _limit(name: str, value: float, hi: float, unit: str) -> None:
-    """A limit: in (0, hi], and inf means none."""
-    _require(isinstance(value, int | float) and not math.isnan(value) and
-             (0 < value <= hi or value == math.inf), name,
-             f"in (0, {hi:g}] {unit} or inf (no limit)", value)
+def integer_in(lo: int, hi: int) -> Range:
+    """An integer in [lo, hi]."""
+    return Range(lo, hi, integer=True)
 
 
-def _heading(name: str, value: float) -> None:
-    _in_range(name, value, -FULL_TURN, FULL_TURN, "rad (one turn either way)")
+@dataclass(frozen=True)
+class OneOf:
+    """A name from a list, or from a registry read when checked (so that one added is known).
+
+    Attributes
+    ----------
+    choices : tuple of str, or a function that gives them
+    """
+
+    choices: tuple[str, ...] | Callable[[], Sequence[str]]
+
+    def names(self) -> Sequence[str]:
+        """The names allowed."""
+        return self.choices if isinstance(self.choices, tuple) else self.choices()
+
+    def words(self) -> str:
+        """What a message says it must be."""
+        return f"one of {', '.join(self.names())}"
+
+
+@dataclass(frozen=True)
+class Flag:
+    """True or false."""
+
+    def words(self) -> str:
+        """What a message says it must be."""
+        return "true or false"
+
+
+@dataclass(frozen=True)
+class Points:
+    """A list of points (or intervals), each a few numbers in one range.
+
+    Attributes
+    ----------
+    each : Range
+        The range of every number.
+    sizes : tuple of int
+        How many numbers a point may have.
+    shape : str
+        A point as a reader writes it ("[z, x] or [z, x, y]").
+    ordered : bool
+        Each point's numbers must not decrease (an interval's start <= end).
+    """
+
+    each: Range
+    sizes: tuple[int, ...]
+    shape: str
+    ordered: bool = False
+
+    def words(self) -> str:
+        """What the reference says each point must be."""
+        order = " with start <= end" if self.ordered else ""
+        return f"a list of {self.shape}{order}, each number {self.each.words()}"
+
+
+Rule = Range | OneOf | Flag | Points
+"""What a scenario key allows (`setting`): the one table both the checks and the scenario key
+reference read."""
+
+T = TypeVar("T")
+
+
+def setting(default: T, rule: Rule | None = None) -> T:
+    """A parameter dataclass's field with its default and the rule its values must follow.
+
+    Parameters
+    ----------
+    default : object
+        The key's default.
+    rule : Range, OneOf, Flag or Points, optional
+        What it allows; a tuple's rule holds for each of its numbers. None: no rule (free text).
+
+    Returns
+    -------
+    dataclasses.Field
+        (typed as its default's type, so that the field keeps its own).
+    """
+    return field(default=default, metadata={"rule": rule})
+
+
+def rules_of(cls: type) -> dict[str, Rule]:
+    """Every key's rule of a parameter dataclass (`setting`), in field order.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass of this module.
+
+    Returns
+    -------
+    dict
+        Field name -> rule, for the fields that have one.
+    """
+    return {f.name: f.metadata["rule"] for f in fields(cls) if f.metadata.get("rule") is not None}
+
+
+def _tuple_size(default: object) -> int | None:
+    return len(default) if isinstance(default, tuple) else None
+
+
+def check_settings(part: object, section: str) -> None:
+    """Check every key of a parameter dataclass against its rule (`setting`).
+
+    Keys whose range ends name other keys are checked after those. A None value is an absent
+    optional key. A fixed-size tuple must keep its default's size and each number its rule.
+
+    Parameters
+    ----------
+    part : dataclass instance
+        A section's parameters.
+    section : str
+        Its name in messages ("camera": "camera.fx: must be ..."); "" names the key alone.
+
+    Raises
+    ------
+    ParameterError
+        One line: the key, what it allows and the value given.
+    """
+    table = [(f, f.metadata["rule"]) for f in fields(part)  # type: ignore[arg-type]
+             if f.metadata.get("rule") is not None]
+    dependent = [(f, r) for f, r in table if isinstance(r, Range) and
+                 (isinstance(r.lo, str) or isinstance(r.hi, str))]
+    for f, rule in [item for item in table if item not in dependent] + dependent:
+        value = getattr(part, f.name)
+        name = f"{section}.{f.name}" if section else f.name
+        if value is None and f.default is None:
+            continue
+        if isinstance(rule, OneOf):
+            _require(value in rule.names(), name, rule.words(), value)
+        elif isinstance(rule, Flag):
+            _require(isinstance(value, bool), name, rule.words(), value)
+        elif isinstance(rule, Points):
+            _check_points(name, value, rule)
+        else:
+            lo, hi = rule.bounds(part)
+            size = _tuple_size(f.default)
+            if size is None:
+                _require(rule.admits(value, lo, hi), name, rule.words(lo, hi), value)
+                continue
+            _require(isinstance(value, tuple | list) and len(value) == size, name,
+                     f"{size} numbers", value)
+            for i, v in enumerate(value):
+                _require(rule.admits(v, lo, hi), f"{name}[{i}]", rule.words(lo, hi), v)
+
+
+def _check_points(name: str, value: object, rule: Points) -> None:
+    _require(isinstance(value, tuple | list), name, f"a list of {rule.shape}", value)
+    points: Sequence[object] = value  # type: ignore[assignment]
+    lo, hi = rule.each.bounds(None)
+    for i, point in enumerate(points):
+        at = f"{name}[{i}]"
+        _require(isinstance(point, tuple | list) and len(point) in rule.sizes, at, rule.shape,
+                 point)
+        numbers: Sequence[float] = point  # type: ignore[assignment]
+        for v in numbers:
+            _require(rule.each.admits(v, lo, hi), at, rule.each.words(), v)
+        _require(not rule.ordered or list(numbers) == sorted(numbers), at,
+                 f"{rule.shape} with start <= end", point)
+
+
+# Ranges that several keys share.
+POSITION = Range(-MAX_POSITION_M, MAX_POSITION_M, "m")
+HEADING = Range(-FULL_TURN, FULL_TURN, "rad", shown="[-2 pi, 2 pi]", note="(one turn either way)")
+SPEED = Range(-MAX_SPEED_M_S, MAX_SPEED_M_S, "m/s")
+RELATIVE_ERROR = Range(-0.9, 2.0)
+TILT_STOP = Range(-1.55, 1.55, "rad")
+# The actuator limits, the robot's (`Actuators`) and the controller's (`Nominal`).
+WHEEL_SPEED_LIMIT = limit_up_to(MAX_SPEED_M_S, "m/s")
+WHEEL_ACCEL_LIMIT = limit_up_to(MAX_ACCEL_M_S2, "m/s^2")
+TILT_RATE_LIMIT = limit_up_to(MAX_TILT_RATE_RAD_S, "rad/s")
 
 
 @dataclass(frozen=True)
@@ -157,28 +403,16 @@ class Camera:
         Distance delta y from the head centre to the camera [m] (eq. 2).
     """
 
-    fx: float = 294.0
-    fy: float = 312.0
-    cx: float = 160.0
-    cy: float = 120.0
-    image_width: int = 320
-    image_height: int = 240
-    dy: float = 0.05
+    fx: float = setting(294.0, positive_up_to(MAX_FOCAL_PX, "px"))
+    fy: float = setting(312.0, positive_up_to(MAX_FOCAL_PX, "px"))
+    cx: float = setting(160.0, Range(0.0, "image_width", "px"))
+    cy: float = setting(120.0, Range(0.0, "image_height", "px"))
+    image_width: int = setting(320, integer_in(1, MAX_IMAGE_PX))
+    image_height: int = setting(240, integer_in(1, MAX_IMAGE_PX))
+    dy: float = setting(0.05, Range(-1.0, 1.0, "m"))
 
     def __post_init__(self) -> None:
-        for name in ("fx", "fy"):
-            _up_to(f"camera.{name}", getattr(self, name), MAX_FOCAL_PX, "px")
-        for name in ("image_width", "image_height"):
-            value = getattr(self, name)
-            _count(f"camera.{name}", value, 1, MAX_IMAGE_PX)
-        _finite("camera.cx", self.cx)
-        _require(0 <= self.cx <= self.image_width, "camera.cx", f"in [0, {self.image_width}]",
-                 self.cx)
-        _finite("camera.cy", self.cy)
-        _require(0 <= self.cy <= self.image_height, "camera.cy", f"in [0, {self.image_height}]",
-                 self.cy)
-        _finite("camera.dy", self.dy)
-        _require(abs(self.dy) <= 1.0, "camera.dy", "in [-1, 1] m", self.dy)
+        check_settings(self, "camera")
 
     def x_range(self) -> tuple[float, float]:
         """Range of x_i inside the image [px]: u = c_x + x_i in [0, width]."""
@@ -200,22 +434,18 @@ class Robot:
     z, x, theta : float
         Initial head-centre position [m] and heading [rad].
     tilt : float
-        Initial tilt phi [rad], in (-pi/2, pi/2).
+        Initial tilt phi [rad], within the tilt joint's limits.
     """
 
-    wheel_base: float = 0.40
-    z: float = 0.0
-    x: float = 0.0
-    theta: float = 0.0
-    tilt: float = 0.0
+    wheel_base: float = setting(0.40, positive_up_to(MAX_WHEEL_BASE_M, "m"))
+    z: float = setting(0.0, POSITION)
+    x: float = setting(0.0, POSITION)
+    theta: float = setting(0.0, HEADING)
+    tilt: float = setting(0.0, Range(-math.pi / 2, math.pi / 2, "rad", open_lo=True,
+                                     open_hi=True, shown="(-pi/2, pi/2)"))
 
     def __post_init__(self) -> None:
-        _up_to("robot.wheel_base", self.wheel_base, MAX_WHEEL_BASE_M, "m")
-        for name in ("z", "x"):
-            _in_range(f"robot.{name}", getattr(self, name), -MAX_POSITION_M, MAX_POSITION_M, "m")
-        _heading("robot.theta", self.theta)
-        _finite("robot.tilt", self.tilt)
-        _require(abs(self.tilt) < math.pi / 2, "robot.tilt", "in (-pi/2, pi/2) rad", self.tilt)
+        check_settings(self, "robot")
 
 
 @dataclass(frozen=True)
@@ -245,41 +475,23 @@ class Target:
         Return to the start and repeat (waypoints).
     """
 
-    width: float = 0.12
-    motion: str = "static"
-    z: float = 1.0
-    x: float = 0.0
-    y: float = 0.20
-    heading: float = 0.0
-    wheel_right: float = 0.0
-    wheel_left: float = 0.0
-    wheel_base: float = 0.40
-    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    waypoints: tuple[tuple[float, ...], ...] = ()
-    speed: float = 0.1
-    loop: bool = False
+    width: float = setting(0.12, positive_up_to(MAX_TARGET_WIDTH, "m"))
+    motion: str = setting("static", OneOf(MOTIONS))
+    z: float = setting(1.0, POSITION)
+    x: float = setting(0.0, POSITION)
+    y: float = setting(0.20, POSITION)
+    heading: float = setting(0.0, HEADING)
+    wheel_right: float = setting(0.0, SPEED)
+    wheel_left: float = setting(0.0, SPEED)
+    wheel_base: float = setting(0.40, positive_up_to(MAX_WHEEL_BASE_M, "m"))
+    velocity: tuple[float, float, float] = setting((0.0, 0.0, 0.0), SPEED)
+    waypoints: tuple[tuple[float, ...], ...] = setting(
+        (), Points(POSITION, (2, 3), "[z, x] or [z, x, y]"))
+    speed: float = setting(0.1, positive_up_to(MAX_SPEED_M_S, "m/s"))
+    loop: bool = setting(False, Flag())
 
     def __post_init__(self) -> None:
-        _up_to("target.width", self.width, MAX_TARGET_WIDTH, "m")
-        _require(self.motion in MOTIONS, "target.motion", f"one of {', '.join(MOTIONS)}",
-                 self.motion)
-        for name in ("z", "x", "y"):
-            _in_range(f"target.{name}", getattr(self, name), -MAX_POSITION_M, MAX_POSITION_M,
-                      "m")
-        _heading("target.heading", self.heading)
-        for name in ("wheel_right", "wheel_left"):
-            _in_range(f"target.{name}", getattr(self, name), -MAX_SPEED_M_S, MAX_SPEED_M_S,
-                      "m/s")
-        _up_to("target.wheel_base", self.wheel_base, MAX_WHEEL_BASE_M, "m")
-        _require(len(self.velocity) == 3, "target.velocity", "3 numbers [vx, vy, vz]",
-                 self.velocity)
-        for i, v in enumerate(self.velocity):
-            _in_range(f"target.velocity[{i}]", v, -MAX_SPEED_M_S, MAX_SPEED_M_S, "m/s")
-        for i, point in enumerate(self.waypoints):
-            _require(len(point) in (2, 3), f"target.waypoints[{i}]", "[z, x] or [z, x, y]", point)
-            for v in point:
-                _in_range(f"target.waypoints[{i}]", v, -MAX_POSITION_M, MAX_POSITION_M, "m")
-        _up_to("target.speed", self.speed, MAX_SPEED_M_S, "m/s")
+        check_settings(self, "target")
         if self.motion == "waypoints":
             _require(len(self.waypoints) >= 1, "target.waypoints", "at least one [z, x] pair",
                      self.waypoints)
@@ -294,7 +506,8 @@ class Controller:
     rho, beta : tuple of 3 float
         Positive scalar factors and constants; the image errors decay at rho_i beta_i (eq. 9).
     desired : tuple of 3 float
-        Desired features X_f = (x_i, y_i, d_x) [px]; inside the image, d_x > 0.
+        Desired features X_f = (x_i, y_i, d_x) [px]: inside the image, d_x > 0 and no wider than
+        the image.
     min_si : float
         SI [px] below which the law is never applied and the robot stops (eq. 11); the
         supervisor's switch to the PID fallback happens well above it.
@@ -305,59 +518,49 @@ class Controller:
         Rate k_I [1/s] at which the integral action's estimate of the mismatch converges.
     kind : str
         The law: 'tsai_song' (eq. 12, the paper's) or a baseline of
-        `tiltrack.control.baselines`: 'ibvs', 'pid' or 'pbvs'. Each runs with the same
-        estimator, supervisor and limits.
+        `tiltrack.control.baselines`: 'ibvs' (u = lambda L^+ (X_f - X) with L = B_i of eq. 5, no
+        feed-forward, damped least squares near the singular set), 'pid' (decoupled: v on the
+        range error from d_x, w on x_e, w_t on y_e) or 'pbvs' (the target's position
+        reconstructed, a unicycle pursuit to the standoff range with the estimated velocity fed
+        forward, the tilt pointed at it). Each runs with the same estimator, supervisor and
+        limits.
     ibvs_gain : tuple of 3 float
-        lambda_i of 'ibvs' [1/s], > 0.
+        lambda_i of 'ibvs' [1/s], tuned (Studies). With lambda_i = rho_i beta_i of Table I,
+        (0.3125, 0.75, 0.25), 'ibvs' is eq. 12 on a static target.
     ibvs_damping : float
         Its damped least-squares mu at SI = 0, fading to 0 at the supervisor's hand-back SI
-        (`si_threshold + hysteresis`), in [0, 1e4].
+        (`si_threshold + hysteresis`).
     pid_kp, pid_ki, pid_kd : tuple of 3 float
         'pid' gains of the v (range error, m), w (x_e / f_x) and w_t (-y_e / f_y) channels:
-        [1/s], [1/s^2], [1], each in [0, 100].
+        [1/s], [1/s^2], [1], tuned (Studies). The integral holds while a limit cuts its channel
+        (anti-windup).
     pbvs_gain : tuple of 3 float
-        'pbvs' gains on the range error, the bearing error and the tilt error [1/s], > 0.
+        'pbvs' gains on the range error, the bearing error and the tilt error [1/s], tuned
+        (Studies).
     """
 
-    rho: tuple[float, float, float] = (1 / 16, 1 / 8, 1 / 16)
-    beta: tuple[float, float, float] = (5.0, 6.0, 4.0)
-    desired: tuple[float, float, float] = (0.0, 0.0, 35.0)
-    min_si: float = 1.0
-    integral: bool = False
-    integral_rate: float = 0.5
-    kind: str = "tsai_song"
+    rho: tuple[float, float, float] = setting((1 / 16, 1 / 8, 1 / 16), positive_up_to(MAX_GAIN))
+    beta: tuple[float, float, float] = setting((5.0, 6.0, 4.0), positive_up_to(MAX_GAIN))
+    desired: tuple[float, float, float] = setting((0.0, 0.0, 35.0),
+                                                  Range(-MAX_IMAGE_PX, MAX_IMAGE_PX, "px"))
+    min_si: float = setting(1.0, Range(0.0, MAX_SI_PX, "px"))
+    integral: bool = setting(False, Flag())
+    integral_rate: float = setting(0.5, Range(1e-3, 100.0, "1/s"))
+    kind: str = setting("tsai_song", OneOf(CONTROLLER_KINDS))
     # The baselines' gains as `tiltrack.experiments.suite.tune` found them (README: Studies).
-    ibvs_gain: tuple[float, float, float] = (20.0, 48.0, 16.0)
-    ibvs_damping: float = 50.0
-    pid_kp: tuple[float, float, float] = (4.8, 8.0, 8.0)
-    pid_ki: tuple[float, float, float] = (4.8, 8.0, 8.0)  # kp x 1 [1/s] (`tune_pid_terms`)
-    pid_kd: tuple[float, float, float] = (0.24, 0.4, 0.4)  # kp x 0.05 [s]
-    pbvs_gain: tuple[float, float, float] = (9.6, 25.6, 25.6)
+    # A pure gain of 0 would never move: (0, 100]; a PID term may be off: [0, 100].
+    ibvs_gain: tuple[float, float, float] = setting((20.0, 48.0, 16.0), positive_up_to(100.0))
+    ibvs_damping: float = setting(50.0, Range(0.0, 1e4))
+    pid_kp: tuple[float, float, float] = setting((4.8, 8.0, 8.0), Range(0.0, 100.0))
+    # ki = kp x 1 [1/s], kd = kp x 0.05 [s] (`tune_pid_terms`)
+    pid_ki: tuple[float, float, float] = setting((4.8, 8.0, 8.0), Range(0.0, 100.0))
+    pid_kd: tuple[float, float, float] = setting((0.24, 0.4, 0.4), Range(0.0, 100.0))
+    pbvs_gain: tuple[float, float, float] = setting((9.6, 25.6, 25.6), positive_up_to(100.0))
 
     def __post_init__(self) -> None:
-        _require(self.kind in CONTROLLER_KINDS, "controller.kind",
-                 f"one of {', '.join(CONTROLLER_KINDS)}", self.kind)
-        for name in ("ibvs_gain", "pid_kp", "pid_ki", "pid_kd", "pbvs_gain"):
-            value = getattr(self, name)
-            _require(len(value) == 3, f"controller.{name}", "3 numbers", value)
-            for i in range(3):
-                if name in ("ibvs_gain", "pbvs_gain"):  # a pure gain: none would never move
-                    _up_to(f"controller.{name}[{i}]", value[i], 100.0, "")
-                else:
-                    _in_range(f"controller.{name}[{i}]", value[i], 0.0, 100.0)
-        _in_range("controller.ibvs_damping", self.ibvs_damping, 0.0, 1e4)
-        for name in ("rho", "beta", "desired"):
-            value = getattr(self, name)
-            _require(len(value) == 3, f"controller.{name}", "3 numbers", value)
-        for i in range(3):
-            _up_to(f"controller.rho[{i}]", self.rho[i], MAX_GAIN, "")
-            _up_to(f"controller.beta[{i}]", self.beta[i], MAX_GAIN, "")
-            _in_range(f"controller.desired[{i}]", self.desired[i], -MAX_IMAGE_PX, MAX_IMAGE_PX,
-                      "px")
+        check_settings(self, "controller")
         _require(self.desired[2] > 0, "controller.desired[2]", "> 0 (the desired width d_x, px)",
                  self.desired[2])
-        _in_range("controller.min_si", self.min_si, 0.0, MAX_SI_PX, "px")
-        _in_range("controller.integral_rate", self.integral_rate, 1e-3, 100.0, "1/s")
 
     @property
     def rates(self) -> tuple[float, float, float]:
@@ -377,7 +580,8 @@ class Simulation:
         Simulated time [s].
     hold : str
         'zoh': the command is held for a control period (the real loop); 'continuous': the law is
-        evaluated at every RK4 stage (eq. 9's idealisation).
+        evaluated at every RK4 stage (eq. 9's idealisation), for ideal runs only (`Scenario.is_ideal`:
+        exact parameters and features, the true velocity, no supervisor).
     substeps : int
         RK4 steps per control period in 'continuous' mode (the 'zoh' plant is integrated exactly).
     seed : int
@@ -385,20 +589,16 @@ class Simulation:
         (seed, i).
     """
 
-    control_rate: float = 30.0
-    duration: float = 120.0
-    hold: str = "zoh"
-    substeps: int = 10
-    seed: int = 0
+    control_rate: float = setting(30.0, Range(MIN_CONTROL_RATE_HZ, MAX_CONTROL_RATE_HZ, "Hz"))
+    duration: float = setting(120.0, Range(
+        0.0, open_lo=True, unit="s",
+        note=f"(at most {MAX_STEPS:,} control periods, duration x control_rate)"))
+    hold: str = setting("zoh", OneOf(HOLDS))
+    substeps: int = setting(10, integer_in(1, 10_000))
+    seed: int = setting(0, Range(0, 2**63 - 1, integer=True, shown="[0, 2^63 - 1]"))
 
     def __post_init__(self) -> None:
-        _in_range("simulation.control_rate", self.control_rate, MIN_CONTROL_RATE_HZ,
-                  MAX_CONTROL_RATE_HZ, "Hz")
-        _positive("simulation.duration", self.duration)
-        _require(self.hold in HOLDS, "simulation.hold", f"one of {', '.join(HOLDS)}", self.hold)
-        _require(isinstance(self.substeps, int) and 1 <= self.substeps <= 10_000,
-                 "simulation.substeps", "an integer in [1, 10000]", self.substeps)
-        _count("simulation.seed", self.seed, 0, 2**63 - 1)
+        check_settings(self, "simulation")
         # The product first: rounding an overflowing one would raise, not refuse.
         _require(self.duration * self.control_rate <= MAX_STEPS, "simulation.duration",
                  f"<= {MAX_STEPS} control periods (duration * control_rate)", self.duration)
@@ -432,56 +632,42 @@ class Nominal:
     wheel_base : float or None
         Wheel base D [m] used to turn (v, w) into wheel speeds and for odometry.
     fx_error, fy_error, width_error, dy_error, wheel_base_error : float
-        Relative errors, in [-0.9, 2].
+        Relative errors, each for its parameter that is not given (one or the other).
     max_wheel_speed, max_wheel_accel, max_tilt_rate, tilt_min, tilt_max : float or None
         The limits the controller applies to its own commands (`tiltrack.control.actuators`)
         [m/s, m/s^2, rad/s, rad, rad]; each is the robot's (`[actuators]`) unless given here,
         so a controller that misjudges its robot can be simulated.
     """
 
-    fx: float | None = None
-    fy: float | None = None
-    cx: float | None = None
-    cy: float | None = None
-    width: float | None = None
-    dy: float | None = None
-    wheel_base: float | None = None
-    fx_error: float = 0.0
-    fy_error: float = 0.0
-    width_error: float = 0.0
-    dy_error: float = 0.0
-    wheel_base_error: float = 0.0
-    max_wheel_speed: float | None = None
-    max_wheel_accel: float | None = None
-    max_tilt_rate: float | None = None
-    tilt_min: float | None = None
-    tilt_max: float | None = None
+    # The truth's ranges (`Camera`, `Target`, `Robot`, `Actuators`); absent: the truth.
+    fx: float | None = setting(None, positive_up_to(MAX_FOCAL_PX, "px"))
+    fy: float | None = setting(None, positive_up_to(MAX_FOCAL_PX, "px"))
+    cx: float | None = setting(None, Range(0.0, MAX_IMAGE_PX, "px"))
+    cy: float | None = setting(None, Range(0.0, MAX_IMAGE_PX, "px"))
+    width: float | None = setting(None, positive_up_to(MAX_TARGET_WIDTH, "m"))
+    dy: float | None = setting(None, Range(-1.0, 1.0, "m"))
+    wheel_base: float | None = setting(None, positive_up_to(MAX_WHEEL_BASE_M, "m"))
+    fx_error: float = setting(0.0, RELATIVE_ERROR)
+    fy_error: float = setting(0.0, RELATIVE_ERROR)
+    width_error: float = setting(0.0, RELATIVE_ERROR)
+    dy_error: float = setting(0.0, RELATIVE_ERROR)
+    wheel_base_error: float = setting(0.0, RELATIVE_ERROR)
+    max_wheel_speed: float | None = setting(None, WHEEL_SPEED_LIMIT)
+    max_wheel_accel: float | None = setting(None, WHEEL_ACCEL_LIMIT)
+    max_tilt_rate: float | None = setting(None, TILT_RATE_LIMIT)
+    tilt_min: float | None = setting(None, TILT_STOP)
+    tilt_max: float | None = setting(None, TILT_STOP)
 
-    RELATIVE = ("fx", "fy", "width", "dy", "wheel_base")
-    LIMITS = ("max_wheel_speed", "max_wheel_accel", "max_tilt_rate", "tilt_min", "tilt_max")
+    RELATIVE: ClassVar[tuple[str, ...]] = ("fx", "fy", "width", "dy", "wheel_base")
+    LIMITS: ClassVar[tuple[str, ...]] = ("max_wheel_speed", "max_wheel_accel", "max_tilt_rate",
+                                         "tilt_min", "tilt_max")
 
     def __post_init__(self) -> None:
-        # The truth's ranges (`Camera`, `Target`, `Robot`).
-        for name, hi, unit in (("fx", MAX_FOCAL_PX, "px"), ("fy", MAX_FOCAL_PX, "px"),
-                               ("width", MAX_TARGET_WIDTH, "m"),
-                               ("wheel_base", MAX_WHEEL_BASE_M, "m")):
-            if getattr(self, name) is not None:
-                _up_to(f"nominal.{name}", getattr(self, name), hi, unit)
-        for name, lo, hi, unit in (("cx", 0.0, MAX_IMAGE_PX, "px"), ("cy", 0.0, MAX_IMAGE_PX, "px"),
-                                   ("dy", -1.0, 1.0, "m")):
-            if getattr(self, name) is not None:
-                _in_range(f"nominal.{name}", getattr(self, name), lo, hi, unit)
+        check_settings(self, "nominal")
         for name in self.RELATIVE:
             error = getattr(self, f"{name}_error")
-            _in_range(f"nominal.{name}_error", error, -0.9, 2.0)
             _require(error == 0.0 or getattr(self, name) is None, f"nominal.{name}_error",
                      f"0 when nominal.{name} is given (one or the other)", error)
-        for name, hi, unit in LIMIT_RANGES:
-            if getattr(self, name) is not None:
-                _limit(f"nominal.{name}", getattr(self, name), hi, unit)
-        for name in ("tilt_min", "tilt_max"):
-            if getattr(self, name) is not None:
-                _in_range(f"nominal.{name}", getattr(self, name), -1.55, 1.55, "rad")
 
     def resolve(self, camera: Camera, robot: Robot, target: Target) -> dict[str, float]:
         """The nominal values: fx, fy, cx, cy, width, dy, wheel_base."""
@@ -518,53 +704,41 @@ class Sensing:
     Attributes
     ----------
     noise_px : float
-        Standard deviation of Gaussian pixel noise [px], in [0, 50].
+        Standard deviation of Gaussian pixel noise [px].
     noise_model : str
         'features': on x_i, y_i and d_x each; 'corners': on the box's left, right, top and
         bottom edges, so d_x gets sqrt(2) times and the centre 1/sqrt(2) times the noise.
     drop_probability : float
-        Long-run fraction of frames with no detection, in [0, 0.95].
+        Long-run fraction of frames with no detection.
     drop_burst : float
-        Mean length of a run of dropped frames [frames], >= 1 (1: independent drops).
+        Mean length of a run of dropped frames [frames] (1: independent drops).
     latency_frames : int
-        Frames between capture and delivery of a measurement, in [0, 30].
+        Frames between capture and delivery of a measurement.
     outlier_probability : float
-        Fraction of frames whose detection is a wrong box, in [0, 0.5].
+        Fraction of frames whose detection is a wrong box.
     outlier_px : float
         Offset of an outlier's centre from the true one [px]; its width is off by up to 50 %.
     occlusions : tuple of (start, end)
         Time intervals [s] in which the target is hidden.
     whole_pixel_box : bool
         The detector reports its box in whole pixels, clipped to the image, as a
-        `sensor_msgs/RegionOfInterest` carries it (`tiltrack.sensing.round_to_whole_pixels`).
+        `sensor_msgs/RegionOfInterest` carries it (`tiltrack.sensing.round_to_whole_pixels`;
+        `tiltrack ros sim` turns it on).
     """
 
-    noise_px: float = 0.0
-    noise_model: str = "features"
-    drop_probability: float = 0.0
-    drop_burst: float = 1.0
-    latency_frames: int = 0
-    outlier_probability: float = 0.0
-    outlier_px: float = 40.0
-    occlusions: tuple[tuple[float, ...], ...] = ()
-    whole_pixel_box: bool = False
+    noise_px: float = setting(0.0, Range(0.0, 50.0, "px"))
+    noise_model: str = setting("features", OneOf(NOISE_MODELS))
+    drop_probability: float = setting(0.0, Range(0.0, 0.95))
+    drop_burst: float = setting(1.0, Range(1.0, 1000.0, "frames"))
+    latency_frames: int = setting(0, integer_in(0, MAX_LATENCY_FRAMES))
+    outlier_probability: float = setting(0.0, Range(0.0, 0.5))
+    outlier_px: float = setting(40.0, Range(0.0, 10_000.0, "px"))
+    occlusions: tuple[tuple[float, ...], ...] = setting(
+        (), Points(Range(0.0, MAX_DURATION_S, "s"), (2,), "[start, end]", ordered=True))
+    whole_pixel_box: bool = setting(False, Flag())
 
     def __post_init__(self) -> None:
-        _require(isinstance(self.whole_pixel_box, bool), "sensing.whole_pixel_box",
-                 "true or false", self.whole_pixel_box)
-        _in_range("sensing.noise_px", self.noise_px, 0.0, 50.0, "px")
-        _require(self.noise_model in NOISE_MODELS, "sensing.noise_model",
-                 f"one of {', '.join(NOISE_MODELS)}", self.noise_model)
-        _in_range("sensing.drop_probability", self.drop_probability, 0.0, 0.95)
-        _in_range("sensing.drop_burst", self.drop_burst, 1.0, 1000.0, "frames")
-        _count("sensing.latency_frames", self.latency_frames, 0, MAX_LATENCY_FRAMES)
-        _in_range("sensing.outlier_probability", self.outlier_probability, 0.0, 0.5)
-        _in_range("sensing.outlier_px", self.outlier_px, 0.0, 10_000.0, "px")
-        for i, interval in enumerate(self.occlusions):
-            _require(len(interval) == 2 and all(isinstance(v, int | float) and math.isfinite(v)
-                                                for v in interval) and
-                     0 <= interval[0] <= interval[1] <= MAX_DURATION_S, f"sensing.occlusions[{i}]",
-                     f"[start, end] with 0 <= start <= end <= {MAX_DURATION_S:g} (s)", interval)
+        check_settings(self, "sensing")
 
     @property
     def is_ideal(self) -> bool:
@@ -616,40 +790,25 @@ class Estimator:
         never starve the track); 0: never.
     gross_gate : float
         Squared Mahalanobis distance beyond which a detection is always rejected (a gross
-        outlier), in [gate, 1e6].
+        outlier), at least `gate`.
     """
 
-    kind: str = "kalman"
-    velocity_scale: float = 1.0
-    process_noise: float = 0.05
-    measurement_noise_px: float = 1.0
-    initial_velocity_std: float = 0.3
-    gate: float = 16.27
-    turn_process_noise: float = 0.02
-    initial_turn_rate_std: float = 0.3
-    turn_warmup: float = 2.0
-    turn_min_speed: float = 0.03
-    adaptive_noise: bool = True
-    robust_after: int = 2
-    gross_gate: float = 400.0
+    kind: str = setting("kalman", OneOf(ESTIMATORS))
+    velocity_scale: float = setting(1.0, Range(-10.0, 10.0))
+    process_noise: float = setting(0.05, Range(1e-6, 100.0, "m/s^2"))
+    measurement_noise_px: float = setting(1.0, Range(1e-3, 100.0, "px"))
+    initial_velocity_std: float = setting(0.3, Range(1e-6, 100.0, "m/s"))
+    gate: float = setting(16.27, Range(1.0, 1e6))
+    turn_process_noise: float = setting(0.02, Range(1e-6, 100.0, "rad/s^2"))
+    initial_turn_rate_std: float = setting(0.3, Range(1e-6, 100.0, "rad/s"))
+    turn_warmup: float = setting(2.0, Range(0.0, 600.0, "s"))
+    turn_min_speed: float = setting(0.03, Range(0.0, 100.0, "m/s"))
+    adaptive_noise: bool = setting(True, Flag())
+    robust_after: int = setting(2, integer_in(0, 1000))
+    gross_gate: float = setting(400.0, Range("gate", 1e6))
 
     def __post_init__(self) -> None:
-        _require(self.kind in ESTIMATORS, "estimator.kind", f"one of {', '.join(ESTIMATORS)}",
-                 self.kind)
-        _in_range("estimator.velocity_scale", self.velocity_scale, -10.0, 10.0)
-        _in_range("estimator.process_noise", self.process_noise, 1e-6, 100.0, "m/s^2")
-        _in_range("estimator.measurement_noise_px", self.measurement_noise_px, 1e-3, 100.0, "px")
-        _in_range("estimator.initial_velocity_std", self.initial_velocity_std, 1e-6, 100.0,
-                  "m/s")
-        _in_range("estimator.gate", self.gate, 1.0, 1e6)
-        _in_range("estimator.turn_process_noise", self.turn_process_noise, 1e-6, 100.0,
-                  "rad/s^2")
-        _in_range("estimator.initial_turn_rate_std", self.initial_turn_rate_std, 1e-6, 100.0,
-                  "rad/s")
-        _in_range("estimator.turn_warmup", self.turn_warmup, 0.0, 600.0, "s")
-        _in_range("estimator.turn_min_speed", self.turn_min_speed, 0.0, 100.0, "m/s")
-        _count("estimator.robust_after", self.robust_after, 0, 1000)
-        _in_range("estimator.gross_gate", self.gross_gate, self.gate, 1e6)
+        check_settings(self, "estimator")
 
 
 @dataclass(frozen=True)
@@ -663,37 +822,31 @@ class Actuators:
     max_wheel_accel : float
         Wheel acceleration limit [m/s^2].
     wheel_quantum : float
-        Wheel-speed resolution [m/s], in [0, 1] and at most `max_wheel_speed`; 0 means none.
+        Wheel-speed resolution [m/s], at most `max_wheel_speed`; 0 means none.
         The applied speeds are its multiples within the speed limit.
     quantizer : str
         'error_feedback': the rounding error is carried into the next period (our robust
         design, see the README); 'plain': each command is rounded on its own.
     tilt_min, tilt_max : float
-        Tilt joint limits [rad], inside (-pi/2, pi/2).
+        Tilt joint limits [rad], tilt_min < tilt_max.
     max_tilt_rate : float
         Tilt rate limit [rad/s].
     """
 
-    max_wheel_speed: float = math.inf
-    max_wheel_accel: float = math.inf
-    wheel_quantum: float = 0.0
-    quantizer: str = "error_feedback"
-    tilt_min: float = -1.5
-    tilt_max: float = 1.5
-    max_tilt_rate: float = math.inf
+    max_wheel_speed: float = setting(math.inf, WHEEL_SPEED_LIMIT)
+    max_wheel_accel: float = setting(math.inf, WHEEL_ACCEL_LIMIT)
+    wheel_quantum: float = setting(0.0, Range(0.0, 1.0, "m/s"))
+    quantizer: str = setting("error_feedback", OneOf(QUANTIZERS))
+    tilt_min: float = setting(-1.5, TILT_STOP)
+    tilt_max: float = setting(1.5, TILT_STOP)
+    max_tilt_rate: float = setting(math.inf, TILT_RATE_LIMIT)
 
     def __post_init__(self) -> None:
-        for name, hi, unit in LIMIT_RANGES:
-            _limit(f"actuators.{name}", getattr(self, name), hi, unit)
-        _in_range("actuators.wheel_quantum", self.wheel_quantum, 0.0, 1.0, "m/s")
+        check_settings(self, "actuators")
         # The levels are the multiples of the quantum within the limit: at least one above 0.
         _require(self.wheel_quantum <= self.max_wheel_speed, "actuators.wheel_quantum",
                  f"<= actuators.max_wheel_speed ({self.max_wheel_speed:g} m/s)",
                  self.wheel_quantum)
-        _require(self.quantizer in QUANTIZERS, "actuators.quantizer",
-                 f"one of {', '.join(QUANTIZERS)}", self.quantizer)
-        _in_range("actuators.tilt_min", self.tilt_min, -1.55, 1.55, "rad")
-        _in_range("actuators.tilt_max", self.tilt_max, -1.55, 1.55, "rad")
         _require(self.tilt_min < self.tilt_max, "actuators.tilt_max",
                  f"> actuators.tilt_min ({self.tilt_min:g})", self.tilt_max)
 
@@ -711,7 +864,8 @@ class Supervisor:
     Attributes
     ----------
     enabled : bool
-        Watch SI and switch; without it the law runs until SI < `controller.min_si`.
+        Watch SI and switch; without it the law runs until SI < `controller.min_si` (off in
+        `paper`).
     si_threshold : float
         SI [px] below which the PID fallback takes over.
     hysteresis : float
@@ -727,31 +881,18 @@ class Supervisor:
         the gap from the last command to the new controller's fades out exponentially.
     """
 
-    enabled: bool = True
-    si_threshold: float = 220.0
-    hysteresis: float = 60.0
-    kp: tuple[float, float, float] = (0.5, 0.6, 0.8)
-    ki: tuple[float, float, float] = (0.05, 0.05, 0.05)
-    max_speed: float = 0.3
-    max_turn_rate: float = 1.0
-    max_tilt_rate: float = 1.0
-    blend_time: float = 0.5
+    enabled: bool = setting(True, Flag())
+    si_threshold: float = setting(220.0, Range(0.0, MAX_SI_PX, "px"))
+    hysteresis: float = setting(60.0, Range(0.0, MAX_SI_PX, "px"))
+    kp: tuple[float, float, float] = setting((0.5, 0.6, 0.8), positive_up_to(100.0))
+    ki: tuple[float, float, float] = setting((0.05, 0.05, 0.05), Range(0.0, 100.0))
+    max_speed: float = setting(0.3, Range(1e-3, 10.0, "m/s"))
+    max_turn_rate: float = setting(1.0, Range(1e-3, 20.0, "rad/s"))
+    max_tilt_rate: float = setting(1.0, Range(1e-3, 20.0, "rad/s"))
+    blend_time: float = setting(0.5, Range(0.0, 10.0, "s"))
 
     def __post_init__(self) -> None:
-        _in_range("supervisor.si_threshold", self.si_threshold, 0.0, MAX_SI_PX, "px")
-        _in_range("supervisor.hysteresis", self.hysteresis, 0.0, MAX_SI_PX, "px")
-        for name in ("kp", "ki"):
-            value = getattr(self, name)
-            _require(len(value) == 3, f"supervisor.{name}", "3 numbers", value)
-            for i in range(3):
-                if name == "kp":
-                    _up_to(f"supervisor.kp[{i}]", value[i], 100.0, "")
-                else:
-                    _in_range(f"supervisor.ki[{i}]", value[i], 0.0, 100.0)
-        _in_range("supervisor.max_speed", self.max_speed, 1e-3, 10.0, "m/s")
-        _in_range("supervisor.max_turn_rate", self.max_turn_rate, 1e-3, 20.0, "rad/s")
-        _in_range("supervisor.max_tilt_rate", self.max_tilt_rate, 1e-3, 20.0, "rad/s")
-        _in_range("supervisor.blend_time", self.blend_time, 0.0, 10.0, "s")
+        check_settings(self, "supervisor")
 
 
 @dataclass(frozen=True)
@@ -785,7 +926,7 @@ class Loss:
     coast_spread : float
         Largest one-sigma spread of the predicted box centre, carried from the estimator's
         covariance into the image, for which the prediction is trusted, as a fraction of the
-        image's half-width (x) and half-height (y), in (0, 10].
+        image's half-width (x) and half-height (y).
     search : str
         'predicted': the search turns the way and at the rate the target's bearing was
         changing, and tilts toward its predicted height, then sweeps on that way; 'last_seen':
@@ -793,29 +934,19 @@ class Loss:
         side the target went in the image.
     """
 
-    timeout: float = 0.5
-    reject_limit: int = 5
-    stop_time: float = 1.0
-    search_turn_rate: float = 0.5
-    search_tilt_rate: float = 0.3
-    predict_horizon: float = 2.0
-    confirm_frames: int = 2
-    coast_horizon: float = 8.0
-    coast_spread: float = 1.0
-    search: str = "predicted"
+    timeout: float = setting(0.5, Range(0.0, 3600.0, "s"))
+    reject_limit: int = setting(5, integer_in(1, 1_000_000))
+    stop_time: float = setting(1.0, Range(0.0, 60.0, "s"))
+    search_turn_rate: float = setting(0.5, Range(0.0, 10.0, "rad/s"))
+    search_tilt_rate: float = setting(0.3, Range(0.0, 10.0, "rad/s"))
+    predict_horizon: float = setting(2.0, Range(0.0, 60.0, "s"))
+    confirm_frames: int = setting(2, integer_in(1, 1000))
+    coast_horizon: float = setting(8.0, Range(0.0, 600.0, "s"))
+    coast_spread: float = setting(1.0, Range(1e-3, 10.0))
+    search: str = setting("predicted", OneOf(SEARCH_PATTERNS))
 
     def __post_init__(self) -> None:
-        _in_range("loss.timeout", self.timeout, 0.0, 3600.0, "s")
-        _count("loss.reject_limit", self.reject_limit, 1, 1_000_000)
-        _in_range("loss.stop_time", self.stop_time, 0.0, 60.0, "s")
-        _in_range("loss.search_turn_rate", self.search_turn_rate, 0.0, 10.0, "rad/s")
-        _in_range("loss.search_tilt_rate", self.search_tilt_rate, 0.0, 10.0, "rad/s")
-        _in_range("loss.predict_horizon", self.predict_horizon, 0.0, 60.0, "s")
-        _count("loss.confirm_frames", self.confirm_frames, 1, 1000)
-        _in_range("loss.coast_horizon", self.coast_horizon, 0.0, 600.0, "s")
-        _in_range("loss.coast_spread", self.coast_spread, 1e-3, 10.0)
-        _require(self.search in SEARCH_PATTERNS, "loss.search",
-                 f"one of {', '.join(SEARCH_PATTERNS)}", self.search)
+        check_settings(self, "loss")
 
 
 @dataclass(frozen=True)
@@ -832,47 +963,34 @@ class Vision:
     detector : str
         'none' (exact features), 'blob', 'aruco' or 'face'.
     noise_std : float
-        Sensor noise [grey levels], in [0, 50].
+        Sensor noise [grey levels].
     brightness : float
-        Relative amplitude of a slow brightness drift, in [0, 0.5].
+        Relative amplitude of a slow brightness drift.
     brightness_period : float
-        Its period [s].
+        The drift's period [s].
     clutter : int
-        Clutter shapes in the background per image-sized window, in [0, 200].
+        Clutter shapes in the background per image-sized window.
     marker_id : int
-        ArUco id ('aruco'), in [0, 49].
+        ArUco id ('aruco', dictionary 4x4_50).
     hue : tuple of 2 float
-        The ball's hue range ('blob') [degrees], each in [0, 360); lo > hi wraps through red
+        The ball's hue range ('blob') [degrees]; lo > hi wraps through red
         (340, 20). The default (6, 44) is the rendered orange ball's.
     min_saturation, min_value : float
-        The ball's least HSV saturation and value, in [0, 1].
+        The ball's least HSV saturation and value ('blob').
     """
 
-    detector: str = "none"
-    noise_std: float = 2.0
-    brightness: float = 0.1
-    brightness_period: float = 10.0
-    clutter: int = 12
-    marker_id: int = 7
-    hue: tuple[float, float] = (6.0, 44.0)
-    min_saturation: float = 0.47
-    min_value: float = 0.314
+    detector: str = setting("none", OneOf(vision_detectors))  # the registry, read when checked
+    noise_std: float = setting(2.0, Range(0.0, 50.0, "grey levels"))
+    brightness: float = setting(0.1, Range(0.0, 0.5))
+    brightness_period: float = setting(10.0, Range(0.1, 3600.0, "s"))
+    clutter: int = setting(12, integer_in(0, 200))
+    marker_id: int = setting(7, integer_in(0, 49))
+    hue: tuple[float, float] = setting((6.0, 44.0), Range(0.0, 360.0, "degrees", open_hi=True))
+    min_saturation: float = setting(0.47, Range(0.0, 1.0))
+    min_value: float = setting(0.314, Range(0.0, 1.0))
 
     def __post_init__(self) -> None:
-        detectors = vision_detectors()  # the registry, read when checked: one added is known
-        _require(self.detector in detectors, "vision.detector", f"one of {', '.join(detectors)}",
-                 self.detector)
-        _in_range("vision.noise_std", self.noise_std, 0.0, 50.0, "grey levels")
-        _in_range("vision.brightness", self.brightness, 0.0, 0.5)
-        _in_range("vision.brightness_period", self.brightness_period, 0.1, 3600.0, "s")
-        _count("vision.clutter", self.clutter, 0, 200)
-        _count("vision.marker_id", self.marker_id, 0, 49)
-        _require(len(self.hue) == 2, "vision.hue", "[lo, hi] in degrees", list(self.hue))
-        for i in range(2):
-            _require(0.0 <= self.hue[i] < 360.0, f"vision.hue[{i}]", "in [0, 360) degrees",
-                     self.hue[i])
-        _in_range("vision.min_saturation", self.min_saturation, 0.0, 1.0)
-        _in_range("vision.min_value", self.min_value, 0.0, 1.0)
+        check_settings(self, "vision")
 
 
 @dataclass(frozen=True)
@@ -891,85 +1009,66 @@ class World:
     engine : str
         'kinematic' or 'mujoco'.
     wheel_radius : float
-        Drive wheel radius [m], in [0.005, 0.5]; the odometry counts the wheels' turns
+        Drive wheel radius [m]; the odometry counts the wheels' turns
         through it.
     head_height : float
-        Height of the tilt axis (the head centre, the paper's y = 0) above the floor [m], in
-        [0.02, 3]; at least the wheel radius.
+        Height of the tilt axis (the head centre, the paper's y = 0) above the floor [m];
+        at least the wheel radius.
     body_mass : float
-        The body's mass [kg], in [0.01, 500] (a box of `body_length` by the wheel base by
+        The body's mass [kg] (a box of `body_length` by the wheel base by
         `body_height`).
     body_length, body_height : float
-        The body box's length and height [m], in [0.02, 5].
+        The body box's length and height [m] (its width: the wheel base).
     wheel_mass : float
-        Each drive wheel's mass [kg], in [0.001, 50] (a solid disc).
+        Each drive wheel's mass [kg] (a solid disc).
     head_mass : float
-        The tilting head's mass with its camera [kg], in [0.001, 50].
+        The tilting head's mass with its camera [kg].
     wheel_gain : float
-        The wheel velocity servo's gain k_v [N m s/rad], in (0, 1e4]: torque
+        The wheel velocity servo's gain k_v [N m s/rad]: torque
         k_v (omega_command - omega). With the inertia it sets the wheels' time constant.
     wheel_torque : float
-        The wheel motors' torque limit [N m], in (0, 1e4].
+        The wheel motors' torque limit [N m].
     wheel_armature, tilt_armature : float
-        The motors' rotor inertia as the joint sees it through the gears [kg m^2], in
-        [0, 10]. The servos are integrated explicitly: a servo's gain times `timestep` must
+        The motors' rotor inertia as the joint sees it through the gears [kg m^2]. The
+        servos are integrated explicitly: a servo's gain times `timestep` must
         stay under twice its joint's inertia (a one-line error says so).
     tilt_servo : str
         'velocity' (the tilt rate command drives a velocity servo) or 'position' (it is
         integrated into an angle that a position servo holds, as a hobby servo).
     tilt_gain : float
-        The tilt servo's gain, in (0, 1e4]: k_v [N m s/rad] ('velocity') or k_p [N m/rad]
+        The tilt servo's gain: k_v [N m s/rad] ('velocity') or k_p [N m/rad]
         ('position').
     tilt_torque : float
-        The tilt motor's torque limit [N m], in (0, 1e4].
+        The tilt motor's torque limit [N m].
     friction : float
-        Sliding friction between the wheels and the floor, in [0.01, 5].
+        Sliding friction between the wheels and the floor.
     timestep : float
-        The physics step [s], in [1e-4, 0.02]; a control period is a whole number of them
+        The physics step [s]; a control period is a whole number of them
         (the nearest, at least one).
     """
 
-    engine: str = "kinematic"
-    wheel_radius: float = 0.035
-    head_height: float = 0.20
-    body_mass: float = 2.0
-    body_length: float = 0.30
-    body_height: float = 0.08
-    wheel_mass: float = 0.10
-    head_mass: float = 0.20
-    wheel_gain: float = 0.05
-    wheel_torque: float = 0.6
-    wheel_armature: float = 2e-4
-    tilt_servo: str = "velocity"
-    tilt_gain: float = 0.05
-    tilt_torque: float = 0.5
-    tilt_armature: float = 2e-4
-    friction: float = 1.0
-    timestep: float = 0.005
+    engine: str = setting("kinematic", OneOf(WORLD_ENGINES))
+    wheel_radius: float = setting(0.035, Range(0.005, 0.5, "m"))
+    head_height: float = setting(0.20, Range(0.02, 3.0, "m"))
+    body_mass: float = setting(2.0, Range(0.01, 500.0, "kg"))
+    body_length: float = setting(0.30, Range(0.02, 5.0, "m"))
+    body_height: float = setting(0.08, Range(0.02, 5.0, "m"))
+    wheel_mass: float = setting(0.10, Range(0.001, 50.0, "kg"))
+    head_mass: float = setting(0.20, Range(0.001, 50.0, "kg"))
+    wheel_gain: float = setting(0.05, positive_up_to(1e4, "N m s/rad"))
+    wheel_torque: float = setting(0.6, positive_up_to(1e4, "N m"))
+    wheel_armature: float = setting(2e-4, Range(0.0, 10.0, "kg m^2"))
+    tilt_servo: str = setting("velocity", OneOf(TILT_SERVOS))
+    tilt_gain: float = setting(0.05, positive_up_to(1e4, "(N m s/rad or N m/rad)"))
+    tilt_torque: float = setting(0.5, positive_up_to(1e4, "N m"))
+    tilt_armature: float = setting(2e-4, Range(0.0, 10.0, "kg m^2"))
+    friction: float = setting(1.0, Range(0.01, 5.0))
+    timestep: float = setting(0.005, Range(1e-4, 0.02, "s"))
 
     def __post_init__(self) -> None:
-        _require(self.engine in WORLD_ENGINES, "world.engine",
-                 f"one of {', '.join(WORLD_ENGINES)}", self.engine)
-        _in_range("world.wheel_radius", self.wheel_radius, 0.005, 0.5, "m")
-        _in_range("world.head_height", self.head_height, 0.02, 3.0, "m")
+        check_settings(self, "world")
         _require(self.head_height >= self.wheel_radius, "world.head_height",
                  f">= world.wheel_radius ({self.wheel_radius:g} m)", self.head_height)
-        _in_range("world.body_mass", self.body_mass, 0.01, 500.0, "kg")
-        for name in ("body_length", "body_height"):
-            _in_range(f"world.{name}", getattr(self, name), 0.02, 5.0, "m")
-        for name in ("wheel_mass", "head_mass"):
-            _in_range(f"world.{name}", getattr(self, name), 0.001, 50.0, "kg")
-        _up_to("world.wheel_gain", self.wheel_gain, 1e4, "N m s/rad")
-        _up_to("world.wheel_torque", self.wheel_torque, 1e4, "N m")
-        _require(self.tilt_servo in TILT_SERVOS, "world.tilt_servo",
-                 f"one of {', '.join(TILT_SERVOS)}", self.tilt_servo)
-        _up_to("world.tilt_gain", self.tilt_gain, 1e4,
-               "N m s/rad" if self.tilt_servo == "velocity" else "N m/rad")
-        _up_to("world.tilt_torque", self.tilt_torque, 1e4, "N m")
-        for name in ("wheel_armature", "tilt_armature"):
-            _in_range(f"world.{name}", getattr(self, name), 0.0, 10.0, "kg m^2")
-        _in_range("world.friction", self.friction, 0.01, 5.0)
-        _in_range("world.timestep", self.timestep, 1e-4, 0.02, "s")
         # The servos' damping is explicit (MuJoCo's Euler): stable while gain * step < 2 I,
         # with I the joint's own inertia (a wheel that lifts off carries no body).
         for servo, inertia in (("wheel", self.wheel_inertia), ("tilt", self.head_inertia)):

@@ -31,6 +31,7 @@ from tiltrack.params import (
     Loss,
     Nominal,
     ParameterError,
+    Range,
     Robot,
     Scenario,
     Sensing,
@@ -73,6 +74,8 @@ SECTIONS: dict[str, type] = {
 TOP_LEVEL = ("name", "description")
 MAX_DISTANCE = 100.0
 """[m]: the largest `[controller] desired_distance`."""
+DESIRED_DISTANCE = Range(MIN_DEPTH, MAX_DISTANCE, "m")
+"""What ``[controller] desired_distance``, the one key that is not a field, allows."""
 
 
 def _optional_of(hint: Any) -> Any:
@@ -167,9 +170,9 @@ def _desired_distance(table: dict[str, Any]) -> float:
     [x_i, y_i] (the distance gives d_x)."""
     distance = float(convert_field("controller.desired_distance", table.pop("desired_distance"),
                                    float))
-    if not (MIN_DEPTH <= distance <= MAX_DISTANCE):
-        raise ParameterError(f"controller.desired_distance: must be in [{MIN_DEPTH:g}, "
-                             f"{MAX_DISTANCE:g}] m (got {distance!r})")
+    if not DESIRED_DISTANCE.admits(distance, MIN_DEPTH, MAX_DISTANCE):
+        raise ParameterError(f"controller.desired_distance: must be {DESIRED_DISTANCE.words()} "
+                             f"(got {distance!r})")
     if "desired" in table:
         given = table["desired"]
         if not (isinstance(given, list) and len(given) == 2):

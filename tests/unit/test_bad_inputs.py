@@ -18,7 +18,7 @@ from tiltrack.scenario import scenario_from_dict
     ({"target": {"width": 1e300}}, "target.width: must be in (0, 10] m (got 1e+300)"),
     # TOML's integers have no bound: one beyond a float's range is an infinity, out of range.
     ({"camera": {"fx": 10**400}}, "camera.fx: must be in (0, 100000] px (got inf)"),
-    ({"robot": {"theta": -10**400}}, "robot.theta: must be in [-6.28319, 6.28319] rad"),
+    ({"robot": {"theta": -10**400}}, "robot.theta: must be in [-2 pi, 2 pi] rad"),
 ])
 def test_overflowing_settings_are_one_line_and_exit_2(tmp_path: Path, table: dict[str, dict],
                                                        reason: str,
@@ -185,7 +185,7 @@ GOOD_K = [[300.0, 0.0, 160.0], [0.0, 310.0, 120.0], [0.0, 0.0, 1.0]]
     ([[float("nan"), 0, 160], [0, 310, 120], [0, 0, 1]], {}, "camera.fx: must be in (0, 100000] px"),
     ([[-300.0, 0, 160], [0, 310, 120], [0, 0, 1]], {}, "camera.fx: must be in (0, 100000] px"),
     ([[300.0, 0, 160], [0, 1e300, 120], [0, 0, 1]], {}, "camera.fy: must be in (0, 100000] px"),
-    (GOOD_K, {"image_width": 100}, "camera.cx: must be in [0, 100] (got 160.0)"),
+    (GOOD_K, {"image_width": 100}, "camera.cx: must be in [0, 100] px (got 160.0)"),
     (GOOD_K, {"image_height": 0}, "camera.image_height: must be an integer in [1, 100000]"),
     (GOOD_K, {"image_width": 320.5}, "camera.image_width: must be an integer in [1, 100000]"),
     (GOOD_K, {"distortion_coefficients": [0.1, float("inf"), 0, 0, 0]},

@@ -2,10 +2,11 @@
 (numpydoc 'Parameters'), as python-control does."""
 
 import importlib
+import importlib.util
 import inspect
-import math
 import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -221,70 +222,91 @@ def test_every_public_module_is_in_the_api_reference() -> None:
     assert listed - modules == set()
 
 
-_INTERVAL = re.compile(r"([\[(])\s*([^,\[\]()]+?),\s*([^,\[\]()]+?)\s*([\])])")
-
-
-def _endpoint(text: str) -> float | None:
-    """A documented or message endpoint as a number: 1e6, -2 pi, -pi/2, 2^63 - 1; None if it is
-    not one (a name such as `gate`)."""
-    expr = text.replace("^", "**").replace(",", "")
-    expr = re.sub(r"(\d)\s*pi", r"\1*pi", expr)
-    if not re.fullmatch(r"[-+0-9.e*/ ]+", expr.replace("pi", "")):
-        return None
-    return float(eval(expr, {"__builtins__": {}}, {"pi": math.pi}))  # digits and pi only
-
-
-def _intervals(text: str) -> list[tuple[str, float | None, float | None, str]]:
-    return [(m[0], _endpoint(m[1]), _endpoint(m[2]), m[3]) for m in _INTERVAL.findall(text)]
-
-
-def _readme_row(section: str, key: str) -> str:
-    text = (DOCS / "scenarios.md").read_text()
-    start = text.index(f"\n`[{section}]`")
-    table = text[start:text.index("\n\n", text.index("| --- |", start))]
-    rows = [row for row in table.splitlines()
-            if row.startswith("| ") and f"`{key}`" in row.split("|")[1]]
-    assert len(rows) == 1, (section, key)
-    return rows[0]
+def _scenario_keys_hook() -> Any:
+    """The site's hook that generates the scenario key reference (docs/hooks)."""
+    spec = importlib.util.spec_from_file_location("scenario_keys",
+                                                  DOCS / "hooks" / "scenario_keys.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 
 
-# Ranges that hang on another setting: the scenario page says so in words.
-DEPENDENT_RANGES = {"camera.cx": "inside the image", "camera.cy": "inside the image",
-                    "controller.desired": "inside the image",
-                    "estimator.gross_gate": "[`gate`, 1e6]"}
+def test_every_scenario_key_has_a_rule_and_its_row_in_the_generated_reference() -> None:
+    # The reference is read off the rules the checks read: each key's row states its rule's
+    # words and its default, so a range changed in params.py changes the page with it.
+    import dataclasses
+
+    from tiltrack.params import OneOf, Range, rules_of
+    from tiltrack.scenario import SECTIONS
+
+    hook = _scenario_keys_hook()
+    page = hook.on_page_markdown(f"before\n{hook.MARKER}\nafter")
+    for section, cls in SECTIONS.items():
+        rules = rules_of(cls)
+        keys = [f.name for f in dataclasses.fields(cls)]
+        assert list(rules) == keys, (section, set(keys) - set(rules))
+        table = page[page.index(f"### `[{section}]`"):].split("\n\n### ")[0]
+        for key, rule in rules.items():
+            rows = [row for row in table.splitlines()
+                    if row.startswith("| ") and f"`{key}`" in row.split(" | ")[0]]
+            assert len(rows) == 1, (section, key)
+            wanted = [f"`{c}`" for c in rule.names()] if isinstance(rule, OneOf) else \
+                [rule.words().replace("|", "\\|")]
+            assert all(w in rows[0] for w in wanted), (section, key, rows[0])
+            if isinstance(rule, Range) and not isinstance(getattr(cls(), key), tuple):
+                assert hook._default_text(getattr(cls(), key)) in rows[0].split(" | ")[1]
+    assert "`desired_distance`" in page and page.startswith("before\n###")
 
 
-def test_the_scenario_page_gives_every_numeric_settings_range() -> None:
-    # The range each one-line error states is in the scenario page's key table.
+def test_the_reference_fails_the_build_on_a_key_its_docstring_leaves_out() -> None:
+    from dataclasses import dataclass
+
+    from tiltrack.params import Range, setting
+
+    @dataclass(frozen=True)
+    class Half:
+        """A section with one key described.
+
+        Attributes
+        ----------
+        known : float
+            Described.
+        """
+
+        known: float = setting(1.0, Range(0.0, 2.0))
+        unknown: float = setting(1.0, Range(0.0, 2.0))
+
+    with pytest.raises(ValueError, match=r"\[half\].*not \['unknown'\]"):
+        _scenario_keys_hook().section_table("half", Half)
+
+
+def test_a_value_out_of_its_range_is_refused_in_its_rule_s_words() -> None:
+    # Every check of a numeric key goes through its rule: the message is the rule's words with
+    # the range's ends, as the reference states them.
     from tests.unit.test_bad_inputs import _numeric_settings
-    from tiltrack.params import ParameterError, Scenario
-    from tiltrack.scenario import scenario_from_dict
+    from tiltrack.params import ParameterError, Scenario, rules_of
+    from tiltrack.scenario import SECTIONS, scenario_from_dict
 
-    missing = []
+    checked = 0
     for section, key, element, value in _numeric_settings():
         given: object = value
         if element is not None:
             given = list(getattr(getattr(Scenario(), section), key))
             given[element] = value  # type: ignore[index]
+        rule = rules_of(SECTIONS[section])[key]
+        part = getattr(Scenario(), section)
+        lo, hi = rule.bounds(part)
+        if rule.admits(float(value), lo, hi):  # type: ignore[arg-type]
+            continue  # allowed by its range, refused by a relation (duration x rate)
         with pytest.raises(ParameterError) as info:
             scenario_from_dict({section: {key: given}})
-        stated = _intervals(str(info.value).split(" (got ")[0])
-        if not stated:
-            continue  # a product's cap (duration x rate) or a sign, stated in words
-        row = _readme_row(section, key)
-        name = f"{section}.{key}"
-        if name in DEPENDENT_RANGES:
-            if DEPENDENT_RANGES[name] not in row:
-                missing.append(name)
-            continue
-        def same(x: float | None, y: float | None) -> bool:
-            return x is not None and y is not None and math.isclose(x, y, rel_tol=1e-5)
-
-        if not any(same(lo, a) and same(hi, b) and (o1, c1) == (o2, c2)
-                   for o1, lo, hi, c1 in stated for o2, a, b, c2 in _intervals(row)):
-            missing.append(f"{name}: {stated[0]}")
-    assert not missing, missing
+        name = f"{section}.{key}" + ("" if element is None else f"[{element}]")
+        assert str(info.value).startswith(f"{name}: must be {rule.words(lo, hi)} (got "), \
+            str(info.value)
+        checked += 1
+    assert checked > 150

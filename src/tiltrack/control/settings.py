@@ -14,7 +14,20 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from tiltrack.params import Estimator, Nominal, ParameterError, Scenario, Sensing, did_you_mean
+from tiltrack.params import (
+    Estimator,
+    Flag,
+    Nominal,
+    OneOf,
+    ParameterError,
+    Range,
+    Scenario,
+    Sensing,
+    check_settings,
+    did_you_mean,
+    positive_up_to,
+    setting,
+)
 from tiltrack.scenario import convert_field
 
 __all__ = [
@@ -123,40 +136,23 @@ class NodeSettings:
         latched until it is set false (the remote console's stop).
     """
 
-    watchdog_timeout: float = 1.0
-    detection_latency: float = 0.0
-    control_rate: float = 30.0
+    watchdog_timeout: float = setting(1.0, positive_up_to(60.0, "s"))
+    detection_latency: float = setting(0.0, Range(0.0, 5.0, "s"))
+    control_rate: float = setting(30.0, positive_up_to(1000.0, "Hz"))
     tilt_joint: str = "tilt_joint"
-    tilt_command: str = "velocity"
+    tilt_command: str = setting("velocity", OneOf(TILT_COMMANDS))
     tilt_command_topic: str = "tilt_controller/commands"
-    tilt_command_interface: str = "velocity"
-    tilt_estimate: str = "joint_states"
-    emergency_stop: bool = False
+    tilt_command_interface: str = setting("velocity", OneOf(("velocity", "position")))
+    tilt_estimate: str = setting("joint_states", OneOf(TILT_ESTIMATES))
+    emergency_stop: bool = setting(False, Flag())
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str, value: object) -> ParameterError:
             return ParameterError(f"{name}: must be {allowed} (got {value!r})")
 
-        for name, lo, hi, closed in (("watchdog_timeout", 0.0, 60.0, False),
-                                     ("detection_latency", 0.0, 5.0, True),
-                                     ("control_rate", 0.0, 1000.0, False)):
-            value = getattr(self, name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool) \
-                and math.isfinite(value) and (lo <= value if closed else lo < value) \
-                and value <= hi
-            if not ok:
-                raise bad(name, f"in {'[' if closed else '('}{lo:g}, {hi:g}] s"
-                          if name != "control_rate" else f"in (0, {hi:g}] Hz", value)
+        check_settings(self, "")  # ROS parameters are named alone
         if not (isinstance(self.tilt_joint, str) and self.tilt_joint):
             raise bad("tilt_joint", "a non-empty joint name", self.tilt_joint)
-        if self.tilt_command not in TILT_COMMANDS:
-            raise bad("tilt_command", f"one of {', '.join(TILT_COMMANDS)}", self.tilt_command)
-        if self.tilt_command_interface not in ("velocity", "position"):
-            raise bad("tilt_command_interface", "velocity or position",
-                      self.tilt_command_interface)
-        if self.tilt_estimate not in TILT_ESTIMATES:
-            raise bad("tilt_estimate", f"one of {', '.join(TILT_ESTIMATES)}",
-                      self.tilt_estimate)
         topic = self.tilt_command_topic
         if not (isinstance(topic, str) and topic and all(
                 part and (part[0].isalpha() or part[0] == "_")
