@@ -33,6 +33,7 @@ import numpy as np
 from tiltrack import __version__
 from tiltrack.arguments import NumberArgument
 from tiltrack.control.settings import MAX_WAIT_S
+from tiltrack.controllers import CONTROLLERS
 from tiltrack.detectors import DETECTORS, vision_detectors
 from tiltrack.extras import install_hint
 from tiltrack.params import WORLD_ENGINES, ParameterError, Scenario
@@ -705,7 +706,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="seeded trials per cell of the Theorem 2 maps (default 8)")
     su = sub.add_parser("suite", help="every controller on the benchmark suite's scenarios")
     su.add_argument("--controllers", nargs="+", default=None, metavar="KIND",
-                    help="controller kinds (default: all: tsai_song ibvs pid pbvs)")
+                    help="controller kinds (default: all: "
+                    + "; ".join(f"{k}, {e.summary}" for k, e in CONTROLLERS.items()) + ")")
     su.add_argument("--seeds", type=TRIALS, default=4,
                     help="seeded trials per controller and scenario (default 4)")
     su.add_argument("--world", choices=list(WORLD_ENGINES),

@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import ClassVar, TypeVar
 
+from tiltrack.controllers import controller_kinds
 from tiltrack.detectors import vision_detectors
 from tiltrack.model.projection import (
     MIN_DEPTH,
@@ -60,7 +61,7 @@ WORLD_ENGINES = ("kinematic", "mujoco")  # where each is built: tiltrack.sim.wor
 TILT_SERVOS = ("velocity", "position")
 HEAD_BOX_M = (0.02, 0.03, 0.02)  # [m] the head's half sizes (forward, side, up) in the physics world
 CASTER_MASS_KG = 0.001  # [kg] each of its two casters (frictionless balls that hold the body up)
-CONTROLLER_KINDS = ("tsai_song", "ibvs", "pid", "pbvs")  # codes: tiltrack.control.baselines
+CONTROLLER_KINDS = controller_kinds()  # the registry: tiltrack.controllers
 MAX_STEPS = 20_000_000
 MAX_FOCAL_PX = 1e5  # [px]: a focal length beyond any camera's (an 8k sensor's telephoto)
 MAX_TARGET_WIDTH = 10.0  # [m]: a target no wider than a truck

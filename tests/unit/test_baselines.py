@@ -3,6 +3,7 @@ independent solver, ibvs against eq. 12 where the math says they agree, and each
 one loop to its set point on a static target."""
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -19,6 +20,7 @@ from tiltrack.control.baselines import (
 )
 from tiltrack.control.laws import LAW_PARAMS, LAW_STATE
 from tiltrack.control.tsai_song import tsai_song_law
+from tiltrack.controllers import CONTROLLERS
 from tiltrack.model.projection import camera_coordinates, features_from_camera
 from tiltrack.params import ParameterError
 from tiltrack.scenario import load_builtin, scenario_from_dict
@@ -121,12 +123,32 @@ def test_pbvs_by_hand() -> None:
     assert w_t == pytest.approx(0.6 * (aim - tilt) - h * rho_rate / (rho**2 + h**2), rel=1e-9)
 
 
-@pytest.mark.parametrize("kind", ["tsai_song", "ibvs", "pid", "pbvs"])
+@pytest.mark.parametrize("kind", list(CONTROLLERS))
 def test_each_controller_brings_a_static_target_to_its_set_point(kind: str) -> None:
     s = load_builtin("static")
     r = simulate(dataclasses.replace(s, controller=dataclasses.replace(s.controller, kind=kind)))
     assert np.all(np.abs(r.errors[-30:]) < 0.5), kind
     assert np.all(np.isfinite(r.commands))
+
+
+def test_every_registered_kind_reaches_a_command_of_its_own() -> None:
+    # The registry is the one list of kinds: distinct codes, gains that are [controller] keys,
+    # and the compiled step dispatches each code to its own command (no two kinds' first
+    # commands agree on the same run).
+    from tiltrack.params import CONTROLLER_KINDS, Controller
+
+    assert CONTROLLER_KINDS == tuple(CONTROLLERS)
+    assert sorted(e.code for e in CONTROLLERS.values()) == list(range(len(CONTROLLERS)))
+    keys = {f.name for f in dataclasses.fields(Controller)}
+    assert all(set(e.gains) <= keys for e in CONTROLLERS.values())
+    s = load_builtin("static")
+    first = {}
+    for kind in CONTROLLERS:
+        run = dataclasses.replace(s, simulation=dataclasses.replace(s.simulation, duration=0.5),
+                                  controller=dataclasses.replace(s.controller, kind=kind))
+        first[kind] = simulate(run).commands[:5]
+    for a, b in itertools.combinations(CONTROLLERS, 2):
+        assert not np.allclose(first[a], first[b]), (a, b)
 
 
 def test_a_bad_kind_or_gain_is_one_line() -> None:

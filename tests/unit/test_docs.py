@@ -37,6 +37,7 @@ MODULES = [
     "tiltrack.extras",
     "tiltrack.arguments",
     "tiltrack.detectors",
+    "tiltrack.controllers",
     "tiltrack.experiments.soak",
     "tiltrack.console.protocol",
     "tiltrack.console.access",

@@ -22,12 +22,14 @@ from typing import Any
 from numba.extending import register_jitable
 
 from tiltrack._jit import Record, Vector
+from tiltrack.controllers import controller_code
 from tiltrack.model.image_model import image_model_entries_rotated
 
 __all__ = ["KIND_IBVS", "KIND_PBVS", "KIND_PID", "KIND_TSAI_SONG"]
 
-KIND_TSAI_SONG, KIND_IBVS, KIND_PID, KIND_PBVS = 0, 1, 2, 3
-"""`[controller] kind` codes, in the order of `tiltrack.params.CONTROLLER_KINDS`."""
+KIND_TSAI_SONG, KIND_IBVS, KIND_PID, KIND_PBVS = (controller_code(kind) for kind in
+                                                  ("tsai_song", "ibvs", "pid", "pbvs"))
+"""`[controller] kind` codes, as registered (`tiltrack.controllers`)."""
 
 
 @register_jitable

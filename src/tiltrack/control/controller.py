@@ -33,7 +33,7 @@ import numpy as np
 from numba.extending import register_jitable
 from numpy.typing import NDArray
 
-from tiltrack import actuation
+from tiltrack import actuation, controllers
 from tiltrack._jit import Record, Vector, compiled_kernel, is_cached
 from tiltrack.control import actuators, baselines, laws, modes, supervision, tsai_song
 from tiltrack.control.actuators import LIMIT_PARAMS, limit_command
@@ -75,6 +75,7 @@ from tiltrack.control.supervision import (
     sweep_offset,
 )
 from tiltrack.control.tsai_song import law_accepted
+from tiltrack.controllers import controller_code
 from tiltrack.estimation import tracker
 from tiltrack.estimation.tracker import (
     TRACKER_PARAMS,
@@ -93,7 +94,7 @@ from tiltrack.estimation.tracker import (
 from tiltrack.model import image_model, kinematics, projection
 from tiltrack.model.image_model import signed_singularity_index_rotated
 from tiltrack.model.projection import MIN_DEPTH, camera_coordinates_rotated
-from tiltrack.params import CONTROLLER_KINDS, Scenario
+from tiltrack.params import Scenario
 
 __all__ = ["CONTROLLER_PARAMS", "CONTROLLER_STATE", "NOMINAL", "SOURCES", "STEP_OUTPUT",
            "ControllerStepper", "controller_params", "controller_step",
@@ -141,7 +142,7 @@ STEP_OUTPUT = np.dtype([
 """What a controller step gives."""
 
 SOURCES = (tracker, supervision, laws, baselines, actuators, actuation, modes, tsai_song,
-           image_model, kinematics, projection, sys.modules[__name__])
+           image_model, kinematics, projection, controllers, sys.modules[__name__])
 """The modules whose functions `controller_step` compiles in (for the kernels' cache key)."""
 
 
@@ -210,7 +211,7 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         law["kp"], law["ki"] = sup.kp, sup.ki
         law["pid_limits"] = (sup.max_speed, sup.max_turn_rate, sup.max_tilt_rate)
         law["si_goal"], law["blend_time"] = sup.si_threshold + sup.hysteresis, sup.blend_time
-        law["kind"] = CONTROLLER_KINDS.index(ctl.kind)
+        law["kind"] = controller_code(ctl.kind)
         law["ibvs_gain"], law["ibvs_damping"] = ctl.ibvs_gain, ctl.ibvs_damping
         law["pid_kp"], law["pid_ki"], law["pid_kd"] = ctl.pid_kp, ctl.pid_ki, ctl.pid_kd
         law["pbvs_gain"] = ctl.pbvs_gain

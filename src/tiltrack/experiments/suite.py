@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiltrack.controllers import CONTROLLERS
 from tiltrack.params import CONTROLLER_KINDS, ParameterError, Scenario
 from tiltrack.scenario import load_builtin, scenario_from_dict
 from tiltrack.sim.batch import random_trials
@@ -105,9 +106,8 @@ ROBOT_LIMITS = {"max_wheel_speed": 0.5, "max_wheel_accel": 2.0, "max_tilt_rate":
 """The limits of the suite's robot (m/s, m/s^2, rad/s) where a scenario sets none: every
 controller is tuned and compared on a robot that has them."""
 
-GAINS = {"tsai_song": ("rho",), "ibvs": ("ibvs_gain",), "pid": ("pid_kp", "pid_ki", "pid_kd"),
-         "pbvs": ("pbvs_gain",)}
-"""Each controller's gains (`[controller]` keys), scaled together by the tuning."""
+GAINS = {kind: entry.gains for kind, entry in CONTROLLERS.items()}
+"""Each controller's gains (`[controller]` keys, as registered), scaled together by the tuning."""
 TUNING_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
 PID_INTEGRAL_RATIOS = (0.0, 0.25, 0.5, 1.0, 2.0, 3.0)  # [1/s]: ki / kp (`tune_pid_terms`)
 PID_DERIVATIVE_RATIOS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)  # [s]: kd / kp
