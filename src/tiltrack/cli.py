@@ -347,7 +347,8 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         print(f"  RMS image error, second half [px]: {rms}")
         est = m["velocity_estimate_rms_error"]["second_half"]
         print(f"  target velocity estimate: RMS error {est:.3g} m/s (second half)")
-        print(f"  time lost {m['time_lost_s']:.2f} s, coasting {m['time_coasting_s']:.2f} s, "
+        lost = "n/a (cut short)" if m["time_lost_s"] is None else f"{m['time_lost_s']:.2f} s"
+        print(f"  time lost {lost}, coasting {m['time_coasting_s']:.2f} s, "
               f"mode switches {m['mode_switches']}, fallback entries {m['fallback_entries']}")
         noise = m["noise_estimate"]
         if noise["final_px"] is not None:

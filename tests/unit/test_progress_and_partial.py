@@ -51,6 +51,9 @@ def test_an_interrupted_run_writes_its_partial_results(tmp_path: Path) -> None:
     assert trace.shape == (done,)
     assert np.allclose(np.diff(trace["t"]), 1 / 30)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging left
+    # The loop never tallied its last step: no tallied metrics, none made up from the trace.
+    metrics = summary["metrics"]
+    assert metrics["tallied"] is None and metrics["time_lost_s"] is None
 
 
 def test_a_deferred_ctrl_c_comes_from_the_next_update() -> None:

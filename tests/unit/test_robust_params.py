@@ -3,6 +3,7 @@ CLI, the nominal parameters resolved, and the CLI's robustness command."""
 
 import importlib.util
 import json
+import math
 import os
 from pathlib import Path
 
@@ -97,6 +98,20 @@ def test_run_of_a_real_robot_scenario_prints_its_robustness(tmp_path: Path,
                 "time_coasting_s", "mode_switches", "velocity_estimate_rms_error",
                 "noise_estimate"):
         assert key in metrics
+    # The suite's and the sweeps' metrics come from the loop's tally, as the numpy oracle
+    # computes them from the trace written beside them; the summary's own time lost and
+    # largest wheel speed are the tally's.
+    from tests.oracle.metrics import trial_metrics
+    from tiltrack.sim.engine import simulate
+
+    oracle = trial_metrics(simulate(load_builtin("occluded")))
+    tallied = metrics["tallied"]
+    assert set(tallied) == set(oracle)
+    for name, value in oracle.items():
+        assert tallied[name] == pytest.approx(value, rel=1e-9, abs=1e-12, nan_ok=True) or \
+            (tallied[name] is None and math.isnan(value)), name
+    assert metrics["time_lost_s"] == tallied["time_lost_s"]
+    assert metrics["max_abs_wheel_speed"] == tallied["max_wheel_speed"]
     # 3 s occlusion: coasting on the prediction from 0.5 s on, tracking again at its end.
     assert metrics["time_lost_s"] == 0.0 and 2.4 < metrics["time_coasting_s"] < 2.6
     assert "coasting 2.5" in text and "detector noise estimate" in text

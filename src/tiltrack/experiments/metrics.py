@@ -7,14 +7,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.control.modes import MODE_COASTING, MODE_FALLBACK, MODE_LOST, MODE_SEARCHING
+from tiltrack.control.modes import MODE_COASTING, MODE_FALLBACK
 from tiltrack.sim.result import ERROR_NAMES, SimulationResult
 from tiltrack.sim.steady_state import steady_state
 from tiltrack.sim.tally import SETTLE_FLOOR_PX, SETTLE_FRACTION
 
 __all__ = ["fallback_entries", "feature_statistics", "fitted_decay_rate",
            "in_view", "mode_switches", "noise_estimate", "rms", "robustness_metrics", "settling_time",
-           "summarize", "time_coasting", "time_in_fallback", "time_lost", "velocity_error"]
+           "summarize", "time_coasting", "time_in_fallback", "velocity_error"]
 
 STEADY_WINDOW_S = 10.0  # [s]: the steady state is the mean command over the run's last 10 s
 # Fit ln|e| while |e| stays above 2 % of |e(0)| (about four time constants): below that, the
@@ -81,24 +81,6 @@ def rms(values: NDArray[np.float64]) -> float | None:
     """
     finite = values[np.isfinite(values)]
     return float(np.sqrt(np.mean(finite**2))) if finite.size else None
-
-
-def time_lost(result: SimulationResult) -> float:
-    """Seconds the controller spent without the target: lost (stop ramp) or searching.
-
-    Parameters
-    ----------
-    result : SimulationResult
-        A run.
-
-    Returns
-    -------
-    float
-        [s].
-    """
-    mode = result["mode"].astype(int)
-    return float(np.count_nonzero((mode == MODE_LOST) | (mode == MODE_SEARCHING))
-                 * result.scenario.simulation.dt)
 
 
 def time_coasting(result: SimulationResult) -> float:
@@ -201,7 +183,8 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
     -------
     dict
         rms_image_error_px (whole run and its second half, NaN samples left out),
-        settling_time_s, max_abs_command (v, w, w_t), time_lost_s (lost or searching),
+        settling_time_s, max_abs_command (v, w, w_t), max_abs_wheel_speed and time_lost_s
+        (lost or searching; from the loop's tally, None for a run cut short),
         time_coasting_s, mode_switches and fallback_entries, the estimate's RMS error [m/s]
         (whole run and second half, where a velocity was used) and the filter's noise
         estimate (`noise_estimate`).
@@ -209,6 +192,7 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
     t, errors = result["t"], result.errors
     half = t >= t[-1] / 2
     speed_error = velocity_error(result)
+    tallied = dict(result.tally or {})
     return {
         "rms_image_error_px": {
             name: {"all": rms(errors[:, i]), "second_half": rms(errors[half, i])}
@@ -217,9 +201,9 @@ def robustness_metrics(result: SimulationResult) -> dict[str, Any]:
                             for i, name in enumerate(ERROR_NAMES)},
         "max_abs_command": {name: float(np.max(np.abs(result[name])))
                             for name in ("v", "w", "w_t")},
-        "max_abs_wheel_speed": float(np.max(np.abs(np.concatenate([result["wheel_r"],
-                                                                    result["wheel_l"]])))),
-        "time_lost_s": time_lost(result),
+        # The loop's tally is these two's one definition (None for a run cut short).
+        "max_abs_wheel_speed": tallied.get("max_wheel_speed"),
+        "time_lost_s": tallied.get("time_lost_s"),
         "time_coasting_s": time_coasting(result),
         "mode_switches": mode_switches(result),
         "fallback_entries": fallback_entries(result),
@@ -312,7 +296,9 @@ def fitted_decay_rate(t: NDArray[np.float64], error: NDArray[np.float64]) -> flo
 
 
 def summarize(result: SimulationResult) -> dict[str, Any]:
-    """The metrics of the summary: per-error decay, final errors, SI, steady state.
+    """The metrics of the summary: per-error decay, final errors, SI, steady state, the
+    robustness metrics, and the loop's tally (``tallied``: the suite's and the sweeps' metrics
+    of this run, None for a run cut short).
 
     Parameters
     ----------
@@ -358,4 +344,6 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
             "analytic": steady_state(scenario),
         },
         **robustness_metrics(result),
+        # The metrics the suite and the sweeps report, as the loop tallied them.
+        "tallied": None if result.tally is None else dict(result.tally),
     }

@@ -27,7 +27,6 @@ from tiltrack.experiments.metrics import (
     fallback_entries,
     rms,
     time_in_fallback,
-    time_lost,
     velocity_error,
 )
 from tiltrack.experiments.sweep import load_spec, shipped_spec
@@ -108,7 +107,7 @@ def estimator_study() -> EstimatorStudy:
         "target_speed_m_s": float(np.mean(np.hypot(kalman["target_vx"], kalman["target_vz"]))),
         "image_error_rms_last_60s_px": {"kalman": steady_rms(kalman),
                                         "true_velocity": steady_rms(true)},
-        "time_lost_s": time_lost(kalman),
+        "time_lost_s": kalman.metric("time_lost_s"),
         "detections_delivered": float(np.mean(np.isfinite(kalman["x_i_meas"]))),
     }
     return EstimatorStudy(kalman, true, metrics)
@@ -185,7 +184,7 @@ def singularity_study() -> SingularityStudy:
         return {"min_si_px": float(np.nanmin(r["si"])),
                 "fallback_entries": fallback_entries(r),
                 "time_in_fallback_s": time_in_fallback(r),
-                "time_lost_s": time_lost(r),
+                "time_lost_s": r.metric("time_lost_s"),
                 "max_abs_command": np.max(np.abs(r.commands), axis=0).tolist(),
                 "commands_finite": bool(np.all(np.isfinite(r.commands))),
                 "final_errors_px": [float(v) if np.isfinite(v) else None for v in final]}

@@ -57,7 +57,8 @@ def simulate_batch(scenarios: Sequence[Scenario], record_stride: int | None = 1,
                                    first_trial)
     except RunInterrupted as stop:
         traces, summary = stop.partial
-        raise stop.carrying(BatchResult(tuple(scenarios), traces, summary, stride)) from None
+        raise stop.carrying(BatchResult(tuple(scenarios), traces, summary, stride,
+                                        complete=False)) from None
     return BatchResult(tuple(scenarios), traces, summary, stride)
 
 

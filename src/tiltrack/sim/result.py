@@ -1,5 +1,6 @@
 """Result objects of the simulator: traces with named columns, no plotting or I/O here."""
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,10 +30,15 @@ class SimulationResult:
         What was simulated.
     trace : ndarray, shape (n_steps, len(TRACE_COLUMNS))
         Rows of the state at the step, the features measured there and the command held after it.
+    tally : mapping or None
+        The run's metrics as the loop tallied them (`METRIC_COLUMNS`, each defined in
+        `tiltrack.sim.tally`); None for a run cut short, which never reached its last step, or
+        a trace from elsewhere.
     """
 
     scenario: Scenario
     trace: NDArray[np.float64]
+    tally: Mapping[str, float] | None = None
 
     columns = TRACE_COLUMNS
 
@@ -56,6 +62,18 @@ class SimulationResult:
         """(v, w, w_t) at each step, shape (n, 3)."""
         return self.trace[:, COL["v"]:COL["w_t"] + 1]
 
+    def metric(self, name: str) -> float:
+        """One of the loop's tallied metrics (`METRIC_COLUMNS`).
+
+        Raises
+        ------
+        ValueError
+            For a run without a tally (cut short, or a trace from elsewhere).
+        """
+        if self.tally is None:
+            raise ValueError(f"{name}: this run has no tally (it was cut short)")
+        return self.tally[name]
+
     def as_dict(self) -> dict[str, NDArray[np.float64]]:
         """The trace as a dict of columns."""
         return {name: self.trace[:, i] for i, name in enumerate(TRACE_COLUMNS)}
@@ -76,12 +94,16 @@ class BatchResult:
         trial (`tiltrack.sim.tally`).
     stride : int
         Rows kept: every `stride`-th control step.
+    complete : bool
+        Whether every trial reached its last step (False for the part of a batch done before
+        an interruption: its metrics were never tallied to the end).
     """
 
     scenarios: tuple[Scenario, ...]
     traces: NDArray[np.float64]
     summary: NDArray[np.float64]
     stride: int
+    complete: bool = True
 
     def __len__(self) -> int:
         return len(self.scenarios)
@@ -90,7 +112,8 @@ class BatchResult:
         """The result of trial i (needs a trace kept with stride 1)."""
         if self.stride != 1 or self.traces.shape[1] == 0:
             raise ValueError("trial: the batch kept no full trace (record_stride must be 1)")
-        return SimulationResult(self.scenarios[i], self.traces[i])
+        return SimulationResult(self.scenarios[i], self.traces[i],
+                                self.metrics(i) if self.complete else None)
 
     def summary_column(self, name: str) -> NDArray[np.float64]:
         """One summary column over the trials (see `SUMMARY_COLUMNS`)."""
