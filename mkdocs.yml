@@ -26,6 +26,7 @@ markdown_extensions:
   - pymdownx.arithmatex
 hooks:
   - docs/hooks/scenario_keys.py
+  - docs/hooks/mode_table.py
 plugins:
   - search
   - mkdocstrings:

@@ -225,8 +225,12 @@ def test_every_public_module_is_in_the_api_reference() -> None:
 
 def _scenario_keys_hook() -> Any:
     """The site's hook that generates the scenario key reference (docs/hooks)."""
-    spec = importlib.util.spec_from_file_location("scenario_keys",
-                                                  DOCS / "hooks" / "scenario_keys.py")
+    return _hook("scenario_keys")
+
+
+def _hook(name: str) -> Any:
+    """One of the site's hooks (docs/hooks/NAME.py)."""
+    spec = importlib.util.spec_from_file_location(name, DOCS / "hooks" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -311,3 +315,15 @@ def test_a_value_out_of_its_range_is_refused_in_its_rule_s_words() -> None:
             str(info.value)
         checked += 1
     assert checked > 150
+
+
+def test_the_robustness_page_shows_the_mode_policy_the_step_reads() -> None:
+    from tiltrack.control.modes import EVENTS, MODE_NAMES, TRANSITIONS
+
+    hook = _hook("mode_table")
+    assert hook.MARKER in (DOCS / "robustness.md").read_text()
+    rows = hook.on_page_markdown(hook.MARKER).splitlines()[2:]
+    assert len(rows) == len(TRANSITIONS)
+    for row, line in zip(TRANSITIONS, rows, strict=True):
+        assert line == (f"| `{MODE_NAMES[row.source]}` | {EVENTS[row.event]} | "
+                        f"`{MODE_NAMES[row.target]}` |")

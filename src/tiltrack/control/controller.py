@@ -47,6 +47,11 @@ from tiltrack.control.laws import (
     law_command,
 )
 from tiltrack.control.modes import (
+    EVENT_DETECTION,
+    EVENT_LOSS,
+    EVENT_LOSS_COASTED,
+    EVENT_REGAINED,
+    EVENT_STOPPED,
     MODE_COASTING,
     MODE_FALLBACK,
     MODE_LOST,
@@ -54,6 +59,8 @@ from tiltrack.control.modes import (
     MODE_TRACKING,
     STATUS_OK,
     STATUS_STOPPED,
+    mode_after,
+    takes,
 )
 from tiltrack.control.supervision import (
     AIMED,
@@ -64,7 +71,6 @@ from tiltrack.control.supervision import (
     coast_trusted,
     declare_lost,
     in_image,
-    is_hunting,
     is_tracking,
     loss_detected,
     reacquired,
@@ -302,7 +308,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     coasting = sup.mode == MODE_COASTING
     # Lost or searching, a detection is checked against the kept prediction while that is
     # within the coasting horizon (of a confirmed track): passing the gate, it resumes at once.
-    against_kept = (is_hunting(sup) and valid and sup.aim_kf and spv.coast_horizon > 0
+    against_kept = (takes(sup.mode, EVENT_REGAINED) and valid and sup.aim_kf
+              and spv.coast_horizon > 0
               and trk.kf_count >= prm.tracker.confirm
               and t_cap - trk.last_accept <= spv.coast_horizon)
     if against_kept:
@@ -354,20 +361,20 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
                and not in_image(feats[0], feats[1], feats[2], nom.cx, nom.cy, spv.image_w,
                                 spv.image_h))
     lose = False
-    if coasting and accepted:
-        sup.mode = MODE_TRACKING  # a detection within the gate: tracking again, at once
-    elif (tracking or coasting) and loss_detected(t, trk.last_accept, trk.rejections, outside,
-                                                 spv):
+    if accepted and takes(sup.mode, EVENT_DETECTION):
+        sup.mode = mode_after(sup.mode, EVENT_DETECTION)  # coasting: tracking again, at once
+    elif takes(sup.mode, EVENT_LOSS) and loss_detected(t, trk.last_accept, trk.rejections,
+                                                       outside, spv):
         # (Not out of the fallback, nor on a tentative track or after rejections.)
         trusted = False
-        if ((coasting or sup.mode == MODE_TRACKING) and can_predict and spv.coast_horizon > 0
+        if (takes(sup.mode, EVENT_LOSS_COASTED) and can_predict and spv.coast_horizon > 0
                 and trk.kf_count >= prm.tracker.confirm and trk.rejections < spv.reject_limit):
             spread_x, spread_y = predicted_spread(trk, prm.tracker, use_turn, t, oz, ox,
                                                   sin_oth, cos_oth, sin_phi, cos_phi, nom,
                                                   scratch)
             trusted = coast_trusted(t - trk.last_accept, not outside, spread_x, spread_y, spv)
         if trusted:
-            sup.mode = MODE_COASTING
+            sup.mode = mode_after(sup.mode, EVENT_LOSS_COASTED)
         else:
             lose = True
     if lose:
@@ -394,7 +401,7 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
     # otherwise consecutive detections while lost or searching restart the track.
     regained = against_kept and accepted
     if regained:
-        sup.mode = MODE_TRACKING
+        sup.mode = mode_after(sup.mode, EVENT_REGAINED)
         sup.aim_ct = False
     found = reacquired(sup, valid, spv)
     if found:
@@ -469,8 +476,8 @@ def controller_step(state: Record, prm: Record, t: float, dt: float, z: Vector, 
         law.pid_i[0], law.pid_i[1], law.pid_i[2] = n0, n1, n2
     # Lost: ramp down; then search.
     ramp = stop_ramp(t, sup.t_mode, spv.stop_time)
-    if sup.mode == MODE_LOST and ramp <= 0.0:
-        sup.mode = MODE_SEARCHING
+    if ramp <= 0.0 and takes(sup.mode, EVENT_STOPPED):
+        sup.mode = mode_after(sup.mode, EVENT_STOPPED)
     search_w, search_wt = 0.0, 0.0
     if sup.mode == MODE_SEARCHING:
         search_w, search_wt = _search_rates(state, prm, t, oz, ox, oth, phi)

@@ -2,7 +2,8 @@
 and search.
 
 One trial at a time (numba), on a `SUPERVISOR_STATE` record with a `SUPERVISOR_PARAMS` record.
-The modes are those of `tiltrack.control.modes`:
+The modes are those of `tiltrack.control.modes`, and which one follows which is its table
+(`TRANSITIONS`, through `mode_after`); in words:
 - tracking <-> fallback on the signed singularity index of eq. 11, with hysteresis (the PID
   fallback near det B_i = 0, eq. 10);
 - tracking -> coasting when no detection was accepted for `timeout` but the filter's prediction
@@ -28,7 +29,16 @@ import numpy as np
 from numba.extending import register_jitable
 
 from tiltrack._jit import Record, Vector
-from tiltrack.control.modes import MODE_FALLBACK, MODE_LOST, MODE_SEARCHING, MODE_TRACKING
+from tiltrack.control.modes import (
+    EVENT_CLEAR_OF_SINGULAR,
+    EVENT_CONFIRMED,
+    EVENT_LOSS,
+    EVENT_NEAR_SINGULAR,
+    MODE_FALLBACK,
+    MODE_TRACKING,
+    mode_after,
+    takes,
+)
 
 __all__ = ["SEARCH_GAIN", "SUPERVISOR_PARAMS", "SUPERVISOR_STATE", "initial_supervisor_state"]
 
@@ -96,12 +106,6 @@ def is_tracking(sup: Record) -> Any:
 
 
 @register_jitable
-def is_hunting(sup: Record) -> Any:
-    """Lost or searching: the modes a detection ends."""
-    return sup.mode == MODE_LOST or sup.mode == MODE_SEARCHING
-
-
-@register_jitable
 def in_image(x_i: float, y_i: float, d_x: float, cx: float, cy: float, image_w: float,
              image_h: float) -> Any:
     """The box's centre inside the image and d_x > 0 (NaN: outside)."""
@@ -120,8 +124,9 @@ def loss_detected(t: float, last_accept: float, rejections: float, predicted_out
 
 @register_jitable
 def declare_lost(sup: Record, t: float, u_prev: Vector, side: float) -> Any:
-    """Enter the lost mode: keep the command for the ramp and the side for the search."""
-    sup.mode = MODE_LOST
+    """Enter the lost mode (`EVENT_LOSS`): keep the command for the ramp and the side for the
+    search."""
+    sup.mode = mode_after(sup.mode, EVENT_LOSS)
     sup.t_mode = t
     sup.sweeping = False
     sup.side = side
@@ -181,11 +186,12 @@ def search_side(drift: float, moving: bool, seen_x: float) -> Any:
 
 @register_jitable
 def reacquired(sup: Record, valid: bool, prm: Record) -> Any:
-    """Count detections while lost or searching; True once `confirm` came in a row."""
-    hunting = is_hunting(sup)
+    """Count detections while lost or searching; True once `confirm` came in a row
+    (`EVENT_CONFIRMED`)."""
+    hunting = takes(sup.mode, EVENT_CONFIRMED)
     sup.confirm = sup.confirm + 1.0 if (hunting and valid) else 0.0
     if hunting and sup.confirm >= prm.confirm:
-        sup.mode = MODE_TRACKING
+        sup.mode = mode_after(sup.mode, EVENT_CONFIRMED)
         sup.confirm = 0.0
         sup.aim_ct = False
         return True
@@ -199,13 +205,13 @@ def singularity_switch(sup: Record, signed_si: float, have: bool, prm: Record) -
     On the signed index, so that a robot that has overshot under the target (eq. 11's SI
     large again, beyond the singular set) counts as near it too. Returns (to_fallback, to_law).
     """
-    to_fallback = (prm.supervised and have and sup.mode == MODE_TRACKING
+    to_fallback = (prm.supervised and have and takes(sup.mode, EVENT_NEAR_SINGULAR)
                    and signed_si < prm.si_enter)
-    to_law = have and sup.mode == MODE_FALLBACK and signed_si > prm.si_leave
+    to_law = have and takes(sup.mode, EVENT_CLEAR_OF_SINGULAR) and signed_si > prm.si_leave
     if to_fallback:
-        sup.mode = MODE_FALLBACK
+        sup.mode = mode_after(sup.mode, EVENT_NEAR_SINGULAR)
     elif to_law:
-        sup.mode = MODE_TRACKING
+        sup.mode = mode_after(sup.mode, EVENT_CLEAR_OF_SINGULAR)
     return to_fallback, to_law
 
 
