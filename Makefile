@@ -15,7 +15,7 @@ SOAK_TRIALS ?= 100000
 # runs one worker a core, in 0.6 of the time.
 TEST_WORKERS ?= 0
 
-.PHONY: demo robustness test docs fuzz soak bench bench-ros bench-console ros-interop clean
+.PHONY: demo robustness test docs fuzz soak ros-soak bench bench-ros bench-console ros-interop clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -86,6 +86,11 @@ ros-interop: $(VENV)/.installed-test
 	[ -x .venv-jazzy/bin/python ] || $(PYTHON) -m venv .venv-jazzy
 	.venv-jazzy/bin/python -m pip install -q $(JAZZY_WHEELS)
 	$(BIN)/python tests/ros/distro_interop.py .venv-jazzy/bin/python
+
+# An hour of robot time: the controller and the simulator nodes in lock step (loopback DDS).
+ros-soak: $(VENV)/.installed-test
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/tiltrack ros soak --duration 3600 \
+		--out out/ros-soak
 
 bench-ros: $(VENV)/.installed-test
 	$(BIN)/python benchmarks/bench_ros.py

@@ -33,3 +33,8 @@ tiltrack_controller:
     detection_latency: 0.05    # s from capture to the box's arrival
     control_rate: 30.0         # Hz, the camera's frame rate
     tilt_joint: tilt_joint
+    # Frames are stepped with the odometry and tilt at their capture stamp; wait this long for
+    # them (s, ROS time and wall time) before predicting them.
+    sync_timeout: 0.1
+    # ROS 2 Jazzy's diff_drive_controller takes TwistStamped on cmd_vel; most other bases Twist.
+    cmd_vel_stamped: false

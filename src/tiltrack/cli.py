@@ -13,6 +13,8 @@
                                         the controller as a ROS 2 node (the ros extra)
     tiltrack ros sim SCENARIO [--rate-factor R | --lockstep] [--out DIR] [--ros-args ...]
                                         a scenario's world as a ROS 2 node
+    tiltrack ros soak [SCENARIO] --duration S [--out DIR]
+                                        both nodes in lock step for hours of robot time
     tiltrack scenarios                  the built-in scenarios
     tiltrack show NAME                  a built-in scenario's resolved TOML
 
@@ -763,6 +765,15 @@ def _parser() -> argparse.ArgumentParser:
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
     rsim.add_argument("--wait", type=WAIT_SECONDS, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
+    soak = ros_sub.add_parser("soak", help="the controller and the simulator in lock step for "
+                              "a long run of robot time: memory, steps missed, latency")
+    soak.add_argument("scenario", nargs="?", default="paper",
+                      help="the world: a scenario file or a built-in name (default paper)")
+    soak.add_argument("--duration", type=SECONDS, default=3600.0,
+                      help="seconds of robot time (default 3600)")
+    soak.add_argument("--window", type=SECONDS, default=600.0,
+                      help="the latency windows' length [s of robot time] (default 600)")
+    soak.add_argument("--out", type=Path, help="folder for soak.json")
     rcon = ros_sub.add_parser("console", epilog=ros_args, help="the remote console on a controller node's "
                               "topics and parameters (the console extra)")
     rcon.add_argument("--scenario", help="the controller's scenario: its camera, set point "
@@ -825,6 +836,8 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
                              serve_console, args.video, args.controller_node, args.duration,
                              ros_args)
         return 0
+    if args.node == "soak":
+        return _ros_soak(args)
     scenario = _with_world(_resolve(args.scenario), args.world)
     if args.vision is not None:
         scenario = _with_vision(scenario, args.vision)
@@ -842,6 +855,26 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
     tilt = NodeSettings(**{k: v for k, v in given.items() if v is not None})  # its defaults
     return ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out,
                             args.wait, ros_args, tilt)
+
+
+def _ros_soak(args: argparse.Namespace) -> int:
+    from tiltrack.ros.soak import run_ros_soak
+
+    if args.out is not None and not args.out.resolve().parent.is_dir():
+        raise ParameterError(f"--out: no folder for {str(args.out)!r}")
+    report = run_ros_soak(_resolve(args.scenario), args.duration, args.out, args.window)
+    growth = report["memory_growth_after_first_sample_mb"]
+    print(f"ros soak: {report['robot_s']:g} s of robot time in {report['wall_s']:.0f} s "
+          f"(x{report['real_time_factor']:.1f} real time); {report['steps']} steps, "
+          f"{report['missed_answers']} missed, {report['extrapolated_steps']} extrapolated")
+    print(f"  memory after the first minute: simulator {growth['simulator_mb']:+.2f} MB, "
+          f"controller {growth['controller_mb']:+.2f} MB")
+    for w in report["latency_windows"]:
+        print(f"  {w['start_s']:6.0f}-{w['end_s']:.0f} s: step latency median "
+              f"{w['median_ms']:.3f} ms, p99 {w['p99_ms']:.3f} ms ({w['steps']} steps)")
+    if args.out is not None:
+        print(f"wrote {args.out / 'soak.json'}")
+    return 0 if report["missed_answers"] == 0 else 1
 
 
 COMPILE_TIME = "45-90 s"

@@ -38,6 +38,7 @@ REQUIRED = {
     ("sweep",): ["sweep", "spec.toml", "--out", "o"],
     ("ros", "controller"): ["ros", "controller"],
     ("ros", "sim"): ["ros", "sim", "paper"],
+    ("ros", "soak"): ["ros", "soak"],
     ("ros", "console"): ["ros", "console"],
 }
 

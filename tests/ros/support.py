@@ -16,6 +16,11 @@ UNLIMITED = ("-p", "max_wheel_speed:=.inf", "-p", "max_wheel_accel:=.inf", "-p",
 """The controller node's limits given as the pure loop's (none, and `Actuators`' end stops):
 without them the node starts with a robot's safe defaults."""
 
+STAMPED = ("-p", "stamped_boxes:=true", "-p", "sync_timeout:=5.0")
+"""The controller on the simulator's stamped boxes (`target/box`), waiting for the odometry and
+tilt at each capture as long as a lock-step simulator waits for its answer: each step is then
+taken with its own inputs whatever order DDS delivers them in."""
+
 
 def fresh_domain() -> int:
     """A ROS_DOMAIN_ID for one test: unique within the run, spread over runs by the pid; under

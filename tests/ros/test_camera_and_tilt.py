@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import require_extra
-from tests.ros.support import Probe, fresh_domain, start, stop, wait_for_line
+from tests.ros.support import STAMPED, Probe, fresh_domain, start, stop, wait_for_line
 
 require_extra("rclpy")
 
@@ -37,7 +37,7 @@ def lockstep_run(tmp_path: Path, name: str, sim_args: list[str], ros_args: list[
     heard = [] if probe is None else probe.listen(*listen)
     ctl_log, sim_log = folder / "controller.log", folder / "sim.log"
     controller = start(["ros", "controller", *controller_args, "--ros-args", "-p",
-                        "use_sim_time:=true", *ros_args], domain, ctl_log)
+                        "use_sim_time:=true", *STAMPED, *ros_args], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
         if probe is not None:  # matched with the controller's output before the run begins

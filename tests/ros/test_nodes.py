@@ -22,7 +22,15 @@ import numpy as np
 import pytest
 
 from tests.conftest import require_extra
-from tests.ros.support import UNLIMITED, Probe, fresh_domain, start, stop, wait_for_line
+from tests.ros.support import (
+    STAMPED,
+    UNLIMITED,
+    Probe,
+    fresh_domain,
+    start,
+    stop,
+    wait_for_line,
+)
 
 require_extra("rclpy")
 
@@ -63,7 +71,7 @@ def run_pair(tmp_path: Path, sim_args: list[str], duration: float, timeout: floa
     domain = fresh_domain()
     ctl_log, sim_log = tmp_path / "controller.log", tmp_path / "sim.log"
     controller = start(["ros", "controller", *controller_args, "--ros-args", "-p",
-                        "use_sim_time:=true", *ros_args], domain, ctl_log)
+                        "use_sim_time:=true", *STAMPED, *ros_args], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
         sim = start(["ros", "sim", world, "--duration", str(duration), "--out",

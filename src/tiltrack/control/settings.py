@@ -31,13 +31,16 @@ from tiltrack.params import (
 from tiltrack.scenario import convert_field
 
 __all__ = [
+    "BASE_PARAMETERS",
     "NODE_PARAMETERS",
     "ROBOT_DEFAULT_LIMITS",
     "ROS_PARAMETERS",
     "TILT_COMMANDS",
     "TILT_ESTIMATES",
+    "BaseSettings",
     "NodeSettings",
     "apply_parameters",
+    "base_settings",
     "belief_scenario",
     "limits_given",
     "limits_report",
@@ -134,6 +137,17 @@ class NodeSettings:
     emergency_stop : bool
         While true the node publishes zero commands, at once and then every watchdog period,
         latched until it is set false (the remote console's stop).
+    cmd_vel_stamped : bool
+        Publish `cmd_vel` as geometry_msgs/TwistStamped (stamped with the step's time, frame
+        `base_link`), as ROS 2 Jazzy's diff_drive_controller takes it; false: a plain Twist.
+    sync_timeout : float
+        Longest wait [s] for the odometry and tilt at a frame's capture stamp (and the camera
+        info that comes with the frames), in ROS time and in wall time; past it the step
+        predicts them to the stamp and counts itself extrapolated. 0: never wait.
+    stamped_boxes : bool
+        Take the boxes from `target/box` (geometry_msgs/PolygonStamped: the box's corners in
+        pixels, stamped at the frame's capture) instead of `target/roi`, whose boxes carry no
+        stamp; a stamped box is stepped as a frame is.
     """
 
     watchdog_timeout: float = setting(1.0, positive_up_to(60.0, "s"))
@@ -145,6 +159,9 @@ class NodeSettings:
     tilt_command_interface: str = setting("velocity", OneOf(("velocity", "position")))
     tilt_estimate: str = setting("joint_states", OneOf(TILT_ESTIMATES))
     emergency_stop: bool = setting(False, Flag())
+    cmd_vel_stamped: bool = setting(False, Flag())
+    sync_timeout: float = setting(0.1, Range(0.0, 5.0, "s"))
+    stamped_boxes: bool = setting(False, Flag())
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str, value: object) -> ParameterError:
@@ -177,6 +194,55 @@ class NodeSettings:
 
 NODE_PARAMETERS = tuple(f.name for f in dataclasses.fields(NodeSettings))
 """The node's own ROS parameters (`NodeSettings`' fields)."""
+
+
+@dataclass(frozen=True)
+class BaseSettings:
+    """What the simulator node does as a robot base does (its ROS parameters).
+
+    Attributes
+    ----------
+    cmd_timeout : float
+        Seconds of ROS time without a `cmd_vel` after which the base stops its wheels and the
+        tilt (as ros2_control's diff_drive_controller and twist_mux do): a controller that dies
+        or hangs leaves a stopped robot.
+    cmd_vel_stamped : bool
+        Take `cmd_vel` as geometry_msgs/TwistStamped (ROS 2 Jazzy's diff_drive_controller);
+        false: a plain Twist.
+    """
+
+    cmd_timeout: float = setting(0.5, positive_up_to(60.0, "s"))
+    cmd_vel_stamped: bool = setting(False, Flag())
+
+    def __post_init__(self) -> None:
+        check_settings(self, "")  # ROS parameters are named alone
+
+
+BASE_PARAMETERS = tuple(f.name for f in dataclasses.fields(BaseSettings))
+"""The simulator node's ROS parameters (`BaseSettings`' fields)."""
+
+
+def base_settings(values: Mapping[str, Any]) -> BaseSettings:
+    """The simulator node's settings from its ROS parameters, validated.
+
+    Parameters
+    ----------
+    values : mapping of str to value
+        ROS parameter name -> value; names that are not `BASE_PARAMETERS` are another's
+        (rclpy's use_sim_time) and left alone.
+
+    Returns
+    -------
+    BaseSettings
+
+    Raises
+    ------
+    ParameterError
+        One line: the parameter and what it allows.
+    """
+    given = {name: _converted(name, value, BaseSettings, name) for name, value in values.items()
+             if name in BASE_PARAMETERS}
+    return BaseSettings(**given)
 
 
 def _anchored(scenario: Scenario, **sections: Any) -> Scenario:

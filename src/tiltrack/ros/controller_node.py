@@ -7,23 +7,31 @@ Topics (relative names, so a namespace or a remapping points it at a robot):
 topic                  type                                  use
 =====================  ====================================  ==================================
 ``target/roi``         sensor_msgs/RegionOfInterest (in)     the target's box; empty = no target
+``target/box``         geometry_msgs/PolygonStamped (in)     the box, stamped (stamped_boxes)
 ``camera/image_raw``   sensor_msgs/Image (in, --detector)    frames for a built-in detector
 ``odom``               nav_msgs/Odometry (in)                the robot's pose (REP 103)
 ``joint_states``       sensor_msgs/JointState (in)           the tilt joint's angle phi (or
                                                              tilt_estimate: commands)
 ``camera_info``        sensor_msgs/CameraInfo (in)           the camera's intrinsics, when sent
-``cmd_vel``            geometry_msgs/Twist (out)             linear.x = v, angular.z = w
+``cmd_vel``            geometry_msgs/Twist (out)             linear.x = v, angular.z = w (or
+                                                             TwistStamped: cmd_vel_stamped)
 ``tilt/velocity``      std_msgs/Float64 (out)                the tilt rate w_t [rad/s], or:
 ``tilt/position``      std_msgs/Float64 (out)                its set point (tilt_command)
 (tilt_command_topic)   std_msgs/Float64MultiArray (out)      either, for ros2_control
 ``/diagnostics``       diagnostic_msgs/DiagnosticArray (out) mode, SI, image errors, noise, watchdog
 =====================  ====================================  ==================================
 
-One control step runs per box (or frame) received; a box with no time stamp was captured
-`detection_latency` before it arrived. A watchdog on the steady clock publishes zero commands
-when no detection (or no odometry) has arrived for `watchdog_timeout` seconds, and says why in
-the log and the diagnostics. Every parameter of `tiltrack.control.settings` is a ROS parameter,
-validated on every change; a refused change keeps the old value and gives the reason.
+One control step runs per box (or frame) received. A frame (or a stamped box) is stepped with
+the odometry and tilt at its capture stamp: when the newest odometry or joint state is older
+than the capture, the step waits for one at or after it (and for the camera info of the frame,
+where a camera sends one with each frame), for at most `sync_timeout` in ROS time and in wall
+time; past that it predicts them to the stamp and counts the step as extrapolated. So which
+odometry goes with which frame is a question of stamps, never of arrival order. A box with no
+time stamp (`target/roi`) was captured `detection_latency` before it arrived. A watchdog on the
+steady clock publishes zero commands when no detection (or no odometry) has arrived for
+`watchdog_timeout` seconds, and says why in the log and the diagnostics. Every parameter of
+`tiltrack.control.settings` is a ROS parameter, validated on every change; a refused change
+keeps the old value and gives the reason.
 """
 
 import math
@@ -35,7 +43,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PolygonStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -62,6 +70,7 @@ from tiltrack.control.settings import (
 from tiltrack.geometry import ros_from_paper
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
+    features_from_box,
     features_from_roi,
     frame_from_image,
     intrinsics_from_camera_info,
@@ -70,6 +79,7 @@ from tiltrack.ros.convert import (
     tilt_from_joint_state,
     time_from_seconds,
     twist_message,
+    twist_stamped_message,
 )
 
 __all__ = ["INPUT_QOS", "ControllerNode", "interpolate_history"]
@@ -107,6 +117,10 @@ _DESCRIPTIONS = {
     "tilt_command_interface": "what the ros2_control output sends: velocity or position",
     "tilt_estimate": "where the tilt comes from: joint_states, or commands (the node's own "
                      "tilt commands integrated, for a servo that reports no position)",
+    "cmd_vel_stamped": "cmd_vel as geometry_msgs/TwistStamped (Jazzy's diff_drive_controller)",
+    "sync_timeout": "longest wait [s] for the odometry and tilt at a frame's capture stamp",
+    "stamped_boxes": "boxes from target/box (PolygonStamped, stamped at capture), not "
+                     "target/roi",
 } | {  # a robot's safe start, where nothing gives a limit
     name: f"{text}; default {ROBOT_DEFAULT_LIMITS[name]:g}" for name, text in {
         "tilt_min": "lower tilt end stop [rad]", "tilt_max": "upper tilt end stop [rad]",
@@ -119,8 +133,10 @@ _DESCRIPTIONS = {
 
 
 def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
-                        angle: int | None = None) -> tuple[float, ...]:
-    """A sampled signal at time t: linear between the samples around it, held beyond them.
+                        angle: int | None = None, extrapolate: bool = False
+                        ) -> tuple[float, ...]:
+    """A sampled signal at time t: linear between the samples around it, held beyond them (or
+    predicted past the newest along its last segment).
 
     Parameters
     ----------
@@ -131,6 +147,9 @@ def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
     angle : int, optional
         Index (among the values) of an angle, interpolated the short way round (a heading
         that wraps from pi to -pi between two samples).
+    extrapolate : bool
+        Past the newest sample, continue its last segment's rate to t (a prediction) instead
+        of holding the newest value.
 
     Returns
     -------
@@ -138,6 +157,12 @@ def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
         The values (without the time).
     """
     if t >= history[-1][0]:
+        if extrapolate and len(history) >= 2 and t > history[-1][0] > history[-2][0]:
+            (t0, *a), (t1, *b) = history[-2], history[-1]
+            s = (t - t1) / (t1 - t0)
+            return tuple(x1 + s * (math.remainder(x1 - x0, 2 * math.pi) if j == angle
+                                   else x1 - x0)
+                         for j, (x0, x1) in enumerate(zip(a, b, strict=True)))
         return tuple(history[-1][1:])
     if t <= history[0][0]:
         return tuple(history[0][1:])
@@ -220,9 +245,16 @@ class ControllerNode(Node):
         self._missing_warned = False
         self.step_seconds: deque[float] = deque(maxlen=10_000)  # box arrival to commands sent
         self.steps = 0
+        self.extrapolated_steps = 0  # stepped past sync_timeout on predicted odometry or tilt
+        self._extrapolated_reported = 0  # as the last diagnostics said
         self.last_output: np.void | None = None
+        # A frame or stamped box waiting for the inputs at its capture: (the message or frame,
+        # capture, arrival on the perf counter, arrival on the steady clock).
+        self._pending: tuple[Any, float, float, float] | None = None
+        self._info_stamp: float | None = None  # the newest camera info's stamp
+        self._last_capture: float | None = None  # the newest stepped frame's capture
 
-        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
+        self.cmd_pub = self._cmd_publisher()
         self.tilt_pub = self._tilt_publisher()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Odometry, "odom", self._on_odom, INPUT_QOS)
@@ -238,8 +270,9 @@ class ControllerNode(Node):
         self._detector_kind = detector
         self._vision = scenario.vision
         self.detector = None
+        self._box_sub: Any = None
         if detector is None:
-            self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, INPUT_QOS)
+            self._box_sub = self._box_subscription()
         else:
             from tiltrack.vision.detect import features_from_detection, make_detector
 
@@ -247,11 +280,12 @@ class ControllerNode(Node):
             cam = self.belief.camera
             self.detector = make_detector(detector, cam, scenario.vision)
             self.create_subscription(Image, "camera/image_raw", self._on_image, INPUT_QOS)
+        boxes = "target/box" if self.settings.stamped_boxes else "target/roi"
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = min(0.05, self.settings.watchdog_timeout / 4)
         self._watchdog_timer = self.create_timer(period, self._watchdog, clock=self._steady)
         self.get_logger().info(
-            f"tracking on {'camera/image_raw (' + detector + ')' if detector else 'target/roi'};"
+            f"tracking on {'camera/image_raw (' + detector + ')' if detector else boxes};"
             f" watchdog {self.settings.watchdog_timeout:g} s")
 
     # Parameters -------------------------------------------------------------------------
@@ -271,6 +305,8 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         tilt_output = ("tilt_command", "tilt_command_topic", "tilt_command_interface")
         rewire = any(getattr(settings, n) != getattr(self.settings, n) for n in tilt_output)
+        new_cmd = settings.cmd_vel_stamped != self.settings.cmd_vel_stamped
+        new_boxes = settings.stamped_boxes != self.settings.stamped_boxes
         stopping = settings.emergency_stop and not self.settings.emergency_stop
         self.belief, self.settings = belief, settings
         self.controller.set_scenario(belief)
@@ -280,6 +316,12 @@ class ControllerNode(Node):
         if rewire:
             self.destroy_publisher(self.tilt_pub)
             self.tilt_pub = self._tilt_publisher()
+        if new_cmd:
+            self.destroy_publisher(self.cmd_pub)
+            self.cmd_pub = self._cmd_publisher()
+        if new_boxes and self._box_sub is not None:
+            self.destroy_subscription(self._box_sub)
+            self._box_sub = self._box_subscription()
         if "watchdog_timeout" in changes:
             self._watchdog_timer.cancel()
             self.destroy_timer(self._watchdog_timer)
@@ -300,6 +342,7 @@ class ControllerNode(Node):
             self._odom.clear()  # time went back (a restarted simulator): start over
         self._odom.append((t, z, x, theta))
         self._odom_wall = time.monotonic()
+        self._step_pending()
 
     def _on_joint_state(self, msg: JointState) -> None:
         phi = tilt_from_joint_state(msg, self.settings.tilt_joint)
@@ -309,8 +352,15 @@ class ControllerNode(Node):
         if self._tilt and t < self._tilt[-1][0]:
             self._tilt.clear()
         self._tilt.append((t, phi))
+        self._step_pending()
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        self._apply_camera_info(msg)
+        stamp = seconds_from_time(msg.header.stamp)
+        self._info_stamp = stamp if self._info_stamp is None else max(self._info_stamp, stamp)
+        self._step_pending()
+
+    def _apply_camera_info(self, msg: CameraInfo) -> None:
         intrinsics = intrinsics_from_camera_info(msg)
         if intrinsics is None:
             self.get_logger().warning("camera_info without a usable K: ignored",
@@ -333,10 +383,21 @@ class ControllerNode(Node):
         self.get_logger().info("intrinsics from camera_info: " + ", ".join(
             f"{k} {v:g}" for k, v in intrinsics.items()))
 
+    def _box_subscription(self) -> Any:
+        """Boxes from `target/box` (stamped) or `target/roi` (`stamped_boxes`)."""
+        if self.settings.stamped_boxes:
+            return self.create_subscription(PolygonStamped, "target/box", self._on_box,
+                                            INPUT_QOS)
+        return self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, INPUT_QOS)
+
     def _on_roi(self, msg: RegionOfInterest) -> None:
         arrived = time.perf_counter()
         cam = self.belief.camera
         self._step(features_from_roi(msg, cam.cx, cam.cy), None, arrived)
+
+    def _on_box(self, msg: PolygonStamped) -> None:
+        # (Its features are taken at its step, in the intrinsics of the camera info it waits for.)
+        self._stamped_input(msg, seconds_from_time(msg.header.stamp), time.perf_counter())
 
     def _on_image(self, msg: Image) -> None:
         arrived = time.perf_counter()
@@ -346,15 +407,68 @@ class ControllerNode(Node):
             self.get_logger().error(str(exc), throttle_duration_sec=5.0)
             return
         assert self.detector is not None
+        self._stamped_input(frame, seconds_from_time(msg.header.stamp), arrived)
+
+    def _detect(self, frame: Any) -> NDArray[np.float64] | None:
+        """The features the detector finds in a frame, in the intrinsics of its step."""
+        assert self.detector is not None
         found = self.detector.detect(frame)
         cam = self.belief.camera
-        features = None if found is None else np.array(self._features(found, cam.cx, cam.cy))
-        self._step(features, seconds_from_time(msg.header.stamp), arrived)
+        return None if found is None else np.array(self._features(found, cam.cx, cam.cy))
+
+    # Stamps ------------------------------------------------------------------------------
+
+    def _stamped_input(self, what: Any, capture: float, arrived: float) -> None:
+        """A frame or a stamped box: stepped once the inputs at its capture are in."""
+        if self._pending is not None:  # a newer one came while one waited: that one goes now
+            self._step_pending(force=True)
+        self._pending = (what, capture, arrived, time.monotonic())
+        self._step_pending()
+
+    def _inputs_in(self, capture: float) -> bool:
+        """Whether the odometry, the tilt and the camera info at `capture` have come."""
+        if not self._odom or self._odom[-1][0] < capture:
+            return False
+        if self.settings.tilt_estimate != "commands" and (not self._tilt or
+                                                          self._tilt[-1][0] < capture):
+            return False
+        return not self._camera_info_expected(capture)
+
+    def _camera_info_expected(self, capture: float) -> bool:
+        """A frame's (or a stamped box's) camera info is waited for where a camera sends one
+        with each frame: one is publishing, and none has come yet or the last came with the
+        last frame."""
+        if self._info_stamp is not None and self._info_stamp >= capture:
+            return False
+        follows = self._info_stamp is None or (self._last_capture is not None
+                                               and self._info_stamp >= self._last_capture)
+        return follows and self.count_publishers("camera_info") > 0
+
+    def _step_pending(self, force: bool = False) -> None:
+        """Step the waiting frame once its inputs are in, or past `sync_timeout` (or forced)
+        on the inputs predicted to its capture."""
+        if self._pending is None:
+            return
+        what, capture, arrived, since = self._pending
+        ready = self._inputs_in(capture)
+        if not ready and not force:
+            limit = self.settings.sync_timeout
+            now = self.get_clock().now().nanoseconds * 1e-9
+            if time.monotonic() - since <= limit and now - capture <= limit:
+                return
+        self._pending = None
+        if self.detector is None:
+            cam = self.belief.camera
+            features = features_from_box(what, cam.cx, cam.cy)
+        else:
+            features = self._detect(what)
+        self._step(features, capture, arrived, extrapolate=not ready)
+
 
     # The step ----------------------------------------------------------------------------
 
     def _step(self, features: NDArray[np.float64] | None, capture: float | None,
-              arrived: float) -> None:
+              arrived: float, extrapolate: bool = False) -> None:
         if not self._odom or not self._tilt:
             if not self._missing_warned:
                 missing = " and ".join(n for n, h in (("odom", self._odom),
@@ -363,7 +477,10 @@ class ControllerNode(Node):
                 self._missing_warned = True
             return
         now = self.get_clock().now().nanoseconds * 1e-9
-        t = max(now, self._odom[-1][0], self._tilt[-1][0])
+        # Now: the clock, or the newest stamp where the clock lags its messages (a simulator's
+        # /clock delivered after them); a frame is never stepped before its capture.
+        t = max(now, self._odom[-1][0], self._tilt[-1][0], -math.inf if capture is None
+                else capture)
         if self.settings.tilt_estimate == "commands":
             self._integrate_tilt(t)
         nominal_dt = 1.0 / self.settings.control_rate
@@ -371,8 +488,11 @@ class ControllerNode(Node):
         if capture is None:
             capture = t - self.settings.detection_latency
         capture = min(capture, t)
-        z, x, theta = interpolate_history(self._odom, capture, angle=2)
-        (phi_cap,) = interpolate_history(self._tilt, capture)
+        z, x, theta = interpolate_history(self._odom, capture, angle=2, extrapolate=extrapolate)
+        (phi_cap,) = interpolate_history(self._tilt, capture, extrapolate=extrapolate)
+        if extrapolate:
+            self.extrapolated_steps += 1
+        self._last_capture = capture
         valid = features is not None and bool(np.all(np.isfinite(features)))
         out = self.controller.step(t, dt, features, capture, (z, x, theta, phi_cap),
                                    self._odom[-1][1:], self._tilt[-1][1])
@@ -398,6 +518,11 @@ class ControllerNode(Node):
             self._tilt.append((t, min(max(phi + self._tilt_rate * (t - t_last), act.tilt_min),
                                       act.tilt_max)))
 
+    def _cmd_publisher(self) -> Any:
+        """`cmd_vel`, a Twist or a TwistStamped (`cmd_vel_stamped`)."""
+        kind = TwistStamped if self.settings.cmd_vel_stamped else Twist
+        return self.create_publisher(kind, "cmd_vel", 10)
+
     def _tilt_publisher(self) -> Any:
         """The tilt's output, as `tilt_command` selects it (`NodeSettings`)."""
         settings = self.settings
@@ -416,7 +541,12 @@ class ControllerNode(Node):
         if not all(math.isfinite(c) for c in (v, w, w_t)):
             self.get_logger().error("non-finite command replaced by a stop")
             v = w = w_t = 0.0
-        self.cmd_pub.publish(twist_message(v, w))
+        if self.settings.cmd_vel_stamped:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            stamp = time_from_seconds(max(now, self._t_last or 0.0, 0.0))
+            self.cmd_pub.publish(twist_stamped_message(v, w, stamp))
+        else:
+            self.cmd_pub.publish(twist_message(v, w))
         settings = self.settings
         self._tilt_rate = w_t if dt > 0 else 0.0  # (a stop's zeros hold the joint)
         value = self._tilt_position(w_t, dt) if settings.tilt_is_position else w_t
@@ -442,6 +572,7 @@ class ControllerNode(Node):
         return None
 
     def _watchdog(self) -> None:
+        self._step_pending()  # (a frame whose inputs never came is stepped past its bound)
         reason = self._watchdog_reason()
         if reason is None:
             if self._tripped is not None:
@@ -461,9 +592,28 @@ class ControllerNode(Node):
         self.controller.reset_command()
 
     def _publish_diagnostics(self, t: float, out: np.void | None, reason: str | None) -> None:
-        status = DiagnosticStatus(name=f"{self.get_name()}: tracking", hardware_id="tiltrack")
+        """One status per concern, as a robot's diagnostic aggregator reads them: tracking
+        (the mode and the law), inputs (boxes, odometry, tilt, their stamps, the watchdog) and
+        limits (the command limits in force), under one hardware_id, the node's full name."""
+        hardware = self.get_fully_qualified_name()
+        concerns = {"tracking": self._tracking_status(out, reason),
+                    "inputs": self._inputs_status(reason), "limits": self._limits_status()}
+        msg = DiagnosticArray(status=[
+            DiagnosticStatus(name=f"{self.get_name()}: {name}", hardware_id=hardware,
+                             level=level, message=message,
+                             values=[KeyValue(key=k, value=v) for k, v in values.items()])
+            for name, (level, message, values) in concerns.items()])
+        msg.header.stamp = time_from_seconds(max(t, 0.0))
+        self.diag_pub.publish(msg)
+
+    def _tracking_status(self, out: np.void | None, reason: str | None
+                         ) -> tuple[bytes, str, dict[str, str]]:
+        """OK while tracking; WARN in the fallback, coasting, lost or searching; ERROR when the
+        law was refused or the robot is held stopped; STALE before the first step."""
         values: dict[str, str] = {"steps": str(self.steps)}
-        if out is not None:
+        if out is None:
+            level, message = DiagnosticStatus.STALE, "waiting for inputs"
+        else:
             mode = int(out["mode"])
             errors = np.asarray(self.belief.controller.desired) - out["features"]
             velocity = ros_from_paper(out["velocity"])
@@ -472,8 +622,9 @@ class ControllerNode(Node):
                 "si_px": f"{out['si']:.6g}", "det_b": f"{out['det_b']:.6g}",
                 "x_e_px": f"{errors[0]:.6g}", "y_e_px": f"{errors[1]:.6g}",
                 "d_e_px": f"{errors[2]:.6g}",
-                "v": f"{out['command'][0]:.9g}", "w": f"{out['command'][1]:.9g}",
-                "w_t": f"{out['command'][2]:.9g}",
+                # The command as published, to the last bit (repr reads back the same float).
+                "v": repr(float(out["command"][0])), "w": repr(float(out["command"][1])),
+                "w_t": repr(float(out["command"][2])),
                 "target_velocity_x": f"{velocity[0]:.6g}",
                 "target_velocity_y": f"{velocity[1]:.6g}",
                 "target_velocity_z": f"{velocity[2]:.6g}",
@@ -481,17 +632,49 @@ class ControllerNode(Node):
             })
             if self.step_seconds:
                 values["step_ms"] = f"{1e3 * self.step_seconds[-1]:.3f}"
-            level, message = (DiagnosticStatus.OK, MODE_NAMES[mode]) if mode == MODE_TRACKING \
-                else (DiagnosticStatus.WARN, MODE_NAMES[mode])
+            level = DiagnosticStatus.OK if mode == MODE_TRACKING else DiagnosticStatus.WARN
+            message = MODE_NAMES[mode]
             if int(out["status"]) != STATUS_OK:
                 level, message = DiagnosticStatus.ERROR, "the law was refused: stopped"
-        else:
-            level, message = DiagnosticStatus.WARN, "waiting for inputs"
         if reason is not None:
             level, message = DiagnosticStatus.ERROR, reason
         values["watchdog"] = reason or "ok"
-        status.level, status.message = level, message
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = time_from_seconds(max(t, 0.0))
-        self.diag_pub.publish(msg)
+        return level, message, values
+
+    def _inputs_status(self, reason: str | None) -> tuple[bytes, str, dict[str, str]]:
+        """OK while the inputs come; WARN after a step on extrapolated odometry or tilt;
+        ERROR while the watchdog holds the robot for want of them; STALE before any came."""
+        now = time.monotonic()
+
+        def age(since: float | None) -> str:
+            return "never" if since is None else f"{now - since:.3f}"
+
+        newest = {"odom": self._odom[-1][0] if self._odom else None,
+                  "tilt": self._tilt[-1][0] if self._tilt else None}
+        values = {"detection_age_s": age(self._last_detection), "odom_age_s": age(self._odom_wall),
+                  "extrapolated_steps": str(self.extrapolated_steps),
+                  "newest_odom_stamp": "none" if newest["odom"] is None else f"{newest['odom']:.9f}",
+                  "newest_tilt_stamp": "none" if newest["tilt"] is None else f"{newest['tilt']:.9f}",
+                  "last_capture_stamp": "none" if self._last_capture is None
+                  else f"{self._last_capture:.9f}"}
+        extrapolated = self.extrapolated_steps > self._extrapolated_reported
+        self._extrapolated_reported = self.extrapolated_steps
+        if reason is not None and not reason.startswith("emergency stop"):
+            return DiagnosticStatus.ERROR, reason, values
+        if self._odom_wall is None and self._last_detection is None:
+            return DiagnosticStatus.STALE, "no inputs yet", values
+        if extrapolated:
+            return (DiagnosticStatus.WARN, "stepped on odometry or tilt predicted to the "
+                    f"capture (sync_timeout {self.settings.sync_timeout:g} s)", values)
+        return DiagnosticStatus.OK, "inputs in", values
+
+    def _limits_status(self) -> tuple[bytes, str, dict[str, str]]:
+        """OK with every command limit finite; WARN when one is lifted (inf, as asked)."""
+        limits = self.belief.nominal.resolve_limits(self.belief.actuators)
+        values = {name: f"{value:g}" for name, value in limits.items()}
+        if self.settings.emergency_stop:
+            return DiagnosticStatus.WARN, "emergency stop: commands held at zero", values
+        lifted = [name for name, value in limits.items() if math.isinf(value)]
+        if lifted:
+            return DiagnosticStatus.WARN, "no limit on " + ", ".join(lifted), values
+        return DiagnosticStatus.OK, "limits in force", values

@@ -1,10 +1,13 @@
 """ROS 2 messages to tiltrack's arrays and back, in REP 103's frames (`tiltrack.geometry`).
 
 - A box is a `sensor_msgs/RegionOfInterest` in whole pixels, d_x wide: its centre gives
-  (x_i, y_i), its width d_x; a zero-sized box means "no detection in this frame".
+  (x_i, y_i), its width d_x; a zero-sized box means "no detection in this frame". A stamped
+  box is a `geometry_msgs/PolygonStamped` of its four corners in pixels (u right, v down),
+  stamped at its frame's capture; no corners: no detection.
 - `nav_msgs/Odometry` in the odom frame (x forward, y left): the paper's (z, x, theta) is
   (x, y, yaw), and its twist (linear.x, angular.z) is (v, w).
-- `geometry_msgs/Twist` on `cmd_vel`: linear.x = v, angular.z = w (REP 103).
+- `geometry_msgs/Twist` on `cmd_vel`: linear.x = v, angular.z = w (REP 103); or a
+  `geometry_msgs/TwistStamped` of it, in the frame `base_link`.
 - The tilt is a joint of `sensor_msgs/JointState` whose position is phi (positive raises the
   optical axis: the joint's axis is -y of base_link) and velocity is w_t.
 - A camera's intrinsics are a `sensor_msgs/CameraInfo`'s K (fx, fy, cx, cy) and its size.
@@ -15,7 +18,7 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Point32, PolygonStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
 from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
@@ -30,8 +33,10 @@ from tiltrack.model.projection import features_from_box_edges
 from tiltrack.sensing import whole_pixel_box
 
 __all__ = [
+    "box_message",
     "camera_info_message",
     "command_from_twist",
+    "features_from_box",
     "features_from_roi",
     "frame_from_image",
     "image_message",
@@ -44,6 +49,7 @@ __all__ = [
     "tilt_from_joint_state",
     "time_from_seconds",
     "twist_message",
+    "twist_stamped_message",
 ]
 
 
@@ -123,6 +129,57 @@ def features_from_roi(roi: Any, cx: float, cy: float) -> NDArray[np.float64] | N
                                             float(roi.width), float(roi.height), cx, cy))
 
 
+def box_message(roi: RegionOfInterest, stamp: Time, frame_id: str = "camera_optical"
+                ) -> PolygonStamped:
+    """A box as a stamped polygon: its four corners in pixels, stamped at its frame's capture.
+
+    Parameters
+    ----------
+    roi : RegionOfInterest
+        The box (a zero-sized one: no detection, no corners).
+    stamp : Time
+        When its frame was captured.
+    frame_id : str
+        The camera's optical frame.
+
+    Returns
+    -------
+    PolygonStamped
+    """
+    msg = PolygonStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    if roi.width > 0 and roi.height > 0:
+        u0, v0 = float(roi.x_offset), float(roi.y_offset)
+        u1, v1 = u0 + float(roi.width), v0 + float(roi.height)
+        msg.polygon.points = [Point32(x=u, y=v, z=0.0) for u, v in
+                              ((u0, v0), (u1, v0), (u1, v1), (u0, v1))]
+    return msg
+
+
+def features_from_box(msg: Any, cx: float, cy: float) -> NDArray[np.float64] | None:
+    """(x_i, y_i, d_x) of a stamped box's corners, or None without a box (no detection).
+
+    Parameters
+    ----------
+    msg : PolygonStamped
+        Its points' bounding box is the box (u right, v down, in pixels).
+    cx, cy : float
+        The principal point the controller uses [px].
+
+    Returns
+    -------
+    ndarray, shape (3,), or None
+    """
+    points = msg.polygon.points
+    if len(points) < 2:
+        return None
+    us, vs = [float(p.x) for p in points], [float(p.y) for p in points]
+    width, height = max(us) - min(us), max(vs) - min(vs)
+    if not (width > 0 and height > 0 and all(map(math.isfinite, us + vs))):
+        return None
+    return np.array(features_from_box_edges(min(us), min(vs), width, height, cx, cy))
+
+
 def odometry_message(z: float, x: float, theta: float, v: float, w: float, stamp: Time,
                      frame_id: str = "odom", child_frame_id: str = "base_link") -> Odometry:
     """The robot's odometry: pose (z, x, theta) and twist (v, w) of eq. 1 in REP 103.
@@ -185,6 +242,27 @@ def twist_message(v: float, w: float) -> Twist:
     msg = Twist()
     msg.linear.x = float(v)
     msg.angular.z = float(w)
+    return msg
+
+
+def twist_stamped_message(v: float, w: float, stamp: Time,
+                          frame_id: str = "base_link") -> TwistStamped:
+    """`cmd_vel` as a `geometry_msgs/TwistStamped` (ROS 2 Jazzy's diff_drive_controller).
+
+    Parameters
+    ----------
+    v, w : float
+    stamp : Time
+        When the command was computed.
+    frame_id : str
+
+    Returns
+    -------
+    TwistStamped
+    """
+    msg = TwistStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.twist = twist_message(v, w)
     return msg
 
 

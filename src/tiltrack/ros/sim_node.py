@@ -14,11 +14,19 @@ topic                  type                                  content
 ``camera/image_raw``   sensor_msgs/Image (out, --image)      the rendered frame (bgr8)
 ``odom``               nav_msgs/Odometry (out)               wheel odometry, odom -> base_link
 ``joint_states``       sensor_msgs/JointState (out)          the tilt joint (phi, w_t)
+``target/box``         geometry_msgs/PolygonStamped (out)    the same box's corners, stamped
+                                                             at its frame's capture
 ``cmd_vel``            geometry_msgs/Twist (in)              (v, w) applied to the wheels
+                                                             (TwistStamped: cmd_vel_stamped)
 ``tilt/velocity``      std_msgs/Float64 (in)                 w_t applied to the tilt joint (or,
                                                              with --tilt-command, tilt/position
                                                              or a Float64MultiArray)
 =====================  ====================================  ==================================
+
+Like a robot's base (ros2_control's diff_drive_controller), the node stops the wheels and the
+tilt when no `cmd_vel` has come for its ROS parameter `cmd_timeout` (0.5 s of ROS time): a
+controller that dies or hangs leaves a stopped robot. Its ROS parameter `cmd_vel_stamped` takes
+`cmd_vel` as geometry_msgs/TwistStamped, as ROS 2 Jazzy's diff_drive_controller does.
 
 Boxes are whole pixels, so the node simulates with `sensing.whole_pixel_box` on; a scenario's
 sensing faults (noise, drops, latency, occlusions) and actuators apply as in `tiltrack run`.
@@ -31,12 +39,13 @@ missed: not in within `answer_timeout` in lock step, not in by the period's end 
 import dataclasses
 import math
 import time
+from array import array
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PolygonStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from numpy.typing import NDArray
 from rclpy.executors import SingleThreadedExecutor
@@ -47,9 +56,10 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from tiltrack.control.controller import STEP_OUTPUT
 from tiltrack.control.modes import MODE_NAMES
-from tiltrack.control.settings import NodeSettings
+from tiltrack.control.settings import BASE_PARAMETERS, NodeSettings, base_settings
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
+    box_message,
     camera_info_message,
     command_from_twist,
     image_message,
@@ -117,6 +127,12 @@ class SimulatorNode(Node):
             raise ParameterError("--image: needs a detector's target to draw (--vision "
                                  "blob|aruco|face or a [vision] section)")
         super().__init__(node_name, **node_kwargs)
+        # Its own parameters, given at start (--ros-args -p cmd_timeout:=1.0), checked as the
+        # controller's are; declared so that `ros2 param get` shows them.
+        self.base = base_settings({name: p.value for name, p in
+                                   self._parameter_overrides.items()})
+        for name in BASE_PARAMETERS:
+            self.declare_parameter(name, getattr(self.base, name))
         self.scenario = ros_world(scenario)
         self.rate_factor, self.lockstep = rate_factor, lockstep
         self.publish_image, self.answer_timeout = publish_image, answer_timeout
@@ -128,6 +144,7 @@ class SimulatorNode(Node):
                             cam.image_height)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.roi_pub = self.create_publisher(RegionOfInterest, "target/roi", 10)
+        self.box_pub = self.create_publisher(PolygonStamped, "target/box", 10)
         self.odom_pub = self.create_publisher(Odometry, "odom", 10)
         self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
         self.image_pub = self.create_publisher(Image, "camera/image_raw", 2) \
@@ -135,7 +152,12 @@ class SimulatorNode(Node):
         # Beside the frames, the camera's intrinsics (its truth: what a calibration finds).
         self.info_pub = self.create_publisher(CameraInfo, "camera_info", 10) \
             if publish_image else None
-        self.twist_sub = self.create_subscription(Twist, "cmd_vel", self._on_twist, 10)
+        self.twist_sub = self.create_subscription(
+            TwistStamped if self.base.cmd_vel_stamped else Twist, "cmd_vel",
+            (lambda m: self._on_twist(m.twist)) if self.base.cmd_vel_stamped else self._on_twist,
+            10)
+        self._cmd_time: float | None = None  # ROS time of the last cmd_vel [s]
+        self.base_timeouts = 0  # steps the base stopped for want of cmd_vel
         # The tilt as the controller commands it (its `tilt_command` settings): a position
         # set point moves the joint to it over the period.
         tilt = tilt or NodeSettings()
@@ -161,6 +183,11 @@ class SimulatorNode(Node):
         self._answer = np.zeros(3)  # the command that step published, as its diagnostics say
         self.missed_answers = 0
         self.first_missed_answer: float | None = None  # the time of the first step missed [s]
+        # Each answered step's time and the controller's latency for it, as its diagnostics
+        # say (compact arrays: a soak keeps hours of them).
+        self._answer_t = array("d")
+        self._answer_ms = array("d")
+        self.extrapolated_steps = 0  # the controller's count, from its inputs status
         self._wall0: float | None = None
         self._frame: Any = None
 
@@ -170,6 +197,7 @@ class SimulatorNode(Node):
         v, w = command_from_twist(msg)
         if math.isfinite(v) and math.isfinite(w):
             self.command[0], self.command[1] = v, w
+            self._cmd_time = self._stamped
 
     def _on_tilt_value(self, value: float, position: bool) -> None:
         if not math.isfinite(value):
@@ -183,6 +211,10 @@ class SimulatorNode(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
+            if status.name.endswith(": inputs"):
+                for kv in status.values:
+                    if kv.key == "extrapolated_steps" and kv.value.isdigit():
+                        self.extrapolated_steps = int(kv.value)
             if not status.name.endswith(": tracking"):
                 continue
             values = {kv.key: kv.value for kv in status.values}
@@ -202,6 +234,11 @@ class SimulatorNode(Node):
                 continue
             if steps > self.controller_steps:
                 self.controller_steps, self._answer = steps, command
+                self._answer_t.append(self._stamped if self._stamped is not None else math.nan)
+                try:
+                    self._answer_ms.append(float(values.get("step_ms", "nan")))
+                except ValueError:
+                    self._answer_ms.append(math.nan)
 
     # The loop's controller ---------------------------------------------------------------
 
@@ -248,6 +285,14 @@ class SimulatorNode(Node):
         if self._stamped is not None and now > self._stamped:
             self._period = now - self._stamped
         self._stamped = now
+        if self._cmd_time is not None and now - self._cmd_time > self.base.cmd_timeout:
+            # The base's own timeout: no cmd_vel for cmd_timeout, the robot stops.
+            if self.command.any():
+                self.get_logger().warning(
+                    f"no cmd_vel for {now - self._cmd_time:.3f} s (cmd_timeout "
+                    f"{self.base.cmd_timeout:g} s): wheels and tilt stopped")
+            self.command[:] = 0.0
+            self.base_timeouts += 1
         self.clock_pub.publish(Clock(clock=stamp))
         z, x, theta = (float(v) for v in odometry[0])
         self.odom_pub.publish(odometry_message(z, x, theta, self.command[0], self.command[1],
@@ -261,7 +306,9 @@ class SimulatorNode(Node):
             self.image_pub.publish(image_message(self._frame.frame, frame_stamp))
             self._frame = None
         features = delivery.features[0] if bool(delivery.valid[0]) else None
-        self.roi_pub.publish(roi_message(features, *self._box_camera))
+        box = roi_message(features, *self._box_camera)
+        self.box_pub.publish(box_message(box, time_from_seconds(float(delivery.capture_time[0]))))
+        self.roi_pub.publish(box)
         # The answer: diagnostics that count one more step, and the cmd_vel and tilt/velocity
         # they say that step published (three topics arrive in any order, and a watchdog's
         # zeros from before the step are no answer). In lock step it is waited for; in real
@@ -296,8 +343,9 @@ class SimulatorNode(Node):
         bool
             Whether one was found in time.
         """
-        boxes = self.image_pub if self.image_pub is not None else self.roi_pub
-        found = self._spin_until(lambda: boxes.get_subscription_count() > 0
+        inputs = [self.image_pub] if self.image_pub is not None else [self.roi_pub,
+                                                                       self.box_pub]
+        found = self._spin_until(lambda: any(p.get_subscription_count() > 0 for p in inputs)
                                  and self.twist_sub.get_publisher_count() > 0,
                                  time.monotonic() + timeout)
         if found and self.info_pub is not None:
@@ -315,13 +363,24 @@ class SimulatorNode(Node):
             self.info_pub.publish(camera_info_message(cam.fx, cam.fy, cam.cx, cam.cy,
                                                       cam.image_width, cam.image_height, stamp))
 
-    def run(self, progress: Callable[[int], None] | None = None) -> SimulationResult:
+    def answer_times(self) -> NDArray[np.float64]:
+        """The time of each step the controller answered [s]."""
+        return np.frombuffer(self._answer_t, dtype=np.float64).copy()
+
+    def answer_latencies_ms(self) -> NDArray[np.float64]:
+        """The controller's step latency for each answered step [ms] (NaN: not said)."""
+        return np.frombuffer(self._answer_ms, dtype=np.float64).copy()
+
+    def run(self, progress: Callable[[int], None] | None = None,
+            record_stride: int = 1) -> SimulationResult:
         """Simulate the whole scenario over DDS.
 
         Parameters
         ----------
         progress : callable, optional
             Called with the steps done (see `tiltrack.sim.loop.run_loop`).
+        record_stride : int
+            Keep every `record_stride`-th step in the trace (a long soak keeps few).
 
         Returns
         -------
@@ -339,7 +398,8 @@ class SimulatorNode(Node):
 
             cameras = {0: scene_camera(self.scenario, 0, self._keep_frame)}
         try:
-            traces, _ = run_loop([self.scenario], 1, cameras, controller=self, progress=progress)
+            traces, _ = run_loop([self.scenario], record_stride, cameras, controller=self,
+                                 progress=progress)
         except RunInterrupted as stop:
             raise stop.carrying(SimulationResult(self.scenario, stop.partial[0][0])) from None
         return SimulationResult(self.scenario, traces[0])
