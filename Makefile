@@ -89,6 +89,7 @@ ros-interop: $(VENV)/.installed-test
 
 # An hour of robot time: the controller and the simulator nodes in lock step (loopback DDS).
 ros-soak: $(VENV)/.installed-test
+	mkdir -p out
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(BIN)/tiltrack ros soak --duration 3600 \
 		--out out/ros-soak
 

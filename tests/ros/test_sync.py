@@ -12,6 +12,7 @@ waits for each step's answer.
 - TwistStamped on `cmd_vel`, between the two nodes and to an outside subscriber.
 """
 
+import json
 import signal
 from pathlib import Path
 
@@ -186,6 +187,8 @@ def test_the_simulated_base_stops_when_its_controller_is_killed(tmp_path: Path) 
     after = t > stopped[0]
     assert np.all(trace[after, COL["wheel_r"]] == 0) and np.all(trace[after, COL["wheel_l"]] == 0)
     assert "no cmd_vel for" in sim_log.read_text()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())["metrics"]
+    assert summary["base_timeout_steps"] == np.count_nonzero(t >= stopped[0])
 
 
 def test_cmd_vel_as_twist_stamped_between_the_nodes(tmp_path: Path) -> None:

@@ -230,6 +230,7 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         return EXIT_INTERRUPTED
     wall = time.monotonic() - start
     missed, first_missed = node.missed_answers, node.first_missed_answer
+    base_stops = node.base_timeouts
     node.destroy_node()
     rclpy.try_shutdown(context=context)
     sim = result.scenario.simulation
@@ -242,6 +243,7 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         "real_time_factor": steps * sim.dt / wall if wall > 0 else math.inf,
         "missed_answers": missed,
         "first_missed_answer_s": first_missed,
+        "base_timeout_steps": base_stops,  # steps the base stopped itself: no cmd_vel in time
         "final_errors_px": final,
         "max_abs_error_last_10s_px": dict(zip(
             ("x_i", "y_i", "d_x"), map(float, np.nanmax(np.abs(errors[tail]), axis=0)),
