@@ -38,3 +38,6 @@ tiltrack_controller:
     sync_timeout: 0.1
     # ROS 2 Jazzy's diff_drive_controller takes TwistStamped on cmd_vel; most other bases Twist.
     cmd_vel_stamped: false
+    # Best effort takes a sensor driver's samples as they come (a lost one is replaced by the
+    # next); reliable is for lock step. Read only after start.
+    input_reliability: best_effort

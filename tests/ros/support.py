@@ -9,6 +9,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from tiltrack.ros.soak import LOCKSTEP_PARAMETERS
+
 _domains = itertools.count()
 
 UNLIMITED = ("-p", "max_wheel_speed:=.inf", "-p", "max_wheel_accel:=.inf", "-p",
@@ -16,10 +18,9 @@ UNLIMITED = ("-p", "max_wheel_speed:=.inf", "-p", "max_wheel_accel:=.inf", "-p",
 """The controller node's limits given as the pure loop's (none, and `Actuators`' end stops):
 without them the node starts with a robot's safe defaults."""
 
-STAMPED = ("-p", "stamped_boxes:=true", "-p", "sync_timeout:=5.0")
-"""The controller on the simulator's stamped boxes (`target/box`), waiting for the odometry and
-tilt at each capture as long as a lock-step simulator waits for its answer: each step is then
-taken with its own inputs whatever order DDS delivers them in."""
+STAMPED = LOCKSTEP_PARAMETERS
+"""The controller in lock step with the simulator: each step taken with its own stamped inputs,
+whatever order DDS delivers them in, none of them lost (`tiltrack.ros.soak`)."""
 
 
 def fresh_domain() -> int:

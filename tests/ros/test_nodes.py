@@ -282,6 +282,7 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.qos import ReliabilityPolicy
     from sensor_msgs.msg import JointState, RegionOfInterest
 
     from tiltrack.ros.convert import (
@@ -329,6 +330,13 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
         assert unknown.reason.startswith("rhoo: unknown parameter (did you mean 'rho'?)")
         assert set_parameters(Parameter("rho", value=[0.125, 0.25, 0.125]))[0].successful
         assert get("rho") == [0.125, 0.25, 0.125]
+        # The inputs' QoS is fixed with their subscriptions: best effort unless asked at start,
+        # and read only after it.
+        fixed = set_parameters(Parameter("input_reliability", value="reliable"))[0]
+        assert not fixed.successful and "read-only" in fixed.reason
+        assert [i.qos_profile.reliability for i in
+                probe.node.get_subscriptions_info_by_topic("/odom")] == \
+            [ReliabilityPolicy.BEST_EFFORT]
         assert controller.poll() is None
         # It goes on, with the new gains: one box, odometry and tilt in, the command the
         # step function gives for them out.
@@ -371,6 +379,8 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
      "rho refused: controller.rho: expected a list of 3 numbers (got 0.1)"),
     (["ros", "controller", "--ros-args", "-p", "rhoo:=[0.1, 0.2, 0.3]"],
      "rhoo: unknown parameter (did you mean 'rho'?)"),
+    (["ros", "controller", "--ros-args", "-p", "input_reliability:=sometimes"],
+     "input_reliability: must be one of"),
 ])
 def test_bad_start_values_exit_2_with_one_line(tmp_path: Path, args: list[str],
                                                reason: str) -> None:

@@ -74,6 +74,7 @@ def _replay(tmp_path: Path, name: str, steps: list[dict[str, object]], seed: int
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PolygonStamped
     from nav_msgs.msg import Odometry
+    from rclpy.qos import ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import CameraInfo, JointState
 
@@ -102,6 +103,10 @@ def _replay(tmp_path: Path, name: str, steps: list[dict[str, object]], seed: int
         probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         assert probe.spin_until(lambda: all(p.get_subscription_count() > 0
                                             for p in pubs.values()), 60)
+        # In lock step nothing may be lost, however loaded the machine: reliable inputs.
+        assert {i.qos_profile.reliability for topic in kinds if topic != "/clock"
+                for i in probe.node.get_subscriptions_info_by_topic("/" + topic)
+                if i.node_name == "tiltrack_controller"} == {ReliabilityPolicy.RELIABLE}
         probe.spin_until(lambda: False, 0.5)
         rng = None if seed is None else np.random.default_rng(seed)
         for k, messages in enumerate(steps):

@@ -32,9 +32,11 @@ from tiltrack.scenario import convert_field
 
 __all__ = [
     "BASE_PARAMETERS",
+    "INPUT_RELIABILITIES",
     "NODE_PARAMETERS",
     "ROBOT_DEFAULT_LIMITS",
     "ROS_PARAMETERS",
+    "START_ONLY_PARAMETERS",
     "TILT_COMMANDS",
     "TILT_ESTIMATES",
     "BaseSettings",
@@ -98,6 +100,8 @@ TILT_COMMANDS = ("velocity", "position", "ros2_control")
 """The tilt's outputs (`NodeSettings.tilt_command`)."""
 TILT_ESTIMATES = ("joint_states", "commands")
 """Where the node's tilt comes from (`NodeSettings.tilt_estimate`)."""
+INPUT_RELIABILITIES = ("best_effort", "reliable")
+"""The QoS reliability of the node's input subscriptions (`NodeSettings.input_reliability`)."""
 
 
 @dataclass(frozen=True)
@@ -148,6 +152,12 @@ class NodeSettings:
         Take the boxes from `target/box` (geometry_msgs/PolygonStamped: the box's corners in
         pixels, stamped at the frame's capture) instead of `target/roi`, whose boxes carry no
         stamp; a stamped box is stepped as a frame is.
+    input_reliability : str
+        The QoS reliability of the input subscriptions (odometry, joint states, camera info,
+        frames, boxes; `INPUT_RELIABILITIES`): 'best_effort', as a robot's sensor drivers
+        publish, where a late sample is worth less than the next; 'reliable', where every
+        step's inputs must come (lock step with `ros sim`, the soak). Set at start only
+        (`START_ONLY_PARAMETERS`): a subscription's QoS is fixed when it is made.
     """
 
     watchdog_timeout: float = setting(1.0, positive_up_to(60.0, "s"))
@@ -162,6 +172,7 @@ class NodeSettings:
     cmd_vel_stamped: bool = setting(False, Flag())
     sync_timeout: float = setting(0.1, Range(0.0, 5.0, "s"))
     stamped_boxes: bool = setting(False, Flag())
+    input_reliability: str = setting("best_effort", OneOf(INPUT_RELIABILITIES))
 
     def __post_init__(self) -> None:
         def bad(name: str, allowed: str, value: object) -> ParameterError:
@@ -194,6 +205,8 @@ class NodeSettings:
 
 NODE_PARAMETERS = tuple(f.name for f in dataclasses.fields(NodeSettings))
 """The node's own ROS parameters (`NodeSettings`' fields)."""
+START_ONLY_PARAMETERS = ("input_reliability",)
+"""The node's parameters read only at start (read-only ROS parameters once declared)."""
 
 
 @dataclass(frozen=True)

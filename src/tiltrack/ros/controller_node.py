@@ -31,7 +31,8 @@ time stamp (`target/roi`) was captured `detection_latency` before it arrived. A 
 steady clock publishes zero commands when no detection (or no odometry) has arrived for
 `watchdog_timeout` seconds, and says why in the log and the diagnostics. Every parameter of
 `tiltrack.control.settings` is a ROS parameter, validated on every change; a refused change
-keeps the old value and gives the reason.
+keeps the old value and gives the reason. The inputs are subscribed best effort, as a robot's
+sensor drivers publish them, or reliable (`input_reliability`, read only after start).
 """
 
 import math
@@ -60,6 +61,7 @@ from tiltrack.control.settings import (
     NODE_PARAMETERS,
     ROBOT_DEFAULT_LIMITS,
     ROS_PARAMETERS,
+    START_ONLY_PARAMETERS,
     NodeSettings,
     apply_parameters,
     belief_scenario,
@@ -82,10 +84,29 @@ from tiltrack.ros.convert import (
     twist_stamped_message,
 )
 
-__all__ = ["INPUT_QOS", "ControllerNode", "interpolate_history"]
+__all__ = ["ControllerNode", "input_qos", "interpolate_history"]
 
-INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-"""Best effort: it matches both reliable publishers and the sensor-data ones cameras use."""
+
+def input_qos(reliability: str) -> QoSProfile:
+    """The input subscriptions' QoS.
+
+    Parameters
+    ----------
+    reliability : str
+        'best_effort': it matches both reliable publishers and the sensor-data ones cameras
+        use, and lets a lost sample go; 'reliable': a reliable publisher resends what was lost,
+        so that in lock step every step's inputs come however loaded the machine is
+        (`tiltrack.control.settings.NodeSettings.input_reliability`).
+
+    Returns
+    -------
+    QoSProfile
+        Depth 10, at that reliability.
+    """
+    policy = {"best_effort": ReliabilityPolicy.BEST_EFFORT,
+              "reliable": ReliabilityPolicy.RELIABLE}[reliability]
+    return QoSProfile(depth=10, reliability=policy)
+
 
 _HISTORY = 256  # odometry and joint samples kept for the capture-time lookup
 
@@ -121,6 +142,7 @@ _DESCRIPTIONS = {
     "sync_timeout": "longest wait [s] for the odometry and tilt at a frame's capture stamp",
     "stamped_boxes": "boxes from target/box (PolygonStamped, stamped at capture), not "
                      "target/roi",
+    "input_reliability": "the inputs' QoS reliability: best_effort or reliable (read only)",
 } | {  # a robot's safe start, where nothing gives a limit
     name: f"{text}; default {ROBOT_DEFAULT_LIMITS[name]:g}" for name, text in {
         "tilt_min": "lower tilt end stop [rad]", "tilt_max": "upper tilt end stop [rad]",
@@ -221,7 +243,8 @@ class ControllerNode(Node):
         # Typed by our checks, not rclpy's: a wrong type is refused with the one-line reason.
         for name, value in parameter_values(belief, defaults).items():
             self.declare_parameter(name, value, ParameterDescriptor(
-                name=name, description=_DESCRIPTIONS.get(name, ""), dynamic_typing=True))
+                name=name, description=_DESCRIPTIONS.get(name, ""), dynamic_typing=True,
+                read_only=name in START_ONLY_PARAMETERS))
         self.belief, self.settings = apply_parameters(belief, defaults, overrides)
         line, unlimited = limits_report(self.belief, given)
         self.get_logger().info(line)
@@ -234,6 +257,7 @@ class ControllerNode(Node):
             self.get_logger().info("intrinsics from the calibration: " + ", ".join(
                 f"{k} {v:g}" for k, v in intrinsics.items()))
         self.controller = ControllerStepper(self.belief)
+        self._input_qos = input_qos(self.settings.input_reliability)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._odom: deque[tuple[float, float, float, float]] = deque(maxlen=_HISTORY)
@@ -257,16 +281,16 @@ class ControllerNode(Node):
         self.cmd_pub = self._cmd_publisher()
         self.tilt_pub = self._tilt_publisher()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Odometry, "odom", self._on_odom, INPUT_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, self._input_qos)
         self._tilt_rate = 0.0  # the tilt rate last commanded (tilt_estimate 'commands')
         if self.settings.tilt_estimate == "commands":
             # No joint to read: the tilt starts where the scenario puts it and moves as commanded.
             self._tilt.append((self.get_clock().now().nanoseconds * 1e-9, self.belief.robot.tilt))
         else:
             self.create_subscription(JointState, "joint_states", self._on_joint_state,
-                                     INPUT_QOS)
+                                     self._input_qos)
         # The ROS convention: a camera's intrinsics come on camera_info, beside its frames.
-        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, INPUT_QOS)
+        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, self._input_qos)
         self._detector_kind = detector
         self._vision = scenario.vision
         self.detector = None
@@ -279,7 +303,7 @@ class ControllerNode(Node):
             self._features = features_from_detection
             cam = self.belief.camera
             self.detector = make_detector(detector, cam, scenario.vision)
-            self.create_subscription(Image, "camera/image_raw", self._on_image, INPUT_QOS)
+            self.create_subscription(Image, "camera/image_raw", self._on_image, self._input_qos)
         boxes = "target/box" if self.settings.stamped_boxes else "target/roi"
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = min(0.05, self.settings.watchdog_timeout / 4)
@@ -387,8 +411,8 @@ class ControllerNode(Node):
         """Boxes from `target/box` (stamped) or `target/roi` (`stamped_boxes`)."""
         if self.settings.stamped_boxes:
             return self.create_subscription(PolygonStamped, "target/box", self._on_box,
-                                            INPUT_QOS)
-        return self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, INPUT_QOS)
+                                            self._input_qos)
+        return self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, self._input_qos)
 
     def _on_roi(self, msg: RegionOfInterest) -> None:
         arrived = time.perf_counter()

@@ -22,12 +22,18 @@ import numpy as np
 
 from tiltrack.params import ParameterError, Scenario
 
-__all__ = ["SOAK_CONTROLLER_ARGS", "latency_windows", "resident_mb", "run_ros_soak"]
+__all__ = ["LOCKSTEP_PARAMETERS", "SOAK_CONTROLLER_ARGS", "latency_windows", "resident_mb",
+           "run_ros_soak"]
 
-SOAK_CONTROLLER_ARGS = ("--ros-args", "-p", "use_sim_time:=true", "-p", "stamped_boxes:=true",
-                        "-p", "sync_timeout:=5.0")
-"""The controller's ROS arguments in a soak: the simulator's clock and stamped boxes, each step
-waiting for its own inputs as long as the lock step waits for its answer."""
+LOCKSTEP_PARAMETERS = ("-p", "stamped_boxes:=true", "-p", "sync_timeout:=5.0",
+                       "-p", "input_reliability:=reliable")
+"""The controller's parameters in lock step with `ros sim`: the simulator's stamped boxes
+(`target/box`), each step waiting for its own inputs as long as the lock step waits for its
+answer, whatever order DDS delivers them in, and reliable inputs, so that a loaded machine
+delays a step's inputs but never loses one."""
+
+SOAK_CONTROLLER_ARGS = ("--ros-args", "-p", "use_sim_time:=true", *LOCKSTEP_PARAMETERS)
+"""The controller's ROS arguments in a soak: the simulator's clock, in lock step."""
 
 MAX_SOAK_S = 24 * 3600.0
 """The longest soak [s of robot time]."""
