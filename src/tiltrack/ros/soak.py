@@ -28,9 +28,9 @@ __all__ = ["LOCKSTEP_PARAMETERS", "SOAK_CONTROLLER_ARGS", "latency_windows", "re
 LOCKSTEP_PARAMETERS = ("-p", "stamped_boxes:=true", "-p", "sync_timeout:=5.0",
                        "-p", "input_reliability:=reliable")
 """The controller's parameters in lock step with `ros sim`: the simulator's stamped boxes
-(`target/box`), each step waiting for its own inputs as long as the lock step waits for its
-answer, whatever order DDS delivers them in, and reliable inputs, so that a loaded machine
-delays a step's inputs but never loses one."""
+(`target/box`), each step waiting for its own inputs longer than the simulator waits for its
+answer (`SimulatorNode`'s `answer_timeout`), whatever order DDS delivers them in, and reliable
+inputs, so that a loaded machine delays a step's inputs but never loses one."""
 
 SOAK_CONTROLLER_ARGS = ("--ros-args", "-p", "use_sim_time:=true", *LOCKSTEP_PARAMETERS)
 """The controller's ROS arguments in a soak: the simulator's clock, in lock step."""
