@@ -33,9 +33,11 @@ def _poses(n: int, seed: int, turn: float) -> list[tuple[np.ndarray, float]]:
 
 
 def _run(kind: str, detector: str, width: float, turn: float, n: int = 200,
-         detector_object: object = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+         detector_object: object = None, coarse: list[np.ndarray] | None = None
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact d_x, detected-minus-exact features (NaN when missed), over random poses with the
-    whole target in view (its box and a margin of a quarter of its width inside the frame)."""
+    whole target in view (its box and a margin of a quarter of its width inside the frame).
+    `coarse` (the face): gets the face box's own measure's errors, frame by frame."""
     scene = make_scene(kind, 640, 480, seed=3)
     det = detector_object or make_detector(detector, Camera(fx=FX, fy=FY, cx=CX, cy=CY,
                                                             image_width=640, image_height=480,
@@ -57,6 +59,9 @@ def _run(kind: str, detector: str, width: float, turn: float, n: int = 200,
         tilts.append(tilt)
         errors.append(np.full(3, np.nan) if found is None
                       else np.array(features_from_detection(found, CX, CY)) - exact)
+        if coarse is not None:
+            coarse.append(np.full(3, np.nan) if found is None else np.array(
+                features_from_detection(det.box_measure(found.box), CX, CY)) - exact)
     return np.array(exact_d), np.array(errors), np.array(tilts)
 
 
@@ -80,7 +85,8 @@ def test_marker_features_within_a_pixel_or_two_while_it_turns() -> None:
 
 @pytest.mark.long
 def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
-    d, e, _ = _run("face", "face", 0.16, 0.0)
+    boxed: list[np.ndarray] = []
+    d, e, _ = _run("face", "face", 0.16, 0.0, coarse=boxed)
     big = d >= 40.0
     assert big.sum() > 100
     found = np.isfinite(e[:, 0])
@@ -92,20 +98,34 @@ def test_face_features_and_detection_rate_for_faces_of_40_px_and_more() -> None:
     relative = e[big & found, 2] / d[big & found]
     assert np.sqrt(np.mean(relative**2)) <= 0.03
     assert np.max(np.abs(relative)) < 0.10
+    # The justification of the eyes, on the same frames and the same face boxes: without them
+    # (and without the off-axis correction) the face box's width scatters more than twice as
+    # much.
+    coarse = np.array(boxed)[big & found, 2] / d[big & found]
+    assert np.sqrt(np.mean(coarse**2)) > 0.045
 
 
-@pytest.mark.long
-def test_the_face_box_alone_is_the_coarser_measure() -> None:
-    # The justification of the eyes, in the same run: without them (and without the off-axis
-    # correction) the face box's width scatters more than twice as much.
+def test_the_face_box_alone_is_the_detectors_measure_without_its_eyes() -> None:
+    # What the test above compares the eyes with: a detector that knows no eyes (and no
+    # camera, so no off-axis correction) measures its face boxes as `box_measure` does.
     from tiltrack.vision.detect import FaceDetector
 
+    eyed = FaceDetector(fx=FX, cx=CX)
     boxed = FaceDetector()
     boxed.eye_ratio = 0.0  # no eyes: the face box's own calibration
-    d, e, _ = _run("face", "face", 0.16, 0.0, detector_object=boxed)
-    big, found = d >= 40.0, np.isfinite(e[:, 0])
-    relative = e[big & found, 2] / d[big & found]
-    assert np.sqrt(np.mean(relative**2)) > 0.045
+    scene = make_scene("face", 640, 480, seed=3)
+    compared = 0
+    for k, (target, heading) in enumerate(_poses(12, 11, 0.0)):
+        frame = render_frame(scene, FX, FY, CX, CY, DY, 0.0, 0.0, 0.0, 0.0, target, heading,
+                             0.16, k / 30, k)
+        with_eyes, alone = eyed.detect(frame), boxed.detect(frame)
+        eyed.reset()
+        boxed.reset()
+        assert (with_eyes is None) == (alone is None)
+        if alone is not None and with_eyes is not None:
+            assert alone == eyed.box_measure(with_eyes.box)
+            compared += 1
+    assert compared >= 8
 
 
 def test_features_from_a_detection_follow_the_papers_convention() -> None:

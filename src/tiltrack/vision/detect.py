@@ -417,15 +417,34 @@ class FaceDetector:
         pick = [np.flatnonzero(side)[np.argmax(votes[side])] for side in (left, right)]
         return np.asarray(centres[pick] / scale + np.array([x0, y0]), dtype=np.float64)
 
+    def box_measure(self, box: tuple[float, float, float, float]) -> Detection:
+        """The face box's own measure: its centre and width through the face box's calibration
+        alone, without the eyes and without the off-axis correction.
+
+        Parameters
+        ----------
+        box : tuple of 4 float
+            The cascade's face box (x, y, w, h) in the frame [px].
+
+        Returns
+        -------
+        Detection
+            The coarser measure `detect` refines with the eyes.
+        """
+        x, y, w, h = box
+        width = w / self.width_ratio
+        return Detection(float(x + w / 2 - self.offset[0] * width),
+                         float(y + h / 2 - self.offset[1] * width), float(width),
+                         (x, y, w, h), 1.0)
+
     def _search(self, gray: NDArray[np.uint8], x0: int, y0: int, min_size: int,
                 max_size: int) -> Detection | None:
         boxes = self._boxes(gray, min_size, max_size)
         if len(boxes) == 0:
             return None
         x, y, w, h = boxes[0]
-        width = w / self.width_ratio
-        u = x0 + x + w / 2 - self.offset[0] * width
-        v = y0 + y + h / 2 - self.offset[1] * width
+        coarse = self.box_measure((x0 + x, y0 + y, w, h))
+        u, v, width = coarse.u, coarse.v, coarse.width
         eyes = self._eye_pair(gray, boxes[0]) if self.eye_ratio > 0 else None
         if eyes is not None:
             by_eyes = float(np.linalg.norm(eyes[1] - eyes[0])) / self.eye_ratio
@@ -436,7 +455,7 @@ class FaceDetector:
                 v = y0 + middle[1] + self.eye_offset[1] * width
         if self.fx is not None and self.cx is not None:
             width *= float(np.cos(np.arctan((u - self.cx) / self.fx)))
-        return Detection(float(u), float(v), float(width), (x0 + x, y0 + y, w, h), 1.0)
+        return Detection(float(u), float(v), float(width), coarse.box, 1.0)
 
     def detect(self, image: NDArray[np.uint8]) -> Detection | None:
         """The face in a BGR frame, or None."""
