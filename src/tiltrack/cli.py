@@ -871,7 +871,8 @@ def _ros_soak(args: argparse.Namespace) -> int:
           f"controller {growth['controller_mb']:+.2f} MB")
     for w in report["latency_windows"]:
         print(f"  {w['start_s']:6.0f}-{w['end_s']:.0f} s: step latency median "
-              f"{w['median_ms']:.3f} ms, p99 {w['p99_ms']:.3f} ms ({w['steps']} steps)")
+              f"{w['median_ms']:.3f} ms, p99 {w['p99_ms']:.3f} ms, CPU time median "
+              f"{w['cpu_median_ms']:.3f} ms ({w['steps']} steps)")
     if args.out is not None:
         print(f"wrote {args.out / 'soak.json'}")
     return 0 if report["missed_answers"] == 0 else 1

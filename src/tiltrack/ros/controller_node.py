@@ -268,6 +268,7 @@ class ControllerNode(Node):
         self._tripped: str | None = None
         self._missing_warned = False
         self.step_seconds: deque[float] = deque(maxlen=10_000)  # box arrival to commands sent
+        self.step_cpu_seconds: deque[float] = deque(maxlen=10_000)  # the step's CPU time
         self.steps = 0
         self.extrapolated_steps = 0  # stepped past sync_timeout on predicted odometry or tilt
         self._extrapolated_reported = 0  # as the last diagnostics said
@@ -493,6 +494,7 @@ class ControllerNode(Node):
 
     def _step(self, features: NDArray[np.float64] | None, capture: float | None,
               arrived: float, extrapolate: bool = False) -> None:
+        cpu = time.thread_time()  # the step's own work, which a neighbour's load leaves alone
         if not self._odom or not self._tilt:
             if not self._missing_warned:
                 missing = " and ".join(n for n, h in (("odom", self._odom),
@@ -531,6 +533,7 @@ class ControllerNode(Node):
         v, w, w_t = (0.0, 0.0, 0.0) if reason else (float(c) for c in out["command"])
         self._publish(v, w, w_t, dt)
         self.step_seconds.append(time.perf_counter() - arrived)
+        self.step_cpu_seconds.append(time.thread_time() - cpu)
         self._publish_diagnostics(t, out, reason)
 
     def _integrate_tilt(self, t: float) -> None:
@@ -656,6 +659,7 @@ class ControllerNode(Node):
             })
             if self.step_seconds:
                 values["step_ms"] = f"{1e3 * self.step_seconds[-1]:.3f}"
+                values["step_cpu_ms"] = f"{1e3 * self.step_cpu_seconds[-1]:.4f}"
             level = DiagnosticStatus.OK if mode == MODE_TRACKING else DiagnosticStatus.WARN
             message = MODE_NAMES[mode]
             if int(out["status"]) != STATUS_OK:

@@ -183,10 +183,11 @@ class SimulatorNode(Node):
         self._answer = np.zeros(3)  # the command that step published, as its diagnostics say
         self.missed_answers = 0
         self.first_missed_answer: float | None = None  # the time of the first step missed [s]
-        # Each answered step's time and the controller's latency for it, as its diagnostics
-        # say (compact arrays: a soak keeps hours of them).
+        # Each answered step's time and the controller's latency and CPU time for it, as its
+        # diagnostics say (compact arrays: a soak keeps hours of them).
         self._answer_t = array("d")
         self._answer_ms = array("d")
+        self._answer_cpu_ms = array("d")
         self.extrapolated_steps = 0  # the controller's count, from its inputs status
         self._wall0: float | None = None
         self._frame: Any = None
@@ -235,10 +236,12 @@ class SimulatorNode(Node):
             if steps > self.controller_steps:
                 self.controller_steps, self._answer = steps, command
                 self._answer_t.append(self._stamped if self._stamped is not None else math.nan)
-                try:
-                    self._answer_ms.append(float(values.get("step_ms", "nan")))
-                except ValueError:
-                    self._answer_ms.append(math.nan)
+                for name, kept in (("step_ms", self._answer_ms),
+                                   ("step_cpu_ms", self._answer_cpu_ms)):
+                    try:
+                        kept.append(float(values.get(name, "nan")))
+                    except ValueError:
+                        kept.append(math.nan)
 
     # The loop's controller ---------------------------------------------------------------
 
@@ -370,6 +373,10 @@ class SimulatorNode(Node):
     def answer_latencies_ms(self) -> NDArray[np.float64]:
         """The controller's step latency for each answered step [ms] (NaN: not said)."""
         return np.frombuffer(self._answer_ms, dtype=np.float64).copy()
+
+    def answer_cpu_ms(self) -> NDArray[np.float64]:
+        """The CPU time of the controller's step for each answered step [ms] (NaN: not said)."""
+        return np.frombuffer(self._answer_cpu_ms, dtype=np.float64).copy()
 
     def run(self, progress: Callable[[int], None] | None = None,
             record_stride: int = 1) -> SimulationResult:

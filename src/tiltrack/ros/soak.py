@@ -4,9 +4,11 @@ robot time, as fast as the machine allows, watching what hours on a robot would 
 The controller runs as its own process (`tiltrack ros controller`, on the simulator's stamped
 boxes), the simulator in this one. Every `sample_s` seconds of robot time the soak reads each
 node's resident memory (Linux: ``/proc/PID/status``); every step it keeps the controller's step
-latency (box arrival to commands sent, from its diagnostics). The report: the memory of each
-node over time and its growth after the first sample, the steps done, missed and extrapolated,
-and the latency's median and 99th percentile in each `window_s` of robot time.
+latency (box arrival to commands sent, from its diagnostics) and the step's CPU time (its own
+work, in its thread: what a growing cost would show, where the latency also shows the machine's
+other load). The report: the memory of each node over time and its growth after the first
+sample, the steps done, missed and extrapolated, and the latency's median and 99th percentile
+and the CPU time's median in each `window_s` of robot time.
 """
 
 import dataclasses
@@ -59,8 +61,8 @@ def resident_mb(pid: int) -> float:
     return math.nan
 
 
-def latency_windows(t: np.ndarray, latency_ms: np.ndarray, window_s: float
-                    ) -> list[dict[str, float]]:
+def latency_windows(t: np.ndarray, latency_ms: np.ndarray, window_s: float,
+                    cpu_ms: np.ndarray | None = None) -> list[dict[str, float]]:
     """The latency's median and 99th percentile in consecutive windows of robot time.
 
     Parameters
@@ -71,11 +73,14 @@ def latency_windows(t: np.ndarray, latency_ms: np.ndarray, window_s: float
         Its latency [ms] (NaN: none reported).
     window_s : float
         The windows' length [s].
+    cpu_ms : ndarray, optional
+        Each step's CPU time [ms] (NaN: none reported): its median joins each window.
 
     Returns
     -------
     list of dict
-        start_s, end_s, steps, median_ms, p99_ms for each window with a latency in it.
+        start_s, end_s, steps, median_ms, p99_ms (and cpu_median_ms) for each window with a
+        latency in it.
     """
     out: list[dict[str, float]] = []
     if t.size == 0:
@@ -84,9 +89,14 @@ def latency_windows(t: np.ndarray, latency_ms: np.ndarray, window_s: float
         inside = (t >= start) & (t < start + window_s) & np.isfinite(latency_ms)
         if np.any(inside):
             values = latency_ms[inside]
-            out.append({"start_s": float(start), "end_s": float(start + window_s),
-                        "steps": int(values.size), "median_ms": float(np.median(values)),
-                        "p99_ms": float(np.percentile(values, 99))})
+            window = {"start_s": float(start), "end_s": float(start + window_s),
+                      "steps": int(values.size), "median_ms": float(np.median(values)),
+                      "p99_ms": float(np.percentile(values, 99))}
+            if cpu_ms is not None:
+                cpu = cpu_ms[inside]
+                cpu = cpu[np.isfinite(cpu)]
+                window["cpu_median_ms"] = float(np.median(cpu)) if cpu.size else math.nan
+            out.append(window)
     return out
 
 
@@ -162,7 +172,7 @@ def run_ros_soak(scenario: Scenario, duration: float, out: Path | None,
             controller.terminate()
         controller.wait(30)
     assert node is not None
-    t, latency = node.answer_times(), node.answer_latencies_ms()
+    t, latency, cpu = node.answer_times(), node.answer_latencies_ms(), node.answer_cpu_ms()
     first = memory[1] if len(memory) > 1 else memory[0]
     report: dict[str, Any] = {
         "robot_s": world.simulation.n_steps * dt, "wall_s": wall,
@@ -172,7 +182,7 @@ def run_ros_soak(scenario: Scenario, duration: float, out: Path | None,
         "memory_mb": memory,
         "memory_growth_after_first_sample_mb": {
             name: memory[-1][name] - first[name] for name in ("simulator_mb", "controller_mb")},
-        "latency_windows": latency_windows(t, latency, window_s),
+        "latency_windows": latency_windows(t, latency, window_s, cpu),
         "final_errors_px": dict(zip(("x_e", "y_e", "d_e"), map(float, result.errors[-1]),
                                     strict=True)),
     }
