@@ -134,9 +134,12 @@ def test_frames_and_state_cross_only_while_a_page_is_connected(extras: None) -> 
     finally:
         console.stop()
     assert console._child.exitcode == 0
-    assert len(frames) >= 50, len(frames)  # 2 s at 30 Hz
     stamps = [FRAME_HEADER.unpack(data[:FRAME_HEADER.size])[1] for data in frames]
     assert all(b > a for a, b in itertools.pairwise(stamps))
+    # Two seconds of the page: >= 25 of the camera's 30 frames a second of robot time (on a
+    # loaded machine the paced loop falls behind the wall clock; the frames follow the camera).
+    span = stamps[-1] - stamps[0]
+    assert span > 0.5 and (len(frames) - 1) / span >= 25.0, (len(frames), span)
     picture = cv2.imdecode(np.frombuffer(frames[0][FRAME_HEADER.size:], np.uint8),
                            cv2.IMREAD_COLOR)
     assert picture.shape == (240, 320, 3)

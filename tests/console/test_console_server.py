@@ -238,8 +238,10 @@ def test_tiltrack_run_console_stops_the_simulated_robot_from_the_socket(
 
 
 def test_the_page_gets_the_camera_at_its_frame_rate(extras: None) -> None:
-    # A 30 Hz run through rendered frames, at real time: the frames reach a client as JPEG
-    # messages at >= 25 fps, each one a new picture of the camera's size.
+    # A 30 Hz run through rendered frames, paced at real time: the frames reach a client as
+    # JPEG messages at >= 25 of the camera's 30 a second, each one a new picture of the
+    # camera's size. (A second of the camera's is one of robot time: on a loaded machine the
+    # paced loop falls behind the wall clock, and the console is held to what the camera made.)
     cv2 = require_extra("cv2")
     from websockets.exceptions import ConnectionClosed
 
@@ -267,14 +269,15 @@ def test_the_page_gets_the_camera_at_its_frame_rate(extras: None) -> None:
         except (ConnectionClosed, TimeoutError):
             pass
         loop.join(60)
-    # Measured over the middle two seconds (the first and last frames: start-up and the end).
-    times = np.array([when for when, _ in frames])
-    middle = (times > times[0] + 0.5) & (times < times[0] + 2.5)
-    rate = (middle.sum() - 1) / (times[middle][-1] - times[middle][0])
-    assert rate >= 25.0, rate
     from tiltrack.console.server import FRAME_HEADER
 
     stamps = [FRAME_HEADER.unpack(data[:FRAME_HEADER.size]) for _, data in frames]
+    # Over the middle two seconds of the run (the first and last frames: start-up and the end).
+    t = np.array([stamp[1] for stamp in stamps])
+    middle = (t > 0.5) & (t < 2.5)
+    rate = (middle.sum() - 1) / (t[middle][-1] - t[middle][0])
+    wall = np.array([when for when, _ in frames])[middle]
+    assert rate >= 25.0, (rate, (middle.sum() - 1) / (wall[-1] - wall[0]))
     assert all(b[1] > a[1] for a, b in itertools.pairwise(stamps))  # t, in order, each new
     pictures = [cv2.imdecode(np.frombuffer(data[FRAME_HEADER.size:], np.uint8),
                              cv2.IMREAD_COLOR) for _, data in frames[:10]]

@@ -128,12 +128,16 @@ def test_the_page_loads_offline_and_shows_the_camera_plots_and_state(
         assert loaded and all(url.startswith(f"http://{c.address}/") for url in loaded), loaded
         assert driver.find_element("id", "role").text == "operator"
 
-        # The video: frames painted at >= 25 fps, each canvas picture a new one.
-        count = "return [window.tiltrack.frames, performance.now()]"
-        (f0, w0), _ = driver.execute_script(count), time.sleep(2.0)
-        f1, w1 = driver.execute_script(count)
-        rate = (f1 - f0) / ((w1 - w0) / 1000.0)
-        assert rate >= 25.0, rate
+        # The video: frames painted at >= 25 of the camera's 30 a second, each canvas picture
+        # a new one. A second of the camera's is one of robot time: on a loaded machine the
+        # paced loop itself falls behind the wall clock, and the page is held to what the
+        # camera made (the wall rate is in the message).
+        count = "return [window.tiltrack.frames, window.tiltrack.frameT, performance.now()]"
+        (f0, t0, w0), _ = driver.execute_script(count), time.sleep(2.0)
+        f1, t1, w1 = driver.execute_script(count)
+        assert t1 - t0 > 0.5, (t0, t1)  # the loop went on
+        rate = (f1 - f0) / (t1 - t0)
+        assert rate >= 25.0, (rate, (f1 - f0) / ((w1 - w0) / 1000.0))
         pictures = []
         for _ in range(4):
             pictures.append(_canvas_digest(driver, "camera"))

@@ -15,7 +15,7 @@ const SERIES = {
 
 // What the tests and the benchmark read: frames painted and their latency, plot redraws.
 const probe = window.tiltrack = {
-  frames: 0, latencies: [], plotDraws: 0, states: 0, replies: [], sent: [],
+  frames: 0, frameT: null, latencies: [], plotDraws: 0, states: 0, replies: [], sent: [],
   talk: { state: "idle", level: 0, energy: 0 },
 };
 
@@ -88,7 +88,7 @@ function frameArrived(buffer) {
   if (decoding) { pending = buffer; return; }  // a slow page skips frames, never queues them
   decoding = true;
   const header = new DataView(buffer, 0, FRAME_HEADER_BYTES);
-  const rendered = header.getFloat64(0, true);
+  const rendered = header.getFloat64(0, true), t = header.getFloat64(8, true);
   const jpeg = new Blob([buffer.slice(FRAME_HEADER_BYTES)], { type: "image/jpeg" });
   createImageBitmap(jpeg).then((image) => {
     const camera = $("camera");
@@ -98,6 +98,7 @@ function frameArrived(buffer) {
     image.close();
     requestAnimationFrame(() => {  // painted in this frame of the page
       probe.frames += 1;
+      probe.frameT = t;  // the robot time of the frame painted last [s]
       probe.latencies.push(performance.timeOrigin + performance.now() - rendered);
       if (probe.latencies.length > 10000) probe.latencies.shift();
     });
