@@ -334,9 +334,12 @@ def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
         # and read only after it.
         fixed = set_parameters(Parameter("input_reliability", value="reliable"))[0]
         assert not fixed.successful and "read-only" in fixed.reason
-        assert [i.qos_profile.reliability for i in
-                probe.node.get_subscriptions_info_by_topic("/odom")] == \
-            [ReliabilityPolicy.BEST_EFFORT]
+        def odometry_reliability() -> list[object]:
+            return [i.qos_profile.reliability for i in
+                    probe.node.get_subscriptions_info_by_topic("/odom")]
+
+        assert probe.spin_until(lambda: bool(odometry_reliability()), 30)
+        assert odometry_reliability() == [ReliabilityPolicy.BEST_EFFORT]
         assert controller.poll() is None
         # It goes on, with the new gains: one box, odometry and tilt in, the command the
         # step function gives for them out.

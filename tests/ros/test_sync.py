@@ -103,10 +103,16 @@ def _replay(tmp_path: Path, name: str, steps: list[dict[str, object]], seed: int
         probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         assert probe.spin_until(lambda: all(p.get_subscription_count() > 0
                                             for p in pubs.values()), 60)
-        # In lock step nothing may be lost, however loaded the machine: reliable inputs.
-        assert {i.qos_profile.reliability for topic in kinds if topic != "/clock"
-                for i in probe.node.get_subscriptions_info_by_topic("/" + topic)
-                if i.node_name == "tiltrack_controller"} == {ReliabilityPolicy.RELIABLE}
+        # In lock step nothing may be lost, however loaded the machine: reliable inputs. (The
+        # graph's endpoint information comes on its own, after the match: waited for.)
+        def reliabilities() -> list[set[object]]:
+            return [{i.qos_profile.reliability
+                     for i in probe.node.get_subscriptions_info_by_topic("/" + topic)
+                     if i.node_name == "tiltrack_controller"}
+                    for topic in kinds if topic != "/clock"]
+
+        assert probe.spin_until(lambda: all(reliabilities()), 30), reliabilities()
+        assert reliabilities() == [{ReliabilityPolicy.RELIABLE}] * (len(kinds) - 1)
         probe.spin_until(lambda: False, 0.5)
         rng = None if seed is None else np.random.default_rng(seed)
         for k, messages in enumerate(steps):
