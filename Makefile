@@ -59,7 +59,8 @@ test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests benchmarks docs/hooks
 	$(BIN)/mypy src/tiltrack docs/hooks
 	$(MAKE) docs
-	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
+	TILTRACK_REQUIRE_EXTRAS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal \
+		--durations=15
 
 # The documentation site into site/, strict: a broken link or anchor, a page outside the nav or
 # an API reference that does not resolve fails the build.
