@@ -270,11 +270,15 @@ def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> No
                for v in while_tracking)
     # (Over all the diagnostics: the probe stamps each message as its callback runs, and under
     # load it may run the diagnostics' callback before the last box's, so receive times do not
-    # order messages of two topics. The watchdog's message comes only when it trips.)
+    # order messages of two topics. The watchdog's message comes only when it trips.) The
+    # simulator's end stops its boxes and its odometry at once: the watchdog names whichever
+    # it finds older first (under load the last box can come tens of ms after the last
+    # odometry, and the odometry trips it).
+    reasons = ("watchdog: no detection for", "watchdog: no odometry for")
     why = [s.message for _, d in diagnostics for s in d.status]
-    assert any(m.startswith("watchdog: no detection for") and "watchdog_timeout 0.5 s" in m
-               for m in why)
-    assert "watchdog: no detection for" in ctl_log.read_text()
+    tripped = [m for m in why if m.startswith(reasons) and "watchdog_timeout 0.5 s" in m]
+    assert tripped, why
+    assert f"{tripped[0]}: robot stopped" in ctl_log.read_text()
 
 
 def test_bad_parameter_is_refused_and_the_node_goes_on(tmp_path: Path) -> None:
