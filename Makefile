@@ -10,10 +10,9 @@ BIN    := $(VENV)/bin
 OUT    ?= out/paper
 FUZZ_EXAMPLES ?= 100000
 SOAK_TRIALS ?= 100000
-# pytest's worker processes (pytest-xdist): 0 runs the tests in one process (the default: three
-# tests that time DDS and the console's seat have failed under two workers on two cores); auto
-# runs one worker a core, in 0.6 of the time.
-TEST_WORKERS ?= 0
+# pytest's worker processes (pytest-xdist): one a core (auto), the tests held to pass with twice
+# as many (two suites side by side); 0 runs them in one process.
+TEST_WORKERS ?= auto
 
 .PHONY: demo robustness test docs fuzz soak ros-soak bench bench-ros bench-console ros-interop clean
 
