@@ -51,6 +51,7 @@ nav:
       - Physics world: physics.md
       - Vision in the loop: vision.md
       - ROS 2: ros.md
+      - Recordings: recordings.md
       - The remote console: console.md
       - Your robot: your-robot.md
       - Studies: studies.md
@@ -67,4 +68,5 @@ nav:
       - Physics world: reference/physics.md
       - ROS 2: reference/ros.md
       - The remote console: reference/console.md
+      - Recordings: reference/recording.md
       - Outputs and tools: reference/io.md

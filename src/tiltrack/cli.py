@@ -106,6 +106,29 @@ def _require_vision(what: str) -> None:
                              ) from exc
 
 
+def _require_recording(what: str) -> None:
+    try:
+        import mcap  # noqa: F401
+        import rosbags  # noqa: F401
+    except ImportError as exc:
+        raise ParameterError(f"{what}: needs the recording extra ({install_hint('recording')})"
+                             ) from exc
+
+
+def _both(first: Any, second: Any) -> Any:
+    """A frame sink that hands each frame to two, and closes the first (the video's)."""
+
+    class Both:
+        def __call__(self, info: Any) -> None:
+            first(info)
+            second(info)
+
+        def close(self) -> Any:
+            return first.close()
+
+    return Both()
+
+
 def _with_vision(scenario: Scenario, detector: str) -> Scenario:
     import dataclasses
 
@@ -254,7 +277,7 @@ def _console(scenario: Scenario, options: ConsoleOptions, then: Any = None) -> A
 
 def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
                    gif: Path | None = None, raw: bool = False, gif_seconds: float = 8.0,
-                   console: ConsoleOptions | None = None) -> int:
+                   console: ConsoleOptions | None = None, mcap: Path | None = None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -271,7 +294,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
     from tiltrack.progress import progress_bar
     from tiltrack.sim.result import RunInterrupted
 
-    sink = None
+    sink: Any = None
     if video is not None or gif is not None:
         flag = "--video" if video is not None else "--gif"
         _require_vision(flag)
@@ -284,6 +307,16 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
             if path is not None and not path.resolve().parent.is_dir():
                 raise ParameterError(f"{name}: no folder for {str(path)!r}")
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
+    frames = None
+    if mcap is not None:
+        _require_recording("--mcap")
+        if not mcap.resolve().parent.is_dir():
+            raise ParameterError(f"--mcap: no folder for {str(mcap)!r}")
+        if scenario.vision.detector != "none":  # frames exist: they are recorded too
+            from tiltrack.recording.run import FrameRecorder
+
+            frames = FrameRecorder(scenario.camera)
+            sink = frames if sink is None else _both(sink, frames)
     interrupted: RunInterrupted | None = None
     served, controller = (_console(scenario, console, sink) if console is not None
                           else (None, None))
@@ -311,9 +344,17 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
     if interrupted is not None:
         print(f"tiltrack: {interrupted}; writing what was simulated (summary.json: partial)",
               file=sys.stderr)
-    if sink is not None:
+    if sink is not None and hasattr(sink, "close"):
         for path in sink.close():
             print(f"wrote {path}")
+    if mcap is not None:
+        from tiltrack.io import write_file_atomically
+        from tiltrack.recording.mcap_file import write_mcap
+        from tiltrack.recording.run import run_messages, run_topics
+
+        write_file_atomically(mcap, lambda path: write_mcap(
+            path, run_topics(frames is not None), run_messages(data.result, frames)))
+        print(f"wrote {mcap}")
     figure = experiment.plot(data)
 
     def png(fig: Any) -> Any:
@@ -663,6 +704,8 @@ def _parser() -> argparse.ArgumentParser:
     _add_console_arguments(run)  # (--console runs at real time)
     run.add_argument("--raw", action="store_true",
                      help="the video without the overlay (a .avi replays exactly in `live`)")
+    run.add_argument("--mcap", type=Path, help="write the run as ROS 2 messages in an MCAP "
+                     "file (Foxglove, rosbags; the recording extra)")
     live = sub.add_parser("live", help="run the detector and the controller on a video source")
     live.add_argument("--source", required=True, help="a video file or a camera index")
     live.add_argument("--detector", required=True, choices=list(DETECTORS))
@@ -935,7 +978,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = _with_world(scenario, args.world)
             console = ConsoleOptions.of(args) if args.console else None
             return _run_and_write(scenario, args.out, args.video, args.gif, args.raw,
-                                  args.gif_seconds, console)
+                                  args.gif_seconds, console, args.mcap)
         elif args.command == "live":
             return _live(args)
         elif args.command == "vision":

@@ -64,6 +64,14 @@ try:  # the console extra; installed by `make test`
     MODULES += ["tiltrack.console.server"]
 except ImportError:
     pass
+try:  # the recording extra; installed by `make test`
+    import mcap  # noqa: F401
+    import rosbags  # noqa: F401
+
+    MODULES += ["tiltrack.recording.messages", "tiltrack.recording.mcap_file",
+                "tiltrack.recording.run"]
+except ImportError:
+    pass
 try:  # the ros extra; installed by `make test`
     import rclpy  # noqa: F401
 

@@ -1,0 +1,89 @@
+"""MCAP files of ROS 2 messages: the `mcap` library's writer, the messages' CDR and `ros2msg`
+schemas from `rosbags` (`tiltrack.recording.messages`).
+
+An MCAP file opens in Foxglove and PlotJuggler, and `ros2 bag`, `rosbags` and
+`mcap-ros2-support` read it without ROS installed. Each topic is one channel with the schema of
+its type; each message is logged at its time and published at the same time.
+"""
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from tiltrack.recording.messages import message_definition, serialize
+
+__all__ = ["McapRecorder", "write_mcap"]
+
+PROFILE = "ros2"
+"""The MCAP profile of ROS 2 recordings."""
+
+
+class McapRecorder:
+    """Writes messages of known topics into an open binary file as MCAP.
+
+    Parameters
+    ----------
+    stream : binary file
+        Written from its current position; the recorder neither opens nor closes it.
+    topics : mapping of str to str
+        Each topic's message type ('nav_msgs/msg/Odometry'): a channel each, registered
+        before the first message.
+    """
+
+    def __init__(self, stream: BinaryIO, topics: Mapping[str, str]) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self._writer = Writer(stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="tiltrack")
+        schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        for topic, typename in topics.items():
+            if typename not in schemas:
+                schemas[typename] = self._writer.register_schema(
+                    name=typename, encoding="ros2msg",
+                    data=message_definition(typename).encode())
+            self.channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="cdr", schema_id=schemas[typename])
+        self._sequence = 0
+
+    def write(self, log_time_ns: int, topic: str, message: Any) -> None:
+        """Log one message.
+
+        Parameters
+        ----------
+        log_time_ns : int
+            Its time [ns].
+        topic : str
+            One of the recorder's topics.
+        message : object
+            A `tiltrack.recording.messages.build` message of the topic's type.
+        """
+        self._sequence += 1
+        self._writer.add_message(channel_id=self.channels[topic], log_time=log_time_ns,
+                                 publish_time=log_time_ns, data=serialize(message),
+                                 sequence=self._sequence)
+
+    def finish(self) -> None:
+        """Write the summary and the footer (the file is complete only after it)."""
+        self._writer.finish()  # type: ignore[no-untyped-call]
+
+
+def write_mcap(path: str | Path, topics: Mapping[str, str],
+               messages: Iterable[tuple[int, str, Any]]) -> None:
+    """Write messages as one MCAP file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (the caller makes it atomic: `tiltrack.io.write_atomically`).
+    topics : mapping of str to str
+        Topic -> message type.
+    messages : iterable of (int, str, object)
+        (log time [ns], topic, message), in time order.
+
+    """
+    with Path(path).open("wb") as stream:
+        recorder = McapRecorder(stream, topics)
+        for log_time, topic, message in messages:
+            recorder.write(log_time, topic, message)
+        recorder.finish()

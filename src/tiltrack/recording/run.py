@@ -1,0 +1,261 @@
+"""A run as the ROS 2 messages a robot would have sent, each stamped at its time.
+
+The topics (`RUN_TOPICS`) are those of `tiltrack ros sim` and `tiltrack ros controller`, in
+REP 103's frames (`tiltrack.geometry`): the odometry the controller used and the truth's, the
+commands, the tilt joint, the box in whole pixels as a robot's detector sends it, the sub-pixel
+features the controller was given stamped at their capture, the diagnostics and a 3-D view.
+"""
+
+import heapq
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+from tiltrack.control.modes import MODE_NAMES
+from tiltrack.geometry import quaternion_from_yaw, ros_pose_from_paper
+from tiltrack.params import Camera
+from tiltrack.recording.messages import build, message_class, stamp
+from tiltrack.sensing import whole_pixel_box
+from tiltrack.sim.layout import COL
+from tiltrack.sim.result import SimulationResult
+
+__all__ = ["FRAME_TOPICS", "MARKER_POINTS", "RUN_TOPICS", "FrameRecorder", "run_messages",
+           "run_topics"]
+
+RUN_TOPICS: dict[str, str] = {
+    "/odom": "nav_msgs/msg/Odometry",
+    "/truth/odom": "nav_msgs/msg/Odometry",
+    "/cmd_vel": "geometry_msgs/msg/Twist",
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/target/roi": "sensor_msgs/msg/RegionOfInterest",
+    "/target/features": "geometry_msgs/msg/PointStamped",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/markers": "visualization_msgs/msg/MarkerArray",
+}
+"""A run's topics and their message types (frames add `FRAME_TOPICS`)."""
+
+FRAME_TOPICS: dict[str, str] = {
+    "/camera/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
+    "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
+}
+"""The camera's topics, where a run has frames."""
+
+JPEG_QUALITY = 90
+"""The recorded frames' JPEG quality (OpenCV's 0-100)."""
+
+MARKER_POINTS = 200
+"""Points a path marker holds at most: each marker message thins the path so far to these, so
+that the file grows linearly with the run, not with its square."""
+
+MARKER_RATE_HZ = 2.0
+"""How often the 3-D view is published [Hz of robot time]."""
+
+TILT_JOINT = "tilt_joint"  # the joint's name on /joint_states, as `ros sim` publishes it
+
+
+def _header(t: float, frame: str) -> Any:
+    return build("std_msgs/msg/Header", stamp=stamp(t), frame_id=frame)
+
+
+def _odometry(t: float, z: float, x: float, theta: float, v: float, w: float) -> Any:
+    # Its nested messages by their classes (fields in order): two a step, each of a dozen.
+    x_r, y_r, yaw = ros_pose_from_paper(z, x, theta)
+    q = quaternion_from_yaw(yaw)
+    cls = {name: message_class(f"geometry_msgs/msg/{name}") for name in
+           ("Point", "Quaternion", "Pose", "Vector3", "Twist", "PoseWithCovariance",
+            "TwistWithCovariance")}
+    pose = cls["Pose"](cls["Point"](float(x_r), float(y_r), 0.0),
+                       cls["Quaternion"](float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+    twist = cls["Twist"](cls["Vector3"](float(v), 0.0, 0.0), cls["Vector3"](0.0, 0.0, float(w)))
+    return message_class("nav_msgs/msg/Odometry")(
+        _header(t, "odom"), "base_link", cls["PoseWithCovariance"](pose, _NO_COVARIANCE),
+        cls["TwistWithCovariance"](twist, _NO_COVARIANCE))
+
+
+_NO_COVARIANCE = np.zeros(36)  # (read only by the serialiser: one array for every message)
+
+
+def _diagnostics(t: float, row: np.ndarray, desired: np.ndarray) -> Any:
+    pair = message_class("diagnostic_msgs/msg/KeyValue")  # (key, value)
+    mode = int(row[COL["mode"]])
+    errors = desired - row[COL["x_i"]:COL["d_x"] + 1]
+    values = {"mode": MODE_NAMES[mode], "status": str(int(row[COL["status"]])),
+              "si_px": f"{row[COL['si']]:.6g}", "det_b": f"{row[COL['det_b']]:.6g}",
+              "x_i_px": f"{row[COL['x_i_meas']]:.6g}", "y_i_px": f"{row[COL['y_i_meas']]:.6g}",
+              "d_x_px": f"{row[COL['d_x_meas']]:.6g}",
+              "x_e_px": f"{errors[0]:.6g}", "y_e_px": f"{errors[1]:.6g}",
+              "d_e_px": f"{errors[2]:.6g}", "noise_px": f"{row[COL['noise_px_est']]:.6g}"}
+    status = build("diagnostic_msgs/msg/DiagnosticStatus", level=0, name="tiltrack: tracking",
+                   message=MODE_NAMES[mode], hardware_id="tiltrack",
+                   values=[pair(k, v) for k, v in values.items()])
+    return build("diagnostic_msgs/msg/DiagnosticArray", header=_header(t, ""), status=[status])
+
+
+def _points(z: np.ndarray, x: np.ndarray, y: np.ndarray | float) -> list[Any]:
+    """World points (the paper's z, x and height y) as `geometry_msgs/Point`s in REP 103."""
+    x_r, y_r, _ = ros_pose_from_paper(np.asarray(z, float), np.asarray(x, float), 0.0)
+    point = message_class("geometry_msgs/msg/Point")  # (x, y, z)
+    return [point(a, b, c) for a, b, c in zip(np.atleast_1d(x_r).tolist(), np.atleast_1d(y_r).tolist(),
+                               np.broadcast_to(np.asarray(y, float), np.shape(x_r)).tolist(),
+                               strict=True)]
+
+
+def _thinned(rows: np.ndarray) -> np.ndarray:
+    """At most `MARKER_POINTS` of a path's rows, its first and last among them (evenly
+    spaced in steps)."""
+    if len(rows) <= MARKER_POINTS:
+        return rows
+    keep = np.unique(np.linspace(0, len(rows) - 1, MARKER_POINTS).round().astype(int))
+    thinned: np.ndarray = rows[keep]
+    return thinned
+
+
+def _markers(t: float, trace: np.ndarray, k: int) -> Any:
+    """The robot, the target and their paths up to step k, in the odom frame."""
+    header = _header(t, "odom")
+    colours = {"robot": (0.1, 0.4, 0.9), "target": (0.9, 0.3, 0.1)}
+
+    def colour(name: str) -> Any:
+        r, g, b = colours[name]
+        return build("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=1.0)
+
+    def marker(name: str, ident: int, kind: int, position: Any, scale: float,
+               points: list[Any] | None = None) -> Any:
+        pose = build("geometry_msgs/msg/Pose", position=position,
+                     orientation=build("geometry_msgs/msg/Quaternion", w=1.0))
+        return build("visualization_msgs/msg/Marker", header=header, ns=name, id=ident,
+                     type=kind, action=0, pose=pose, color=colour(name),
+                     scale=build("geometry_msgs/msg/Vector3", x=scale, y=scale, z=scale),
+                     points=points or [], frame_locked=False)
+
+    path = _thinned(trace[:k + 1])
+    robot = _points(path[:, COL["robot_z"]], path[:, COL["robot_x"]], 0.0)
+    target = _points(path[:, COL["target_z"]], path[:, COL["target_x"]],
+                     path[:, COL["target_y"]])
+    origin = build("geometry_msgs/msg/Point")
+    sphere, line = 2, 4  # visualization_msgs/Marker's SPHERE and LINE_STRIP
+    # The path's last point is the step's own: the spheres stand on it.
+    markers = [marker("robot", 0, sphere, robot[-1], 0.2),
+               marker("target", 0, sphere, target[-1], 0.12),
+               marker("robot", 1, line, origin, 0.02, robot),
+               marker("target", 1, line, origin, 0.02, target)]
+    return build("visualization_msgs/msg/MarkerArray", markers=markers)
+
+
+def run_topics(frames: bool) -> dict[str, str]:
+    """A run's topics and their types: `RUN_TOPICS`, and `FRAME_TOPICS` with frames.
+
+    Parameters
+    ----------
+    frames : bool
+
+    Returns
+    -------
+    dict
+    """
+    return RUN_TOPICS | (FRAME_TOPICS if frames else {})
+
+
+class FrameRecorder:
+    """A camera's sink (`tiltrack.vision.camera`) that keeps each frame as a JPEG, stamped.
+
+    Parameters
+    ----------
+    camera : Camera
+        The intrinsics its camera info gives.
+    """
+
+    def __init__(self, camera: Camera) -> None:
+        self.camera = camera
+        self.frames: list[tuple[float, bytes]] = []
+
+    def __call__(self, info: Any) -> None:
+        """Keep one frame (a `tiltrack.vision.camera.FrameInfo`)."""
+        import cv2
+
+        ok, jpeg = cv2.imencode(".jpg", info.frame, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if ok:
+            self.frames.append((float(info.t), jpeg.tobytes()))
+
+    def messages(self) -> Iterator[tuple[int, str, Any]]:
+        """Each frame's compressed image and camera info, in time order."""
+        cam = self.camera
+        k = np.array([cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0])
+        p = np.array([cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+        for t, jpeg in self.frames:
+            ns, header = round(t * 1e9), _header(t, "camera_optical")
+            yield ns, "/camera/image_raw/compressed", build(
+                "sensor_msgs/msg/CompressedImage", header=header, format="jpeg",
+                data=np.frombuffer(jpeg, np.uint8))
+            yield ns, "/camera/camera_info", build(
+                "sensor_msgs/msg/CameraInfo", header=header, height=cam.image_height,
+                width=cam.image_width, distortion_model="plumb_bob", d=np.zeros(5), k=k,
+                r=np.eye(3).ravel(), p=p)
+
+
+def run_messages(result: SimulationResult, frames: FrameRecorder | None = None
+                 ) -> Iterator[tuple[int, str, Any]]:
+    """The run's messages in time order: (log time [ns], topic, message).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run with a trace of every step (record stride 1).
+    frames : FrameRecorder, optional
+        Its camera's frames.
+
+    Yields
+    ------
+    tuple
+        Log time (the step's time, in nanoseconds), the topic (`run_topics`) and the message.
+    """
+    steps = _step_messages(result)
+    if frames is None:
+        yield from steps
+    else:
+        yield from heapq.merge(steps, frames.messages(), key=lambda m: m[0])
+
+
+def _step_messages(result: SimulationResult) -> Iterator[tuple[int, str, Any]]:
+    """The messages of each step of the trace (`RUN_TOPICS`)."""
+    sc = result.scenario
+    cam, sim = sc.camera, sc.simulation
+    trace = result.trace
+    desired = np.asarray(sc.controller.desired, float)
+    latency = sc.sensing.latency_frames
+    every = max(1, round(1.0 / (MARKER_RATE_HZ * sim.dt)))
+    for k, row in enumerate(trace):
+        t = float(row[COL["t"]])
+        ns = round(t * 1e9)
+        v, w, w_t = (float(c) for c in row[COL["v"]:COL["w_t"] + 1])
+        yield ns, "/odom", _odometry(t, row[COL["odom_z"]], row[COL["odom_x"]],
+                                     row[COL["odom_theta"]], v, w)
+        yield ns, "/truth/odom", _odometry(t, row[COL["robot_z"]], row[COL["robot_x"]],
+                                           row[COL["robot_theta"]], v, w)
+        yield ns, "/joint_states", build(
+            "sensor_msgs/msg/JointState", header=_header(t, "base_link"), name=[TILT_JOINT],
+            position=np.array([row[COL["tilt"]]]), velocity=np.array([w_t]))
+        features = row[COL["x_i_meas"]:COL["d_x_meas"] + 1]
+        seen = bool(np.all(np.isfinite(features)))
+        capture = max(0.0, t - latency * sim.dt)
+        # The features the controller was given, stamped at their frame's capture; NaN where
+        # none came.
+        yield ns, "/target/features", build(
+            "geometry_msgs/msg/PointStamped", header=_header(capture, "camera_optical"),
+            point=build("geometry_msgs/msg/Point", x=float(features[0]), y=float(features[1]),
+                        z=float(features[2])))
+        if seen:
+            box = whole_pixel_box(features, cam.cx, cam.cy, cam.fx, cam.fy, cam.image_width,
+                                  cam.image_height)
+            roi = build("sensor_msgs/msg/RegionOfInterest", x_offset=int(box[0]),
+                        y_offset=int(box[1]), width=int(box[2]), height=int(box[3]))
+        else:
+            roi = build("sensor_msgs/msg/RegionOfInterest")
+        yield ns, "/target/roi", roi
+        yield ns, "/cmd_vel", build(
+            "geometry_msgs/msg/Twist", linear=build("geometry_msgs/msg/Vector3", x=v),
+            angular=build("geometry_msgs/msg/Vector3", z=w))
+        yield ns, "/diagnostics", _diagnostics(t, row, desired)
+        if k % every == 0 or k == len(trace) - 1:
+            yield ns, "/markers", _markers(t, trace, k)
