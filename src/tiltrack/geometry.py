@@ -5,14 +5,20 @@ World frame: x to the left, y up, z forward (right-handed). The heading theta tu
 the optical axis.
 
 The conversions to ROS's REP 103 frames are here too (design notes, sec. 3): `ros_from_paper`,
-`paper_from_ros` and their pose, quaternion and optical-frame companions.
+`paper_from_ros` and their pose, quaternion and optical-frame companions; and a stamped pose
+history read at any time (`interpolate_history`: a frame's capture between two odometry
+messages).
 """
+
+import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "camera_from_optical",
+    "interpolate_history",
     "optical_from_camera",
     "paper_from_ros",
     "paper_pose_from_ros",
@@ -187,3 +193,49 @@ def camera_from_optical(points: ArrayLike) -> NDArray[np.float64]:
     ndarray, shape (..., 3)
     """
     return optical_from_camera(points)
+
+
+def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
+                        angle: int | None = None, extrapolate: bool = False
+                        ) -> tuple[float, ...]:
+    """A sampled signal at time t: linear between the samples around it, held beyond them (or
+    predicted past the newest along its last segment).
+
+    Parameters
+    ----------
+    history : sequence of (time, value, ...)
+        Samples in increasing time.
+    t : float
+        [s].
+    angle : int, optional
+        Index (among the values) of an angle, interpolated the short way round (a heading
+        that wraps from pi to -pi between two samples).
+    extrapolate : bool
+        Past the newest sample, continue its last segment's rate to t (a prediction) instead
+        of holding the newest value.
+
+    Returns
+    -------
+    tuple of float
+        The values (without the time).
+    """
+    if t >= history[-1][0]:
+        if extrapolate and len(history) >= 2 and t > history[-1][0] > history[-2][0]:
+            (t0, *a), (t1, *b) = history[-2], history[-1]
+            s = (t - t1) / (t1 - t0)
+            return tuple(x1 + s * (math.remainder(x1 - x0, 2 * math.pi) if j == angle
+                                   else x1 - x0)
+                         for j, (x0, x1) in enumerate(zip(a, b, strict=True)))
+        return tuple(history[-1][1:])
+    if t <= history[0][0]:
+        return tuple(history[0][1:])
+    # From the newest sample back: a capture is usually a frame or two old.
+    i = len(history) - 1
+    while history[i - 1][0] >= t:
+        i -= 1
+    (t0, *a), (t1, *b) = history[i - 1], history[i]
+    if t1 <= t0:
+        return tuple(b)
+    s = (t - t0) / (t1 - t0)
+    return tuple(x0 + s * (math.remainder(x1 - x0, 2 * math.pi) if j == angle else x1 - x0)
+                 for j, (x0, x1) in enumerate(zip(a, b, strict=True)))

@@ -11,7 +11,6 @@ from tests.conftest import require_extra
 
 require_extra("rclpy")
 
-from tiltrack.ros.controller_node import interpolate_history  # noqa: E402
 from tiltrack.ros.convert import (  # noqa: E402
     command_from_twist,
     features_from_roi,
@@ -84,12 +83,3 @@ def test_images_round_trip_in_three_encodings() -> None:
         frame_from_image(msg)
 
 
-def test_history_interpolates_between_samples_and_holds_beyond() -> None:
-    h = [(0.0, 1.0, 2.0, 3.1), (1.0, 2.0, 4.0, -3.1)]
-    assert interpolate_history(h, 2.0, angle=2) == (2.0, 4.0, -3.1)
-    assert interpolate_history(h, -1.0, angle=2) == (1.0, 2.0, 3.1)
-    assert interpolate_history(h, 0.5)[2] == pytest.approx(0.0)  # no angle: plain linear
-    mid = interpolate_history(h, 0.5, angle=2)
-    assert mid[:2] == (1.5, 3.0)
-    # The heading goes the short way round through pi, not back through 0.
-    assert math.isclose(mid[2], 3.1 + 0.5 * (2 * math.pi - 6.2))

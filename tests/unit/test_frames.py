@@ -1,15 +1,18 @@
 """Paper <-> REP 103 frame conversions (design notes, sec. 3): round trips both ways, a hand
-case, handedness, motion and the optical frame's pinhole projection."""
+case, handedness, motion and the optical frame's pinhole projection; a stamped history read
+between its samples."""
 
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from tiltrack.geometry import (
     camera_from_optical,
+    interpolate_history,
     optical_from_camera,
     paper_from_ros,
     paper_pose_from_ros,
@@ -94,3 +97,14 @@ def test_optical_frame_projects_with_the_plain_pinhole(p: np.ndarray) -> None:
     u, v = pixel_from_features(x_i, y_i, cx, cy)
     assert np.allclose(u, u_ref) and np.allclose(v, v_ref)
     assert np.array_equal(camera_from_optical(o), p)
+
+
+def test_history_interpolates_between_samples_and_holds_beyond() -> None:
+    h = [(0.0, 1.0, 2.0, 3.1), (1.0, 2.0, 4.0, -3.1)]
+    assert interpolate_history(h, 2.0, angle=2) == (2.0, 4.0, -3.1)
+    assert interpolate_history(h, -1.0, angle=2) == (1.0, 2.0, 3.1)
+    assert interpolate_history(h, 0.5)[2] == pytest.approx(0.0)  # no angle: plain linear
+    mid = interpolate_history(h, 0.5, angle=2)
+    assert mid[:2] == (1.5, 3.0)
+    # The heading goes the short way round through pi, not back through 0.
+    assert math.isclose(mid[2], 3.1 + 0.5 * (2 * math.pi - 6.2))

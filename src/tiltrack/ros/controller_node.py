@@ -38,7 +38,7 @@ sensor drivers publish them, or reliable (`input_reliability`, read only after s
 import math
 import time
 from collections import deque
-from collections.abc import Collection, Sequence
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -69,7 +69,7 @@ from tiltrack.control.settings import (
     parameter_values,
     with_robot_defaults,
 )
-from tiltrack.geometry import ros_from_paper
+from tiltrack.geometry import interpolate_history, ros_from_paper
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
     features_from_box,
@@ -84,7 +84,7 @@ from tiltrack.ros.convert import (
     twist_stamped_message,
 )
 
-__all__ = ["ControllerNode", "input_qos", "interpolate_history"]
+__all__ = ["ControllerNode", "input_qos"]
 
 
 def input_qos(reliability: str) -> QoSProfile:
@@ -152,52 +152,6 @@ _DESCRIPTIONS = {
         "max_wheel_accel": "wheel acceleration limit on cmd_vel [m/s^2] (.inf: none)",
     }.items()
 }
-
-
-def interpolate_history(history: Sequence[tuple[float, ...]], t: float,
-                        angle: int | None = None, extrapolate: bool = False
-                        ) -> tuple[float, ...]:
-    """A sampled signal at time t: linear between the samples around it, held beyond them (or
-    predicted past the newest along its last segment).
-
-    Parameters
-    ----------
-    history : sequence of (time, value, ...)
-        Samples in increasing time.
-    t : float
-        [s].
-    angle : int, optional
-        Index (among the values) of an angle, interpolated the short way round (a heading
-        that wraps from pi to -pi between two samples).
-    extrapolate : bool
-        Past the newest sample, continue its last segment's rate to t (a prediction) instead
-        of holding the newest value.
-
-    Returns
-    -------
-    tuple of float
-        The values (without the time).
-    """
-    if t >= history[-1][0]:
-        if extrapolate and len(history) >= 2 and t > history[-1][0] > history[-2][0]:
-            (t0, *a), (t1, *b) = history[-2], history[-1]
-            s = (t - t1) / (t1 - t0)
-            return tuple(x1 + s * (math.remainder(x1 - x0, 2 * math.pi) if j == angle
-                                   else x1 - x0)
-                         for j, (x0, x1) in enumerate(zip(a, b, strict=True)))
-        return tuple(history[-1][1:])
-    if t <= history[0][0]:
-        return tuple(history[0][1:])
-    # From the newest sample back: a capture is usually a frame or two old.
-    i = len(history) - 1
-    while history[i - 1][0] >= t:
-        i -= 1
-    (t0, *a), (t1, *b) = history[i - 1], history[i]
-    if t1 <= t0:
-        return tuple(b)
-    s = (t - t0) / (t1 - t0)
-    return tuple(x0 + s * (math.remainder(x1 - x0, 2 * math.pi) if j == angle else x1 - x0)
-                 for j, (x0, x1) in enumerate(zip(a, b, strict=True)))
 
 
 class ControllerNode(Node):
