@@ -350,10 +350,13 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
     if mcap is not None:
         from tiltrack.io import write_file_atomically
         from tiltrack.recording.mcap_file import write_mcap
+        from tiltrack.recording.replay import SCENARIO_METADATA
         from tiltrack.recording.run import run_messages, run_topics
+        from tiltrack.scenario import scenario_to_toml
 
         write_file_atomically(mcap, lambda path: write_mcap(
-            path, run_topics(frames is not None), run_messages(data.result, frames)))
+            path, run_topics(frames is not None), run_messages(data.result, frames),
+            {SCENARIO_METADATA: {"scenario": scenario_to_toml(scenario)}}))
         print(f"wrote {mcap}")
     figure = experiment.plot(data)
 
@@ -469,7 +472,59 @@ def _calibrate(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}")
 
 
+def _replay(args: argparse.Namespace) -> int:
+    """`live --source RECORDING`: the recording's detections through the controller."""
+    _require_recording("--source RECORDING")
+    from tiltrack.io import text_writer, write_atomically
+    from tiltrack.params import Scenario as ScenarioType
+    from tiltrack.recording.replay import DEFAULT_TOPICS, REPLAY_COLUMNS, read_scenario, replay
+
+    if args.features_topic and args.box_topic:
+        raise ParameterError("--features-topic, --box-topic: give one of them")
+    if not (args.features_topic or args.box_topic):
+        raise ParameterError("--source RECORDING: give --features-topic or --box-topic "
+                             "(a recording's images are not replayed yet)")
+    topics: dict[str, str] = {}
+    for item in args.topic:
+        role, _, name = item.partition("=")
+        if role not in ("odom", "joint_states", "cmd_vel") or not name.startswith("/"):
+            raise ParameterError(f"--topic: expected odom|joint_states|cmd_vel=/TOPIC "
+                                 f"(got {item!r})")
+        topics[role] = name
+    source = "features" if args.features_topic else "box"
+    topics[source] = args.features_topic or args.box_topic
+    scenario = (_resolve(args.scenario) if args.scenario else read_scenario(args.source)
+                or ScenarioType())
+    done = replay(args.source, scenario, source, topics)
+    buffer = io.StringIO()
+    np.savetxt(buffer, done.commands, delimiter=",", header=",".join(REPLAY_COLUMNS),
+               comments="", fmt="%.17g")
+    write_atomically(args.out, {"commands.csv": text_writer(buffer.getvalue())})
+    what = {"features": "stamped features", "box": "boxes"}[source]
+    line = (f"replay: {len(done.commands)} steps from the {what} on {topics[source]}, the "
+            f"controller of {scenario.name!r}")
+    if done.skipped:
+        line += f" ({done.skipped} detections before the first odometry and tilt skipped)"
+    answered = np.isfinite(done["recorded_v"])
+    if answered.any():
+        dv = np.max(np.abs(done["v"] - done["recorded_v"])[answered])
+        dw = np.max(np.abs(done["w"] - done["recorded_w"])[answered])
+        line += (f"; against the recorded {topics.get('cmd_vel', DEFAULT_TOPICS['cmd_vel'])} "
+                 f"({answered.sum()} steps): max |dv| {dv:.3g} m/s, max |dw| {dw:.3g} rad/s")
+    print(f"{line}; wrote {args.out / 'commands.csv'}")
+    return 0
+
+
 def _live(args: argparse.Namespace) -> int:
+    from tiltrack.recording.replay import is_recording
+
+    if is_recording(args.source):
+        return _replay(args)
+    if args.features_topic or args.box_topic or args.topic:
+        raise ParameterError("--features-topic, --box-topic, --topic: for a recording only "
+                             "(an MCAP file or a rosbag2 folder)")
+    if args.detector is None:
+        raise ParameterError("--detector: needed for a video or a camera")
     _require_vision("live")
     from tiltrack.io import text_writer, write_atomically
     from tiltrack.params import Scenario as ScenarioType
@@ -707,8 +762,16 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--mcap", type=Path, help="write the run as ROS 2 messages in an MCAP "
                      "file (Foxglove, rosbags; the recording extra)")
     live = sub.add_parser("live", help="run the detector and the controller on a video source")
-    live.add_argument("--source", required=True, help="a video file or a camera index")
-    live.add_argument("--detector", required=True, choices=list(DETECTORS))
+    live.add_argument("--source", required=True, help="a video file, a camera index, or a "
+                      "recording (an MCAP file or a rosbag2 folder) to replay")
+    live.add_argument("--detector", choices=list(DETECTORS),
+                      help="the detector (needed for a video or a camera)")
+    live.add_argument("--features-topic", help="replay a recording's stamped features "
+                      "(geometry_msgs/PointStamped) from this topic")
+    live.add_argument("--box-topic", help="replay a recording's boxes "
+                      "(sensor_msgs/RegionOfInterest) from this topic")
+    live.add_argument("--topic", action="append", default=[], metavar="ROLE=NAME",
+                      help="a recording's topic for a role: odom, joint_states, cmd_vel")
     live.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML)")
     live.add_argument("--scenario", help="scenario file or built-in name for the controller, "
                       "the camera and the initial pose (default: the defaults)")

@@ -28,13 +28,18 @@ class McapRecorder:
     topics : mapping of str to str
         Each topic's message type ('nav_msgs/msg/Odometry'): a channel each, registered
         before the first message.
+    metadata : mapping of str to mapping, optional
+        MCAP metadata records: name -> {key: text} (a run's scenario).
     """
 
-    def __init__(self, stream: BinaryIO, topics: Mapping[str, str]) -> None:
+    def __init__(self, stream: BinaryIO, topics: Mapping[str, str],
+                 metadata: Mapping[str, Mapping[str, str]] | None = None) -> None:
         from mcap.writer import CompressionType, Writer
 
         self._writer = Writer(stream, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="tiltrack")
+        for name, record in (metadata or {}).items():
+            self._writer.add_metadata(name, dict(record))
         schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         for topic, typename in topics.items():
@@ -69,7 +74,8 @@ class McapRecorder:
 
 
 def write_mcap(path: str | Path, topics: Mapping[str, str],
-               messages: Iterable[tuple[int, str, Any]]) -> None:
+               messages: Iterable[tuple[int, str, Any]],
+               metadata: Mapping[str, Mapping[str, str]] | None = None) -> None:
     """Write messages as one MCAP file.
 
     Parameters
@@ -80,10 +86,11 @@ def write_mcap(path: str | Path, topics: Mapping[str, str],
         Topic -> message type.
     messages : iterable of (int, str, object)
         (log time [ns], topic, message), in time order.
-
+    metadata : mapping of str to mapping, optional
+        MCAP metadata records (`McapRecorder`).
     """
     with Path(path).open("wb") as stream:
-        recorder = McapRecorder(stream, topics)
+        recorder = McapRecorder(stream, topics, metadata)
         for log_time, topic, message in messages:
             recorder.write(log_time, topic, message)
         recorder.finish()

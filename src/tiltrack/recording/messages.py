@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TYPESTORE", "build", "message_class", "message_definition", "serialize", "stamp"]
+__all__ = ["TYPESTORE", "build", "message_class", "message_definition", "serialize", "stamp",
+           "typestore"]
 
 # The type store of the ROS 2 distribution the nodes' wheels are (`rosbags.typesys.Stores`).
 TYPESTORE = "ROS2_KILTED"
@@ -24,7 +25,13 @@ _NUMPY = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8,
 
 
 @cache
-def _store() -> Any:
+def typestore() -> Any:
+    """The `rosbags` type store of `TYPESTORE`: the types' definitions and serialisers.
+
+    Returns
+    -------
+    rosbags.typesys.store.Typestore
+    """
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(getattr(Stores, TYPESTORE))
@@ -55,7 +62,7 @@ def _zero_factory(node: tuple[Any, Any]) -> Callable[[], Any]:
 def _layout(typename: str) -> tuple[Any, tuple[str, ...], frozenset[str],
                                     tuple[Callable[[], Any], ...]]:
     """A type's class, its fields in order and what makes each one's zero."""
-    store = _store()
+    store = typestore()
     definitions = store.fielddefs[typename][1]
     names = tuple(name for name, _ in definitions)
     return (store.types[typename], names, frozenset(names),
@@ -134,7 +141,7 @@ def serialize(message: Any) -> bytes:
     -------
     bytes
     """
-    return bytes(_store().serialize_cdr(message, message.__msgtype__))
+    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
 
 
 @cache
@@ -149,10 +156,10 @@ def message_definition(typename: str) -> str:
     -------
     str
     """
-    text: str = _store().generate_msgdef(typename, ros_version=2)[0]
+    text: str = typestore().generate_msgdef(typename, ros_version=2)[0]
     return text
 
 
 def fields_of(message: Any) -> Mapping[str, Any]:
     """A message's fields by name (for reading one back)."""
-    return {name: getattr(message, name) for name, _ in _store().fielddefs[message.__msgtype__][1]}
+    return {name: getattr(message, name) for name, _ in typestore().fielddefs[message.__msgtype__][1]}

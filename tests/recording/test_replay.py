@@ -1,0 +1,219 @@
+"""`live --source RECORDING`: a recording's detections through the controller, in recorded time,
+with the odometry and the tilt at each capture. A run's recording replayed gives the run's
+commands again; a bag written by rosbags' own writer (not the project's) is read the same way;
+a bad recording is refused in one line."""
+
+import csv
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import require_extra, with_simulation
+
+require_extra("mcap")
+require_extra("rosbags")
+
+from tiltrack.recording.replay import REPLAY_COLUMNS, is_recording  # noqa: E402
+from tiltrack.scenario import load_builtin, scenario_to_toml  # noqa: E402
+
+
+def _tiltrack(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tiltrack.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def _csv(path: Path) -> dict[str, np.ndarray]:
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return {name: np.array([float(row[name]) for row in rows]) for name in rows[0]}
+
+
+def _recorded(folder: Path, whole_pixel: bool) -> tuple[Path, dict[str, np.ndarray]]:
+    """`tiltrack run` of 30 s of `noisy` with --mcap: the recording and the run's trace."""
+    scenario = with_simulation(load_builtin("noisy"), duration=30.0)
+    text = scenario_to_toml(scenario)
+    if whole_pixel:
+        text, count = re.subn(r"whole_pixel_box = false", "whole_pixel_box = true", text)
+        assert count == 1
+    (folder / "run.toml").write_text(text)
+    done = _tiltrack("run", str(folder / "run.toml"), "--out", str(folder / "run"), "--mcap",
+                     str(folder / "run.mcap"))
+    assert done.returncode == 0, done.stderr
+    return folder / "run.mcap", _csv(folder / "run" / "trace.csv")
+
+
+@pytest.fixture(scope="module")
+def sub_pixel(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, np.ndarray]]:
+    return _recorded(tmp_path_factory.mktemp("sub_pixel"), whole_pixel=False)
+
+
+def _replayed(tmp_path: Path, recording: Path, *options: str) -> dict[str, np.ndarray]:
+    done = _tiltrack("live", "--source", str(recording), *options, "--out",
+                     str(tmp_path / "replay"))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("replay: 900 steps"), done.stdout
+    commands = _csv(tmp_path / "replay" / "commands.csv")
+    assert tuple(commands) == REPLAY_COLUMNS
+    return commands
+
+
+def test_a_runs_features_replayed_give_its_commands_again(
+        sub_pixel: tuple[Path, dict[str, np.ndarray]], tmp_path: Path) -> None:
+    # The features, their capture stamps and the odometry and tilt the controller saw are
+    # recorded; the same controller (the scenario the recording carries) answers the same.
+    recording, trace = sub_pixel
+    replay = _replayed(tmp_path, recording, "--features-topic", "/target/features")
+    for name in ("v", "w", "w_t"):
+        np.testing.assert_allclose(replay[name], trace[name], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(replay["mode"], trace["mode"])
+    np.testing.assert_allclose(replay["x_i_meas"], trace["x_i_meas"], rtol=1e-11)
+    # And the recorded cmd_vel is set beside each step's command: the same, to the last bits.
+    assert np.max(np.abs(replay["v"] - replay["recorded_v"])) < 1e-12
+
+
+def test_boxes_carry_whole_pixels_and_replay_a_whole_pixel_run(
+        sub_pixel: tuple[Path, dict[str, np.ndarray]], tmp_path: Path) -> None:
+    # Whole-pixel boxes cannot carry noisy's sub-pixel features: replayed, they give other
+    # commands; a run that measures whole pixels itself gets its commands again from them.
+    recording, trace = sub_pixel
+    coarse = _replayed(tmp_path / "sub", recording, "--box-topic", "/target/roi")
+    assert np.max(np.abs(coarse["v"] - trace["v"])) > 1e-3
+    whole, whole_trace = _recorded(tmp_path, whole_pixel=True)
+    boxes = _replayed(tmp_path / "whole", whole, "--box-topic", "/target/roi")
+    for name in ("v", "w", "w_t"):
+        np.testing.assert_allclose(boxes[name], whole_trace[name], rtol=0, atol=1e-9)
+
+
+LAG = 0.01  # the features logged after their step's odometry, as a detector's come
+
+
+def test_a_bag_written_elsewhere_is_replayed_at_its_own_rates(tmp_path: Path) -> None:
+    # A rosbag2 folder (sqlite3) and an MCAP bag written by rosbags' own writer and type store,
+    # not by the project's writer: the odometry at 50 Hz and the tilt at 100 Hz, stamped apart
+    # from the 30 Hz features. Replayed, the controller gets the run's odometry and tilt at
+    # each capture to within the interpolation between the samples, and answers as the run did.
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from tiltrack.sim import simulate
+    from tiltrack.sim.layout import COL
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    scenario = with_simulation(load_builtin("noisy"), duration=20.0)
+    result = simulate(scenario)
+    trace, dt = result.trace, scenario.simulation.dt
+    t_run = trace[:, COL["t"]]
+    latency = scenario.sensing.latency_frames * dt
+
+    def stamp(t: float) -> object:
+        ns = round(t * 1e9)
+        return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+    def header(t: float, frame: str) -> object:
+        return T["std_msgs/msg/Header"](stamp=stamp(t), frame_id=frame)
+
+    def at(t: float, name: str) -> float:  # the run's signal between its steps
+        return float(np.interp(t, t_run, trace[:, COL[name]]))
+
+    messages: list[tuple[int, str, str, object]] = []
+    for t in np.arange(0.0, t_run[-1] + 1e-9, 0.02):  # odometry at 50 Hz
+        yaw = at(t, "odom_theta")
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=at(t, "odom_z"), y=at(t, "odom_x"), z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(yaw / 2),
+                                                          w=np.cos(yaw / 2)))
+        twist = T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+                                             angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0))
+        odom = T["nav_msgs/msg/Odometry"](
+            header=header(t, "odom"), child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist,
+                                                              covariance=np.zeros(36)))
+        messages.append((round(t * 1e9), "/robot/odom", "nav_msgs/msg/Odometry", odom))
+    for t in np.arange(0.005, t_run[-1] + 1e-9, 0.01):  # the tilt at 100 Hz, off the grid
+        joints = T["sensor_msgs/msg/JointState"](
+            header=header(t, "base_link"), name=["pan_joint", "tilt_joint"],
+            position=np.array([0.0, at(t, "tilt")]), velocity=np.zeros(2), effort=np.zeros(0))
+        messages.append((round(t * 1e9), "/robot/joint_states", "sensor_msgs/msg/JointState",
+                         joints))
+    for k, t in enumerate(t_run):  # the features the run's controller was given
+        f = trace[k, COL["x_i_meas"]:COL["d_x_meas"] + 1]
+        point = T["geometry_msgs/msg/PointStamped"](
+            header=header(max(0.0, t - latency), "camera_optical"),
+            point=T["geometry_msgs/msg/Point"](x=f[0], y=f[1], z=f[2]))
+        messages.append((round((t + LAG) * 1e9), "/target/features",
+                         "geometry_msgs/msg/PointStamped", point))
+    messages.sort(key=lambda m: m[0])
+    (tmp_path / "noisy.toml").write_text(scenario_to_toml(scenario))
+    for plugin, name in ((StoragePlugin.SQLITE3, "bag_sqlite3"), (StoragePlugin.MCAP,
+                                                                  "bag_mcap")):
+        bag = tmp_path / name
+        with Writer(bag, version=8, storage_plugin=plugin) as writer:
+            kinds = {topic: kind for _, topic, kind, _ in messages}
+            connections = {topic: writer.add_connection(topic, kind, typestore=store)
+                           for topic, kind in kinds.items()}
+            for log_time, topic, kind, message in messages:
+                writer.write(connections[topic], log_time, store.serialize_cdr(message, kind))
+        assert is_recording(bag)
+        done = _tiltrack("live", "--source", str(bag), "--features-topic", "/target/features",
+                         "--topic", "odom=/robot/odom", "--topic", "joint_states=/robot/joint_states",
+                         "--scenario", str(tmp_path / "noisy.toml"), "--out",
+                         str(tmp_path / f"{name}_out"))
+        assert done.returncode == 0, done.stderr
+        replay = _csv(tmp_path / f"{name}_out" / "commands.csv")
+        assert len(replay["t"]) == len(t_run)
+        np.testing.assert_allclose(replay["t"], t_run + LAG, atol=1e-9)
+        # The odometry and the tilt come between their samples (linear over 20 and 10 ms): the
+        # modes are the run's, the commands within a hundredth of theirs. Measured: at most
+        # 0.0059 m/s, 0.0008 and 0.0029 rad/s (of up to 0.71 m/s, 0.15 and 0.16 rad/s), 0.0006
+        # m/s and 0.0003 rad/s RMS: the replay steps 10 ms after the run, its prediction 10 ms
+        # longer and its newest odometry up to 20 ms old.
+        np.testing.assert_array_equal(replay["mode"], trace[:, COL["mode"]])
+        for column, worst, rms in (("v", 0.01, 1e-3), ("w", 0.002, 5e-4),
+                                   ("w_t", 0.005, 5e-4)):
+            error = np.abs(replay[column] - trace[:, COL[column]])
+            assert np.max(error) < worst and np.sqrt(np.mean(error**2)) < rms, (name, column)
+        assert np.all(np.isnan(replay["recorded_v"]))  # no cmd_vel in this bag
+
+
+@pytest.mark.parametrize(("make", "options", "says"), [
+    (lambda good, path: path.write_bytes(good.read_bytes()[:50_000]),
+     ("--features-topic", "/target/features"), "--source: not a readable recording"),
+    (lambda good, path: path.write_bytes(b"not an mcap file"),
+     ("--features-topic", "/target/features"), "--source: not a readable recording"),
+    (lambda good, path: path.write_bytes(good.read_bytes()),
+     ("--features-topic", "/cmd_vel"),
+     "--features-topic /cmd_vel: a geometry_msgs/msg/Twist, expected geometry_msgs/msg/PointStamped"),
+    (lambda good, path: path.write_bytes(good.read_bytes()),
+     ("--box-topic", "/camera/image_raw"), "--source: no box messages on /camera/image_raw"),
+    (lambda good, path: path.write_bytes(good.read_bytes()),
+     ("--features-topic", "/target/features", "--topic", "odom=/none"),
+     "--source: no odom before any of the 900 detections on /target/features"),
+    (lambda good, path: path.write_bytes(good.read_bytes()), (),
+     "--source RECORDING: give --features-topic or --box-topic"),
+    (lambda good, path: None, ("--features-topic", "/target/features"),
+     "--source: no such file or folder"),
+])
+def test_a_bad_recording_is_refused_in_one_line_and_nothing_is_written(
+        sub_pixel: tuple[Path, dict[str, np.ndarray]], tmp_path: Path, make: object,
+        options: tuple[str, ...], says: str) -> None:
+    bad = tmp_path / "bad.mcap"
+    make(sub_pixel[0], bad)  # type: ignore[operator]
+    done = _tiltrack("live", "--source", str(bad), *options, "--out", str(tmp_path / "out"))
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and says in done.stderr, done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_what_names_a_recording(tmp_path: Path) -> None:
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    assert is_recording("run.mcap") and is_recording("bag_0.db3")
+    assert is_recording(tmp_path / "bag") and not is_recording(tmp_path / "folder")
+    assert not is_recording("clip.mp4") and not is_recording("0")
