@@ -69,7 +69,7 @@ try:  # the recording extra; installed by `make test`
     import rosbags  # noqa: F401
 
     MODULES += ["tiltrack.recording.messages", "tiltrack.recording.mcap_file",
-                "tiltrack.recording.run"]
+                "tiltrack.recording.run", "tiltrack.recording.replay"]
 except ImportError:
     pass
 try:  # the ros extra; installed by `make test`

@@ -6,4 +6,6 @@ without ROS installed.
   (`ros2msg` schemas) by `rosbags`' type store.
 - `tiltrack.recording.mcap_file`: the MCAP writer (the `mcap` library's).
 - `tiltrack.recording.run`: a simulated run's messages, topic by topic (`tiltrack run --mcap`).
+- `tiltrack.recording.replay`: a recording (an MCAP file, a rosbag2 folder) replayed through the
+  controller (`tiltrack live --source RECORDING`).
 """
