@@ -131,6 +131,13 @@ def test_the_messages_hold_the_trace(noisy_run: tuple[Path, dict[str, np.ndarray
     np.testing.assert_array_equal(boxes[~seen], 0.0)
     np.testing.assert_array_equal(boxes[seen], whole_pixel_box(
         features[seen], cam.cx, cam.cy, cam.fx, cam.fy, cam.image_width, cam.image_height))
+    # The image errors of eq. 6, of the true features (trace.csv's features, to 12 digits of
+    # up to a hundred pixels, less the set point: to 1e-9 px).
+    desired = np.asarray(scenario.controller.desired)
+    for axis, name, index in zip("xyz", ("x_i", "y_i", "d_x"), range(3), strict=True):
+        np.testing.assert_allclose(
+            column("/target/errors", lambda m, a=axis: getattr(m.point, a)),
+            desired[index] - trace[name], rtol=0, atol=1e-9)
     # The diagnostics: the mode and the SI of each step.
     values = [{kv.key: kv.value for kv in m.status[0].values} for _, _, m in read["/diagnostics"]]
     assert [v["mode"] for v in values] == [MODE_NAMES[int(k)] for k in trace["mode"]]
@@ -160,8 +167,8 @@ def test_a_recording_grows_linearly_with_the_run(tmp_path: Path) -> None:
         result = simulate(with_simulation(load_builtin("noisy"), duration=seconds))
         write_mcap(tmp_path / f"{seconds:g}.mcap", RUN_TOPICS, run_messages(result))
         sizes.append((tmp_path / f"{seconds:g}.mcap").stat().st_size)
-    # Each doubling of the run about doubles the file (measured 2.17 and 2.26: a longer path's
-    # thinned points compress a little less), where paths kept whole give 2.75 and 3.78.
+    # Each doubling of the run about doubles the file (measured 2.15 and 2.25: a longer path's
+    # thinned points compress a little less), where paths kept whole give 2.67 and 3.73.
     assert 1.8 < sizes[1] / sizes[0] < 2.45 and 1.8 < sizes[2] / sizes[1] < 2.45, sizes
 
 

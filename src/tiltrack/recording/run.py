@@ -30,6 +30,7 @@ RUN_TOPICS: dict[str, str] = {
     "/joint_states": "sensor_msgs/msg/JointState",
     "/target/roi": "sensor_msgs/msg/RegionOfInterest",
     "/target/features": "geometry_msgs/msg/PointStamped",
+    "/target/errors": "geometry_msgs/msg/PointStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/markers": "visualization_msgs/msg/MarkerArray",
 }
@@ -253,6 +254,13 @@ def _step_messages(result: SimulationResult) -> Iterator[tuple[int, str, Any]]:
         else:
             roi = build("sensor_msgs/msg/RegionOfInterest")
         yield ns, "/target/roi", roi
+        # The image errors of eq. 6 at the step (x = x_e, y = y_e, z = d_e [px]): numbers a plot
+        # reads.
+        errors = desired - row[COL["x_i"]:COL["d_x"] + 1]
+        yield ns, "/target/errors", build(
+            "geometry_msgs/msg/PointStamped", header=_header(t, "camera_optical"),
+            point=build("geometry_msgs/msg/Point", x=float(errors[0]), y=float(errors[1]),
+                        z=float(errors[2])))
         yield ns, "/cmd_vel", build(
             "geometry_msgs/msg/Twist", linear=build("geometry_msgs/msg/Vector3", x=v),
             angular=build("geometry_msgs/msg/Vector3", z=w))
