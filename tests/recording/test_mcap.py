@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import itertools
 import math
+import re
 import subprocess
 import sys
 from collections import defaultdict
@@ -206,6 +207,44 @@ def test_frames_are_recorded_as_jpeg_with_their_camera_info(tmp_path: Path) -> N
     assert found is not None
     np.testing.assert_allclose(features_from_detection(found, cam.cx, cam.cy),
                                result.features[30], atol=1.0)
+
+
+LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "tiltrack-layout.json"
+
+
+def _layout_topics(node: object) -> set[str]:
+    """The topics a Foxglove layout names: in its message paths ('/cmd_vel.linear.x'), its
+    image topics and its 3-D panel's topic settings."""
+    found: set[str] = set()
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if isinstance(key, str) and key.startswith("/"):
+                found.add(key)
+            found |= _layout_topics(value)
+    elif isinstance(node, list):
+        for value in node:
+            found |= _layout_topics(value)
+    elif isinstance(node, str) and node.startswith("/"):
+        found.add(re.split(r"[.\[{]", node, maxsplit=1)[0])
+    return found
+
+
+def test_the_foxglove_layout_names_only_topics_a_run_records(tmp_path: Path) -> None:
+    import json
+
+    layout = json.loads(LAYOUT.read_text())
+    panels = set(layout["configById"])
+    assert {p.split("!")[0] for p in panels} == {"Image", "Plot", "3D", "StateTransitions"}
+
+    def leaves(node: object) -> set[str]:
+        return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(
+            node["second"])  # type: ignore[index]
+
+    assert leaves(layout["layout"]) == panels  # every panel placed, none missing
+    named = _layout_topics(layout["configById"])
+    assert {"/camera/image_raw/compressed", "/target/errors", "/cmd_vel", "/markers",
+            "/diagnostics"} <= named
+    assert named <= set(run_topics(True)), named - set(run_topics(True))
 
 
 def test_a_bad_mcap_path_is_refused_in_one_line_before_the_run(tmp_path: Path) -> None:
