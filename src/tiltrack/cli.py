@@ -481,28 +481,33 @@ def _replay(args: argparse.Namespace) -> int:
 
     if args.features_topic and args.box_topic:
         raise ParameterError("--features-topic, --box-topic: give one of them")
-    if not (args.features_topic or args.box_topic):
-        raise ParameterError("--source RECORDING: give --features-topic or --box-topic "
-                             "(a recording's images are not replayed yet)")
     topics: dict[str, str] = {}
     for item in args.topic:
         role, _, name = item.partition("=")
-        if role not in ("odom", "joint_states", "cmd_vel") or not name.startswith("/"):
-            raise ParameterError(f"--topic: expected odom|joint_states|cmd_vel=/TOPIC "
+        if role not in ("image", "odom", "joint_states", "cmd_vel") or not name.startswith("/"):
+            raise ParameterError(f"--topic: expected image|odom|joint_states|cmd_vel=/TOPIC "
                                  f"(got {item!r})")
         topics[role] = name
-    source = "features" if args.features_topic else "box"
-    topics[source] = args.features_topic or args.box_topic
+    source = "features" if args.features_topic else "box" if args.box_topic else "image"
+    if source == "image":
+        if args.detector is None:
+            raise ParameterError("--source RECORDING: give --detector (its images), "
+                                 "--features-topic or --box-topic")
+        _require_vision("--detector")
+    else:
+        topics[source] = args.features_topic or args.box_topic
     scenario = (_resolve(args.scenario) if args.scenario else read_scenario(args.source)
                 or ScenarioType())
-    done = replay(args.source, scenario, source, topics)
+    done = replay(args.source, scenario, source, topics, detector=args.detector)
     buffer = io.StringIO()
     np.savetxt(buffer, done.commands, delimiter=",", header=",".join(REPLAY_COLUMNS),
                comments="", fmt="%.17g")
     write_atomically(args.out, {"commands.csv": text_writer(buffer.getvalue())})
-    what = {"features": "stamped features", "box": "boxes"}[source]
-    line = (f"replay: {len(done.commands)} steps from the {what} on {topics[source]}, the "
-            f"controller of {scenario.name!r}")
+    what = {"features": "stamped features", "box": "boxes",
+            "image": f"frames ({args.detector})"}[source]
+    line = (f"replay: {len(done.commands)} steps from the {what} on "
+            f"{topics.get(source, DEFAULT_TOPICS[source])}, the controller of "
+            f"{scenario.name!r}")
     if done.skipped:
         line += f" ({done.skipped} detections before the first odometry and tilt skipped)"
     answered = np.isfinite(done["recorded_v"])
@@ -771,7 +776,7 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--box-topic", help="replay a recording's boxes "
                       "(sensor_msgs/RegionOfInterest) from this topic")
     live.add_argument("--topic", action="append", default=[], metavar="ROLE=NAME",
-                      help="a recording's topic for a role: odom, joint_states, cmd_vel")
+                      help="a recording's topic for a role: image, odom, joint_states, cmd_vel")
     live.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML)")
     live.add_argument("--scenario", help="scenario file or built-in name for the controller, "
                       "the camera and the initial pose (default: the defaults)")

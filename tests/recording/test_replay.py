@@ -4,6 +4,7 @@ commands again; a bag written by rosbags' own writer (not the project's) is read
 a bad recording is refused in one line."""
 
 import csv
+import dataclasses
 import re
 import subprocess
 import sys
@@ -88,86 +89,107 @@ def test_boxes_carry_whole_pixels_and_replay_a_whole_pixel_run(
         np.testing.assert_allclose(boxes[name], whole_trace[name], rtol=0, atol=1e-9)
 
 
-LAG = 0.01  # the features logged after their step's odometry, as a detector's come
+LAG = 0.01  # the detections logged after their step's odometry, as a detector's come
+
+
+class ElsewhereBag:
+    """A robot's bag as rosbags' own writer and type store make it, not the project's writer:
+    a run's odometry at 50 Hz and a two-joint state at 100 Hz on topics of other names,
+    stamped apart from the 30 Hz detections."""
+
+    def __init__(self, trace: np.ndarray) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        from tiltrack.sim.layout import COL
+
+        self.store = get_typestore(Stores.ROS2_HUMBLE)
+        self.T, self.trace, self.col = self.store.types, trace, COL
+        self.t = trace[:, COL["t"]]
+        self.messages: list[tuple[int, str, str, object]] = []
+        for t in np.arange(0.0, self.t[-1] + 1e-9, 0.02):  # odometry at 50 Hz
+            self.add(t, "/robot/odom", "nav_msgs/msg/Odometry", self.odometry(t))
+        for t in np.arange(0.005, self.t[-1] + 1e-9, 0.01):  # the tilt at 100 Hz, off the grid
+            self.add(t, "/robot/joint_states", "sensor_msgs/msg/JointState", self.T[
+                "sensor_msgs/msg/JointState"](header=self.header(t, "base_link"),
+                                              name=["pan_joint", "tilt_joint"],
+                                              position=np.array([0.0, self.at(t, "tilt")]),
+                                              velocity=np.zeros(2), effort=np.zeros(0)))
+
+    def header(self, t: float, frame: str) -> object:
+        ns = round(t * 1e9)
+        return self.T["std_msgs/msg/Header"](stamp=self.T["builtin_interfaces/msg/Time"](
+            sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    def at(self, t: float, name: str) -> float:  # the run's signal between its steps
+        return float(np.interp(t, self.t, self.trace[:, self.col[name]]))
+
+    def odometry(self, t: float) -> object:
+        T, yaw = self.T, self.at(t, "odom_theta")
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=self.at(t, "odom_z"), y=self.at(t, "odom_x"),
+                                                  z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(yaw / 2),
+                                                          w=np.cos(yaw / 2)))
+        zero = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        return T["nav_msgs/msg/Odometry"](
+            header=self.header(t, "odom"), child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
+                covariance=np.zeros(36)))
+
+    def add(self, t: float, topic: str, kind: str, message: object) -> None:
+        self.messages.append((round(t * 1e9), topic, kind, message))
+
+    def write(self, folder: Path) -> list[Path]:
+        """The bag as a rosbag2 folder of each storage: sqlite3 and MCAP."""
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        self.messages.sort(key=lambda m: m[0])
+        kinds = {topic: kind for _, topic, kind, _ in self.messages}
+        bags = []
+        for plugin in (StoragePlugin.SQLITE3, StoragePlugin.MCAP):
+            bag = folder / f"bag_{plugin.name.lower()}"
+            with Writer(bag, version=8, storage_plugin=plugin) as writer:
+                connections = {topic: writer.add_connection(topic, kind, typestore=self.store)
+                               for topic, kind in kinds.items()}
+                for log_time, topic, kind, message in self.messages:
+                    writer.write(connections[topic], log_time,
+                                 self.store.serialize_cdr(message, kind))
+            assert is_recording(bag)
+            bags.append(bag)
+        return bags
+
+
+ROBOT_TOPICS = ("--topic", "odom=/robot/odom", "--topic", "joint_states=/robot/joint_states")
 
 
 def test_a_bag_written_elsewhere_is_replayed_at_its_own_rates(tmp_path: Path) -> None:
-    # A rosbag2 folder (sqlite3) and an MCAP bag written by rosbags' own writer and type store,
-    # not by the project's writer: the odometry at 50 Hz and the tilt at 100 Hz, stamped apart
-    # from the 30 Hz features. Replayed, the controller gets the run's odometry and tilt at
-    # each capture to within the interpolation between the samples, and answers as the run did.
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
+    # The features the run's controller was given, in a bag written elsewhere. Replayed, the
+    # controller gets the run's odometry and tilt at each capture to within the interpolation
+    # between the samples, and answers as the run did.
     from tiltrack.sim import simulate
     from tiltrack.sim.layout import COL
 
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    T = store.types
     scenario = with_simulation(load_builtin("noisy"), duration=20.0)
-    result = simulate(scenario)
-    trace, dt = result.trace, scenario.simulation.dt
-    t_run = trace[:, COL["t"]]
-    latency = scenario.sensing.latency_frames * dt
-
-    def stamp(t: float) -> object:
-        ns = round(t * 1e9)
-        return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
-
-    def header(t: float, frame: str) -> object:
-        return T["std_msgs/msg/Header"](stamp=stamp(t), frame_id=frame)
-
-    def at(t: float, name: str) -> float:  # the run's signal between its steps
-        return float(np.interp(t, t_run, trace[:, COL[name]]))
-
-    messages: list[tuple[int, str, str, object]] = []
-    for t in np.arange(0.0, t_run[-1] + 1e-9, 0.02):  # odometry at 50 Hz
-        yaw = at(t, "odom_theta")
-        pose = T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=at(t, "odom_z"), y=at(t, "odom_x"), z=0.0),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(yaw / 2),
-                                                          w=np.cos(yaw / 2)))
-        twist = T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
-                                             angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0))
-        odom = T["nav_msgs/msg/Odometry"](
-            header=header(t, "odom"), child_frame_id="base_link",
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist,
-                                                              covariance=np.zeros(36)))
-        messages.append((round(t * 1e9), "/robot/odom", "nav_msgs/msg/Odometry", odom))
-    for t in np.arange(0.005, t_run[-1] + 1e-9, 0.01):  # the tilt at 100 Hz, off the grid
-        joints = T["sensor_msgs/msg/JointState"](
-            header=header(t, "base_link"), name=["pan_joint", "tilt_joint"],
-            position=np.array([0.0, at(t, "tilt")]), velocity=np.zeros(2), effort=np.zeros(0))
-        messages.append((round(t * 1e9), "/robot/joint_states", "sensor_msgs/msg/JointState",
-                         joints))
-    for k, t in enumerate(t_run):  # the features the run's controller was given
+    trace = simulate(scenario).trace
+    latency = scenario.sensing.latency_frames * scenario.simulation.dt
+    bag = ElsewhereBag(trace)
+    T = bag.T
+    for k, t in enumerate(bag.t):
         f = trace[k, COL["x_i_meas"]:COL["d_x_meas"] + 1]
-        point = T["geometry_msgs/msg/PointStamped"](
-            header=header(max(0.0, t - latency), "camera_optical"),
-            point=T["geometry_msgs/msg/Point"](x=f[0], y=f[1], z=f[2]))
-        messages.append((round((t + LAG) * 1e9), "/target/features",
-                         "geometry_msgs/msg/PointStamped", point))
-    messages.sort(key=lambda m: m[0])
+        bag.add(t + LAG, "/target/features", "geometry_msgs/msg/PointStamped",
+                T["geometry_msgs/msg/PointStamped"](
+                    header=bag.header(max(0.0, t - latency), "camera_optical"),
+                    point=T["geometry_msgs/msg/Point"](x=f[0], y=f[1], z=f[2])))
     (tmp_path / "noisy.toml").write_text(scenario_to_toml(scenario))
-    for plugin, name in ((StoragePlugin.SQLITE3, "bag_sqlite3"), (StoragePlugin.MCAP,
-                                                                  "bag_mcap")):
-        bag = tmp_path / name
-        with Writer(bag, version=8, storage_plugin=plugin) as writer:
-            kinds = {topic: kind for _, topic, kind, _ in messages}
-            connections = {topic: writer.add_connection(topic, kind, typestore=store)
-                           for topic, kind in kinds.items()}
-            for log_time, topic, kind, message in messages:
-                writer.write(connections[topic], log_time, store.serialize_cdr(message, kind))
-        assert is_recording(bag)
-        done = _tiltrack("live", "--source", str(bag), "--features-topic", "/target/features",
-                         "--topic", "odom=/robot/odom", "--topic", "joint_states=/robot/joint_states",
-                         "--scenario", str(tmp_path / "noisy.toml"), "--out",
-                         str(tmp_path / f"{name}_out"))
+    for path in bag.write(tmp_path):
+        done = _tiltrack("live", "--source", str(path), "--features-topic", "/target/features",
+                         *ROBOT_TOPICS, "--scenario", str(tmp_path / "noisy.toml"), "--out",
+                         str(tmp_path / f"{path.name}_out"))
         assert done.returncode == 0, done.stderr
-        replay = _csv(tmp_path / f"{name}_out" / "commands.csv")
-        assert len(replay["t"]) == len(t_run)
-        np.testing.assert_allclose(replay["t"], t_run + LAG, atol=1e-9)
+        replay = _csv(tmp_path / f"{path.name}_out" / "commands.csv")
+        np.testing.assert_allclose(replay["t"], bag.t + LAG, atol=1e-9)
         # The odometry and the tilt come between their samples (linear over 20 and 10 ms): the
         # modes are the run's, the commands within a hundredth of theirs. Measured: at most
         # 0.0059 m/s, 0.0008 and 0.0029 rad/s (of up to 0.71 m/s, 0.15 and 0.16 rad/s), 0.0006
@@ -177,8 +199,53 @@ def test_a_bag_written_elsewhere_is_replayed_at_its_own_rates(tmp_path: Path) ->
         for column, worst, rms in (("v", 0.01, 1e-3), ("w", 0.002, 5e-4),
                                    ("w_t", 0.005, 5e-4)):
             error = np.abs(replay[column] - trace[:, COL[column]])
-            assert np.max(error) < worst and np.sqrt(np.mean(error**2)) < rms, (name, column)
+            assert np.max(error) < worst and np.sqrt(np.mean(error**2)) < rms, (path, column)
         assert np.all(np.isnan(replay["recorded_v"]))  # no cmd_vel in this bag
+
+
+def test_a_bags_rendered_video_is_tracked_as_the_run_through_pixels(tmp_path: Path) -> None:
+    # A rendered video (raw bgr8 frames, stamped at their capture) in a bag written elsewhere,
+    # with the odometry and the tilt at their own rates: replayed through the blob detector, it
+    # is tracked as the same scenario's `run --vision blob` tracks it.
+    require_extra("cv2")
+    from tiltrack.sim.layout import COL
+    from tiltrack.sim.loop import run_loop
+    from tiltrack.vision.camera import rendered_camera
+
+    base = with_simulation(load_builtin("static"), duration=6.0)
+    scenario = dataclasses.replace(base, vision=dataclasses.replace(base.vision,
+                                                                    detector="blob"))
+    frames: list[tuple[float, np.ndarray]] = []
+    traces, _ = run_loop([scenario], 1, {0: rendered_camera(
+        scenario, 0, lambda info: frames.append((info.t, info.frame.copy())))})
+    trace = traces[0]
+    bag = ElsewhereBag(trace)
+    for t, frame in frames:
+        bag.add(t + LAG, "/robot/camera/image_raw", "sensor_msgs/msg/Image",
+                bag.T["sensor_msgs/msg/Image"](
+                    header=bag.header(t, "camera_optical"), height=frame.shape[0],
+                    width=frame.shape[1], encoding="bgr8", is_bigendian=0,
+                    step=frame.shape[1] * 3, data=frame.reshape(-1)))
+    (tmp_path / "static.toml").write_text(scenario_to_toml(scenario))
+    for path in bag.write(tmp_path):
+        done = _tiltrack("live", "--source", str(path), "--detector", "blob", *ROBOT_TOPICS,
+                         "--topic", "image=/robot/camera/image_raw", "--scenario",
+                         str(tmp_path / "static.toml"), "--out", str(tmp_path / f"{path.name}_out"))
+        assert done.returncode == 0, done.stderr
+        replay = _csv(tmp_path / f"{path.name}_out" / "commands.csv")
+        assert len(replay["t"]) == len(frames) == len(trace)
+        # The same frames through the same detector: the features the run measured.
+        found = np.isfinite(replay["x_i_meas"])
+        np.testing.assert_array_equal(found, np.isfinite(trace[:, COL["x_i_meas"]]))
+        np.testing.assert_allclose(replay["x_i_meas"][found], trace[found, COL["x_i_meas"]],
+                                   atol=1e-9)
+        # Its commands, as the bag above: measured at most 0.0043 m/s, 0.0045 and 0.0013 rad/s
+        # (of up to 0.58 m/s, 0.11 and 0.08 rad/s, in the first steps), 0.0009 m/s, 0.0005 and
+        # 0.00015 rad/s RMS.
+        np.testing.assert_array_equal(replay["mode"], trace[:, COL["mode"]])
+        for column, worst, rms in (("v", 0.01, 2e-3), ("w", 0.01, 1e-3), ("w_t", 0.005, 5e-4)):
+            error = np.abs(replay[column] - trace[:, COL[column]])
+            assert np.max(error) < worst and np.sqrt(np.mean(error**2)) < rms, (path, column)
 
 
 @pytest.mark.parametrize(("make", "options", "says"), [
@@ -195,7 +262,9 @@ def test_a_bag_written_elsewhere_is_replayed_at_its_own_rates(tmp_path: Path) ->
      ("--features-topic", "/target/features", "--topic", "odom=/none"),
      "--source: no odom before any of the 900 detections on /target/features"),
     (lambda good, path: path.write_bytes(good.read_bytes()), (),
-     "--source RECORDING: give --features-topic or --box-topic"),
+     "--source RECORDING: give --detector (its images), --features-topic or --box-topic"),
+    (lambda good, path: path.write_bytes(good.read_bytes()), ("--detector", "blob"),
+     "--source: no image messages on /camera/image_raw/compressed"),
     (lambda good, path: None, ("--features-topic", "/target/features"),
      "--source: no such file or folder"),
 ])

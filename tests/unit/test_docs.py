@@ -69,7 +69,8 @@ try:  # the recording extra; installed by `make test`
     import rosbags  # noqa: F401
 
     MODULES += ["tiltrack.recording.messages", "tiltrack.recording.mcap_file",
-                "tiltrack.recording.run", "tiltrack.recording.replay"]
+                "tiltrack.recording.run", "tiltrack.recording.replay",
+                "tiltrack.recording.images"]
 except ImportError:
     pass
 try:  # the ros extra; installed by `make test`

@@ -8,4 +8,6 @@ without ROS installed.
 - `tiltrack.recording.run`: a simulated run's messages, topic by topic (`tiltrack run --mcap`).
 - `tiltrack.recording.replay`: a recording (an MCAP file, a rosbag2 folder) replayed through the
   controller (`tiltrack live --source RECORDING`).
+- `tiltrack.recording.images`: camera frames out of `sensor_msgs/Image` and `CompressedImage`
+  (the ROS nodes' too).
 """

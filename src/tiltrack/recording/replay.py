@@ -27,6 +27,7 @@ __all__ = ["DEFAULT_TOPICS", "REPLAY_COLUMNS", "SCENARIO_METADATA", "Replay", "i
            "read_scenario", "replay"]
 
 DEFAULT_TOPICS: dict[str, str] = {
+    "image": "/camera/image_raw/compressed",
     "odom": "/odom",
     "joint_states": "/joint_states",
     "cmd_vel": "/cmd_vel",
@@ -36,6 +37,7 @@ DEFAULT_TOPICS: dict[str, str] = {
 """The topics a replay reads, by role (`--topic ROLE=NAME` maps another name)."""
 
 TYPES: dict[str, tuple[str, ...]] = {
+    "image": ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image"),
     "odom": ("nav_msgs/msg/Odometry",),
     "joint_states": ("sensor_msgs/msg/JointState",),
     "cmd_vel": ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"),
@@ -67,7 +69,7 @@ class Replay:
     scenario : Scenario
         The controller's.
     source : str
-        What was replayed: 'features' or 'box'.
+        What was replayed: 'features', 'box' or 'image'.
     skipped : int
         Detections before the first odometry or tilt, not stepped (as a node skips them).
     """
@@ -192,7 +194,8 @@ def _tilt(msg: Any, joint: str) -> float | None:
 
 
 def replay(path: str | Path, scenario: Scenario, source: str = "features",
-           topics: Mapping[str, str] | None = None, tilt_joint: str = "tilt_joint") -> Replay:
+           topics: Mapping[str, str] | None = None, tilt_joint: str = "tilt_joint",
+           detector: str | None = None) -> Replay:
     """Replay a recording's detections through the controller.
 
     Parameters
@@ -206,11 +209,15 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
         'features': the stamped sub-pixel features (`geometry_msgs/PointStamped`, stamped at
         their capture; NaN: no detection); 'box': the boxes (`sensor_msgs/RegionOfInterest`,
         whole pixels; empty: no detection), captured the scenario's sensing latency before
-        their log time.
+        their log time; 'image': the frames (`sensor_msgs/CompressedImage` or `Image`, stamped
+        at their capture) through `detector` (the vision extra).
     topics : mapping, optional
         Role -> topic over `DEFAULT_TOPICS`.
     tilt_joint : str
         The tilt's joint in `joint_states`.
+    detector : str, optional
+        With 'image': the detector (`tiltrack.detectors.DETECTORS`), on the scenario's camera
+        and vision settings.
 
     Returns
     -------
@@ -222,8 +229,26 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
         A missing or unreadable recording, a topic of another type, no detections, or no
         odometry or tilt before any of them: one line each.
     """
-    if source not in ("features", "box"):
-        raise ParameterError(f"source: must be 'features' or 'box' (got {source!r})")
+    if source not in ("features", "box", "image"):
+        raise ParameterError(f"source: must be 'features', 'box' or 'image' (got {source!r})")
+    found: Any = None
+    if source == "image":
+        if detector is None:
+            raise ParameterError("--detector: needed to replay a recording's images")
+        from tiltrack.recording.images import frame_from_compressed, frame_from_image
+        from tiltrack.vision.detect import features_from_detection, make_detector
+
+        seeing = make_detector(detector, scenario.camera, scenario.vision)
+
+        def found(msg: Any) -> np.ndarray | None:
+            try:
+                frame = (frame_from_compressed(msg) if hasattr(msg, "format")
+                         else frame_from_image(msg))
+            except ValueError as exc:
+                raise ParameterError(f"--topic image={wanted['image']}: {exc}") from exc
+            hit = seeing.detect(frame)
+            return None if hit is None else np.array(
+                features_from_detection(hit, scenario.camera.cx, scenario.camera.cy))
     wanted = {**DEFAULT_TOPICS, **(topics or {})}
     wanted = {role: name for role, name in wanted.items()
               if role in ("odom", "joint_states", "cmd_vel", source)}
@@ -261,6 +286,9 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
                 features: np.ndarray | None
                 if role == "features":
                     features = np.array([msg.point.x, msg.point.y, msg.point.z])
+                    capture = _on_grid(_seconds(msg.header.stamp), dt)[0]
+                elif role == "image":
+                    features = found(msg)
                     capture = _on_grid(_seconds(msg.header.stamp), dt)[0]
                 else:
                     features = None if msg.width == 0 or msg.height == 0 else np.array(

@@ -30,6 +30,7 @@ from tiltrack.geometry import (
     yaw_from_quaternion,
 )
 from tiltrack.model.projection import features_from_box_edges
+from tiltrack.recording.images import frame_from_image
 from tiltrack.sensing import whole_pixel_box
 
 __all__ = [
@@ -347,33 +348,6 @@ def image_message(frame: NDArray[np.uint8], stamp: Time, frame_id: str = "camera
     msg.step = int(frame.shape[1]) * 3
     msg.data = np.ascontiguousarray(frame, dtype=np.uint8).tobytes()
     return msg
-
-
-def frame_from_image(msg: Any) -> NDArray[np.uint8]:
-    """A BGR uint8 array of a `sensor_msgs/Image` in bgr8, rgb8 or mono8.
-
-    Parameters
-    ----------
-    msg : Image
-
-    Returns
-    -------
-    ndarray, shape (h, w, 3), uint8
-
-    Raises
-    ------
-    ValueError
-        Another encoding.
-    """
-    h, w = int(msg.height), int(msg.width)
-    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    if msg.encoding in ("bgr8", "rgb8"):
-        frame = data.reshape(h, int(msg.step))[:, :w * 3].reshape(h, w, 3)
-        return np.ascontiguousarray(frame if msg.encoding == "bgr8" else frame[:, :, ::-1])
-    if msg.encoding == "mono8":
-        gray = data.reshape(h, int(msg.step))[:, :w]
-        return np.repeat(gray[:, :, None], 3, axis=2)
-    raise ValueError(f"image.encoding: must be bgr8, rgb8 or mono8 (got {msg.encoding!r})")
 
 
 def camera_info_message(fx: float, fy: float, cx: float, cy: float, width: int, height: int,
