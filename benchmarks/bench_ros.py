@@ -177,14 +177,16 @@ def measure(node_args: list[str], domain: int, boxes: int, echo: bool, folder: P
             "flood": {"sent": sent, "answered": answered, "answers_per_s": flood_rate}}
 
 
-def measure_paced(domain: int, folder: Path, rate: float, seconds: float) -> dict[str, Any]:
+def measure_paced(domain: int, folder: Path, rate: float, seconds: float,
+                  node_options: tuple[str, ...] = (), tag: str = "paced") -> dict[str, Any]:
     """The controller fed boxes at a camera's `rate` [Hz] (and the odometry and joint with
     each): its own box-to-commands time (a fresh node's --stats: these boxes only) and the
-    round trips, at the pace a robot's camera sets rather than as fast as it answers."""
-    stats_file = folder / "paced_stats.json"
-    log = folder / "paced.log"
-    process = _start(["-m", "tiltrack.cli", "ros", "controller", "--stats", str(stats_file)],
-                     domain, log)
+    round trips, at the pace a robot's camera sets rather than as fast as it answers.
+    `node_options` go to `ros controller` (`--record F`)."""
+    stats_file = folder / f"{tag}_stats.json"
+    log = folder / f"{tag}.log"
+    process = _start(["-m", "tiltrack.cli", "ros", "controller", "--stats", str(stats_file),
+                      *node_options], domain, log)
     feeder = Feeder(domain)
     trips = []
     try:

@@ -851,6 +851,8 @@ def _parser() -> argparse.ArgumentParser:
     ctl.add_argument("--calibration", type=Path, help="OpenCV calibration file (YAML or XML) "
                      "for the intrinsics (a CameraInfo on camera_info replaces them)")
     ctl.add_argument("--stats", type=Path, help="write the step latency statistics (JSON)")
+    ctl.add_argument("--record", type=Path, help="record what the node receives and sends in "
+                     "an MCAP file (the recording extra), written when it stops")
     rsim = ros_sub.add_parser("sim", epilog=ros_args,
                               help="a scenario's world, publishing what a robot would")
     rsim.add_argument("scenario", help="a scenario TOML file, or a built-in name")
@@ -928,10 +930,14 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
         from tiltrack.control.settings import limits_given
         from tiltrack.scenario import scenario_from_dict
 
+        if args.record is not None:
+            _require_recording("--record")
+            if not args.record.resolve().parent.is_dir():
+                raise ParameterError(f"--record: no folder for {str(args.record)!r}")
         table, name = _scenario_table(args.scenario)
         ros_main.run_controller(scenario_from_dict(table, default_name=name), args.detector,
                                 args.duration, args.stats, ros_args, intrinsics,
-                                limits_given(table))
+                                limits_given(table), args.record)
         return 0
     if args.node == "console":
         from tiltrack.params import Scenario as ScenarioType

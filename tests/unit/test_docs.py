@@ -77,6 +77,7 @@ try:  # the ros extra; installed by `make test`
     import rclpy  # noqa: F401
 
     MODULES += ["tiltrack.ros.convert", "tiltrack.ros.controller_node", "tiltrack.ros.sim_node",
+                "tiltrack.ros.record",
                 "tiltrack.ros.main", "tiltrack.ros.console_node"]
 except ImportError:
     pass

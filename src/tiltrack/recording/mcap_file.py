@@ -40,16 +40,34 @@ class McapRecorder:
         self._writer.start(profile=PROFILE, library="tiltrack")
         for name, record in (metadata or {}).items():
             self._writer.add_metadata(name, dict(record))
-        schemas: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         for topic, typename in topics.items():
-            if typename not in schemas:
-                schemas[typename] = self._writer.register_schema(
+            self.channel(topic, typename)
+        self._sequence = 0
+
+    def channel(self, topic: str, typename: str) -> int:
+        """A topic's channel, registered (with its type's schema) on first use.
+
+        Parameters
+        ----------
+        topic : str
+        typename : str
+            Its message type ('nav_msgs/msg/Odometry').
+
+        Returns
+        -------
+        int
+            The channel's id.
+        """
+        if topic not in self.channels:
+            if typename not in self._schemas:
+                self._schemas[typename] = self._writer.register_schema(
                     name=typename, encoding="ros2msg",
                     data=message_definition(typename).encode())
             self.channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding="cdr", schema_id=schemas[typename])
-        self._sequence = 0
+                topic=topic, message_encoding="cdr", schema_id=self._schemas[typename])
+        return self.channels[topic]
 
     def write(self, log_time_ns: int, topic: str, message: Any) -> None:
         """Log one message.
@@ -63,10 +81,21 @@ class McapRecorder:
         message : object
             A `tiltrack.recording.messages.build` message of the topic's type.
         """
+        self.write_cdr(log_time_ns, topic, serialize(message))
+
+    def write_cdr(self, log_time_ns: int, topic: str, data: bytes) -> None:
+        """Log one message already serialised (CDR), on a registered topic (`channel`).
+
+        Parameters
+        ----------
+        log_time_ns : int
+            Its time [ns].
+        topic : str
+        data : bytes
+        """
         self._sequence += 1
         self._writer.add_message(channel_id=self.channels[topic], log_time=log_time_ns,
-                                 publish_time=log_time_ns, data=serialize(message),
-                                 sequence=self._sequence)
+                                 publish_time=log_time_ns, data=data, sequence=self._sequence)
 
     def finish(self) -> None:
         """Write the summary and the footer (the file is complete only after it)."""

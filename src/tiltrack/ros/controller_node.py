@@ -175,6 +175,8 @@ class ControllerNode(Node):
         Those that neither it nor a ROS parameter gives are
         `tiltrack.control.settings.ROBOT_DEFAULT_LIMITS`; the limits are logged at start, and
         a warning names any asked to be none (``inf``).
+    recorder : NodeRecorder, optional
+        Records every message received and sent (`tiltrack.ros.record`; `--record`).
     **node_kwargs
         Passed to `rclpy.node.Node` (parameter overrides, a context, ...).
     """
@@ -182,7 +184,8 @@ class ControllerNode(Node):
     def __init__(self, scenario: Scenario, detector: str | None = None,
                  settings: NodeSettings | None = None, node_name: str = "tiltrack_controller",
                  intrinsics: dict[str, float] | None = None,
-                 limits_given: Collection[str] = (), **node_kwargs: Any) -> None:
+                 limits_given: Collection[str] = (), recorder: Any = None,
+                 **node_kwargs: Any) -> None:
         # Undeclared names reach the set-parameters callback, which refuses them with the
         # closest known name (rclpy's own refusal names none).
         super().__init__(node_name, allow_undeclared_parameters=True, **node_kwargs)
@@ -212,6 +215,7 @@ class ControllerNode(Node):
                 f"{k} {v:g}" for k, v in intrinsics.items()))
         self.controller = ControllerStepper(self.belief)
         self._input_qos = input_qos(self.settings.input_reliability)
+        self.recorder = recorder  # (`tiltrack.ros.record.NodeRecorder`: --record)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._odom: deque[tuple[float, float, float, float]] = deque(maxlen=_HISTORY)
@@ -236,16 +240,15 @@ class ControllerNode(Node):
         self.cmd_pub = self._cmd_publisher()
         self.tilt_pub = self._tilt_publisher()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Odometry, "odom", self._on_odom, self._input_qos)
+        self._subscribe(Odometry, "odom", self._on_odom)
         self._tilt_rate = 0.0  # the tilt rate last commanded (tilt_estimate 'commands')
         if self.settings.tilt_estimate == "commands":
             # No joint to read: the tilt starts where the scenario puts it and moves as commanded.
             self._tilt.append((self.get_clock().now().nanoseconds * 1e-9, self.belief.robot.tilt))
         else:
-            self.create_subscription(JointState, "joint_states", self._on_joint_state,
-                                     self._input_qos)
+            self._subscribe(JointState, "joint_states", self._on_joint_state)
         # The ROS convention: a camera's intrinsics come on camera_info, beside its frames.
-        self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, self._input_qos)
+        self._subscribe(CameraInfo, "camera_info", self._on_camera_info)
         self._detector_kind = detector
         self._vision = scenario.vision
         self.detector = None
@@ -258,7 +261,7 @@ class ControllerNode(Node):
             self._features = features_from_detection
             cam = self.belief.camera
             self.detector = make_detector(detector, cam, scenario.vision)
-            self.create_subscription(Image, "camera/image_raw", self._on_image, self._input_qos)
+            self._subscribe(Image, "camera/image_raw", self._on_image)
         boxes = "target/box" if self.settings.stamped_boxes else "target/roi"
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = min(0.05, self.settings.watchdog_timeout / 4)
@@ -362,12 +365,30 @@ class ControllerNode(Node):
         self.get_logger().info("intrinsics from camera_info: " + ", ".join(
             f"{k} {v:g}" for k, v in intrinsics.items()))
 
+    def _subscribe(self, kind: Any, topic: str, callback: Any) -> Any:
+        """An input subscription at the inputs' QoS; with a recorder, each message is recorded
+        as it arrives, before its callback."""
+        if self.recorder is not None:
+            recorder, clock, name = self.recorder, self.get_clock(), self.resolve_topic_name(topic)
+            step = callback
+
+            def callback(msg: Any) -> None:
+                recorder.put(clock.now().nanoseconds, name, msg)
+                step(msg)
+
+        return self.create_subscription(kind, topic, callback, self._input_qos)
+
+    def _send(self, publisher: Any, msg: Any) -> None:
+        """Publish, and hand the message to the recorder (if any)."""
+        publisher.publish(msg)
+        if self.recorder is not None:
+            self.recorder.put(self.get_clock().now().nanoseconds, publisher.topic_name, msg)
+
     def _box_subscription(self) -> Any:
         """Boxes from `target/box` (stamped) or `target/roi` (`stamped_boxes`)."""
         if self.settings.stamped_boxes:
-            return self.create_subscription(PolygonStamped, "target/box", self._on_box,
-                                            self._input_qos)
-        return self.create_subscription(RegionOfInterest, "target/roi", self._on_roi, self._input_qos)
+            return self._subscribe(PolygonStamped, "target/box", self._on_box)
+        return self._subscribe(RegionOfInterest, "target/roi", self._on_roi)
 
     def _on_roi(self, msg: RegionOfInterest) -> None:
         arrived = time.perf_counter()
@@ -525,16 +546,16 @@ class ControllerNode(Node):
         if self.settings.cmd_vel_stamped:
             now = self.get_clock().now().nanoseconds * 1e-9
             stamp = time_from_seconds(max(now, self._t_last or 0.0, 0.0))
-            self.cmd_pub.publish(twist_stamped_message(v, w, stamp))
+            self._send(self.cmd_pub, twist_stamped_message(v, w, stamp))
         else:
-            self.cmd_pub.publish(twist_message(v, w))
+            self._send(self.cmd_pub, twist_message(v, w))
         settings = self.settings
         self._tilt_rate = w_t if dt > 0 else 0.0  # (a stop's zeros hold the joint)
         value = self._tilt_position(w_t, dt) if settings.tilt_is_position else w_t
         if settings.tilt_command == "ros2_control":
-            self.tilt_pub.publish(Float64MultiArray(data=[value]))
+            self._send(self.tilt_pub, Float64MultiArray(data=[value]))
         else:
-            self.tilt_pub.publish(Float64(data=value))
+            self._send(self.tilt_pub, Float64(data=value))
 
     # Watchdog and diagnostics ------------------------------------------------------------
 
@@ -585,7 +606,7 @@ class ControllerNode(Node):
                              values=[KeyValue(key=k, value=v) for k, v in values.items()])
             for name, (level, message, values) in concerns.items()])
         msg.header.stamp = time_from_seconds(max(t, 0.0))
-        self.diag_pub.publish(msg)
+        self._send(self.diag_pub, msg)
 
     def _tracking_status(self, out: np.void | None, reason: str | None
                          ) -> tuple[bytes, str, dict[str, str]]:

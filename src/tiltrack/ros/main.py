@@ -71,7 +71,7 @@ def _init(ros_args: Sequence[str]) -> Any:
 def run_controller(scenario: Scenario, detector: str | None, duration: float | None,
                    stats: Path | None, ros_args: Sequence[str],
                    intrinsics: dict[str, float] | None = None,
-                   limits_given: Collection[str] = ()) -> None:
+                   limits_given: Collection[str] = (), record: Path | None = None) -> None:
     """Run the controller node until interrupted (or for `duration` wall seconds).
 
     Parameters
@@ -92,17 +92,26 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
     limits_given : collection of str
         The command limits the scenario's file gave (`ControllerNode`); the others are
         the robot's safe defaults unless a ROS parameter gives them.
+    record : Path or None
+        Record what the node receives and sends in this MCAP file (`tiltrack.ros.record`).
     """
     from tiltrack.ros.controller_node import ControllerNode
 
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise ParameterError(f"--duration: must be > 0 s (got {duration})")
     context = _init(ros_args)
+    recorder = None
+    if record is not None:
+        from tiltrack.ros.record import NodeRecorder
+
+        recorder = NodeRecorder(record)
     try:
         node = ControllerNode(scenario, detector, intrinsics=intrinsics, context=context,
-                              limits_given=limits_given)
+                              limits_given=limits_given, recorder=recorder)
     except ParameterError:
         rclpy.try_shutdown(context=context)
+        if recorder is not None:
+            recorder.close().unlink()  # nothing half-written, nothing of a node never started
         raise
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -120,6 +129,10 @@ def run_controller(scenario: Scenario, detector: str | None, duration: float | N
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+        if recorder is not None:
+            path = recorder.close()
+            print(f"tiltrack ros controller: recorded {recorder.recorded} messages in {path}",
+                  file=sys.stderr)
 
 
 def run_console(scenario: Scenario, serve_console: Any, video: bool, controller_node: str,
