@@ -876,6 +876,8 @@ def _parser() -> argparse.ArgumentParser:
     rsim.add_argument("--tilt-interface", choices=["velocity", "position"],
                       help="what the ros2_control command holds (its tilt_command_interface)")
     rsim.add_argument("--out", type=Path, help="folder for trace.csv and summary.json")
+    rsim.add_argument("--mcap", type=Path, help="write the run as ROS 2 messages in an MCAP "
+                      "file (the recording extra)")
     rsim.add_argument("--wait", type=WAIT_SECONDS, default=30.0, help="wall seconds to wait for a "
                       "controller to listen before starting (default 30; 0: start at once)")
     soak = ros_sub.add_parser("soak", help="the controller and the simulator in lock step for "
@@ -965,13 +967,17 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
             scenario.simulation, duration=args.duration))
     if args.out is not None and not args.out.resolve().parent.is_dir():
         raise ParameterError(f"--out: no folder for {str(args.out)!r}")
+    if args.mcap is not None:
+        _require_recording("--mcap")
+        if not args.mcap.resolve().parent.is_dir():
+            raise ParameterError(f"--mcap: no folder for {str(args.mcap)!r}")
     from tiltrack.control.settings import NodeSettings
 
     given = {"tilt_command": args.tilt_command, "tilt_command_topic": args.tilt_topic,
              "tilt_command_interface": args.tilt_interface}
     tilt = NodeSettings(**{k: v for k, v in given.items() if v is not None})  # its defaults
     return ros_main.run_sim(scenario, args.rate_factor, args.lockstep, args.image, args.out,
-                            args.wait, ros_args, tilt)
+                            args.wait, ros_args, tilt, args.mcap)
 
 
 def _ros_soak(args: argparse.Namespace) -> int:

@@ -16,9 +16,18 @@ reader = require_extra("mcap_ros2.reader")
 
 
 def test_the_controller_records_what_it_received_and_sent(tmp_path: Path) -> None:
-    record = tmp_path / "node.mcap"
-    trace = run_pair(tmp_path, ["--lockstep"], 3.0, 120, controller_args=("--record",
-                                                                         str(record)))
+    from tiltrack.recording.run import RUN_TOPICS
+
+    record, world = tmp_path / "node.mcap", tmp_path / "world.mcap"
+    trace = run_pair(tmp_path, ["--lockstep", "--mcap", str(world)], 3.0, 120,
+                     controller_args=("--record", str(record)))
+    # The simulator's own recording (`ros sim --mcap`): the run, topic by topic, as `run`'s.
+    counts: dict[str, int] = defaultdict(int)
+    for m in reader.read_ros2_messages(str(world)):
+        assert m.schema.name == RUN_TOPICS[m.channel.topic]
+        counts[m.channel.topic] += 1
+    assert set(counts) == set(RUN_TOPICS)
+    assert all(n == len(trace) for topic, n in counts.items() if topic != "/markers")
     assert record.exists() and not list(tmp_path.glob(".node.mcap.tmp-*"))
     read: dict[str, list[tuple[int, str, Any]]] = defaultdict(list)
     for m in reader.read_ros2_messages(str(record)):

@@ -185,7 +185,7 @@ def run_console(scenario: Scenario, serve_console: Any, video: bool, controller_
 
 def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_image: bool,
             out: Path | None, wait: float, ros_args: Sequence[str],
-            tilt: NodeSettings | None = None) -> int:
+            tilt: NodeSettings | None = None, mcap: Path | None = None) -> int:
     """Run the simulator node through the scenario, then write its trace.
 
     Parameters
@@ -206,6 +206,8 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         ``--ros-args ...``.
     tilt : NodeSettings, optional
         How the controller commands the tilt (`SimulatorNode`).
+    mcap : Path or None
+        Write the run as ROS 2 messages in this MCAP file (`tiltrack.recording.run`).
 
     Returns
     -------
@@ -281,4 +283,15 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
                                    result, metrics, interrupted)))})
         print(f"tiltrack ros sim: wrote {out}{' (partial)' if interrupted else ''}",
               file=sys.stderr)
+    if mcap is not None:
+        from tiltrack.io import write_file_atomically
+        from tiltrack.recording.mcap_file import write_mcap
+        from tiltrack.recording.replay import SCENARIO_METADATA
+        from tiltrack.recording.run import RUN_TOPICS, run_messages
+        from tiltrack.scenario import scenario_to_toml
+
+        write_file_atomically(mcap, lambda path: write_mcap(
+            path, RUN_TOPICS, run_messages(result),
+            {SCENARIO_METADATA: {"scenario": scenario_to_toml(scenario)}}))
+        print(f"tiltrack ros sim: wrote {mcap}", file=sys.stderr)
     return 0 if interrupted is None else EXIT_INTERRUPTED
