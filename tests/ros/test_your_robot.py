@@ -6,6 +6,7 @@ run on the camera's frames with the calibration, the scenario file and the param
 (the ros and vision extras)."""
 
 import dataclasses
+import json
 import re
 from pathlib import Path
 
@@ -119,3 +120,6 @@ def test_your_robot_followed_from_start_to_finish(tmp_path: Path,
     moving = np.abs(col["wheel_r"]) + np.abs(col["wheel_l"]) > 0
     assert moving.any()
     assert abs(col["x_i"][-1]) < 0.25 * abs(col["x_i"][0])
+    # Every frame stepped with its own odometry and tilt: none waited out sync_timeout for a
+    # camera info that its remapped topic never brings.
+    assert json.loads((out / "summary.json").read_text())["metrics"]["extrapolated_steps"] == 0

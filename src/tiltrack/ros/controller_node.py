@@ -248,7 +248,7 @@ class ControllerNode(Node):
         else:
             self._subscribe(JointState, "joint_states", self._on_joint_state)
         # The ROS convention: a camera's intrinsics come on camera_info, beside its frames.
-        self._subscribe(CameraInfo, "camera_info", self._on_camera_info)
+        self._info_sub = self._subscribe(CameraInfo, "camera_info", self._on_camera_info)
         self._detector_kind = detector
         self._vision = scenario.vision
         self.detector = None
@@ -442,7 +442,9 @@ class ControllerNode(Node):
             return False
         follows = self._info_stamp is None or (self._last_capture is not None
                                                and self._info_stamp >= self._last_capture)
-        return follows and self.count_publishers("camera_info") > 0
+        # (The subscription's own name: remapped, `camera_info:=...`, the plain name counts
+        # another topic's publishers, and every frame would wait for an info that never comes.)
+        return follows and self.count_publishers(self._info_sub.topic_name) > 0
 
     def _step_pending(self, force: bool = False) -> None:
         """Step the waiting frame once its inputs are in, or past `sync_timeout` (or forced)

@@ -245,7 +245,7 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         return EXIT_INTERRUPTED
     wall = time.monotonic() - start
     missed, first_missed = node.missed_answers, node.first_missed_answer
-    base_stops = node.base_timeouts
+    base_stops, extrapolated = node.base_timeouts, node.extrapolated_steps
     node.destroy_node()
     rclpy.try_shutdown(context=context)
     sim = result.scenario.simulation
@@ -259,6 +259,7 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         "missed_answers": missed,
         "first_missed_answer_s": first_missed,
         "base_timeout_steps": base_stops,  # steps the base stopped itself: no cmd_vel in time
+        "extrapolated_steps": extrapolated,  # the controller's, from its diagnostics
         "final_errors_px": final,
         "max_abs_error_last_10s_px": dict(zip(
             ("x_i", "y_i", "d_x"), map(float, np.nanmax(np.abs(errors[tail]), axis=0)),
