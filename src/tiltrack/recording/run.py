@@ -56,22 +56,29 @@ TILT_JOINT = "tilt_joint"  # the joint's name on /joint_states, as `ros sim` pub
 
 
 def _header(t: float, frame: str) -> Any:
-    return build("std_msgs/msg/Header", stamp=stamp(t), frame_id=frame)
+    return message_class("std_msgs/msg/Header")(stamp(t), frame)
 
 
-def _odometry(t: float, z: float, x: float, theta: float, v: float, w: float) -> Any:
-    # Its nested messages by their classes (fields in order): two a step, each of a dozen.
+def _odometry_messages(t: np.ndarray, z: np.ndarray, x: np.ndarray, theta: np.ndarray,
+                       v: np.ndarray, w: np.ndarray) -> list[Any]:
+    """A run's odometry messages, one a step: the frames' conversions over the whole run at
+    once, then each message from its class (fields in order)."""
     x_r, y_r, yaw = ros_pose_from_paper(z, x, theta)
     q = quaternion_from_yaw(yaw)
     cls = {name: message_class(f"geometry_msgs/msg/{name}") for name in
            ("Point", "Quaternion", "Pose", "Vector3", "Twist", "PoseWithCovariance",
             "TwistWithCovariance")}
-    pose = cls["Pose"](cls["Point"](float(x_r), float(y_r), 0.0),
-                       cls["Quaternion"](float(q[0]), float(q[1]), float(q[2]), float(q[3])))
-    twist = cls["Twist"](cls["Vector3"](float(v), 0.0, 0.0), cls["Vector3"](0.0, 0.0, float(w)))
-    return message_class("nav_msgs/msg/Odometry")(
-        _header(t, "odom"), "base_link", cls["PoseWithCovariance"](pose, _NO_COVARIANCE),
-        cls["TwistWithCovariance"](twist, _NO_COVARIANCE))
+    odometry = message_class("nav_msgs/msg/Odometry")
+    out = []
+    for t_k, a, b, (qx, qy, qz, qw), v_k, w_k in zip(
+            t.tolist(), np.asarray(x_r).tolist(), np.asarray(y_r).tolist(),
+            np.asarray(q).tolist(), v.tolist(), w.tolist(), strict=True):
+        pose = cls["Pose"](cls["Point"](a, b, 0.0), cls["Quaternion"](qx, qy, qz, qw))
+        twist = cls["Twist"](cls["Vector3"](v_k, 0.0, 0.0), cls["Vector3"](0.0, 0.0, w_k))
+        out.append(odometry(_header(t_k, "odom"), "base_link",
+                            cls["PoseWithCovariance"](pose, _NO_COVARIANCE),
+                            cls["TwistWithCovariance"](twist, _NO_COVARIANCE)))
+    return out
 
 
 _NO_COVARIANCE = np.zeros(36)  # (read only by the serialiser: one array for every message)
@@ -87,10 +94,11 @@ def _diagnostics(t: float, row: np.ndarray, desired: np.ndarray) -> Any:
               "d_x_px": f"{row[COL['d_x_meas']]:.6g}",
               "x_e_px": f"{errors[0]:.6g}", "y_e_px": f"{errors[1]:.6g}",
               "d_e_px": f"{errors[2]:.6g}", "noise_px": f"{row[COL['noise_px_est']]:.6g}"}
-    status = build("diagnostic_msgs/msg/DiagnosticStatus", level=0, name="tiltrack: tracking",
-                   message=MODE_NAMES[mode], hardware_id="tiltrack",
-                   values=[pair(k, v) for k, v in values.items()])
-    return build("diagnostic_msgs/msg/DiagnosticArray", header=_header(t, ""), status=[status])
+    # (level, name, message, hardware_id, values); (header, status)
+    status = message_class("diagnostic_msgs/msg/DiagnosticStatus")(
+        0, "tiltrack: tracking", MODE_NAMES[mode], "tiltrack",
+        [pair(k, v) for k, v in values.items()])
+    return message_class("diagnostic_msgs/msg/DiagnosticArray")(_header(t, ""), [status])
 
 
 def _points(z: np.ndarray, x: np.ndarray, y: np.ndarray | float) -> list[Any]:
@@ -224,46 +232,49 @@ def _step_messages(result: SimulationResult) -> Iterator[tuple[int, str, Any]]:
     cam, sim = sc.camera, sc.simulation
     trace = result.trace
     desired = np.asarray(sc.controller.desired, float)
-    latency = sc.sensing.latency_frames
     every = max(1, round(1.0 / (MARKER_RATE_HZ * sim.dt)))
-    for k, row in enumerate(trace):
-        t = float(row[COL["t"]])
-        ns = round(t * 1e9)
-        v, w, w_t = (float(c) for c in row[COL["v"]:COL["w_t"] + 1])
-        yield ns, "/odom", _odometry(t, row[COL["odom_z"]], row[COL["odom_x"]],
-                                     row[COL["odom_theta"]], v, w)
-        yield ns, "/truth/odom", _odometry(t, row[COL["robot_z"]], row[COL["robot_x"]],
-                                           row[COL["robot_theta"]], v, w)
-        yield ns, "/joint_states", build(
-            "sensor_msgs/msg/JointState", header=_header(t, "base_link"), name=[TILT_JOINT],
-            position=np.array([row[COL["tilt"]]]), velocity=np.array([w_t]))
-        features = row[COL["x_i_meas"]:COL["d_x_meas"] + 1]
-        seen = bool(np.all(np.isfinite(features)))
-        capture = max(0.0, t - latency * sim.dt)
+    # The run at once where the math takes arrays; then one message at a time.
+    t = trace[:, COL["t"]]
+    v, w = trace[:, COL["v"]], trace[:, COL["w"]]
+    odometry = _odometry_messages(t, trace[:, COL["odom_z"]], trace[:, COL["odom_x"]],
+                                  trace[:, COL["odom_theta"]], v, w)
+    truth = _odometry_messages(t, trace[:, COL["robot_z"]], trace[:, COL["robot_x"]],
+                               trace[:, COL["robot_theta"]], v, w)
+    features = trace[:, COL["x_i_meas"]:COL["d_x_meas"] + 1]
+    seen = np.all(np.isfinite(features), axis=1)
+    boxes = np.zeros((len(trace), 4))
+    if seen.any():
+        boxes[seen] = whole_pixel_box(features[seen], cam.cx, cam.cy, cam.fx, cam.fy,
+                                      cam.image_width, cam.image_height)
+    errors = desired - trace[:, COL["x_i"]:COL["d_x"] + 1]  # eq. 6, of the true features
+    captures = np.maximum(t - sc.sensing.latency_frames * sim.dt, 0.0)
+    point, stamped = (message_class("geometry_msgs/msg/Point"),
+                      message_class("geometry_msgs/msg/PointStamped"))
+    vector, twist = (message_class("geometry_msgs/msg/Vector3"),
+                     message_class("geometry_msgs/msg/Twist"))
+    roi, joints = (message_class("sensor_msgs/msg/RegionOfInterest"),
+                   message_class("sensor_msgs/msg/JointState"))
+    rows = zip(t.tolist(), v.tolist(), w.tolist(), trace[:, COL["w_t"]].tolist(),
+               trace[:, COL["tilt"]].tolist(), features.tolist(), boxes.astype(int).tolist(),
+               errors.tolist(), captures.tolist(), strict=True)
+    for k, (t_k, v_k, w_k, w_t, phi, f, box, e, capture) in enumerate(rows):
+        ns = round(t_k * 1e9)
+        yield ns, "/odom", odometry[k]
+        yield ns, "/truth/odom", truth[k]
+        yield ns, "/joint_states", joints(_header(t_k, "base_link"), [TILT_JOINT],
+                                          np.array([phi]), np.array([w_t]), _NO_EFFORT)
         # The features the controller was given, stamped at their frame's capture; NaN where
         # none came.
-        yield ns, "/target/features", build(
-            "geometry_msgs/msg/PointStamped", header=_header(capture, "camera_optical"),
-            point=build("geometry_msgs/msg/Point", x=float(features[0]), y=float(features[1]),
-                        z=float(features[2])))
-        if seen:
-            box = whole_pixel_box(features, cam.cx, cam.cy, cam.fx, cam.fy, cam.image_width,
-                                  cam.image_height)
-            roi = build("sensor_msgs/msg/RegionOfInterest", x_offset=int(box[0]),
-                        y_offset=int(box[1]), width=int(box[2]), height=int(box[3]))
-        else:
-            roi = build("sensor_msgs/msg/RegionOfInterest")
-        yield ns, "/target/roi", roi
-        # The image errors of eq. 6 at the step (x = x_e, y = y_e, z = d_e [px]): numbers a plot
-        # reads.
-        errors = desired - row[COL["x_i"]:COL["d_x"] + 1]
-        yield ns, "/target/errors", build(
-            "geometry_msgs/msg/PointStamped", header=_header(t, "camera_optical"),
-            point=build("geometry_msgs/msg/Point", x=float(errors[0]), y=float(errors[1]),
-                        z=float(errors[2])))
-        yield ns, "/cmd_vel", build(
-            "geometry_msgs/msg/Twist", linear=build("geometry_msgs/msg/Vector3", x=v),
-            angular=build("geometry_msgs/msg/Vector3", z=w))
-        yield ns, "/diagnostics", _diagnostics(t, row, desired)
+        yield ns, "/target/features", stamped(_header(capture, "camera_optical"), point(*f))
+        # The box in whole pixels (x_offset, y_offset, height, width); empty where none came.
+        yield ns, "/target/roi", roi(box[0], box[1], box[3], box[2], False)
+        # The image errors of eq. 6 at the step (x = x_e, y = y_e, z = d_e [px]): numbers a
+        # plot reads.
+        yield ns, "/target/errors", stamped(_header(t_k, "camera_optical"), point(*e))
+        yield ns, "/cmd_vel", twist(vector(v_k, 0.0, 0.0), vector(0.0, 0.0, w_k))
+        yield ns, "/diagnostics", _diagnostics(t_k, trace[k], desired)
         if k % every == 0 or k == len(trace) - 1:
-            yield ns, "/markers", _markers(t, trace, k)
+            yield ns, "/markers", _markers(t_k, trace, k)
+
+
+_NO_EFFORT = np.zeros(0)
