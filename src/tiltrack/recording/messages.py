@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TYPESTORE", "build", "message_class", "message_definition", "serialize", "stamp",
-           "typestore"]
+__all__ = ["TYPESTORE", "build", "message_class", "message_definition", "seconds_from_stamp",
+           "serialize", "stamp", "stamp_parts", "typestore"]
 
 # The type store of the ROS 2 distribution the nodes' wheels are (`rosbags.typesys.Stores`).
 TYPESTORE = "ROS2_KILTED"
@@ -113,6 +113,38 @@ def message_class(typename: str) -> Any:
     return _layout(typename)[0]
 
 
+def stamp_parts(t: float) -> tuple[int, int]:
+    """A time stamp's (sec, nanosec) of t seconds, rounded to the nanosecond.
+
+    Parameters
+    ----------
+    t : float
+        [s], >= 0.
+
+    Returns
+    -------
+    tuple of int
+    """
+    ns = round(t * 1e9)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def seconds_from_stamp(stamp: Any) -> float:
+    """Seconds of a `builtin_interfaces/Time` (rclpy's, rosbags', any with sec and nanosec).
+
+    Parameters
+    ----------
+    stamp : Time
+
+    Returns
+    -------
+    float
+    """
+    # From the integer nanoseconds, as a node's clock gives them (Time.nanoseconds * 1e-9), so
+    # that a stamp and the clock at the same instant compare equal.
+    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) * 1e-9
+
+
 def stamp(t: float) -> Any:
     """A `builtin_interfaces/msg/Time` of t seconds (rounded to the nanosecond).
 
@@ -125,8 +157,7 @@ def stamp(t: float) -> Any:
     -------
     object
     """
-    ns = round(t * 1e9)
-    return message_class("builtin_interfaces/msg/Time")(ns // 1_000_000_000, ns % 1_000_000_000)
+    return message_class("builtin_interfaces/msg/Time")(*stamp_parts(t))
 
 
 def serialize(message: Any) -> bytes:

@@ -22,6 +22,7 @@ from tiltrack.control.controller import ControllerStepper
 from tiltrack.geometry import interpolate_history, paper_pose_from_ros, yaw_from_quaternion
 from tiltrack.model.projection import features_from_box_edges
 from tiltrack.params import ParameterError, Scenario
+from tiltrack.recording.messages import seconds_from_stamp
 
 __all__ = ["DEFAULT_TOPICS", "REPLAY_COLUMNS", "SCENARIO_METADATA", "Replay", "is_recording",
            "read_scenario", "replay"]
@@ -100,10 +101,6 @@ def is_recording(source: str | Path) -> bool:
     path = Path(source)
     return path.suffix in (".mcap", ".db3") or (path.is_dir() and
                                                  (path / "metadata.yaml").exists())
-
-
-def _seconds(stamp: Any) -> float:
-    return float((int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) * 1e-9)
 
 
 def _open(path: Path) -> Any:
@@ -272,12 +269,12 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
                 yaw = float(yaw_from_quaternion(np.array([q.x, q.y, q.z, q.w])))
                 z, x, theta = paper_pose_from_ros(msg.pose.pose.position.x,
                                                   msg.pose.pose.position.y, yaw)
-                odom.append((_on_grid(_seconds(msg.header.stamp), dt)[0], float(z), float(x),
+                odom.append((_on_grid(seconds_from_stamp(msg.header.stamp), dt)[0], float(z), float(x),
                              float(theta)))
             elif role == "joint_states":
                 phi = _tilt(msg, tilt_joint)
                 if phi is not None:
-                    tilt.append((_on_grid(_seconds(msg.header.stamp), dt)[0], phi))
+                    tilt.append((_on_grid(seconds_from_stamp(msg.header.stamp), dt)[0], phi))
             elif role == "cmd_vel":
                 twist = getattr(msg, "twist", msg)
                 recorded.setdefault(log_time, (float(twist.linear.x), float(twist.angular.z)))
@@ -286,10 +283,10 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
                 features: np.ndarray | None
                 if role == "features":
                     features = np.array([msg.point.x, msg.point.y, msg.point.z])
-                    capture = _on_grid(_seconds(msg.header.stamp), dt)[0]
+                    capture = _on_grid(seconds_from_stamp(msg.header.stamp), dt)[0]
                 elif role == "image":
                     features = found(msg)
-                    capture = _on_grid(_seconds(msg.header.stamp), dt)[0]
+                    capture = _on_grid(seconds_from_stamp(msg.header.stamp), dt)[0]
                 else:
                     features = None if msg.width == 0 or msg.height == 0 else np.array(
                         features_from_box_edges(float(msg.x_offset), float(msg.y_offset),

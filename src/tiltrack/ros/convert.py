@@ -31,6 +31,7 @@ from tiltrack.geometry import (
 )
 from tiltrack.model.projection import features_from_box_edges
 from tiltrack.recording.images import frame_from_image
+from tiltrack.recording.messages import seconds_from_stamp, stamp_parts
 from tiltrack.sensing import whole_pixel_box
 
 __all__ = [
@@ -55,7 +56,8 @@ __all__ = [
 
 
 def time_from_seconds(t: float) -> Time:
-    """A `builtin_interfaces/Time` of t seconds (rounded to the nanosecond).
+    """A `builtin_interfaces/Time` of t seconds (rounded to the nanosecond:
+    `tiltrack.recording.messages.stamp_parts`).
 
     Parameters
     ----------
@@ -66,24 +68,11 @@ def time_from_seconds(t: float) -> Time:
     -------
     Time
     """
-    ns = round(t * 1e9)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = stamp_parts(t)
+    return Time(sec=sec, nanosec=nanosec)
 
 
-def seconds_from_time(stamp: Any) -> float:
-    """Seconds of a `builtin_interfaces/Time`.
-
-    Parameters
-    ----------
-    stamp : Time
-
-    Returns
-    -------
-    float
-    """
-    # From the integer nanoseconds, as the node's clock gives them (Time.nanoseconds * 1e-9), so
-    # that a stamp and the clock at the same instant compare equal.
-    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) * 1e-9
+seconds_from_time = seconds_from_stamp  # (one rule for rclpy's stamps and a recording's)
 
 
 def roi_message(features: NDArray[np.float64] | None, cx: float, cy: float, fx: float, fy: float,
