@@ -20,8 +20,9 @@ from tests.conftest import require_extra, with_simulation
 
 require_extra("mcap")
 require_extra("rosbags")
-reader = require_extra("mcap_ros2.reader")
+require_extra("mcap_ros2.decoder")
 
+from tests.recording.support import decoded  # noqa: E402
 from tiltrack.control.modes import MODE_NAMES  # noqa: E402
 from tiltrack.recording.run import (  # noqa: E402
     FRAME_TOPICS,
@@ -37,8 +38,8 @@ from tiltrack.sensing import whole_pixel_box  # noqa: E402
 def _read(path: Path) -> dict[str, list[tuple[int, str, Any]]]:
     """Each topic's (log time, schema name, message), by the independent reader."""
     out: dict[str, list[tuple[int, str, Any]]] = defaultdict(list)
-    for m in reader.read_ros2_messages(str(path)):
-        out[m.channel.topic].append((m.log_time_ns, m.schema.name, m.ros_msg))
+    for topic, schema, log_time, msg in decoded(path):
+        out[topic].append((log_time, schema, msg))
     return out
 
 

@@ -8,11 +8,12 @@ from typing import Any
 import numpy as np
 
 from tests.conftest import require_extra
+from tests.recording.support import decoded
 from tests.ros.test_nodes import TRACE_COLUMNS, run_pair
 
 require_extra("rclpy")
 require_extra("mcap")
-reader = require_extra("mcap_ros2.reader")
+require_extra("mcap_ros2.decoder")
 
 
 def test_the_controller_records_what_it_received_and_sent(tmp_path: Path) -> None:
@@ -23,15 +24,15 @@ def test_the_controller_records_what_it_received_and_sent(tmp_path: Path) -> Non
                      controller_args=("--record", str(record)))
     # The simulator's own recording (`ros sim --mcap`): the run, topic by topic, as `run`'s.
     counts: dict[str, int] = defaultdict(int)
-    for m in reader.read_ros2_messages(str(world)):
-        assert m.schema.name == RUN_TOPICS[m.channel.topic]
-        counts[m.channel.topic] += 1
+    for topic, schema, _, _ in decoded(world):
+        assert schema == RUN_TOPICS[topic]
+        counts[topic] += 1
     assert set(counts) == set(RUN_TOPICS)
     assert all(n == len(trace) for topic, n in counts.items() if topic != "/markers")
     assert record.exists() and not list(tmp_path.glob(".node.mcap.tmp-*"))
     read: dict[str, list[tuple[int, str, Any]]] = defaultdict(list)
-    for m in reader.read_ros2_messages(str(record)):
-        read[m.channel.topic].append((m.log_time_ns, m.schema.name, m.ros_msg))
+    for topic, schema, log_time, msg in decoded(record):
+        read[topic].append((log_time, schema, msg))
     types = {topic: {schema for _, schema, _ in messages} for topic, messages in read.items()}
     # (No camera info: the simulator sends one with its frames, and this run has none.)
     assert types == {
