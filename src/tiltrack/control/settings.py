@@ -39,6 +39,7 @@ __all__ = [
     "START_ONLY_PARAMETERS",
     "TILT_COMMANDS",
     "TILT_ESTIMATES",
+    "TILT_JOINT",
     "BaseSettings",
     "NodeSettings",
     "apply_parameters",
@@ -98,6 +99,9 @@ MAX_WAIT_S = 3600.0
 
 TILT_COMMANDS = ("velocity", "position", "ros2_control")
 """The tilt's outputs (`NodeSettings.tilt_command`)."""
+TILT_JOINT = "tilt_joint"
+"""The tilt joint's name in `joint_states` where none is given (`NodeSettings.tilt_joint`, the
+simulator's, a recording's)."""
 TILT_ESTIMATES = ("joint_states", "commands")
 """Where the node's tilt comes from (`NodeSettings.tilt_estimate`)."""
 INPUT_RELIABILITIES = ("best_effort", "reliable")
@@ -163,7 +167,7 @@ class NodeSettings:
     watchdog_timeout: float = setting(1.0, positive_up_to(60.0, "s"))
     detection_latency: float = setting(0.0, Range(0.0, 5.0, "s"))
     control_rate: float = setting(30.0, positive_up_to(1000.0, "Hz"))
-    tilt_joint: str = "tilt_joint"
+    tilt_joint: str = TILT_JOINT
     tilt_command: str = setting("velocity", OneOf(TILT_COMMANDS))
     tilt_command_topic: str = "tilt_controller/commands"
     tilt_command_interface: str = setting("velocity", OneOf(("velocity", "position")))

@@ -6,7 +6,7 @@ read them. A message is built from its fields by name; the fields left out are z
 empty (a string or a sequence) or a zero message, as a ROS 2 message's constructor makes them.
 """
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from functools import cache
 from typing import Any
 
@@ -189,8 +189,3 @@ def message_definition(typename: str) -> str:
     """
     text: str = typestore().generate_msgdef(typename, ros_version=2)[0]
     return text
-
-
-def fields_of(message: Any) -> Mapping[str, Any]:
-    """A message's fields by name (for reading one back)."""
-    return {name: getattr(message, name) for name, _ in typestore().fielddefs[message.__msgtype__][1]}

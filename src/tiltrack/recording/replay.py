@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from tiltrack.control.controller import ControllerStepper
+from tiltrack.control.settings import TILT_JOINT
 from tiltrack.geometry import interpolate_history, paper_pose_from_ros, yaw_from_quaternion
 from tiltrack.model.projection import features_from_box_edges
 from tiltrack.params import ParameterError, Scenario
@@ -191,7 +192,7 @@ def _tilt(msg: Any, joint: str) -> float | None:
 
 
 def replay(path: str | Path, scenario: Scenario, source: str = "features",
-           topics: Mapping[str, str] | None = None, tilt_joint: str = "tilt_joint",
+           topics: Mapping[str, str] | None = None, tilt_joint: str = TILT_JOINT,
            detector: str | None = None) -> Replay:
     """Replay a recording's detections through the controller.
 

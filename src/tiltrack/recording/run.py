@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from tiltrack.control.modes import MODE_NAMES
+from tiltrack.control.settings import TILT_JOINT
 from tiltrack.geometry import quaternion_from_yaw, ros_pose_from_paper
 from tiltrack.params import Camera
 from tiltrack.recording.messages import build, message_class, stamp
@@ -52,7 +53,6 @@ that the file grows linearly with the run, not with its square."""
 MARKER_RATE_HZ = 2.0
 """How often the 3-D view is published [Hz of robot time]."""
 
-TILT_JOINT = "tilt_joint"  # the joint's name on /joint_states, as `ros sim` publishes it
 
 
 def _header(t: float, frame: str) -> Any:

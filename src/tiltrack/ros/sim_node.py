@@ -56,7 +56,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from tiltrack.control.controller import STEP_OUTPUT
 from tiltrack.control.modes import MODE_NAMES
-from tiltrack.control.settings import BASE_PARAMETERS, NodeSettings, base_settings
+from tiltrack.control.settings import BASE_PARAMETERS, TILT_JOINT, NodeSettings, base_settings
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.ros.convert import (
     box_message,
@@ -119,7 +119,7 @@ class SimulatorNode(Node):
 
     def __init__(self, scenario: Scenario, rate_factor: float = 1.0, lockstep: bool = False,
                  publish_image: bool = False, answer_timeout: float = 2.0,
-                 tilt_joint: str = "tilt_joint", tilt: NodeSettings | None = None,
+                 tilt_joint: str = TILT_JOINT, tilt: NodeSettings | None = None,
                  node_name: str = "tiltrack_sim", **node_kwargs: Any) -> None:
         if not (math.isfinite(rate_factor) and 0 < rate_factor <= 1000):
             raise ParameterError(f"--rate-factor: must be in (0, 1000] (got {rate_factor})")
