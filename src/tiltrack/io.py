@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import secrets
 import shutil
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
@@ -120,9 +121,11 @@ def write_file_atomically(path: str | Path, write: Writer) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, name = tempfile.mkstemp(prefix=f".{path.name}.tmp-", suffix=path.suffix,
-                                    dir=path.parent)
-    os.close(handle)
+    # Created as open() creates a file (the umask's mode, as the file written in place would
+    # have), not as mkstemp does (owner only); exclusive, so a name taken fails, never joins.
+    name = str(path.parent / f".{path.name}.tmp-{secrets.token_hex(8)}{path.suffix}")
+    with open(name, "x"):
+        pass
     try:
         write(Path(name))
         os.replace(name, path)
