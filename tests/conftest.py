@@ -73,3 +73,18 @@ def require_extra(module: str):  # type: ignore[no-untyped-def]
     if os.environ.get("TILTRACK_REQUIRE_EXTRAS") == "1":
         return importlib.import_module(module)
     return pytest.importorskip(module)
+
+
+def has_extra(module: str) -> bool:
+    """Whether an optional extra's module is there, for a test that checks more with it; where
+    the extras are required (TILTRACK_REQUIRE_EXTRAS=1) its absence fails the test."""
+    import importlib
+    import os
+
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        if os.environ.get("TILTRACK_REQUIRE_EXTRAS") == "1":
+            raise
+        return False
+    return True

@@ -82,9 +82,9 @@ def _scenario_table(spec: str) -> tuple[dict[str, Any], str]:
     from tiltrack.scenario import builtin_names, builtin_table
 
     names = builtin_names()
-    if spec in names and not Path(spec).exists():
+    if spec in names and not Path(spec).is_file():  # a folder of its name (its run's out) is no file
         return builtin_table(spec), spec
-    if not Path(spec).exists() and not spec.endswith(".toml") and "/" not in spec:
+    if not Path(spec).is_file() and not spec.endswith(".toml") and "/" not in spec:
         raise ParameterError(f"scenario: {spec!r} is neither a built-in scenario"
                              f"{did_you_mean(spec, names)} nor a file (built-ins: "
                              f"{', '.join(names)})")
@@ -113,6 +113,13 @@ def _require_recording(what: str) -> None:
     except ImportError as exc:
         raise ParameterError(f"{what}: needs the recording extra ({install_hint('recording')})"
                              ) from exc
+
+
+def _check_mcap(path: Path) -> None:
+    """--mcap's checks, before the run: the recording extra, and a folder to write in."""
+    _require_recording("--mcap")
+    if not path.resolve().parent.is_dir():
+        raise ParameterError(f"--mcap: no folder for {str(path)!r}")
 
 
 def _both(first: Any, second: Any) -> Any:
@@ -309,9 +316,7 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         sink = VideoSink(scenario, video, gif, gif_seconds, raw=raw)
     frames = None
     if mcap is not None:
-        _require_recording("--mcap")
-        if not mcap.resolve().parent.is_dir():
-            raise ParameterError(f"--mcap: no folder for {str(mcap)!r}")
+        _check_mcap(mcap)
         if scenario.vision.detector != "none":  # frames exist: they are recorded too
             from tiltrack.recording.run import FrameRecorder
 
@@ -348,15 +353,10 @@ def _run_and_write(scenario: Scenario, out: Path, video: Path | None = None,
         for path in sink.close():
             print(f"wrote {path}")
     if mcap is not None:
-        from tiltrack.io import write_file_atomically
-        from tiltrack.recording.mcap_file import write_mcap
-        from tiltrack.recording.replay import SCENARIO_METADATA
-        from tiltrack.recording.run import run_messages, run_topics
-        from tiltrack.scenario import scenario_to_toml
+        from tiltrack.recording.run import run_messages, run_topics, write_recording
 
-        write_file_atomically(mcap, lambda path: write_mcap(
-            path, run_topics(frames is not None), run_messages(data.result, frames),
-            {SCENARIO_METADATA: {"scenario": scenario_to_toml(scenario)}}))
+        write_recording(mcap, scenario, run_topics(frames is not None),
+                        run_messages(data.result, frames))
         print(f"wrote {mcap}")
     figure = experiment.plot(data)
 
@@ -531,13 +531,15 @@ def _live(args: argparse.Namespace) -> int:
     if args.detector is None:
         raise ParameterError("--detector: needed for a video or a camera")
     _require_vision("live")
+    if args.mcap is not None:
+        _check_mcap(args.mcap)
     from tiltrack.io import text_writer, write_atomically
     from tiltrack.params import Scenario as ScenarioType
     from tiltrack.vision.live import COMMAND_COLUMNS, run_live
 
     scenario = _resolve(args.scenario) if args.scenario else ScenarioType()
     sinks: list[Any] = []
-    console: dict[str, Any] = {}  # the console served, and its operator
+    made: dict[str, Any] = {}  # by make_sink: the console served, its operator, the frames
 
     def make_sink(live: ScenarioType) -> Any:
         sink: Any = None
@@ -546,15 +548,19 @@ def _live(args: argparse.Namespace) -> int:
 
             sink = VideoSink(live, args.video)
             sinks.append(sink)
+        if args.mcap is not None:  # the source's frames, recorded
+            from tiltrack.recording.run import FrameRecorder
+
+            made["frames"] = FrameRecorder(live.camera)
+            sink = made["frames"] if sink is None else _both(sink, made["frames"])
         if args.console:  # served once the source's camera and rate are known
-            console["served"], console["controller"] = _console(live, ConsoleOptions.of(args),
-                                                                sink)
-            sink = console["served"]
+            made["served"], made["controller"] = _console(live, ConsoleOptions.of(args), sink)
+            sink = made["served"]
         return sink
 
     def make_controller(live: ScenarioType, camera: Any) -> Any:
-        console["served"].attach(camera)
-        return console["controller"]
+        made["served"].attach(camera)
+        return made["controller"]
 
     from tiltrack.control.modes import MODE_NAMES
 
@@ -568,15 +574,15 @@ def _live(args: argparse.Namespace) -> int:
     def each_frame(row: Any) -> None:  # as it happens, not all at the end
         print(line(row), flush=True)
 
-    wanted = args.video is not None or args.console
+    wanted = args.video is not None or args.console or args.mcap is not None
     try:
         run = run_live(args.source, args.detector, scenario, args.calibration, args.duration,
                        args.fps, make_sink if wanted else None, progress=args.quiet,
                        make_controller=make_controller if args.console else None,
                        each_frame=None if args.quiet else each_frame)
     finally:
-        if "served" in console:
-            console["served"].stop()
+        if "served" in made:
+            made["served"].stop()
     for sink in sinks:
         for path in sink.close():
             print(f"wrote {path}")
@@ -585,6 +591,12 @@ def _live(args: argparse.Namespace) -> int:
     np.savetxt(buffer, run.commands, delimiter=",", header=",".join(COMMAND_COLUMNS),
                comments="", fmt=fmt)
     write_atomically(args.out, {"commands.csv": text_writer(buffer.getvalue())})
+    if args.mcap is not None:  # the commands it sent, on the frames' own odometry: no truth
+        from tiltrack.recording.run import run_topics, trace_messages, write_recording
+
+        write_recording(args.mcap, run.scenario, run_topics(True, truth=False),
+                        trace_messages(run.scenario, run.trace, made["frames"], truth=False))
+        print(f"wrote {args.mcap}")
     rate = np.mean(np.isfinite(run["x_i_meas"])) if run.frames else 0.0
     print(f"live: {run.frames} frames at {run.scenario.simulation.control_rate:g} Hz, "
           f"{args.detector} detections in {100 * rate:.1f} % of them (all frames: live, "
@@ -784,6 +796,8 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--fps", type=FRAME_RATE, help="frame rate, when the source does not say")
     live.add_argument("--out", required=True, type=Path, help="output folder (commands.csv)")
     live.add_argument("--video", type=Path, help="write the view with the overlay (.mp4)")
+    live.add_argument("--mcap", type=Path, help="write the run as ROS 2 messages in an MCAP "
+                      "file, frames included (Foxglove, rosbags; the recording extra)")
     live.add_argument("--quiet", action="store_true", help="no line per frame on stdout")
     _add_console_arguments(live)  # (a file's frames then come at their own rate)
     vis = sub.add_parser("vision", help="vision tools (the vision extra)")
@@ -968,9 +982,7 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
     if args.out is not None and not args.out.resolve().parent.is_dir():
         raise ParameterError(f"--out: no folder for {str(args.out)!r}")
     if args.mcap is not None:
-        _require_recording("--mcap")
-        if not args.mcap.resolve().parent.is_dir():
-            raise ParameterError(f"--mcap: no folder for {str(args.mcap)!r}")
+        _check_mcap(args.mcap)
     from tiltrack.control.settings import NodeSettings
 
     given = {"tilt_command": args.tilt_command, "tilt_command_topic": args.tilt_topic,

@@ -112,6 +112,15 @@ def test_the_messages_hold_the_trace(noisy_run: tuple[Path, dict[str, np.ndarray
         np.testing.assert_allclose(np.angle(np.exp(1j * (yaw - trace[prefix + "theta"]))), 0.0,
                                    atol=1e-10)
         assert {m.header.frame_id for _, _, m in read[topic]} == {"odom"}
+    # /tf: odom -> base_link where the odometry puts the robot, as its odometry node would say.
+    for _, _, m in read["/tf"]:
+        assert [(f.header.frame_id, f.child_frame_id) for f in m.transforms] == [
+            ("odom", "base_link")]
+    for axis, name in (("x", "z"), ("y", "x")):
+        _same(column("/tf", lambda m, a=axis: getattr(m.transforms[0].transform.translation, a)),
+              trace["odom_" + name])
+    _same(column("/tf", lambda m: m.transforms[0].transform.rotation.z),
+          column("/odom", lambda m: m.pose.pose.orientation.z))
     _same(column("/cmd_vel", lambda m: m.linear.x), trace["v"])
     _same(column("/cmd_vel", lambda m: m.angular.z), trace["w"])
     _same(column("/joint_states", lambda m: m.position[0]),
@@ -169,8 +178,8 @@ def test_a_recording_grows_linearly_with_the_run(tmp_path: Path) -> None:
         result = simulate(with_simulation(load_builtin("noisy"), duration=seconds))
         write_mcap(tmp_path / f"{seconds:g}.mcap", RUN_TOPICS, run_messages(result))
         sizes.append((tmp_path / f"{seconds:g}.mcap").stat().st_size)
-    # Each doubling of the run about doubles the file (measured 2.15 and 2.25: a longer path's
-    # thinned points compress a little less), where paths kept whole give 2.67 and 3.73.
+    # Each doubling of the run about doubles the file (measured 2.16 and 2.22: a longer path's
+    # thinned points compress a little less), where paths kept whole give 2.57 and 3.56.
     assert 1.8 < sizes[1] / sizes[0] < 2.45 and 1.8 < sizes[2] / sizes[1] < 2.45, sizes
 
 
@@ -208,6 +217,21 @@ def test_frames_are_recorded_as_jpeg_with_their_camera_info(tmp_path: Path) -> N
     assert found is not None
     np.testing.assert_allclose(features_from_detection(found, cam.cx, cam.cy),
                                result.features[30], atol=1.0)
+    # On each frame, the box the detector found in it (the whole-pixel box of /target/roi), as
+    # an image panel's overlay stamped as the frame.
+    overlays, boxes = read["/camera/detection"], read["/target/roi"]
+    assert len(overlays) == len(images)
+    for (_, _, image), (_, _, overlay), (_, _, roi) in zip(images, overlays, boxes, strict=True):
+        assert _seconds(overlay.header.stamp) == _seconds(image.header.stamp)
+        assert overlay.action == 0  # ADD
+        corners = [(p.x, p.y) for p in overlay.points]
+        x0, y0, x1, y1 = roi.x_offset, roi.y_offset, roi.x_offset + roi.width, \
+            roi.y_offset + roi.height
+        assert corners == [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] and roi.width > 0
+    # Frame 30's overlay outlines the ball the detector finds in the decoded JPEG.
+    corners = np.array([(p.x, p.y) for p in overlays[30][2].points])
+    x, y, w, h = found.box
+    np.testing.assert_allclose(corners[[0, 2]], [(x, y), (x + w, y + h)], atol=2.0)
 
 
 LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "tiltrack-layout.json"
@@ -243,8 +267,8 @@ def test_the_foxglove_layout_names_only_topics_a_run_records(tmp_path: Path) -> 
 
     assert leaves(layout["layout"]) == panels  # every panel placed, none missing
     named = _layout_topics(layout["configById"])
-    assert {"/camera/image_raw/compressed", "/target/errors", "/cmd_vel", "/markers",
-            "/diagnostics"} <= named
+    assert {"/camera/image_raw/compressed", "/camera/detection", "/target/errors", "/cmd_vel",
+            "/markers", "/diagnostics"} <= named
     assert named <= set(run_topics(True)), named - set(run_topics(True))
 
 
@@ -255,3 +279,21 @@ def test_a_bad_mcap_path_is_refused_in_one_line_before_the_run(tmp_path: Path) -
     assert done.returncode == 2
     assert done.stderr.strip().count("\n") == 0 and "--mcap: no folder for" in done.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_a_frame_without_a_detection_takes_the_overlay_away() -> None:
+    from tiltrack.recording.run import FrameRecorder, trace_messages
+    from tiltrack.sim import simulate
+    from tiltrack.sim.layout import COL
+
+    result = simulate(with_simulation(load_builtin("static"), duration=1.0))
+    trace = result.trace.copy()
+    trace[10:20, COL["x_i_meas"]:COL["d_x_meas"] + 1] = np.nan  # no detection in these
+    frames = FrameRecorder(result.scenario.camera)
+    frames.frames = [(t, b"") for t in trace[:, COL["t"]][::2].tolist()]  # every other step
+    overlays = [m for _, topic, m in trace_messages(result.scenario, trace, frames)
+                if topic == "/camera/detection"]
+    assert len(overlays) == len(frames.frames)  # one a frame, none for a step without one
+    seen = [m.action == 0 and len(m.points) == 4 for m in overlays]
+    assert seen == [not 10 <= k < 20 for k in range(0, len(trace), 2)]
+    assert all(m.action == 1 for m, ok in zip(overlays, seen, strict=True) if not ok)  # REMOVE

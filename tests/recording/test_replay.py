@@ -9,6 +9,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -286,3 +287,48 @@ def test_what_names_a_recording(tmp_path: Path) -> None:
     assert is_recording("run.mcap") and is_recording("bag_0.db3")
     assert is_recording(tmp_path / "bag") and not is_recording(tmp_path / "folder")
     assert not is_recording("clip.mp4") and not is_recording("0")
+
+
+def test_a_live_run_records_what_it_saw_and_its_recording_replays_its_commands(
+        tmp_path: Path) -> None:
+    # `live --mcap`: a video's frames, the detector's box on each and the commands, with no
+    # truth to record (no /truth/odom). Its stamped features replayed give live's commands.
+    require_extra("cv2")
+    require_extra("mcap_ros2.decoder")
+    from tests.recording.support import decoded
+    from tiltrack.recording.run import run_topics
+
+    scenario = with_simulation(load_builtin("static"), duration=4.0)
+    (tmp_path / "static.toml").write_text(scenario_to_toml(scenario))
+    done = _tiltrack("run", str(tmp_path / "static.toml"), "--vision", "blob", "--out",
+                     str(tmp_path / "run"), "--video", str(tmp_path / "view.avi"), "--raw")
+    assert done.returncode == 0, done.stderr
+    done = _tiltrack("live", "--source", str(tmp_path / "view.avi"), "--detector", "blob",
+                     "--scenario", str(tmp_path / "static.toml"), "--out", str(tmp_path / "live"),
+                     "--mcap", str(tmp_path / "live.mcap"), "--quiet")
+    assert done.returncode == 0, done.stderr
+    live = _csv(tmp_path / "live" / "commands.csv")
+    frames = len(live["t"])
+    assert frames == 120
+    read: dict[str, list[Any]] = {}
+    for topic, schema, _, message in decoded(tmp_path / "live.mcap"):
+        assert schema == run_topics(True, truth=False)[topic]
+        read.setdefault(topic, []).append(message)
+    assert set(read) == set(run_topics(True, truth=False)) and "/truth/odom" not in read
+    assert {topic: len(m) for topic, m in read.items() if topic != "/markers"} == dict.fromkeys(
+        set(read) - {"/markers"}, frames)
+    sent = np.array([[m.linear.x, m.angular.z] for m in read["/cmd_vel"]])
+    np.testing.assert_allclose(sent, np.stack([live["v"], live["w"]], axis=1), rtol=1e-9,
+                               atol=1e-12)  # commands.csv's 10 digits
+    found = np.array([[p.x, p.y, p.z] for p in (m.point for m in read["/target/features"])])
+    np.testing.assert_allclose(found, np.stack([live["x_i_meas"], live["y_i_meas"],
+                                                live["d_x_meas"]], axis=1), rtol=1e-9)
+    assert all(len(m.points) == 4 for m in read["/camera/detection"])  # the ball on each frame
+    # The 3-D view shows the robot where its odometry puts it, and no target it cannot know.
+    assert {m.ns for m in read["/markers"][-1].markers} == {"robot"}
+    done = _tiltrack("live", "--source", str(tmp_path / "live.mcap"), "--features-topic",
+                     "/target/features", "--out", str(tmp_path / "replay"))
+    assert done.returncode == 0, done.stderr
+    replay = _csv(tmp_path / "replay" / "commands.csv")
+    for name in ("v", "w", "w_t"):  # measured 5e-11: commands.csv's digits
+        np.testing.assert_allclose(replay[name], live[name], rtol=0, atol=1e-9)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import require_extra
+from tests.conftest import has_extra, require_extra
 from tests.ros.support import (
     STAMPED,
     UNLIMITED,
@@ -220,7 +220,10 @@ def test_a_robot_is_safe_by_default_and_unlimited_only_when_asked(tmp_path: Path
 def test_image_path_over_dds_is_the_pure_loop_through_pixels(tmp_path: Path) -> None:
     require_extra("cv2")
     duration = 10.0
-    ros = run_pair(tmp_path, ["--lockstep", "--vision", "blob", "--image"], duration, 120,
+    recording = tmp_path / "world.mcap"
+    record = has_extra("mcap_ros2.decoder")  # the recording extra's reader: check it too
+    ros = run_pair(tmp_path, ["--lockstep", "--vision", "blob", "--image"]
+                   + (["--mcap", str(recording)] if record else []), duration, 120,
                    ("--detector", "blob"))
     paper = load_builtin("paper")
     through_pixels = dataclasses.replace(
@@ -231,6 +234,20 @@ def test_image_path_over_dds_is_the_pure_loop_through_pixels(tmp_path: Path) -> 
     assert np.max(np.abs(features(ros) - features(pure))) < 1e-4
     errors = np.array([0.0, 0.0, 35.0]) - features(ros)
     assert np.all(np.abs(errors[-1]) < np.abs(errors[0]) / 5)
+    # `ros sim --mcap` records the frames it published, with their camera info and the box it
+    # sent on target/roi drawn on each.
+    if not record:
+        return
+    from tests.recording.support import decoded
+    from tiltrack.recording.run import run_topics
+
+    counts: dict[str, int] = {}
+    for topic, schema, _, _ in decoded(recording):
+        assert schema == run_topics(True)[topic]
+        counts[topic] = counts.get(topic, 0) + 1
+    assert set(counts) == set(run_topics(True))
+    assert {counts[t] for t in ("/camera/image_raw/compressed", "/camera/camera_info",
+                                "/camera/detection", "/cmd_vel")} == {len(ros)}
 
 
 def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> None:

@@ -97,6 +97,20 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path, capsys: pytest.Capture
     assert err.count("\n") == 1 and not (tmp_path / "o").exists()
 
 
+def test_a_folder_named_as_a_built_in_does_not_hide_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # `tiltrack run face --out face` leaves a folder `face`; the next `tiltrack run face` there
+    # means the built-in still (a file of that name would be read instead).
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "face").mkdir()
+    assert main(["show", "face"]) == 0
+    assert capsys.readouterr().out == scenario_to_toml(load_builtin("face"))
+    (tmp_path / "out").mkdir()  # and a folder of another name is no scenario file
+    assert main(["show", "out"]) == 2
+    assert "'out' is neither a built-in scenario" in capsys.readouterr().err
+
+
 def test_dataclasses_validate_on_their_own() -> None:
     with pytest.raises(ParameterError, match=r"^camera\.fx: must be in \(0, 100000\] px \(got -1\.0\)$"):
         scenario_from_dict({"camera": {"fx": -1.0}})

@@ -24,6 +24,7 @@ from tiltrack.geometry import interpolate_history, paper_pose_from_ros, yaw_from
 from tiltrack.model.projection import features_from_box_edges
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.recording.messages import seconds_from_stamp
+from tiltrack.recording.run import SCENARIO_METADATA
 
 __all__ = ["DEFAULT_TOPICS", "REPLAY_COLUMNS", "SCENARIO_METADATA", "Replay", "is_recording",
            "read_scenario", "replay"]
@@ -47,10 +48,6 @@ TYPES: dict[str, tuple[str, ...]] = {
     "box": ("sensor_msgs/msg/RegionOfInterest",),
 }
 """The message types each role takes."""
-
-SCENARIO_METADATA = "tiltrack"
-"""The MCAP metadata record a run's recording carries its scenario in (key ``scenario``: TOML),
-so that its replay steps the same controller."""
 
 REPLAY_COLUMNS = ("t", "v", "w", "w_t", "mode", "status", "x_i_meas", "y_i_meas", "d_x_meas",
                   "si", "recorded_v", "recorded_w")

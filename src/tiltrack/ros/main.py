@@ -219,10 +219,15 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
 
     if not (math.isfinite(wait) and 0 <= wait <= MAX_WAIT_S):
         raise ParameterError(f"--wait: must be in [0, {MAX_WAIT_S:g}] s (got {wait})")
+    frames = None
+    if mcap is not None and publish_image:  # the frames published are recorded too
+        from tiltrack.recording.run import FrameRecorder
+
+        frames = FrameRecorder(scenario.camera)
     context = _init(ros_args)
     try:
         node = SimulatorNode(scenario, rate_factor, lockstep, publish_image, tilt=tilt,
-                             context=context)
+                             frame_sink=frames, context=context)
     except ParameterError:
         rclpy.try_shutdown(context=context)
         raise
@@ -285,14 +290,9 @@ def run_sim(scenario: Scenario, rate_factor: float, lockstep: bool, publish_imag
         print(f"tiltrack ros sim: wrote {out}{' (partial)' if interrupted else ''}",
               file=sys.stderr)
     if mcap is not None:
-        from tiltrack.io import write_file_atomically
-        from tiltrack.recording.mcap_file import write_mcap
-        from tiltrack.recording.replay import SCENARIO_METADATA
-        from tiltrack.recording.run import RUN_TOPICS, run_messages
-        from tiltrack.scenario import scenario_to_toml
+        from tiltrack.recording.run import run_messages, run_topics, write_recording
 
-        write_file_atomically(mcap, lambda path: write_mcap(
-            path, RUN_TOPICS, run_messages(result),
-            {SCENARIO_METADATA: {"scenario": scenario_to_toml(scenario)}}))
+        write_recording(mcap, scenario, run_topics(frames is not None),
+                        run_messages(result, frames))
         print(f"tiltrack ros sim: wrote {mcap}", file=sys.stderr)
     return 0 if interrupted is None else EXIT_INTERRUPTED

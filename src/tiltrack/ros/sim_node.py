@@ -112,6 +112,9 @@ class SimulatorNode(Node):
     tilt : NodeSettings, optional
         How the controller commands the tilt (its `tilt_command` fields); the default's
         velocity on `tilt/velocity` without.
+    frame_sink : callable, optional
+        Also given each rendered frame (`tiltrack.vision.camera.FrameInfo`): a recording's
+        `tiltrack.recording.run.FrameRecorder`.
     node_name : str
     **node_kwargs
         Passed to `rclpy.node.Node`.
@@ -120,6 +123,7 @@ class SimulatorNode(Node):
     def __init__(self, scenario: Scenario, rate_factor: float = 1.0, lockstep: bool = False,
                  publish_image: bool = False, answer_timeout: float = 2.0,
                  tilt_joint: str = TILT_JOINT, tilt: NodeSettings | None = None,
+                 frame_sink: Callable[[Any], None] | None = None,
                  node_name: str = "tiltrack_sim", **node_kwargs: Any) -> None:
         if not (math.isfinite(rate_factor) and 0 < rate_factor <= 1000):
             raise ParameterError(f"--rate-factor: must be in (0, 1000] (got {rate_factor})")
@@ -136,7 +140,7 @@ class SimulatorNode(Node):
         self.scenario = ros_world(scenario)
         self.rate_factor, self.lockstep = rate_factor, lockstep
         self.publish_image, self.answer_timeout = publish_image, answer_timeout
-        self.tilt_joint = tilt_joint
+        self.tilt_joint, self.frame_sink = tilt_joint, frame_sink
         # Boxes in the detector's pixels: the controller's principal point and focal lengths.
         cam = self.scenario.camera
         nom = self.scenario.nominal.resolve(cam, self.scenario.robot, self.scenario.target)
@@ -256,6 +260,8 @@ class SimulatorNode(Node):
     def _keep_frame(self, info: Any) -> None:
         # Rendered before the step; published in it, after the odometry of its time.
         self._frame = info
+        if self.frame_sink is not None:
+            self.frame_sink(info)
 
     def step(self, t: float, dt: float, delivery: Delivery, odometry: NDArray[np.float64],
              tilt: NDArray[np.float64], true_velocity: NDArray[np.float64]) -> NDArray[np.void]:

@@ -172,12 +172,16 @@ def open_source(source: str) -> Any:
 @dataclasses.dataclass(frozen=True)
 class LiveRun:
     """The commands of a live run, one row per frame (`COMMAND_COLUMNS`), and its scenario;
-    `interrupted` when Ctrl-C ended it before the source did."""
+    `interrupted` when Ctrl-C ended it before the source did; `trace`, the loop's rows of the
+    frames done (`tiltrack.sim.layout.COL`: its world is the commands integrated, not a
+    truth)."""
 
     scenario: Scenario
     commands: NDArray[np.float64]
     frames: int
     interrupted: bool = False
+    trace: NDArray[np.float64] = dataclasses.field(
+        default_factory=lambda: np.zeros((0, len(COL))), repr=False)
 
     def __getitem__(self, name: str) -> NDArray[np.float64]:
         return self.commands[:, COMMAND_COLUMNS.index(name)]
@@ -275,7 +279,7 @@ def run_live(source: str, detector: str, scenario: Scenario,
         capture.release()
     done = min(camera.frames_read, traces.shape[1])
     commands = _command_row(traces[0][:done], live.simulation.dt)
-    return LiveRun(live, commands, done, interrupted)
+    return LiveRun(live, commands, done, interrupted, traces[0][:done])
 
 
 def _command_row(trace: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
