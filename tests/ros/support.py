@@ -88,6 +88,11 @@ class Probe:
                                       QoSProfile(depth=100))
         return log
 
+    def wait_for_publisher(self, topic: str, timeout: float = 60.0) -> None:
+        """Spin until discovery shows a publisher of `topic` (a node's, started before): its
+        messages from then on reach this probe's subscription, however loaded the machine."""
+        assert self.spin_until(lambda: self.node.count_publishers(topic) > 0, timeout), topic
+
     def spin_until(self, done: Callable[[], bool], timeout: float) -> bool:
         end = time.monotonic() + timeout
         while not done():

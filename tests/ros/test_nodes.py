@@ -265,6 +265,7 @@ def test_watchdog_stops_the_robot_when_the_simulator_stops(tmp_path: Path) -> No
                         f"watchdog_timeout:={limit}"], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
+        probe.wait_for_publisher("cmd_vel")
         sim = start(["ros", "sim", "paper", "--duration", "3"], domain, tmp_path / "sim.log")
         assert probe.spin_until(lambda: sim.poll() is not None, 60)
         probe.spin_until(lambda: False, 1.5)

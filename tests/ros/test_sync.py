@@ -213,6 +213,7 @@ def test_cmd_vel_as_twist_stamped_between_the_nodes(tmp_path: Path) -> None:
                         *UNLIMITED, *STAMPED, "-p", "cmd_vel_stamped:=true"], domain, ctl_log)
     try:
         wait_for_line(ctl_log, READY, 60)
+        probe.wait_for_publisher("cmd_vel")  # (a loaded CI once heard none of a run's twists)
         sim = start(["ros", "sim", "paper", "--lockstep", "--duration", "5", "--out",
                      str(tmp_path / "out"), "--ros-args", "-p", "cmd_vel_stamped:=true"],
                     domain, sim_log)
