@@ -60,6 +60,7 @@ SQUARE_SIDE = NumberArgument(0.0, 1.0, "m", open_low=True)
 STRIDE = NumberArgument(1, 10_000, integer=True)
 TRIALS = NumberArgument(1, 1000, integer=True)
 WORKERS = NumberArgument(1, 1024, integer=True)
+BUDGET = NumberArgument(1, 100_000, integer=True)  # a tuning's candidates
 RATE_FACTOR = NumberArgument(0.0, 1000.0, open_low=True)
 WAIT_SECONDS = NumberArgument(0.0, MAX_WAIT_S, "s")
 PORT = NumberArgument(0, 65_535, integer=True)
@@ -714,6 +715,102 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int,
           f"x {seeds} seeds; wrote {len(written)} files to {out}")
 
 
+def _tuning_resolve(name: str) -> Scenario:
+    """A tuning spec's scenario: "tuning" is the suite's tuning scenario, else a built-in name
+    or a file."""
+    if name == "tuning" and not Path(name).is_file():
+        from tiltrack.experiments.suite import tuning_scenario
+
+        return tuning_scenario()
+    return _resolve(name)
+
+
+def _tune(args: argparse.Namespace) -> None:
+    import dataclasses
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from tiltrack import plotting
+    from tiltrack.experiments import tuning
+    from tiltrack.io import (
+        columns_csv,
+        json_safe,
+        json_writer,
+        parquet_writer,
+        text_writer,
+        write_atomically,
+    )
+    from tiltrack.progress import progress_bar
+    from tiltrack.scenario import scenario_to_toml
+    from tiltrack.sim.layout import METRIC_COLUMNS
+
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise ParameterError(f"tune: needs Optuna ({install_hint('studies')})") from None
+    path = Path(args.spec)
+    if not path.is_file() and path.suffix != ".toml" and "/" not in args.spec:
+        path = tuning.shipped_spec(args.spec)
+    spec = tuning.load_spec(path, _tuning_resolve)  # the whole spec checked before any work
+    if args.trials is not None:
+        spec = dataclasses.replace(spec, trials=args.trials)
+    if not args.in_process:
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise ParameterError("tune: needs Dask (pip install 'tiltrack[studies]'), or "
+                                 "--in-process") from None
+    with progress_bar(spec.trials, "tune", unit="candidate") as progress:
+        study = tuning.run_tuning(spec, args.out, args.scheduler, args.workers, args.in_process,
+                                  progress)
+    table = tuning.trial_table(spec, study)
+
+    def means(row: Any) -> dict[str, float]:
+        return dict(zip(METRIC_COLUMNS, map(float, row[:len(METRIC_COLUMNS)]), strict=True))
+
+    defaults = tuning.default_values(spec)
+    default = None if defaults is None else means(tuning.score(spec, [defaults])[0])
+    default_held = (None if defaults is None or not spec.held_out
+                    else means(tuning.score(spec, [defaults], held_out=True)[0]))
+    found = tuning.best_scenario(spec, study)
+    summary: dict[str, Any] = {"spec": spec.name, "controller": spec.kind,
+                               "candidates": len(table["trial"]), "sampler": spec.sampler,
+                               "objectives": list(spec.objectives),
+                               "default": {"gains": defaults, "search": default,
+                                           "held_out": default_held},
+                               "importances": tuning.importances(spec, study)}
+    writers: dict[str, Any] = {"trials.csv": text_writer(columns_csv(table))}
+    parquet = parquet_writer(table)
+    if parquet is not None:
+        writers["trials.parquet"] = parquet
+    fig = plotting.tuning_front(spec, table, default)
+    writers["front.png"] = lambda p: fig.savefig(p, format="png", dpi=100)
+    if found is not None:
+        scenario, values = found
+        search = means(tuning.score(spec, [values])[0])
+        held_out = (means(tuning.score(spec, [values], held_out=True)[0]) if spec.held_out
+                    else None)
+        summary["best"] = {"gains": values, "controller": {
+            g.key: list(getattr(scenario.controller, g.key)) for g in spec.gains},
+            "search": search, "held_out": held_out}
+        writers["best.toml"] = text_writer(scenario_to_toml(dataclasses.replace(
+            scenario, name=f"{spec.name}_best")))
+    writers["summary.json"] = json_writer(json_safe(summary))
+    written = write_atomically(args.out, writers)
+    line = f"tune: {len(table['trial'])} candidates of {spec.kind} ({spec.sampler})"
+    if found is not None:
+        first = spec.objectives[0]
+        line += (f"; best {json.dumps({k: round(v, 4) for k, v in found[1].items()})}: {first} "
+                 f"{summary['best']['search'][first]:.4g} on the search's seeds")
+        if summary["best"]["held_out"] is not None:
+            line += f", {summary['best']['held_out'][first]:.4g} on {spec.held_out} held out"
+    else:
+        line += "; no candidate met the constraints"
+    print(f"{line}; wrote {len(written)} files to {args.out}")
+
+
 def _sweep(args: argparse.Namespace) -> None:
     import matplotlib
 
@@ -849,6 +946,17 @@ def _parser() -> argparse.ArgumentParser:
                     "local cluster, one worker per core)")
     sw.add_argument("--workers", type=WORKERS, help="the local cluster's workers")
     sw.add_argument("--in-process", action="store_true", help="no Dask: the chunks here")
+    tu = sub.add_parser("tune", help="a controller's gains tuned by Optuna, on Dask")
+    tu.add_argument("spec", help="the tuning spec (TOML), or the name of one that ships: "
+                    "ibvs_tuning, pbvs_tuning, pid_tuning, tsai_song_tuning")
+    tu.add_argument("--out", required=True, type=Path, help="output folder (its study.log: a "
+                    "rerun resumes)")
+    tu.add_argument("--trials", type=BUDGET, help="the budget, in candidates (default: the "
+                    "spec's)")
+    tu.add_argument("--scheduler", help="address of a running Dask scheduler (default: a "
+                    "local cluster, one worker per core)")
+    tu.add_argument("--workers", type=WORKERS, help="the local cluster's workers")
+    tu.add_argument("--in-process", action="store_true", help="no Dask: the candidates here")
     ros = sub.add_parser("ros", help="ROS 2 nodes (the ros extra); ROS arguments follow "
                          "--ros-args")
     ros_sub = ros.add_subparsers(dest="node", required=True)
@@ -1085,6 +1193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _suite(args.out, args.controllers, args.seeds, args.world)
         elif args.command == "sweep":
             _sweep(args)
+        elif args.command == "tune":
+            _tune(args)
         elif args.command == "ros":
             return _ros(args, ros_args)
         elif args.command == "scenarios":

@@ -493,3 +493,32 @@ def physics_figure(study: Any) -> Figure:
     fig.suptitle("The physics world: a body with mass, motors with a bandwidth, a floor with "
                  "friction (MuJoCo), against the kinematic world of eq. 1")
     return fig
+
+
+def tuning_front(spec: Any, table: dict[str, list[Any]], default: dict[str, float] | None
+                 ) -> Figure:
+    """A tuning study's candidates in its objectives (`tiltrack.experiments.tuning`): two
+    objectives against each other, the Pareto front of the feasible joined; one objective
+    against the candidate's number. The controller's default is marked where it is scored."""
+    fig = Figure(figsize=(6.4, 4.6), layout="constrained")
+    ax = fig.subplots()
+    feasible = np.array(table["feasible"], bool)
+    best = np.array(table["best"], bool)
+    first = np.array(table[spec.objectives[0]], float)
+    x = (np.array(table[spec.objectives[1]], float) if len(spec.objectives) == 2
+         else np.array(table["trial"], float))
+    ax.scatter(x[~feasible], first[~feasible], s=14, c="0.7", marker="x", label="infeasible")
+    ax.scatter(x[feasible & ~best], first[feasible & ~best], s=14, c="tab:blue",
+               label="feasible")
+    order = np.argsort(x[best])
+    ax.plot(x[best][order], first[best][order], "o-", c="tab:red", ms=5,
+            label="Pareto front" if len(spec.objectives) == 2 else "best")
+    if default is not None:
+        dx = default[spec.objectives[1]] if len(spec.objectives) == 2 else 0.0
+        ax.plot(dx, default[spec.objectives[0]], "*", c="k", ms=14, label="default gains")
+    ax.set_xlabel(spec.objectives[1] if len(spec.objectives) == 2 else "candidate")
+    ax.set_ylabel(spec.objectives[0])
+    ax.set_title(f"{spec.name}: {len(first)} candidates ({spec.sampler}), "
+                 f"{spec.seeds} seeds each")
+    ax.legend(fontsize=8)
+    return fig

@@ -31,7 +31,7 @@ import tiltrack  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "src" / "tiltrack"
 # What the package carries besides its modules: read by the code at run time.
-DATA = ["scenarios/*.toml", "sweeps/*.toml", "console/static/*", "py.typed"]
+DATA = ["scenarios/*.toml", "sweeps/*.toml", "tunings/*.toml", "console/static/*", "py.typed"]
 
 
 def data_files() -> set[str]:

@@ -39,6 +39,8 @@ MODULES = [
     "tiltrack.detectors",
     "tiltrack.controllers",
     "tiltrack.experiments.soak",
+    "tiltrack.experiments.tuning",
+    "tiltrack.experiments.cluster",
     "tiltrack.console.protocol",
     "tiltrack.console.access",
     "tiltrack.console.operator",

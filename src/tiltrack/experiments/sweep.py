@@ -573,16 +573,11 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
             if progress is not None:
                 progress(done)
     elif todo:
-        import os
+        from dask.distributed import as_completed
 
-        from dask.distributed import Client, LocalCluster, as_completed
+        from tiltrack.experiments.cluster import dask_client
 
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
-                                   threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0")
-        with Client(scheduler if cluster is None else cluster) as client:
+        with dask_client(scheduler, workers) as client:
             futures = {client.submit(run_chunk, spec, first, count, pure=True,
                                      key=f"tiltrack-sweep-{stamp}-{index}"): (index, count)
                        for index, first, count in todo}
@@ -592,8 +587,6 @@ def run_sweep(spec: SweepSpec, out: Path, scheduler: str | None = None,
                 done += count
                 if progress is not None:
                     progress(done)
-        if cluster is not None:
-            cluster.close()
     return np.concatenate([np.load(_chunk_path(out, c[0])) for c in plan])
 
 

@@ -1,0 +1,604 @@
+"""Automatic tuning: a controller's gains searched by Optuna, each candidate scored through the
+compiled batch loop (metrics only) on seeded trials of one or more scenarios, in process or on
+Dask, in a study that survives a crash and resumes.
+
+A spec (TOML, `load_spec`)::
+
+    name = "tsai_song_tuning"        # the study's name
+    controller = "tsai_song"         # a kind of tiltrack.controllers
+    scenarios = ["tuning"]           # built-in names, scenario files, or "tuning" (the suite's)
+    seeds = 2                        # seeded trials of each scenario a candidate is scored on
+    held_out = 4                     # seeds after those, scored for the best only
+    objectives = ["rms_error_px"]    # one or two metrics (tiltrack.sim.layout), minimised
+    sampler = "tpe"                  # 'tpe', 'cmaes', 'nsga2' or 'random'
+    trials = 64                      # the budget: candidates scored
+    batch = 8                        # candidates asked for, then told, together
+    per_task = 4                     # candidates in one Dask task
+    seed = 0                         # the sampler's
+
+    [gains.rho]                      # a parameter (its name): the controller's key `key`
+    key = "rho"                      # (default: the parameter's name)
+    scale = true                     # a factor on the default (every channel), else the value
+    channel = 1                      # one channel (0-2) only; default: every channel
+    low = 0.25
+    high = 4.0
+    log = true
+
+    [constraints]                    # metric = its largest allowed mean over the trials
+    failed = 0.0
+    max_wheel_speed = 0.5
+
+A candidate's score on a metric is its mean over every scenario's seeded trials; a candidate
+with a trial that breaks a constraint is infeasible (Optuna's constraints: samplers prefer the
+feasible). Trial i of a scenario draws its faults from (the scenario's seed, i): every
+candidate meets the same faults, and the held-out seeds are trials ``seeds`` onwards.
+
+Determinism and resuming: the study lives in Optuna's journal file (`study.log`); each batch's
+sampler is seeded with (seed, the batch's index), so the candidates of a batch are a function
+of the study before it, and a run stopped after any batch, or killed inside one (its asked
+candidates are scored again from their stored parameters), resumes to the same trials as one
+run straight through.
+"""
+
+import dataclasses
+import hashlib
+import math
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiltrack.controllers import CONTROLLERS
+from tiltrack.experiments.cluster import dask_client
+from tiltrack.files import read_toml
+from tiltrack.params import Controller, ParameterError, Scenario
+from tiltrack.sim.layout import METRIC_COLUMNS
+
+__all__ = ["SAMPLERS", "Gain", "TuneSpec", "best_scenario", "candidate_scenario",
+           "default_values", "fingerprint", "importances", "load_spec", "run_tuning", "score",
+           "shipped_spec", "shipped_specs", "spec_from_dict", "trial_table"]
+
+SAMPLERS = ("tpe", "cmaes", "nsga2", "random")
+"""Optuna's samplers a spec may name."""
+
+_KEYS = {"name", "controller", "scenarios", "seeds", "held_out", "objectives", "sampler",
+         "trials", "batch", "per_task", "seed", "gains", "constraints"}
+_GAIN_KEYS = {"key", "scale", "channel", "low", "high", "log"}
+
+
+@dataclass(frozen=True)
+class Gain:
+    """One searched parameter: a ``[controller]`` key, all its channels or one, as a value or
+    as a factor on the default."""
+
+    name: str
+    key: str
+    scale: bool
+    channel: int | None
+    low: float
+    high: float
+    log: bool
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """A tuning study: what is searched, on what, for what, with which budget."""
+
+    name: str
+    kind: str
+    scenarios: tuple[Scenario, ...]
+    seeds: int
+    held_out: int
+    objectives: tuple[str, ...]
+    gains: tuple[Gain, ...]
+    constraints: tuple[tuple[str, float], ...]
+    sampler: str
+    trials: int
+    batch: int
+    per_task: int
+    seed: int
+
+
+def _bad(name: str, allowed: str, value: object) -> ParameterError:
+    return ParameterError(f"tune.{name}: must be {allowed} (got {value!r})")
+
+
+def _count(data: Mapping[str, Any], name: str, default: int, lo: int, hi: int) -> int:
+    value = data.get(name, default)
+    if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
+        raise _bad(name, f"an integer in [{lo}, {hi}]", value)
+    return value
+
+
+def _number(name: str, value: object) -> float:
+    if not (isinstance(value, int | float) and not isinstance(value, bool)
+            and math.isfinite(value)):
+        raise _bad(name, "a finite number", value)
+    return float(value)
+
+
+def _gain(kind: str, name: str, table: object) -> Gain:
+    where = f"gains.{name}"
+    if not isinstance(table, dict):
+        raise _bad(where, "a table (key, scale, channel, low, high, log)", table)
+    unknown = sorted(set(table) - _GAIN_KEYS)
+    if unknown:
+        raise _bad(f"{where}.{unknown[0]}", f"one of {', '.join(sorted(_GAIN_KEYS))}",
+                   unknown[0])
+    key = table.get("key", name)
+    gains = CONTROLLERS[kind].gains
+    if key not in gains:
+        raise _bad(f"{where}.key", f"a gain of '{kind}' ({', '.join(gains)})", key)
+    channel = table.get("channel")
+    if channel is not None and channel not in (0, 1, 2):
+        raise _bad(f"{where}.channel", "0, 1 or 2", channel)
+    low, high = (_number(f"{where}.{end}", table.get(end)) for end in ("low", "high"))
+    log = table.get("log", False)
+    if not isinstance(log, bool) or not isinstance(table.get("scale", False), bool):
+        raise _bad(f"{where}.log", "true or false", log)
+    if not low < high or (log and low <= 0.0):
+        raise _bad(f"{where}.low", f"below high ({high:g}), and above 0 on a log scale", low)
+    gain = Gain(name, key, bool(table.get("scale", False)), channel, low, high, log)
+    for end in (low, high):  # both ends within the key's validated range, before any work
+        try:
+            _controller_with(Controller(kind=kind), (gain,), {name: end})
+        except ParameterError as exc:
+            raise _bad(f"{where}.{'low' if end == low else 'high'}",
+                       f"within controller.{key}'s range ({exc})", end) from None
+    return gain
+
+
+def _controller_with(base: Controller, gains: Sequence[Gain], values: Mapping[str, float]
+                     ) -> Controller:
+    """`base` with each gain's value applied (in the spec's order: a channel after the
+    whole key), checked as a scenario's controller is."""
+    changes: dict[str, list[float]] = {}
+    for gain in gains:
+        current = changes.get(gain.key, list(getattr(base, gain.key)))
+        default = getattr(base, gain.key)
+        channels = range(3) if gain.channel is None else (gain.channel,)
+        for c in channels:
+            current[c] = values[gain.name] * default[c] if gain.scale else values[gain.name]
+        changes[gain.key] = current
+    whole: dict[str, Any] = {k: tuple(v) for k, v in changes.items()}
+    return dataclasses.replace(base, **whole)
+
+
+def spec_from_dict(data: Mapping[str, Any], resolve: Callable[[str], Scenario]) -> TuneSpec:
+    """A tuning spec from its TOML table, checked whole before any work.
+
+    Parameters
+    ----------
+    data : mapping
+        The spec's table.
+    resolve : callable
+        A scenario name or file -> Scenario ("tuning" is the suite's tuning scenario).
+
+    Returns
+    -------
+    TuneSpec
+
+    Raises
+    ------
+    ParameterError
+        One line naming the key: an unknown key or metric, a gain the controller does not
+        have, a range beyond the gain's validated one, an empty budget.
+    """
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise _bad(unknown[0], f"one of {', '.join(sorted(_KEYS))}", unknown[0])
+    kind = data.get("controller")
+    if kind not in CONTROLLERS:
+        raise _bad("controller", f"one of {', '.join(CONTROLLERS)}", kind)
+    names = data.get("scenarios")
+    if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+        raise _bad("scenarios", "a non-empty list of scenario names or files", names)
+    scenarios = tuple(dataclasses.replace(resolve(n), controller=dataclasses.replace(
+        resolve(n).controller, kind=kind)) for n in names)
+    objectives = data.get("objectives", ["rms_error_px"])
+    if not (isinstance(objectives, list) and 1 <= len(objectives) <= 2):
+        raise _bad("objectives", "a list of one or two metrics", objectives)
+    for metric in objectives:
+        if metric not in METRIC_COLUMNS:
+            raise _bad("objectives", f"metrics of {', '.join(METRIC_COLUMNS)}", metric)
+    tables = data.get("gains")
+    if not (isinstance(tables, dict) and tables):
+        raise _bad("gains", "one or more [gains.NAME] tables", tables)
+    gains = tuple(_gain(kind, name, table) for name, table in tables.items())
+    constraints = data.get("constraints", {})
+    if not isinstance(constraints, dict):
+        raise _bad("constraints", "a table of metric = largest mean", constraints)
+    for metric, bound in constraints.items():
+        if metric not in METRIC_COLUMNS:
+            raise _bad("constraints", f"metrics of {', '.join(METRIC_COLUMNS)}", metric)
+        _number(f"constraints.{metric}", bound)
+    sampler = data.get("sampler", "tpe")
+    if sampler not in SAMPLERS:
+        raise _bad("sampler", f"one of {', '.join(SAMPLERS)}", sampler)
+    if sampler == "cmaes" and (len(objectives) > 1 or len(gains) < 2):
+        raise _bad("sampler", "tpe, nsga2 or random for two objectives or one gain "
+                   "(CMA-ES searches two or more gains for one objective)", sampler)
+    name = data.get("name", f"{kind}_tuning")
+    if not (isinstance(name, str) and name.replace("_", "").replace("-", "").isalnum()):
+        raise _bad("name", "letters, digits, - and _", name)
+    return TuneSpec(name, kind, scenarios, _count(data, "seeds", 2, 1, 1000),
+                    _count(data, "held_out", 4, 0, 1000), tuple(objectives), gains,
+                    tuple((m, float(b)) for m, b in constraints.items()), sampler,
+                    _count(data, "trials", 64, 1, 100_000), _count(data, "batch", 8, 1, 1000),
+                    _count(data, "per_task", 4, 1, 1000), _count(data, "seed", 0, 0, 2**32 - 1))
+
+
+def load_spec(path: str | Path, resolve: Callable[[str], Scenario]) -> TuneSpec:
+    """Read and check a tuning spec file (`spec_from_dict`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file.
+    resolve : callable
+        A scenario name or file -> Scenario.
+
+    Returns
+    -------
+    TuneSpec
+    """
+    return spec_from_dict(read_toml(Path(path), "tuning spec"), resolve)
+
+
+def shipped_specs() -> list[str]:
+    """The names of the specs that ship with the project (`tiltrack tune NAME`)."""
+    return sorted(p.stem for p in _SHIPPED.glob("*.toml"))
+
+
+def shipped_spec(name: str) -> Path:
+    """A shipped spec's file, or a one-line error naming the shipped ones.
+
+    Parameters
+    ----------
+    name : str
+        One of `shipped_specs`.
+
+    Returns
+    -------
+    Path
+    """
+    path = _SHIPPED / f"{name}.toml"
+    if not path.is_file():
+        raise ParameterError(f"tune: {name!r} is neither a spec file nor a shipped spec "
+                             f"({', '.join(shipped_specs())})")
+    return path
+
+
+_SHIPPED = Path(__file__).resolve().parent.parent / "tunings"
+
+
+def candidate_scenario(spec: TuneSpec, scenario: Scenario, values: Mapping[str, float]
+                       ) -> Scenario:
+    """A scenario with a candidate's gains in its controller.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    scenario : Scenario
+        One of the spec's.
+    values : mapping
+        A value for every gain of the spec, by name.
+
+    Returns
+    -------
+    Scenario
+    """
+    return dataclasses.replace(scenario, controller=_controller_with(scenario.controller,
+                                                                     spec.gains, values))
+
+
+def score(spec: TuneSpec, candidates: Sequence[Mapping[str, float]], held_out: bool = False
+          ) -> NDArray[np.float64]:
+    """Each candidate's metrics, the mean over every scenario's seeded trials, and whether any
+    trial broke a constraint.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    candidates : sequence of mapping
+        Each a value for every gain of the spec, by name.
+    held_out : bool
+        Score on the held-out seeds (trials ``seeds`` to ``seeds + held_out - 1``) instead of
+        the search's (trials 0 to ``seeds - 1``).
+
+    Returns
+    -------
+    ndarray, shape (candidates, len(METRIC_COLUMNS) + len(spec.constraints))
+        The mean of each metric (`METRIC_COLUMNS`), then each constraint's worst excess over
+        its bound among the trials (<= 0: met).
+    """
+    from tiltrack.sim.engine import simulate_batch
+
+    first, count = (spec.seeds, spec.held_out) if held_out else (0, spec.seeds)
+    out = np.zeros((len(candidates), len(METRIC_COLUMNS) + len(spec.constraints)))
+    for c, values in enumerate(candidates):
+        rows = []
+        for scenario in spec.scenarios:
+            batch = simulate_batch([candidate_scenario(spec, scenario, values)] * count,
+                                   record_stride=None, first_trial=first)  # metrics only
+            rows.append(np.stack([batch.summary_column(m) for m in METRIC_COLUMNS], axis=1))
+        trials = np.concatenate(rows)
+        out[c, :len(METRIC_COLUMNS)] = trials.mean(axis=0)
+        for k, (metric, bound) in enumerate(spec.constraints):
+            out[c, len(METRIC_COLUMNS) + k] = np.max(trials[:, METRIC_COLUMNS.index(metric)]) - bound
+    return out
+
+
+def fingerprint(spec: TuneSpec) -> str:
+    """A short hash of everything that sets the study's trials (a resume checks it).
+
+    Parameters
+    ----------
+    spec : TuneSpec
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    return hashlib.sha256(repr(spec).encode()).hexdigest()[:16]
+
+
+def _sampler(spec: TuneSpec, batch_index: int) -> Any:
+    import optuna
+
+    # (The constraints are each trial's own, `Trial.set_constraint`: the samplers read them.)
+    seed = int(np.random.SeedSequence([spec.seed, batch_index]).generate_state(1)[0])
+    if spec.sampler == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, spec.trials))
+    if spec.sampler == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(2, spec.batch))
+    if spec.sampler == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed)
+    return optuna.samplers.RandomSampler(seed=seed)
+
+
+def _study(spec: TuneSpec, storage: Any, batch_index: int) -> Any:
+    import optuna
+
+    study = optuna.create_study(study_name=spec.name, storage=storage,
+                                sampler=_sampler(spec, batch_index), load_if_exists=True,
+                                directions=["minimize"] * len(spec.objectives))
+    return study
+
+
+def _suggest(spec: TuneSpec, trial: Any) -> dict[str, float]:
+    return {g.name: float(trial.suggest_float(g.name, g.low, g.high, log=g.log))
+            for g in spec.gains}
+
+
+def _scored(spec: TuneSpec, chunks: list[list[dict[str, float]]], client: Any
+            ) -> list[NDArray[np.float64]]:
+    """Each chunk of candidates scored: here (no client), or one Dask task a chunk."""
+    if client is None:
+        return [score(spec, chunk) for chunk in chunks]
+    futures = [client.submit(score, spec, chunk, pure=False) for chunk in chunks]
+    return [f.result() for f in futures]
+
+
+def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
+               workers: int | None = None, in_process: bool = False,
+               progress: Callable[[int], None] | None = None,
+               stop_after: int | None = None) -> Any:
+    """Run the study's batches not yet told, in `out/study.log`, and return the study.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    out : Path
+        The study's folder: its journal `study.log` (created, or resumed).
+    scheduler : str, optional
+        A running Dask scheduler's address; by default a `LocalCluster` of `workers`
+        processes on loopback.
+    workers : int, optional
+    in_process : bool
+        Score here, without Dask.
+    progress : callable, optional
+        Called with the candidates scored so far.
+    stop_after : int, optional
+        Stop after this many batches (a test's interrupted run).
+
+    Returns
+    -------
+    optuna.Study
+    """
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = JournalStorage(JournalFileBackend(str(out / "study.log")))
+    stamp = fingerprint(spec)
+    study = _study(spec, storage, 0)
+    known = study.user_attrs.get("spec")
+    if known is None:
+        study.set_user_attr("spec", stamp)
+    elif known != stamp:
+        raise ParameterError(f"tune: {out / 'study.log'} holds the study of another spec; give "
+                             "another --out or remove it")
+    with nullcontext(None) if in_process else dask_client(scheduler, workers) as client:
+        return _batches(spec, storage, study, client, progress, stop_after)
+
+
+def _batches(spec: TuneSpec, storage: Any, study: Any, client: Any,
+             progress: Callable[[int], None] | None, stop_after: int | None) -> Any:
+    """Ask, score and tell batch after batch until the budget is spent (or `stop_after`)."""
+    import optuna
+
+    batches = 0
+    while True:
+        study = _study(spec, storage, len(study.trials) // spec.batch)
+        trials = study.get_trials(deepcopy=False)
+        done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+        if progress is not None:
+            progress(done)
+        if len(trials) >= spec.trials and all(
+                t.state == optuna.trial.TrialState.COMPLETE for t in trials):
+            return study
+        if stop_after is not None and batches >= stop_after:
+            return study
+        # A batch killed after its asks: its candidates again, from their stored values.
+        # (Optuna gives a stored trial's handle by its id, which only the frozen trial has.)
+        asked = [(optuna.trial.Trial(study, t._trial_id),
+                  {k: float(v) for k, v in t.params.items()})
+                 for t in trials if t.state == optuna.trial.TrialState.RUNNING]
+        if not asked:
+            count = min(spec.batch, spec.trials - len(trials))
+            for _ in range(count):
+                trial = study.ask()
+                asked.append((trial, _suggest(spec, trial)))
+        values = [v for _, v in asked]
+        chunks = [values[i:i + spec.per_task] for i in range(0, len(values), spec.per_task)]
+        scores = np.concatenate(_scored(spec, chunks, client))
+        for (trial, _), row in zip(asked, scores, strict=True):
+            excess = row[len(METRIC_COLUMNS):]
+            # One attribute for them all: each is a write to the journal.
+            trial.set_user_attr("metrics", dict(zip(METRIC_COLUMNS, map(float, row),
+                                                    strict=False))
+                                | {"excess": float(np.max(excess)) if len(excess) else -1.0})
+            for (metric, _), value in zip(spec.constraints, excess, strict=True):
+                trial.set_constraint(metric, float(value))
+            # A metric with no value (no step with the target in view to average) is the
+            # worst: Optuna takes inf, not NaN.
+            told = [float(row[METRIC_COLUMNS.index(m)]) for m in spec.objectives]
+            study.tell(trial, [math.inf if math.isnan(v) else v for v in told])
+        batches += 1
+
+
+def trial_table(spec: TuneSpec, study: Any) -> dict[str, list[Any]]:
+    """The study's trials as columns: number, each gain, each metric's mean, the constraints'
+    worst excess, and whether it is feasible and on the Pareto front (or the best).
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    study : optuna.Study
+        `run_tuning`'s.
+
+    Returns
+    -------
+    dict of str to list
+        One entry a completed candidate in each column.
+    """
+    import optuna
+
+    trials = [t for t in study.get_trials(deepcopy=False)
+              if t.state == optuna.trial.TrialState.COMPLETE]
+    best = {t.number for t in _best_trials(spec, study)}
+    columns: dict[str, list[Any]] = {"trial": [t.number for t in trials]}
+    for gain in spec.gains:
+        columns[gain.name] = [t.params[gain.name] for t in trials]
+    for metric in METRIC_COLUMNS:
+        columns[metric] = [t.user_attrs["metrics"][metric] for t in trials]
+    columns["constraint_excess"] = [t.user_attrs["metrics"]["excess"] for t in trials]
+    columns["feasible"] = [int(t.user_attrs["metrics"]["excess"] <= 0.0) for t in trials]
+    columns["best"] = [int(t.number in best) for t in trials]
+    return columns
+
+
+def _best_trials(spec: TuneSpec, study: Any) -> list[Any]:
+    """The feasible trials on the Pareto front (one objective: the best feasible one)."""
+    import optuna
+
+    feasible = [t for t in study.get_trials(deepcopy=False)
+                if t.state == optuna.trial.TrialState.COMPLETE
+                and t.user_attrs["metrics"]["excess"] <= 0.0]
+    if not feasible:
+        return []
+    values = np.array([t.values for t in feasible])
+    front = [t for t, v in zip(feasible, values, strict=True)
+             if not np.any(np.all(values <= v, axis=1) & np.any(values < v, axis=1))]
+    return sorted(front, key=lambda t: (tuple(t.values), t.number))
+
+
+def best_scenario(spec: TuneSpec, study: Any) -> tuple[Scenario, dict[str, float]] | None:
+    """The best feasible candidate (the first objective's best on the front) as its first
+    scenario with the tuned gains, and its values; None when no candidate was feasible.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    study : optuna.Study
+
+    Returns
+    -------
+    tuple of (Scenario, dict) or None
+    """
+    front = _best_trials(spec, study)
+    if not front:
+        return None
+    values = {k: float(v) for k, v in front[0].params.items()}
+    return candidate_scenario(spec, spec.scenarios[0], values), values
+
+
+def default_values(spec: TuneSpec) -> dict[str, float] | None:
+    """The candidate that is the controller's default gains (a factor 1, or the default's
+    value), or None where a gain over every channel has no one default value.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+
+    Returns
+    -------
+    dict or None
+    """
+    ctl = spec.scenarios[0].controller
+    values: dict[str, float] = {}
+    for gain in spec.gains:
+        default = getattr(ctl, gain.key)
+        channels = {default[c] for c in (range(3) if gain.channel is None else (gain.channel,))}
+        if gain.scale:
+            values[gain.name] = 1.0
+        elif len(channels) == 1:
+            values[gain.name] = float(channels.pop())
+        else:
+            return None
+        if not gain.low <= values[gain.name] <= gain.high:
+            return None
+    return values
+
+
+def importances(spec: TuneSpec, study: Any) -> dict[str, dict[str, float]]:
+    """Optuna's parameter importances for each objective (PED-ANOVA, which needs no
+    scikit-learn), over the candidates scored; empty where fewer than two were.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+    study : optuna.Study
+
+    Returns
+    -------
+    dict
+        Objective -> gain -> importance (summing to 1).
+    """
+    import optuna
+
+    trials = [t for t in study.get_trials(deepcopy=False)
+              if t.state == optuna.trial.TrialState.COMPLETE]
+    if len(trials) < 2 or len(spec.gains) < 1:
+        return {}
+    def objective(k: int) -> Callable[[Any], float]:
+        return lambda trial: float(trial.values[k])
+
+    out = {}
+    for k, name in enumerate(spec.objectives):
+        with warnings.catch_warnings():  # its note that it ranks for low targets: ours are
+            warnings.simplefilter("ignore", UserWarning)
+            found = optuna.importance.get_param_importances(
+                study, evaluator=optuna.importance.PedAnovaImportanceEvaluator(),
+                target=objective(k))
+        out[name] = {gain: float(v) for gain, v in found.items()}
+    return out

@@ -1,0 +1,218 @@
+"""`tiltrack tune`: a controller's gains searched by Optuna, each candidate scored through the
+compiled batch loop. The search finds a known optimum, a stopped or killed study resumes to the
+trials of one run straight through, it runs the same on Dask (a `LocalCluster` and a scheduler
+of its own process), a bad spec is refused in one line before any work, and the best candidate's
+scenario gives its score again with `tiltrack run`."""
+
+import csv
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import require_extra
+from tiltrack.cli import main
+from tiltrack.scenario import load_builtin
+from tiltrack.sim.layout import METRIC_COLUMNS
+
+require_extra("optuna")
+
+from tiltrack.experiments import tuning  # noqa: E402
+
+# One common scale s on eq. 12's rho, on the ideal loop with a static target: the errors decay
+# at s rho_i beta_i (eq. 9), so the RMS error falls as s grows; the commands, and so the largest
+# wheel speed (at the start), are s times those of s = 1. The fastest decay within a wheel
+# limit L is s* = L / w(1).
+LIMIT = 0.4
+CLOSED_FORM = f"""
+name = "closed_form"
+controller = "tsai_song"
+scenarios = ["static"]
+seeds = 1
+held_out = 1
+objectives = ["rms_error_px"]
+sampler = "tpe"
+trials = 32
+batch = 4
+per_task = 2
+seed = 0
+[gains.rho]
+scale = true
+low = 0.25
+high = 4.0
+log = true
+[constraints]
+max_wheel_speed = {LIMIT}
+"""
+
+
+def _spec(text: str = CLOSED_FORM, **changes: object) -> tuning.TuneSpec:
+    import tomllib
+
+    return tuning.spec_from_dict(tomllib.loads(text) | changes, load_builtin)
+
+
+def _trials(study: object) -> list[tuple[int, dict[str, float], tuple[float, ...]]]:
+    return [(t.number, dict(t.params), tuple(t.values)) for t in study.get_trials()]  # type: ignore[attr-defined]
+
+
+def test_the_search_finds_the_fastest_decay_within_the_wheel_limit(tmp_path: Path) -> None:
+    spec = _spec()
+    wheel = METRIC_COLUMNS.index("max_wheel_speed")
+    at = tuning.score(spec, [{"rho": 1.0}, {"rho": 0.5}])[:, wheel]
+    np.testing.assert_allclose(at[1], 0.5 * at[0], rtol=1e-9)  # the speeds scale with s
+    best = LIMIT / at[0]
+    study = tuning.run_tuning(spec, tmp_path / "study", in_process=True)
+    found = tuning.best_scenario(spec, study)
+    assert found is not None
+    # Measured 0.682 against 0.697 (2.1 % under it, on the feasible side).
+    assert abs(found[1]["rho"] - best) <= 0.05 * best, (found[1], best)
+    assert found[1]["rho"] <= best * (1 + 1e-9)  # feasible: within the limit
+    assert len(study.trials) == spec.trials
+
+
+def test_a_study_stopped_or_killed_resumes_to_the_same_trials(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    spec = _spec(trials=20)
+    straight = _trials(tuning.run_tuning(spec, tmp_path / "straight", in_process=True))
+    # Stopped after two batches, then run again.
+    tuning.run_tuning(spec, tmp_path / "stopped", in_process=True, stop_after=2)
+    assert len(_trials(tuning.run_tuning(spec, tmp_path / "stopped", in_process=True,
+                                         stop_after=0))) == 8
+    assert _trials(tuning.run_tuning(spec, tmp_path / "stopped", in_process=True)) == straight
+    # Killed inside the third batch, after its candidates were asked for: they are scored
+    # again from their stored values.
+    calls = {"n": 0}
+    real = tuning._scored
+
+    def dies(*args: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(tuning, "_scored", dies)
+    with pytest.raises(KeyboardInterrupt):
+        tuning.run_tuning(spec, tmp_path / "killed", in_process=True)
+    monkeypatch.setattr(tuning, "_scored", real)
+    assert _trials(tuning.run_tuning(spec, tmp_path / "killed", in_process=True)) == straight
+    # And a resume with another spec is refused.
+    with pytest.raises(tuning.ParameterError, match="holds the study of another spec"):
+        tuning.run_tuning(_spec(trials=20, seed=1), tmp_path / "straight", in_process=True)
+
+
+def test_on_a_local_cluster_and_on_a_scheduler_of_its_own_the_same_study(
+        tmp_path: Path) -> None:
+    require_extra("dask.distributed")
+    (tmp_path / "closed.toml").write_text(CLOSED_FORM.replace("trials = 32", "trials = 12"))
+    spec = str(tmp_path / "closed.toml")
+    assert main(["tune", spec, "--out", str(tmp_path / "here"), "--in-process"]) == 0
+    assert main(["tune", spec, "--out", str(tmp_path / "local"), "--workers", "2"]) == 0
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    address_file = tmp_path / "scheduler.json"
+    common = ["--host", "127.0.0.1", "--no-dashboard"]
+    scheduler = subprocess.Popen([*dask, "--scheduler-file", str(address_file), "--port", "0",
+                                  *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        deadline = time.monotonic() + 120
+        while not address_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(address_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+             "--nworkers", "1", *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert main(["tune", spec, "--out", str(tmp_path / "remote"), "--scheduler",
+                     address]) == 0
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.terminate()
+                process.wait(timeout=60)
+    tables = [(tmp_path / d / "trials.csv").read_text() for d in ("here", "local", "remote")]
+    assert tables[0] == tables[1] == tables[2]
+    assert len(list(csv.DictReader(tables[0].splitlines()))) == 12
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    ('[gains.beta]\nscale = true\nlow = 0.5\nhigh = 2.0\n',
+     "tune.gains.beta.key: must be a gain of 'tsai_song' (rho)"),
+    ('[gains.rho]\nscale = false\nlow = 0.01\nhigh = 2000.0\n',
+     "tune.gains.rho.high: must be within controller.rho's range"),
+    ('objectives = ["rms"]\n', "tune.objectives: must be metrics of"),
+    ('trials = 0\n', "tune.trials: must be an integer in [1, 100000] (got 0)"),
+])
+def test_a_bad_spec_is_refused_in_one_line_before_any_work(
+        change: str, says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import tomllib
+
+    table = tomllib.loads(CLOSED_FORM)
+    override = tomllib.loads(change)
+    if "gains" in override:
+        table["gains"] = override["gains"]
+    else:
+        table |= override
+    import tomli_w
+
+    (tmp_path / "bad.toml").write_text(tomli_w.dumps(table))
+    assert main(["tune", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "out"),
+                 "--in-process"]) == 2
+    err = capsys.readouterr().err
+    assert says in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()  # nothing written, not even the study
+
+
+def test_the_best_candidates_scenario_runs_and_gives_its_score(tmp_path: Path) -> None:
+    (tmp_path / "closed.toml").write_text(CLOSED_FORM.replace("trials = 32", "trials = 12"))
+    assert main(["tune", str(tmp_path / "closed.toml"), "--out", str(tmp_path / "tuned"),
+                 "--in-process"]) == 0
+    summary = json.loads((tmp_path / "tuned" / "summary.json").read_text())
+    assert main(["run", str(tmp_path / "tuned" / "best.toml"), "--out",
+                 str(tmp_path / "run")]) == 0
+    tallied = json.loads((tmp_path / "run" / "summary.json").read_text())["metrics"]["tallied"]
+    # Its one search seed is trial 0, as `run` runs it: the same metrics, to the last digits.
+    for metric in ("rms_error_px", "max_wheel_speed", "settling_time_s"):
+        assert tallied[metric] == pytest.approx(summary["best"]["search"][metric], rel=1e-12)
+    assert summary["best"]["controller"]["rho"] == pytest.approx(
+        [summary["best"]["gains"]["rho"] * r for r in load_builtin("static").controller.rho])
+    front = (tmp_path / "tuned" / "front.png").stat().st_size
+    assert front > 10_000 and (tmp_path / "tuned" / "trials.parquet").exists()
+
+
+def test_the_shipped_specs_load_and_give_each_controller_the_same_budget() -> None:
+    from tiltrack.cli import _tuning_resolve
+    from tiltrack.controllers import CONTROLLERS
+
+    specs = [tuning.load_spec(tuning.shipped_spec(n), _tuning_resolve)
+             for n in tuning.shipped_specs()]
+    assert {s.kind for s in specs} == set(CONTROLLERS)
+    assert len({(s.trials, s.seeds, s.held_out, s.objectives, s.sampler, s.constraints)
+                for s in specs}) == 1
+
+
+def test_a_candidate_with_no_score_is_told_as_the_worst(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A metric with nothing to average (say, no step in the second half with the target in
+    # view) is NaN; Optuna refuses NaN, so the candidate is told inf, and is never the best.
+    real, rms = tuning.score, METRIC_COLUMNS.index("rms_error_px")
+
+    def unseen_above_two(spec: object, candidates: list[dict[str, float]],
+                         held_out: bool = False) -> np.ndarray:
+        rows = real(spec, candidates, held_out)  # type: ignore[arg-type]
+        rows[[c["rho"] > 2.0 for c in candidates], rms] = np.nan
+        return rows
+
+    monkeypatch.setattr(tuning, "score", unseen_above_two)
+    spec = _spec(trials=16)
+    spec = tuning.TuneSpec(**{**spec.__dict__, "constraints": ()})  # the error alone
+    study = tuning.run_tuning(spec, tmp_path / "study", in_process=True)
+    told = [(t.params["rho"], t.values[0]) for t in study.get_trials()]
+    assert len(told) == 16 and any(rho > 2.0 for rho, _ in told)
+    assert all((value == np.inf) == (rho > 2.0) for rho, value in told)
+    found = tuning.best_scenario(spec, study)
+    assert found is not None and found[1]["rho"] <= 2.0
