@@ -36,6 +36,7 @@ REQUIRED = {
     ("robustness",): ["robustness", "--out", "o"],
     ("suite",): ["suite", "--out", "o"],
     ("sweep",): ["sweep", "spec.toml", "--out", "o"],
+    ("tune",): ["tune", "spec.toml", "--out", "o"],
     ("ros", "controller"): ["ros", "controller"],
     ("ros", "sim"): ["ros", "sim", "paper"],
     ("ros", "soak"): ["ros", "soak"],

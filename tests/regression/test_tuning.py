@@ -84,6 +84,9 @@ def test_a_study_stopped_or_killed_resumes_to_the_same_trials(
     assert len(_trials(tuning.run_tuning(spec, tmp_path / "stopped", in_process=True,
                                          stop_after=0))) == 8
     assert _trials(tuning.run_tuning(spec, tmp_path / "stopped", in_process=True)) == straight
+    # A smaller budget, then the larger one: it goes on from the same first trials.
+    tuning.run_tuning(_spec(trials=12), tmp_path / "grown", in_process=True)
+    assert _trials(tuning.run_tuning(spec, tmp_path / "grown", in_process=True)) == straight
     # Killed inside the third batch, after its candidates were asked for: they are scored
     # again from their stored values.
     calls = {"n": 0}

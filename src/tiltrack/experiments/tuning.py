@@ -37,11 +37,13 @@ Determinism and resuming: the study lives in Optuna's journal file (`study.log`)
 sampler is seeded with (seed, the batch's index), so the candidates of a batch are a function
 of the study before it, and a run stopped after any batch, or killed inside one (its asked
 candidates are scored again from their stored parameters), resumes to the same trials as one
-run straight through.
+run straight through; a larger budget goes on from the same first trials, and another spec
+is refused.
 """
 
 import dataclasses
 import hashlib
+import itertools
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -122,7 +124,7 @@ def _number(name: str, value: object) -> float:
     return float(value)
 
 
-def _gain(kind: str, name: str, table: object) -> Gain:
+def _gain(kind: str, name: str, table: object, scenarios: Sequence[Scenario]) -> Gain:
     where = f"gains.{name}"
     if not isinstance(table, dict):
         raise _bad(where, "a table (key, scale, channel, low, high, log)", table)
@@ -144,9 +146,10 @@ def _gain(kind: str, name: str, table: object) -> Gain:
     if not low < high or (log and low <= 0.0):
         raise _bad(f"{where}.low", f"below high ({high:g}), and above 0 on a log scale", low)
     gain = Gain(name, key, bool(table.get("scale", False)), channel, low, high, log)
-    for end in (low, high):  # both ends within the key's validated range, before any work
+    # Both ends within the key's validated range, in every scenario, before any work.
+    for end, scenario in itertools.product((low, high), scenarios):
         try:
-            _controller_with(Controller(kind=kind), (gain,), {name: end})
+            _controller_with(scenario.controller, (gain,), {name: end})
         except ParameterError as exc:
             raise _bad(f"{where}.{'low' if end == low else 'high'}",
                        f"within controller.{key}'s range ({exc})", end) from None
@@ -198,8 +201,10 @@ def spec_from_dict(data: Mapping[str, Any], resolve: Callable[[str], Scenario]) 
     names = data.get("scenarios")
     if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
         raise _bad("scenarios", "a non-empty list of scenario names or files", names)
-    scenarios = tuple(dataclasses.replace(resolve(n), controller=dataclasses.replace(
-        resolve(n).controller, kind=kind)) for n in names)
+    resolved = [resolve(n) for n in names]
+    scenarios = tuple(dataclasses.replace(s, controller=dataclasses.replace(s.controller,
+                                                                            kind=kind))
+                      for s in resolved)
     objectives = data.get("objectives", ["rms_error_px"])
     if not (isinstance(objectives, list) and 1 <= len(objectives) <= 2):
         raise _bad("objectives", "a list of one or two metrics", objectives)
@@ -209,7 +214,7 @@ def spec_from_dict(data: Mapping[str, Any], resolve: Callable[[str], Scenario]) 
     tables = data.get("gains")
     if not (isinstance(tables, dict) and tables):
         raise _bad("gains", "one or more [gains.NAME] tables", tables)
-    gains = tuple(_gain(kind, name, table) for name, table in tables.items())
+    gains = tuple(_gain(kind, name, table, scenarios) for name, table in tables.items())
     constraints = data.get("constraints", {})
     if not isinstance(constraints, dict):
         raise _bad("constraints", "a table of metric = largest mean", constraints)
@@ -335,7 +340,8 @@ def score(spec: TuneSpec, candidates: Sequence[Mapping[str, float]], held_out: b
 
 
 def fingerprint(spec: TuneSpec) -> str:
-    """A short hash of everything that sets the study's trials (a resume checks it).
+    """A short hash of everything that sets the study's trials (a resume checks it), the
+    budget left out: a larger one goes on from the same first trials.
 
     Parameters
     ----------
@@ -346,7 +352,7 @@ def fingerprint(spec: TuneSpec) -> str:
     str
         16 hex digits.
     """
-    return hashlib.sha256(repr(spec).encode()).hexdigest()[:16]
+    return hashlib.sha256(repr(dataclasses.replace(spec, trials=0)).encode()).hexdigest()[:16]
 
 
 def _sampler(spec: TuneSpec, batch_index: int) -> Any:
