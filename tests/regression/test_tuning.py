@@ -194,8 +194,22 @@ def test_the_shipped_specs_load_and_give_each_controller_the_same_budget() -> No
     specs = [tuning.load_spec(tuning.shipped_spec(n), _tuning_resolve)
              for n in tuning.shipped_specs()]
     assert {s.kind for s in specs} == set(CONTROLLERS)
-    assert len({(s.trials, s.seeds, s.held_out, s.objectives, s.sampler, s.constraints)
-                for s in specs}) == 1
+    assert len({(s.trials, s.seeds, s.held_out, s.objectives, s.sampler, s.constraints,
+                 s.start_spread, s.start_seed) for s in specs}) == 1
+
+
+def test_the_shipped_specs_score_as_the_suites_tuning_measures() -> None:
+    # The suite's starts and faults: the default gains' mean RMS error is the one the suite's
+    # own tuning measure gives (the same trials, computed apart).
+    from tiltrack.cli import _tuning_resolve
+    from tiltrack.experiments import suite
+
+    spec = tuning.load_spec(tuning.shipped_spec("pbvs_tuning"), _tuning_resolve)
+    assert (spec.start_spread, spec.start_seed) == (suite.START_SPREAD, suite.SUITE_SEED)
+    defaults = tuning.default_values(spec)
+    assert defaults is not None
+    ours = tuning.score(spec, [defaults])[0, METRIC_COLUMNS.index("rms_error_px")]
+    assert ours == suite._tuning_error({"kind": "pbvs"}, spec.seeds)
 
 
 def test_a_candidate_with_no_score_is_told_as_the_worst(

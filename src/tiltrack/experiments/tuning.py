@@ -9,6 +9,8 @@ A spec (TOML, `load_spec`)::
     scenarios = ["tuning"]           # built-in names, scenario files, or "tuning" (the suite's)
     seeds = 2                        # seeded trials of each scenario a candidate is scored on
     held_out = 4                     # seeds after those, scored for the best only
+    start_spread = [0.1, 0.1]        # each trial's robot start drawn within +-0.1 m, +-0.1 rad
+    start_seed = 11                  # of the scenario's (as the suite draws them); default none
     objectives = ["rms_error_px"]    # one or two metrics (tiltrack.sim.layout), minimised
     sampler = "tpe"                  # 'tpe', 'cmaes', 'nsga2' or 'random'
     trials = 64                      # the budget: candidates scored
@@ -30,8 +32,9 @@ A spec (TOML, `load_spec`)::
 
 A candidate's score on a metric is its mean over every scenario's seeded trials; a candidate
 with a trial that breaks a constraint is infeasible (Optuna's constraints: samplers prefer the
-feasible). Trial i of a scenario draws its faults from (the scenario's seed, i): every
-candidate meets the same faults, and the held-out seeds are trials ``seeds`` onwards.
+feasible). Trial i of a scenario draws its faults from (the scenario's seed, i) and its start
+as the i-th draw of `random_trials` (start_seed): every candidate meets the same faults and
+starts, and the held-out seeds are trials ``seeds`` onwards.
 
 Determinism and resuming: the study lives in Optuna's journal file (`study.log`); each batch's
 sampler is seeded with (seed, the batch's index), so the candidates of a batch are a function
@@ -69,7 +72,8 @@ SAMPLERS = ("tpe", "cmaes", "nsga2", "random")
 """Optuna's samplers a spec may name."""
 
 _KEYS = {"name", "controller", "scenarios", "seeds", "held_out", "objectives", "sampler",
-         "trials", "batch", "per_task", "seed", "gains", "constraints"}
+         "trials", "batch", "per_task", "seed", "gains", "constraints", "start_spread",
+         "start_seed"}
 _GAIN_KEYS = {"key", "scale", "channel", "low", "high", "log"}
 
 
@@ -104,6 +108,8 @@ class TuneSpec:
     batch: int
     per_task: int
     seed: int
+    start_spread: tuple[float, float] = (0.0, 0.0)
+    start_seed: int = 0
 
 
 def _bad(name: str, allowed: str, value: object) -> ParameterError:
@@ -228,6 +234,10 @@ def spec_from_dict(data: Mapping[str, Any], resolve: Callable[[str], Scenario]) 
     if sampler == "cmaes" and (len(objectives) > 1 or len(gains) < 2):
         raise _bad("sampler", "tpe, nsga2 or random for two objectives or one gain "
                    "(CMA-ES searches two or more gains for one objective)", sampler)
+    spread = data.get("start_spread", [0.0, 0.0])
+    if not (isinstance(spread, list) and len(spread) == 2
+            and all(_number("start_spread", v) >= 0.0 for v in spread)):
+        raise _bad("start_spread", "[position m, heading rad], each >= 0", spread)
     name = data.get("name", f"{kind}_tuning")
     if not (isinstance(name, str) and name.replace("_", "").replace("-", "").isalnum()):
         raise _bad("name", "letters, digits, - and _", name)
@@ -235,7 +245,9 @@ def spec_from_dict(data: Mapping[str, Any], resolve: Callable[[str], Scenario]) 
                     _count(data, "held_out", 4, 0, 1000), tuple(objectives), gains,
                     tuple((m, float(b)) for m, b in constraints.items()), sampler,
                     _count(data, "trials", 64, 1, 100_000), _count(data, "batch", 8, 1, 1000),
-                    _count(data, "per_task", 4, 1, 1000), _count(data, "seed", 0, 0, 2**32 - 1))
+                    _count(data, "per_task", 4, 1, 1000), _count(data, "seed", 0, 0, 2**32 - 1),
+                    (float(spread[0]), float(spread[1])),
+                    _count(data, "start_seed", 0, 0, 2**63 - 1))
 
 
 def load_spec(path: str | Path, resolve: Callable[[str], Scenario]) -> TuneSpec:
@@ -322,6 +334,7 @@ def score(spec: TuneSpec, candidates: Sequence[Mapping[str, float]], held_out: b
         The mean of each metric (`METRIC_COLUMNS`), then each constraint's worst excess over
         its bound among the trials (<= 0: met).
     """
+    from tiltrack.sim.batch import random_trials
     from tiltrack.sim.engine import simulate_batch
 
     first, count = (spec.seeds, spec.held_out) if held_out else (0, spec.seeds)
@@ -329,13 +342,17 @@ def score(spec: TuneSpec, candidates: Sequence[Mapping[str, float]], held_out: b
     for c, values in enumerate(candidates):
         rows = []
         for scenario in spec.scenarios:
-            batch = simulate_batch([candidate_scenario(spec, scenario, values)] * count,
-                                   record_stride=None, first_trial=first)  # metrics only
+            candidate = candidate_scenario(spec, scenario, values)
+            # Every candidate meets the same starts (drawn from the seed, not the gains).
+            trials = (random_trials(candidate, first + count, spec.start_seed,
+                                    *spec.start_spread)[first:] if any(spec.start_spread)
+                      else [candidate] * count)
+            batch = simulate_batch(trials, record_stride=None, first_trial=first)
             rows.append(np.stack([batch.summary_column(m) for m in METRIC_COLUMNS], axis=1))
-        trials = np.concatenate(rows)
-        out[c, :len(METRIC_COLUMNS)] = trials.mean(axis=0)
+        metrics = np.concatenate(rows)
+        out[c, :len(METRIC_COLUMNS)] = metrics.mean(axis=0)
         for k, (metric, bound) in enumerate(spec.constraints):
-            out[c, len(METRIC_COLUMNS) + k] = np.max(trials[:, METRIC_COLUMNS.index(metric)]) - bound
+            out[c, len(METRIC_COLUMNS) + k] = np.max(metrics[:, METRIC_COLUMNS.index(metric)]) - bound
     return out
 
 
