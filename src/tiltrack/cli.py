@@ -750,10 +750,8 @@ def _tune(args: argparse.Namespace) -> None:
         import optuna  # noqa: F401
     except ImportError:
         raise ParameterError(f"tune: needs Optuna ({install_hint('studies')})") from None
-    path = Path(args.spec)
-    if not path.is_file() and path.suffix != ".toml" and "/" not in args.spec:
-        path = tuning.shipped_spec(args.spec)
-    spec = tuning.load_spec(path, _tuning_resolve)  # the whole spec checked before any work
+    # (A file as given, else a shipped name; the whole spec checked before any work.)
+    spec = tuning.load_spec(tuning.shipped_spec(args.spec), _tuning_resolve)
     if args.trials is not None:
         spec = dataclasses.replace(spec, trials=args.trials)
     if not args.in_process:
@@ -820,10 +818,7 @@ def _sweep(args: argparse.Namespace) -> None:
     from tiltrack.io import columns_csv, parquet_writer, text_writer, write_atomically
     from tiltrack.progress import progress_bar
 
-    path = Path(args.spec)
-    if not path.exists() and path.suffix != ".toml" and "/" not in args.spec:
-        path = sweep.shipped_spec(args.spec)
-    spec = sweep.load_spec(path, _resolve)  # every point checked before any work
+    spec = sweep.load_spec(sweep.shipped_spec(args.spec), _resolve)  # every point checked before any work
     if not args.in_process:
         try:
             import dask.distributed  # noqa: F401

@@ -13,7 +13,7 @@ from typing import Any
 
 from tiltrack.params import ParameterError
 
-__all__ = ["read_toml"]
+__all__ = ["read_toml", "shipped_names", "spec_file"]
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
@@ -49,3 +49,49 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{where} is not valid TOML ({str(exc).splitlines()[0]})") from None
+
+
+def shipped_names(folder: Path) -> list[str]:
+    """The names of the TOML specs a package folder ships (`sweeps/`, `tunings/`).
+
+    Parameters
+    ----------
+    folder : Path
+
+    Returns
+    -------
+    list of str
+        Sorted, without the suffix.
+    """
+    return sorted(p.stem for p in folder.glob("*.toml"))
+
+
+def spec_file(spec: str, folder: Path, what: str) -> Path:
+    """A spec as the command line gives it: a file (a path, or a name ending in .toml), else
+    the name of one that `folder` ships.
+
+    Parameters
+    ----------
+    spec : str
+        A path or a shipped name.
+    folder : Path
+        The shipped specs' folder.
+    what : str
+        The command, for the error ('sweep', 'tune').
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ParameterError
+        One line: neither a file nor a shipped name (the shipped ones listed).
+    """
+    path = Path(spec)
+    if path.is_file() or path.suffix == ".toml" or "/" in spec:
+        return path
+    if spec not in shipped_names(folder):
+        raise ParameterError(f"{what}: {spec!r} is neither a file nor one of "
+                             f"{', '.join(shipped_names(folder))}")
+    return folder / f"{spec}.toml"

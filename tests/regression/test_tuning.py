@@ -233,3 +233,15 @@ def test_a_candidate_with_no_score_is_told_as_the_worst(
     assert all((value == np.inf) == (rho > 2.0) for rho, value in told)
     found = tuning.best_scenario(spec, study)
     assert found is not None and found[1]["rho"] <= 2.0
+
+
+@pytest.mark.parametrize("command", ["tune", "sweep"])
+def test_a_name_that_ships_nothing_is_refused_with_the_names_that_do(
+        command: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main([command, "nope", "--out", "o", "--in-process"]) == 2
+    err = capsys.readouterr().err
+    shipped = "tsai_song_tuning" if command == "tune" else "theorem2_map"
+    assert f"{command}: 'nope' is neither a file nor one of" in err and shipped in err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()

@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.files import read_toml
+from tiltrack.files import read_toml, shipped_names, spec_file
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.scenario import SECTIONS, scenario_from_dict, scenario_to_dict
 from tiltrack.sim.layout import METRIC_COLUMNS
@@ -624,16 +624,16 @@ def shipped_specs() -> list[str]:
     -------
     list of str
     """
-    return sorted(p.stem for p in _SHIPPED.glob("*.toml"))
+    return shipped_names(_SHIPPED)
 
 
 def shipped_spec(name: str) -> Path:
-    """The file of a shipped spec.
+    """A spec's file: a file as given (`tiltrack.files.spec_file`), else a shipped spec's.
 
     Parameters
     ----------
     name : str
-        One of `shipped_specs`.
+        A spec file, or one of `shipped_specs`.
 
     Returns
     -------
@@ -644,7 +644,4 @@ def shipped_spec(name: str) -> Path:
     ParameterError
         Not a shipped spec.
     """
-    if name not in shipped_specs():
-        raise ParameterError(f"sweep: {name!r} is neither a file nor one of "
-                             f"{', '.join(shipped_specs())}")
-    return _SHIPPED / f"{name}.toml"
+    return spec_file(name, _SHIPPED, "sweep")

@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from tiltrack.controllers import CONTROLLERS
 from tiltrack.experiments.cluster import dask_client
-from tiltrack.files import read_toml
+from tiltrack.files import read_toml, shipped_names, spec_file
 from tiltrack.params import Controller, ParameterError, Scenario
 from tiltrack.sim.layout import METRIC_COLUMNS
 
@@ -268,27 +268,29 @@ def load_spec(path: str | Path, resolve: Callable[[str], Scenario]) -> TuneSpec:
 
 
 def shipped_specs() -> list[str]:
-    """The names of the specs that ship with the project (`tiltrack tune NAME`)."""
-    return sorted(p.stem for p in _SHIPPED.glob("*.toml"))
+    """The names of the specs that ship with the project (`tiltrack tune NAME`).
+
+    Returns
+    -------
+    list of str
+    """
+    return shipped_names(_SHIPPED)
 
 
 def shipped_spec(name: str) -> Path:
-    """A shipped spec's file, or a one-line error naming the shipped ones.
+    """A spec's file: a file as given (`tiltrack.files.spec_file`), else a shipped spec's,
+    else a one-line error naming the shipped ones.
 
     Parameters
     ----------
     name : str
-        One of `shipped_specs`.
+        A spec file, or one of `shipped_specs`.
 
     Returns
     -------
     Path
     """
-    path = _SHIPPED / f"{name}.toml"
-    if not path.is_file():
-        raise ParameterError(f"tune: {name!r} is neither a spec file nor a shipped spec "
-                             f"({', '.join(shipped_specs())})")
-    return path
+    return spec_file(name, _SHIPPED, "tune")
 
 
 _SHIPPED = Path(__file__).resolve().parent.parent / "tunings"
