@@ -292,34 +292,13 @@ def test_a_sweep_on_a_separate_scheduler_and_worker_is_the_sweep_in_process(
     # `dask` command), on loopback, as on a cluster; the CLI submits to it.
     require_extra("dask.distributed")
     import csv
-    import json
-    import subprocess
-    import sys
-    import time
 
-    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
-    address_file = tmp_path / "scheduler.json"
-    common = ["--host", "127.0.0.1", "--no-dashboard"]
-    scheduler = subprocess.Popen([*dask, "--scheduler-file", str(address_file), "--port", "0",
-                                  *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = None
-    try:
-        deadline = time.monotonic() + 120
-        while not address_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(address_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        worker = subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-             "--nworkers", "1", *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        spec = write_spec(tmp_path / "spec")
+    from tests.dask_cluster import scheduler_and_worker
+
+    spec = write_spec(tmp_path / "spec")
+    with scheduler_and_worker(tmp_path) as address:
         assert main(["sweep", str(spec), "--out", str(tmp_path / "remote"), "--scheduler",
                      address]) == 0
-    finally:
-        for process in (worker, scheduler):
-            if process is not None:
-                process.terminate()
-                process.wait(timeout=60)
     assert main(["sweep", str(spec), "--out", str(tmp_path / "here"), "--in-process"]) == 0
     tables = [(tmp_path / d / "trials.csv").read_text() for d in ("remote", "here")]
     assert tables[0] == tables[1] and len(list(csv.DictReader(tables[0].splitlines()))) == 18

@@ -6,15 +6,13 @@ scenario gives its score again with `tiltrack run`."""
 
 import csv
 import json
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.conftest import require_extra
+from tests.dask_cluster import scheduler_and_worker
 from tiltrack.cli import main
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.layout import METRIC_COLUMNS
@@ -115,28 +113,9 @@ def test_on_a_local_cluster_and_on_a_scheduler_of_its_own_the_same_study(
     spec = str(tmp_path / "closed.toml")
     assert main(["tune", spec, "--out", str(tmp_path / "here"), "--in-process"]) == 0
     assert main(["tune", spec, "--out", str(tmp_path / "local"), "--workers", "2"]) == 0
-    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
-    address_file = tmp_path / "scheduler.json"
-    common = ["--host", "127.0.0.1", "--no-dashboard"]
-    scheduler = subprocess.Popen([*dask, "--scheduler-file", str(address_file), "--port", "0",
-                                  *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = None
-    try:
-        deadline = time.monotonic() + 120
-        while not address_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        address = json.loads(address_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        worker = subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-             "--nworkers", "1", *common], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    with scheduler_and_worker(tmp_path) as address:
         assert main(["tune", spec, "--out", str(tmp_path / "remote"), "--scheduler",
                      address]) == 0
-    finally:
-        for process in (worker, scheduler):
-            if process is not None:
-                process.terminate()
-                process.wait(timeout=60)
     tables = [(tmp_path / d / "trials.csv").read_text() for d in ("here", "local", "remote")]
     assert tables[0] == tables[1] == tables[2]
     assert len(list(csv.DictReader(tables[0].splitlines()))) == 12
