@@ -516,10 +516,7 @@ def trial_table(spec: TuneSpec, study: Any) -> dict[str, list[Any]]:
     dict of str to list
         One entry a completed candidate in each column.
     """
-    import optuna
-
-    trials = [t for t in study.get_trials(deepcopy=False)
-              if t.state == optuna.trial.TrialState.COMPLETE]
+    trials = _completed(study)
     best = {t.number for t in _best_trials(spec, study)}
     columns: dict[str, list[Any]] = {"trial": [t.number for t in trials]}
     for gain in spec.gains:
@@ -532,13 +529,16 @@ def trial_table(spec: TuneSpec, study: Any) -> dict[str, list[Any]]:
     return columns
 
 
-def _best_trials(spec: TuneSpec, study: Any) -> list[Any]:
-    """The feasible trials on the Pareto front (one objective: the best feasible one)."""
+def _completed(study: Any) -> list[Any]:
+    """The study's scored trials (a killed batch's asked ones are not)."""
     import optuna
 
-    feasible = [t for t in study.get_trials(deepcopy=False)
-                if t.state == optuna.trial.TrialState.COMPLETE
-                and t.user_attrs["metrics"]["excess"] <= 0.0]
+    return list(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+
+
+def _best_trials(spec: TuneSpec, study: Any) -> list[Any]:
+    """The feasible trials on the Pareto front (one objective: the best feasible one)."""
+    feasible = [t for t in _completed(study) if t.user_attrs["metrics"]["excess"] <= 0.0]
     if not feasible:
         return []
     values = np.array([t.values for t in feasible])
@@ -611,10 +611,9 @@ def importances(spec: TuneSpec, study: Any) -> dict[str, dict[str, float]]:
     """
     import optuna
 
-    trials = [t for t in study.get_trials(deepcopy=False)
-              if t.state == optuna.trial.TrialState.COMPLETE]
-    if len(trials) < 2 or len(spec.gains) < 1:
+    if len(_completed(study)) < 2:
         return {}
+
     def objective(k: int) -> Callable[[Any], float]:
         return lambda trial: float(trial.values[k])
 
