@@ -53,7 +53,9 @@ def _mjpeg_of(recording: Path, video: Path, rate: float) -> None:
             frame = np.asarray(cv2.imdecode(np.frombuffer(bytes(image.data), np.uint8),
                                             cv2.IMREAD_COLOR))
             if writer is None:
-                writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), rate,
+                # OpenCV's own MJPEG writer: it takes the quality (FFmpeg's ignores it).
+                writer = cv2.VideoWriter(str(video), cv2.CAP_OPENCV_MJPEG,
+                                         cv2.VideoWriter.fourcc(*"MJPG"), rate,
                                          (frame.shape[1], frame.shape[0]))
                 writer.set(cv2.VIDEOWRITER_PROP_QUALITY, JPEG_QUALITY)
             writer.write(frame)

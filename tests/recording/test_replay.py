@@ -332,3 +332,22 @@ def test_a_live_run_records_what_it_saw_and_its_recording_replays_its_commands(
     replay = _csv(tmp_path / "replay" / "commands.csv")
     for name in ("v", "w", "w_t"):  # measured 5e-11: commands.csv's digits
         np.testing.assert_allclose(replay[name], live[name], rtol=0, atol=1e-9)
+
+
+def test_frames_decoded_ahead_keep_the_recordings_order() -> None:
+    # The replay decodes up to _AHEAD frames ahead on a pool; the messages reach the step in
+    # their log order all the same, each image with its own frame.
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tiltrack.recording import replay as module
+
+    roles = ["odom", "image", "joint_states", "image", "image", "cmd_vel"] * 7 + ["image"]
+    messages = [(k, role, f"{role}{k}") for k, role in enumerate(roles)]
+    with ThreadPoolExecutor(2) as pool:
+        out = list(module._decoding_ahead(iter(messages), pool, lambda msg: msg.upper()))
+    assert [(k, role) for k, role, _ in out] == [(k, role) for k, role, _ in messages]
+    for (_, role, msg), (_, _, got) in zip(messages, out, strict=True):
+        if role == "image":
+            assert got[0] == msg and got[1].result() == msg.upper()
+        else:
+            assert got == msg

@@ -12,7 +12,8 @@ the recording has `cmd_vel`, each step's recorded command is set beside them.
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -171,6 +172,29 @@ def _messages(reader: Any, topics: Mapping[str, str]) -> Iterator[tuple[int, str
                              f"({type(exc).__name__}: {exc})") from exc
 
 
+_DECODERS = 2  # threads that decode the frames ahead (OpenCV lets go of the GIL to decode)
+_AHEAD = 8  # frames decoded ahead of the step: their decoding overlaps the detector's work
+
+
+def _decoding_ahead(messages: Iterator[tuple[int, str, Any]], pool: ThreadPoolExecutor,
+                    decode: Callable[[Any], Any]) -> Iterator[tuple[int, str, Any]]:
+    """The messages in their order, each image with its decoding's future beside it (as a
+    pair), started up to `_AHEAD` images before it is reached. Decoding is the replay's largest cost, and is
+    the same whatever came before (the detector, which keeps a track, stays in order)."""
+    waiting: deque[tuple[int, str, Any]] = deque()
+    images = 0
+    for log_time, role, msg in messages:
+        if role == "image":
+            msg = (msg, pool.submit(decode, msg))
+            images += 1
+        waiting.append((log_time, role, msg))
+        while images > _AHEAD or (waiting and waiting[0][1] != "image"):
+            item = waiting.popleft()
+            images -= item[1] == "image"
+            yield item
+    yield from waiting
+
+
 def _on_grid(t: float, dt: float) -> tuple[float, int | None]:
     """A stamp read on the control period's grid where it is within the nanosecond its
     rounding costs (a run's recording: its steps are k dt, stamped to the nanosecond), with its
@@ -235,10 +259,12 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
 
         seeing = make_detector(detector, scenario.camera, scenario.vision)
 
-        def found(msg: Any) -> np.ndarray | None:
+        def decoded(msg: Any) -> np.ndarray:
+            return frame_from_compressed(msg) if hasattr(msg, "format") else frame_from_image(msg)
+
+        def found(frame: Any) -> np.ndarray | None:
             try:
-                frame = (frame_from_compressed(msg) if hasattr(msg, "format")
-                         else frame_from_image(msg))
+                frame = frame.result()  # decoded ahead, on the pool's threads
             except ValueError as exc:
                 raise ParameterError(f"--topic image={wanted['image']}: {exc}") from exc
             hit = seeing.detect(frame)
@@ -259,8 +285,11 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
     k_last: int | None = None
     skipped = 0  # detections before the first odometry or tilt
     seen = {role: 0 for role in wanted}
+    pool = ThreadPoolExecutor(max_workers=_DECODERS) if source == "image" else None
     try:
-        for log_time, role, msg in _messages(reader, wanted):
+        messages = _messages(reader, wanted)
+        for log_time, role, msg in (messages if pool is None else
+                                    _decoding_ahead(messages, pool, decoded)):
             seen[role] += 1
             if role == "odom":
                 q = msg.pose.pose.orientation
@@ -283,7 +312,8 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
                     features = np.array([msg.point.x, msg.point.y, msg.point.z])
                     capture = _on_grid(seconds_from_stamp(msg.header.stamp), dt)[0]
                 elif role == "image":
-                    features = found(msg)
+                    msg, frame = msg  # (_decoding_ahead: the message and its frame)
+                    features = found(frame)
                     capture = _on_grid(seconds_from_stamp(msg.header.stamp), dt)[0]
                 else:
                     features = None if msg.width == 0 or msg.height == 0 else np.array(
@@ -308,6 +338,8 @@ def replay(path: str | Path, scenario: Scenario, source: str = "features",
                              *(features if features is not None else (math.nan,) * 3),
                              float(out["si"]), float(log_time)])
     finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
         reader.close()
     if not rows:
         if skipped:
