@@ -677,6 +677,8 @@ def _robustness(out: Path, trials: int) -> None:
 
 def _suite(out: Path, controllers: Sequence[str] | None, seeds: int,
            engine: str | None = None) -> None:
+    import importlib.util
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -697,12 +699,21 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int,
         rows = suite.run_suite(kinds, seeds, progress=progress, engine=world)
     names, scenarios, mean, spread = suite.summary_table(rows)
     columns = suite.rows_columns(rows)
+    report = suite.markdown_report(rows)
+    figures: dict[str, Any] = {}
+    if importlib.util.find_spec("optuna") is not None:  # the studies extra: the tuned fronts
+        with progress_bar(len(kinds), "tuning", unit="controller") as progress:
+            objectives, fronts = suite.tuned_fronts(kinds, _tuning_resolve, progress)
+        report += "\n" + suite.fronts_report(objectives, fronts)
+        figures["tuning_fronts.png"] = plotting.tuning_fronts(objectives, fronts)
+    else:
+        print(f"suite: no tuned fronts (needs Optuna: {install_hint('studies')})")
     writers: dict[str, Any] = {"suite.csv": text_writer(columns_csv(columns)),
-                               "suite.md": text_writer(suite.markdown_report(rows))}
-    figures = {"suite_heatmap.png": plotting.suite_heatmap(names, scenarios, mean,
-                                                            "rms_error_px"),
-               "suite_bars.png": plotting.suite_bars(names, scenarios, mean, spread,
-                                                     "rms_error_px")}
+                               "suite.md": text_writer(report)}
+    figures |= {"suite_heatmap.png": plotting.suite_heatmap(names, scenarios, mean,
+                                                             "rms_error_px"),
+                "suite_bars.png": plotting.suite_bars(names, scenarios, mean, spread,
+                                                      "rms_error_px")}
     for name, fig in figures.items():
         writers[name] = (lambda f: lambda path: f.savefig(path, format="png", dpi=100))(fig)
     parquet = parquet_writer(columns)
@@ -718,11 +729,9 @@ def _suite(out: Path, controllers: Sequence[str] | None, seeds: int,
 def _tuning_resolve(name: str) -> Scenario:
     """A tuning spec's scenario: "tuning" is the suite's tuning scenario, else a built-in name
     or a file."""
-    if name == "tuning" and not Path(name).is_file():
-        from tiltrack.experiments.suite import tuning_scenario
+    from tiltrack.experiments.suite import tuning_resolve
 
-        return tuning_scenario()
-    return _resolve(name)
+    return tuning_resolve(name, _resolve)
 
 
 def _tune(args: argparse.Namespace) -> None:

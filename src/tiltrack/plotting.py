@@ -522,3 +522,21 @@ def tuning_front(spec: Any, table: dict[str, list[Any]], default: dict[str, floa
                  f"{spec.seeds} seeds each")
     ax.legend(fontsize=8)
     return fig
+
+
+def tuning_fronts(objectives: Any, fronts: Any) -> Figure:
+    """Each controller's tuned candidates and Pareto front (`tiltrack.experiments.suite
+    .tuned_fronts`): the error against the effort, one colour a controller."""
+    fig = Figure(figsize=(7.0, 4.8), layout="constrained")
+    ax = fig.subplots()
+    error, effort = objectives
+    for k, (kind, (points, front)) in enumerate(fronts.items()):
+        colour = f"C{k}"
+        ax.scatter(points[:, 1], points[:, 0], s=8, c=colour, alpha=0.25)
+        ax.plot(front[:, 1], front[:, 0], "o-", c=colour, ms=4, label=f"{kind} front")
+    ax.set_xlabel(effort)
+    ax.set_ylabel(error)
+    ax.set_yscale("log")
+    ax.set_title("Tuned on the tuning scenario: every controller, the same budget")
+    ax.legend(fontsize=8)
+    return fig

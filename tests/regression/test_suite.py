@@ -112,7 +112,7 @@ def test_suite_command_writes_its_table_report_and_figures(tmp_path: Path) -> No
                  str(tmp_path)]) == 0
     names = {p.name for p in tmp_path.iterdir()}
     assert names == {"suite.csv", "suite.md", "suite.parquet", "suite_heatmap.png",
-                     "suite_bars.png"}
+                     "suite_bars.png", "tuning_fronts.png"}  # (the fronts: Optuna, studies)
     with (tmp_path / "suite.csv").open() as f:
         table = list(csv.DictReader(f))
     assert len(table) == 2 * len(suite.SUITE)
@@ -122,5 +122,6 @@ def test_suite_command_writes_its_table_report_and_figures(tmp_path: Path) -> No
                                [float(r["rms_error_px"]) for r in table], rtol=1e-8)
     report = (tmp_path / "suite.md").read_text()
     assert all(name in report for name in suite.SUITE)
+    assert "| pbvs | " in report.split("Pareto fronts")[1]  # and each controller's front
     assert main(["suite", "--controllers", "lqr", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()

@@ -224,3 +224,35 @@ def test_a_name_that_ships_nothing_is_refused_with_the_names_that_do(
     shipped = "tsai_song_tuning" if command == "tune" else "theorem2_map"
     assert f"{command}: 'nope' is neither a file nor one of" in err and shipped in err
     assert err.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+def test_fronts_and_their_comparison_by_hand() -> None:
+    # (error, effort) points worked out by hand: (1, 3) and (3, 1) are the front; (2, 2.5) is
+    # on it too; (3, 3) and (2, 3.5) are dominated; a NaN is left out.
+    points = np.array([[3.0, 3.0], [1.0, 3.0], [3.0, 1.0], [2.0, 2.5], [2.0, 3.5],
+                       [np.nan, 0.0]])
+    front = tuning.pareto_front(points)
+    np.testing.assert_array_equal(front, [[3.0, 1.0], [2.0, 2.5], [1.0, 3.0]])
+    lower = front - 0.5  # better in both: dominates
+    assert tuning.compare_fronts(lower, front) == "dominates"
+    assert tuning.compare_fronts(front, lower) == "is dominated by"
+    # Fronts that cross: (2.5, 0.8) beats (3, 1), and nothing of `other` beats (2, 2.5) or
+    # (1, 3), nor does anything of `front` beat (2.5, 0.8); the words give the efforts where the
+    # first is not beaten, 2.5 and 3.
+    other = np.array([[2.5, 0.8], [2.2, 2.4], [1.5, 2.9]])
+    words = tuning.compare_fronts(front, other)
+    assert words == "crosses (undominated at efforts 2.5-3)", words
+
+
+def test_the_suite_reports_each_controllers_tuned_front(tmp_path: Path) -> None:
+    from tiltrack.experiments import suite
+
+    objectives, fronts = suite.tuned_fronts(["tsai_song", "pbvs"], lambda n: suite
+                                            .tuning_resolve(n, load_builtin))
+    assert objectives == ("rms_error_px", "effort_v_m") and set(fronts) == {"tsai_song", "pbvs"}
+    for points, front in fronts.values():
+        assert len(points) > len(front) >= 1
+        assert not any(tuning._dominated(p, points) for p in front)  # each point undominated
+    report = suite.fronts_report(objectives, fronts)
+    row = next(line for line in report.splitlines() if line.startswith("| pbvs |"))
+    assert row.endswith(f"| {tuning.compare_fronts(fronts['tsai_song'][1], fronts['pbvs'][1])} |")

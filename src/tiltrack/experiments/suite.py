@@ -25,8 +25,9 @@ from tiltrack.sim.engine import simulate_batch
 from tiltrack.sim.result import BatchResult
 
 __all__ = ["GAINS", "METRICS", "PID_DERIVATIVE_RATIOS", "PID_INTEGRAL_RATIOS", "SUITE",
-           "TUNING_SCALES", "TrialRow", "markdown_report", "rows_columns", "run_suite",
-           "suite_scenario", "summary_table", "tune", "tune_pid_terms", "tuning_scenario"]
+           "TUNING_SCALES", "Fronts", "TrialRow", "fronts_report",
+           "markdown_report", "rows_columns", "run_suite", "suite_scenario", "summary_table",
+           "tune", "tune_pid_terms", "tuned_fronts", "tuning_resolve", "tuning_scenario"]
 
 _CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
            "heading": math.pi, "wheel_right": 0.12, "wheel_left": 0.09, "wheel_base": 0.40}
@@ -378,3 +379,101 @@ def _tuning_error(changes: dict[str, Any], seeds: int) -> float | None:
     metrics = [_suite_metrics(batch, i) for i in range(seeds)]
     return (math.inf if any(m["failed"] for m in metrics)
             else float(np.mean([m["rms_error_px"] for m in metrics])))
+
+
+Fronts = dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
+"""Kind -> (every feasible candidate's two objectives, shape (n, 2); their Pareto front)."""
+
+
+def tuned_fronts(kinds: Sequence[str], resolve: Callable[[str], Scenario],
+                 progress: Callable[[int], None] | None = None
+                 ) -> tuple[tuple[str, ...], Fronts]:
+    """Each controller tuned by its shipped spec (`<kind>_tuning`, in process, the same
+    budget for all): every feasible candidate's (error, effort) and their Pareto front.
+
+    Parameters
+    ----------
+    kinds : sequence of str
+        Controller kinds, each with a shipped spec.
+    resolve : callable
+        The specs' scenario names -> Scenario ("tuning": `tuning_scenario`).
+    progress : callable, optional
+        Called with the controllers done.
+
+    Returns
+    -------
+    objectives : tuple of str
+        The specs' two objectives (the same in every shipped spec).
+    fronts : Fronts
+    """
+    import tempfile
+    from pathlib import Path
+
+    from tiltrack.experiments import tuning
+
+    out: Fronts = {}
+    objectives: set[tuple[str, ...]] = set()
+    with tempfile.TemporaryDirectory() as folder:
+        for done, kind in enumerate(kinds, 1):
+            spec = tuning.load_spec(tuning.shipped_spec(f"{kind}_tuning"), resolve)
+            objectives.add(spec.objectives)
+            study = tuning.run_tuning(spec, Path(folder) / kind, in_process=True)
+            table = tuning.trial_table(spec, study)
+            feasible = np.array(table["feasible"], bool)
+            points = np.column_stack([np.array(table[m], float)[feasible]
+                                      for m in spec.objectives])
+            out[kind] = (points, tuning.pareto_front(points))
+            if progress is not None:
+                progress(done)
+    (shared,) = objectives  # the same two for every controller, or the fronts do not compare
+    return shared, out
+
+
+def fronts_report(objectives: Sequence[str], fronts: Fronts) -> str:
+    """The tuned fronts in words: each controller's range of error and effort, and where eq. 12
+    ('tsai_song') dominates another's front, is dominated by it, or crosses it.
+
+    Parameters
+    ----------
+    objectives : sequence of str
+        The fronts' two objectives (error, effort).
+    fronts : Fronts
+        `tuned_fronts`' result.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
+    from tiltrack.experiments.tuning import compare_fronts
+
+    error, effort = objectives
+    lines = [f"Tuned by the shipped specs (the same budget each), the Pareto fronts of {error} "
+             f"against {effort} on the tuning scenario, of the feasible candidates:", "",
+             f"| controller | {error} | {effort} | eq. 12's front |", "| --- | --- | --- | --- |"]
+    own = fronts.get("tsai_song")
+    for kind, (_, front) in fronts.items():
+        against = ("" if own is None or kind == "tsai_song"
+                   else compare_fronts(own[1], front))
+        lines.append(f"| {kind} | {front[:, 0].min():.3g}-{front[:, 0].max():.3g} | "
+                     f"{front[:, 1].min():.4g}-{front[:, 1].max():.4g} | {against} |")
+    return "\n".join(lines) + "\n"
+
+
+def tuning_resolve(name: str, resolve: Callable[[str], Scenario]) -> Scenario:
+    """A tuning spec's scenario: "tuning" is `tuning_scenario` (unless a file of that name is
+    there), any other name `resolve`'s (a built-in or a file).
+
+    Parameters
+    ----------
+    name : str
+    resolve : callable
+        Built-in name or file -> Scenario.
+
+    Returns
+    -------
+    Scenario
+    """
+    from pathlib import Path
+
+    return tuning_scenario() if name == "tuning" and not Path(name).is_file() else resolve(name)

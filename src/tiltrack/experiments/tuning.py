@@ -65,8 +65,9 @@ from tiltrack.params import Controller, ParameterError, Scenario
 from tiltrack.sim.layout import METRIC_COLUMNS
 
 __all__ = ["SAMPLERS", "Gain", "TuneSpec", "best_scenario", "candidate_scenario",
-           "default_values", "fingerprint", "importances", "load_spec", "run_tuning", "score",
-           "shipped_spec", "shipped_specs", "spec_from_dict", "trial_table"]
+           "compare_fronts", "default_values", "fingerprint", "importances", "load_spec",
+           "pareto_front", "run_tuning", "score", "shipped_spec", "shipped_specs",
+           "spec_from_dict", "trial_table"]
 
 SAMPLERS = ("tpe", "cmaes", "nsga2", "random")
 """Optuna's samplers a spec may name."""
@@ -437,11 +438,9 @@ def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
     -------
     optuna.Study
     """
-    import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     out.mkdir(parents=True, exist_ok=True)
     storage = JournalStorage(JournalFileBackend(str(out / "study.log")))
     stamp = fingerprint(spec)
@@ -453,7 +452,14 @@ def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
         raise ParameterError(f"tune: {out / 'study.log'} holds the study of another spec; give "
                              "another --out or remove it")
     with nullcontext(None) if in_process else dask_client(scheduler, workers) as client:
-        return _batches(spec, storage, study, client, progress, stop_after)
+        import optuna
+
+        said = optuna.logging.get_verbosity()
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # else a line a trial
+        try:
+            return _batches(spec, storage, study, client, progress, stop_after)
+        finally:
+            optuna.logging.set_verbosity(said)
 
 
 def _batches(spec: TuneSpec, storage: Any, study: Any, client: Any,
@@ -529,6 +535,11 @@ def trial_table(spec: TuneSpec, study: Any) -> dict[str, list[Any]]:
     return columns
 
 
+def _dominated(point: NDArray[np.float64], by: NDArray[np.float64]) -> bool:
+    """Whether a row of `by` is no worse than `point` in every objective and better in one."""
+    return bool(np.any(np.all(by <= point, axis=1) & np.any(by < point, axis=1)))
+
+
 def _completed(study: Any) -> list[Any]:
     """The study's scored trials (a killed batch's asked ones are not)."""
     import optuna
@@ -542,8 +553,7 @@ def _best_trials(spec: TuneSpec, study: Any) -> list[Any]:
     if not feasible:
         return []
     values = np.array([t.values for t in feasible])
-    front = [t for t, v in zip(feasible, values, strict=True)
-             if not np.any(np.all(values <= v, axis=1) & np.any(values < v, axis=1))]
+    front = [t for t, v in zip(feasible, values, strict=True) if not _dominated(v, values)]
     return sorted(front, key=lambda t: (tuple(t.values), t.number))
 
 
@@ -626,3 +636,46 @@ def importances(spec: TuneSpec, study: Any) -> dict[str, dict[str, float]]:
                 target=objective(k))
         out[name] = {gain: float(v) for gain, v in found.items()}
     return out
+
+
+def pareto_front(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The points no other point dominates (every objective minimised), sorted by the second.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Each candidate's two objectives (NaN or inf: left out).
+
+    Returns
+    -------
+    ndarray, shape (m, 2)
+    """
+    pts = np.asarray(points, float)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    keep = [p for p in pts if not _dominated(p, pts)]
+    front = np.array(keep).reshape(-1, 2)
+    return front[np.argsort(front[:, 1], kind="stable")]
+
+
+def compare_fronts(first: NDArray[np.float64], second: NDArray[np.float64]) -> str:
+    """How one front stands to another, in words: 'dominates' (every point of `second` is
+    dominated by one of `first`), 'is dominated by', or 'crosses' (each beats the other
+    somewhere), with the second objective's values where that happens.
+
+    Parameters
+    ----------
+    first, second : ndarray, shape (n, 2)
+        Two Pareto fronts (`pareto_front`), objectives (error, effort).
+
+    Returns
+    -------
+    str
+    """
+    second_beaten = [_dominated(p, first) for p in second]
+    first_beaten = [_dominated(p, second) for p in first]
+    if all(second_beaten):
+        return "dominates"
+    if all(first_beaten):
+        return "is dominated by"
+    where = first[[not b for b in first_beaten], 1]
+    return f"crosses (undominated at efforts {where.min():.3g}-{where.max():.3g})"
