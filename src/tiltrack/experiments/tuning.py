@@ -49,8 +49,8 @@ import hashlib
 import itertools
 import math
 import warnings
-from collections.abc import Callable, Mapping, Sequence
-from contextlib import nullcontext
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -444,22 +444,30 @@ def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
     out.mkdir(parents=True, exist_ok=True)
     storage = JournalStorage(JournalFileBackend(str(out / "study.log")))
     stamp = fingerprint(spec)
-    study = _study(spec, storage, 0)
-    known = study.user_attrs.get("spec")
-    if known is None:
-        study.set_user_attr("spec", stamp)
-    elif known != stamp:
-        raise ParameterError(f"tune: {out / 'study.log'} holds the study of another spec; give "
-                             "another --out or remove it")
-    with nullcontext(None) if in_process else dask_client(scheduler, workers) as client:
-        import optuna
-
-        said = optuna.logging.get_verbosity()
-        optuna.logging.set_verbosity(optuna.logging.WARNING)  # else a line a trial
-        try:
+    with _optuna_quiet():
+        study = _study(spec, storage, 0)
+        known = study.user_attrs.get("spec")
+        if known is None:
+            study.set_user_attr("spec", stamp)
+        elif known != stamp:
+            raise ParameterError(f"tune: {out / 'study.log'} holds the study of another spec; "
+                                 "give another --out or remove it")
+        with nullcontext(None) if in_process else dask_client(scheduler, workers) as client:
             return _batches(spec, storage, study, client, progress, stop_after)
-        finally:
-            optuna.logging.set_verbosity(said)
+
+
+@contextmanager
+def _optuna_quiet() -> Iterator[None]:
+    """Optuna's log held to warnings while a study runs (else a line a study and a trial),
+    and given back as it was."""
+    import optuna
+
+    said = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        yield
+    finally:
+        optuna.logging.set_verbosity(said)
 
 
 def _batches(spec: TuneSpec, storage: Any, study: Any, client: Any,
