@@ -68,23 +68,28 @@ def require_extra(module: str):  # type: ignore[no-untyped-def]
     missing module fails the run instead of skipping.
     """
     import importlib
-    import os
 
-    if os.environ.get("TILTRACK_REQUIRE_EXTRAS") == "1":
+    if _extras_required():
         return importlib.import_module(module)
     return pytest.importorskip(module)
+
+
+def _extras_required() -> bool:
+    """Whether a missing extra fails the run (`make test`, CI) rather than skipping."""
+    import os
+
+    return os.environ.get("TILTRACK_REQUIRE_EXTRAS") == "1"
 
 
 def has_extra(module: str) -> bool:
     """Whether an optional extra's module is there, for a test that checks more with it; where
     the extras are required (TILTRACK_REQUIRE_EXTRAS=1) its absence fails the test."""
     import importlib
-    import os
 
     try:
         importlib.import_module(module)
     except ImportError:
-        if os.environ.get("TILTRACK_REQUIRE_EXTRAS") == "1":
+        if _extras_required():
             raise
         return False
     return True

@@ -392,10 +392,9 @@ def _sampler(spec: TuneSpec, batch_index: int) -> Any:
 def _study(spec: TuneSpec, storage: Any, batch_index: int) -> Any:
     import optuna
 
-    study = optuna.create_study(study_name=spec.name, storage=storage,
-                                sampler=_sampler(spec, batch_index), load_if_exists=True,
-                                directions=["minimize"] * len(spec.objectives))
-    return study
+    return optuna.create_study(study_name=spec.name, storage=storage,
+                               sampler=_sampler(spec, batch_index), load_if_exists=True,
+                               directions=["minimize"] * len(spec.objectives))
 
 
 def _suggest(spec: TuneSpec, trial: Any) -> dict[str, float]:
@@ -479,11 +478,10 @@ def _batches(spec: TuneSpec, storage: Any, study: Any, client: Any,
     while True:
         study = _study(spec, storage, len(study.trials) // spec.batch)
         trials = study.get_trials(deepcopy=False)
-        done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+        done = len(_completed(study))
         if progress is not None:
             progress(done)
-        if len(trials) >= spec.trials and all(
-                t.state == optuna.trial.TrialState.COMPLETE for t in trials):
+        if done == len(trials) >= spec.trials:  # the budget spent, and none left unscored
             return study
         if stop_after is not None and batches >= stop_after:
             return study
