@@ -111,14 +111,41 @@ def test_on_a_local_cluster_and_on_a_scheduler_of_its_own_the_same_study(
     require_extra("dask.distributed")
     (tmp_path / "closed.toml").write_text(CLOSED_FORM.replace("trials = 32", "trials = 12"))
     spec = str(tmp_path / "closed.toml")
+    # As `tiltrack tune` runs: the first batches scored here while the cluster starts.
     assert main(["tune", spec, "--out", str(tmp_path / "here"), "--in-process"]) == 0
     assert main(["tune", spec, "--out", str(tmp_path / "local"), "--workers", "2"]) == 0
-    with scheduler_and_worker(tmp_path) as address:
-        assert main(["tune", spec, "--out", str(tmp_path / "remote"), "--scheduler",
-                     address]) == 0
-    tables = [(tmp_path / d / "trials.csv").read_text() for d in ("here", "local", "remote")]
-    assert tables[0] == tables[1] == tables[2]
+    tables = [(tmp_path / d / "trials.csv").read_text() for d in ("here", "local")]
+    assert tables[0] == tables[1]
     assert len(list(csv.DictReader(tables[0].splitlines()))) == 12
+    # Every batch on the workers: a LocalCluster's, and a scheduler's and a worker's started
+    # as processes of their own.
+    straight = _trials(tuning.run_tuning(_spec(trials=12), tmp_path / "straight", in_process=True))
+    on_workers = _trials(tuning.run_tuning(_spec(trials=12), tmp_path / "workers", workers=2,
+                                           start_here=False))
+    with scheduler_and_worker(tmp_path) as address:
+        remote = _trials(tuning.run_tuning(_spec(trials=12), tmp_path / "remote",
+                                           scheduler=address, start_here=False))
+    assert straight == on_workers == remote
+
+
+def test_a_scheduler_that_cannot_be_reached_is_an_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Raised where the study runs, whether its batches waited for the cluster or not; from
+    # the command line, one line and exit 2.
+    require_extra("dask.distributed")
+    import dask
+
+    nobody = "tcp://127.0.0.1:9"
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):  # (30 s by default)
+        for start_here in (True, False):
+            with pytest.raises(tuning.ParameterError, match=f"--scheduler: cannot reach {nobody}"):
+                tuning.run_tuning(_spec(trials=64, batch=1), tmp_path / f"{start_here}",
+                                  scheduler=nobody, start_here=start_here)
+        capsys.readouterr()
+        assert main(["tune", "tsai_song_tuning", "--out", str(tmp_path / "cli"),
+                     "--scheduler", nobody]) == 2
+    said = capsys.readouterr().err.strip().splitlines()
+    assert len(said) == 1 and said[0].startswith(f"tiltrack: error: --scheduler: cannot reach {nobody}")
 
 
 @pytest.mark.parametrize(("change", "says"), [

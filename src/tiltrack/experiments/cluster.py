@@ -6,6 +6,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from tiltrack.params import ParameterError
+
 __all__ = ["dask_client"]
 
 
@@ -31,7 +33,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0")
     try:
-        with Client(scheduler if cluster is None else cluster) as client:
+        try:
+            client = Client(scheduler if cluster is None else cluster)
+        except OSError as exc:  # no scheduler there, or none that answers: the user's input
+            raise ParameterError(f"--scheduler: cannot reach {scheduler} ({exc})") from None
+        with client:
             yield client
     finally:
         if cluster is not None:

@@ -8,7 +8,6 @@ writes the rows (CSV, Parquet), a Markdown report and the figures (`tiltrack.plo
 """
 
 import dataclasses
-import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -17,17 +16,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiltrack.controllers import CONTROLLERS
-from tiltrack.params import CONTROLLER_KINDS, ParameterError, Scenario
+from tiltrack.params import CONTROLLER_KINDS, Scenario
 from tiltrack.scenario import load_builtin, scenario_from_dict
 from tiltrack.sim.batch import random_trials
 from tiltrack.sim.engine import simulate_batch
 from tiltrack.sim.result import BatchResult
 
-__all__ = ["GAINS", "METRICS", "PID_DERIVATIVE_RATIOS", "PID_INTEGRAL_RATIOS", "SUITE",
-           "TUNING_SCALES", "Fronts", "TrialRow", "fronts_report",
-           "markdown_report", "rows_columns", "run_suite", "suite_scenario", "summary_table",
-           "tune", "tune_pid_terms", "tuned_fronts", "tuning_resolve", "tuning_scenario"]
+__all__ = ["METRICS", "SUITE", "Fronts", "TrialRow", "fronts_report", "markdown_report",
+           "rows_columns", "run_suite", "suite_scenario", "summary_table", "tuned_fronts",
+           "tuning_resolve", "tuning_scenario"]
 
 _CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
            "heading": math.pi, "wheel_right": 0.12, "wheel_left": 0.09, "wheel_base": 0.40}
@@ -107,11 +104,6 @@ ROBOT_LIMITS = {"max_wheel_speed": 0.5, "max_wheel_accel": 2.0, "max_tilt_rate":
 """The limits of the suite's robot (m/s, m/s^2, rad/s) where a scenario sets none: every
 controller is tuned and compared on a robot that has them."""
 
-GAINS = {kind: entry.gains for kind, entry in CONTROLLERS.items()}
-"""Each controller's gains (`[controller]` keys, as registered), scaled together by the tuning."""
-TUNING_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
-PID_INTEGRAL_RATIOS = (0.0, 0.25, 0.5, 1.0, 2.0, 3.0)  # [1/s]: ki / kp (`tune_pid_terms`)
-PID_DERIVATIVE_RATIOS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)  # [s]: kd / kp
 
 SUITE_SEED = 11  # the robot's perturbed starts (`run_suite`): the same for every controller
 START_SPREAD = (0.1, 0.1)  # [m], [rad]: their half-widths in position and heading
@@ -153,7 +145,8 @@ def _limited(s: Scenario) -> Scenario:
 
 
 def _with_kind(s: Scenario, kind: str, name: str) -> Scenario:
-    """The scenario with controller `kind` (its default gains are the tuned ones: `tune`)."""
+    """The scenario with controller `kind` (its default gains are the tuned ones: the shipped
+    tuning specs, `tuned_fronts`)."""
     return dataclasses.replace(s, name=name, controller=dataclasses.replace(s.controller,
                                                                             kind=kind))
 
@@ -307,78 +300,6 @@ def tuning_scenario() -> Scenario:
         "target": _CIRCLE | {"x": -0.2, "wheel_right": 0.06, "wheel_left": 0.10},
         "simulation": {"duration": 60.0, "seed": 5}}), sensing=noisy.sensing,
         estimator=noisy.estimator, name="tuning"))
-
-
-def tune(kind: str, seeds: int = 2) -> tuple[float, dict[float, float]]:
-    """The scale on a controller's default gains that minimises its mean RMS image error on
-    `tuning_scenario` without a failure, over `TUNING_SCALES` (the same procedure for every
-    controller, the paper's law included: its scale is on rho).
-
-    Parameters
-    ----------
-    kind : str
-        A key of `GAINS`.
-    seeds : int
-        Trials per scale.
-
-    Returns
-    -------
-    best : float
-        The scale (1.0: the defaults are the tuned gains, as they are in
-        `tiltrack.params.Controller`).
-    errors : dict of float to float
-        Each scale's mean RMS image error [px] (inf where a trial failed; none where a gain
-        would leave its validated range).
-    """
-    ctl = tuning_scenario().controller
-    errors: dict[float, float] = {}
-    for scale in TUNING_SCALES:
-        error = _tuning_error({"kind": kind} | {key: tuple(scale * g for g in getattr(ctl, key))
-                                                for key in GAINS[kind]}, seeds)
-        if error is not None:
-            errors[scale] = error
-    return min(errors, key=lambda k: errors[k]), errors
-
-
-def tune_pid_terms(seeds: int = 2) -> tuple[tuple[float, float], dict[tuple[float, float], float]]:
-    """The PID's second tuning stage: its integral and derivative gains as ratios to its
-    proportional ones (ki = a kp, kd = b kp, a in `PID_INTEGRAL_RATIOS`, b in
-    `PID_DERIVATIVE_RATIOS`), at the kp that `tune` keeps, by the same measure.
-
-    Parameters
-    ----------
-    seeds : int
-        Trials per pair.
-
-    Returns
-    -------
-    best : tuple of float
-        (a [1/s], b [s]): the defaults' ratios when they are the tuned gains.
-    errors : dict of tuple to float
-        Each pair's mean RMS image error [px] (inf where a trial failed).
-    """
-    kp = tuning_scenario().controller.pid_kp
-    errors: dict[tuple[float, float], float] = {}
-    for a, b in itertools.product(PID_INTEGRAL_RATIOS, PID_DERIVATIVE_RATIOS):
-        error = _tuning_error({"kind": "pid", "pid_ki": tuple(a * k for k in kp),
-                               "pid_kd": tuple(b * k for k in kp)}, seeds)
-        if error is not None:
-            errors[(a, b)] = error
-    return min(errors, key=lambda k: errors[k]), errors
-
-
-def _tuning_error(changes: dict[str, Any], seeds: int) -> float | None:
-    """The tuning's measure for the controller with `changes`: the mean RMS image error on
-    `tuning_scenario` (inf if a trial failed; None beyond the gains' validated ranges)."""
-    base = tuning_scenario()
-    try:
-        s = dataclasses.replace(base, controller=dataclasses.replace(base.controller, **changes))
-    except ParameterError:  # beyond the gains' validated range: not a candidate
-        return None
-    batch = simulate_batch(random_trials(s, seeds, SUITE_SEED, *START_SPREAD), record_stride=None)
-    metrics = [_suite_metrics(batch, i) for i in range(seeds)]
-    return (math.inf if any(m["failed"] for m in metrics)
-            else float(np.mean([m["rms_error_px"] for m in metrics])))
 
 
 Fronts = dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]

@@ -50,7 +50,7 @@ import itertools
 import math
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -402,19 +402,39 @@ def _suggest(spec: TuneSpec, trial: Any) -> dict[str, float]:
             for g in spec.gains}
 
 
-def _scored(spec: TuneSpec, chunks: list[list[dict[str, float]]], client: Any
-            ) -> list[NDArray[np.float64]]:
-    """Each chunk of candidates scored: here (no client), or one Dask task a chunk."""
-    if client is None:
-        return [score(spec, chunk) for chunk in chunks]
-    futures = [client.submit(score, spec, chunk, pure=False) for chunk in chunks]
-    return [f.result() for f in futures]
+class _Scoring:
+    """Chunks of candidates scored as they are asked: here (no client) when the results are
+    wanted, or each chunk sent to a Dask task as soon as it is full, so that the workers score
+    while the sampler asks for the rest of the batch."""
+
+    def __init__(self, spec: TuneSpec, client: Any) -> None:
+        self.spec, self.client = spec, client
+        self.pending: list[dict[str, float]] = []
+        self.chunks: list[Any] = []
+
+    def add(self, values: dict[str, float]) -> None:
+        self.pending.append(values)
+        if len(self.pending) == self.spec.per_task:
+            self._send()
+
+    def _send(self) -> None:
+        chunk, self.pending = self.pending, []
+        self.chunks.append(chunk if self.client is None
+                           else self.client.submit(score, self.spec, chunk, pure=False))
+
+    def results(self) -> NDArray[np.float64]:
+        """Every candidate's `score` row, in the order they were added."""
+        if self.pending:
+            self._send()
+        rows = [score(self.spec, c) if self.client is None else c.result() for c in self.chunks]
+        self.chunks = []
+        return np.concatenate(rows)
 
 
 def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
                workers: int | None = None, in_process: bool = False,
                progress: Callable[[int], None] | None = None,
-               stop_after: int | None = None) -> Any:
+               stop_after: int | None = None, start_here: bool = True) -> Any:
     """Run the study's batches not yet told, in `out/study.log`, and return the study.
 
     Parameters
@@ -432,6 +452,10 @@ def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
         Called with the candidates scored so far.
     stop_after : int, optional
         Stop after this many batches (a test's interrupted run).
+    start_here : bool
+        On Dask, score the batches here while the cluster starts and its workers load the
+        kernels (a few seconds, which a short study would otherwise spend waiting), and on the
+        workers once they are ready; False waits for them. The trials are the same either way.
 
     Returns
     -------
@@ -451,8 +475,62 @@ def run_tuning(spec: TuneSpec, out: Path, scheduler: str | None = None,
         elif known != stamp:
             raise ParameterError(f"tune: {out / 'study.log'} holds the study of another spec; "
                                  "give another --out or remove it")
-        with nullcontext(None) if in_process else dask_client(scheduler, workers) as client:
-            return _batches(spec, storage, study, client, progress, stop_after)
+        if in_process:
+            return _batches(spec, storage, study, lambda: None, progress, stop_after)
+        with _Workers(spec, scheduler, workers) as cluster:
+            if not start_here:
+                cluster.wait()
+            return _batches(spec, storage, study, cluster.client, progress, stop_after)
+
+
+class _Workers:
+    """A Dask client opened, its workers' kernels loaded, and closed, in a thread of its own
+    (a client is closed in the context it was opened in): `client()` is None until it is
+    ready (the batches are scored here till then), and a failure to reach the cluster is
+    raised at the next call."""
+
+    def __init__(self, spec: TuneSpec, scheduler: str | None, workers: int | None) -> None:
+        import threading
+
+        self._spec, self._scheduler, self._workers = spec, scheduler, workers
+        self._ready, self._done = threading.Event(), threading.Event()
+        self._client: Any = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._hold, name="tune-dask", daemon=True)
+
+    def _hold(self) -> None:
+        try:
+            with dask_client(self._scheduler, self._workers) as client:
+                # Any candidate will do: the first call on a worker loads the compiled loop.
+                client.run(score, self._spec, [{g.name: g.low for g in self._spec.gains}])
+                self._client = client
+                self._ready.set()
+                self._done.wait()
+        except BaseException as exc:  # raised in the caller's thread, at its next look
+            self._error = exc
+        finally:
+            self._ready.set()
+
+    def __enter__(self) -> "_Workers":
+        self._thread.start()
+        return self
+
+    def __exit__(self, kind: object, *exc: object) -> None:
+        self._done.set()
+        self._thread.join()  # (a cluster that started is closed whatever happened)
+        if kind is None:  # a cluster asked for and not reached is an error, the study done or not
+            self.client()
+
+    def wait(self) -> None:
+        """Block until the workers are ready."""
+        self._ready.wait()
+        self.client()
+
+    def client(self) -> Any:
+        """The ready client, or None while it starts."""
+        if self._error is not None:
+            raise self._error
+        return self._client if self._ready.is_set() else None
 
 
 @contextmanager
@@ -469,15 +547,16 @@ def _optuna_quiet() -> Iterator[None]:
         optuna.logging.set_verbosity(said)
 
 
-def _batches(spec: TuneSpec, storage: Any, study: Any, client: Any,
+def _batches(spec: TuneSpec, storage: Any, study: Any, client: Callable[[], Any],
              progress: Callable[[int], None] | None, stop_after: int | None) -> Any:
-    """Ask, score and tell batch after batch until the budget is spent (or `stop_after`)."""
+    """Ask, score and tell batch after batch until the budget is spent (or `stop_after`);
+    each batch is scored on `client()`, or here while that is None."""
     import optuna
 
     batches = 0
     while True:
-        study = _study(spec, storage, len(study.trials) // spec.batch)
         trials = study.get_trials(deepcopy=False)
+        study = _study(spec, storage, len(trials) // spec.batch)
         done = len(_completed(study))
         if progress is not None:
             progress(done)
@@ -490,14 +569,15 @@ def _batches(spec: TuneSpec, storage: Any, study: Any, client: Any,
         asked = [(optuna.trial.Trial(study, t._trial_id),
                   {k: float(v) for k, v in t.params.items()})
                  for t in trials if t.state == optuna.trial.TrialState.RUNNING]
+        scoring = _Scoring(spec, client())
+        for _, values in asked:
+            scoring.add(values)
         if not asked:
-            count = min(spec.batch, spec.trials - len(trials))
-            for _ in range(count):
+            for _ in range(min(spec.batch, spec.trials - len(trials))):
                 trial = study.ask()
                 asked.append((trial, _suggest(spec, trial)))
-        values = [v for _, v in asked]
-        chunks = [values[i:i + spec.per_task] for i in range(0, len(values), spec.per_task)]
-        scores = np.concatenate(_scored(spec, chunks, client))
+                scoring.add(asked[-1][1])
+        scores = scoring.results()
         for (trial, _), row in zip(asked, scores, strict=True):
             excess = row[len(METRIC_COLUMNS):]
             # One attribute for them all: each is a write to the journal.
