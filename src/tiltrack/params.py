@@ -548,15 +548,15 @@ class Controller:
     integral: bool = setting(False, Flag())
     integral_rate: float = setting(0.5, Range(1e-3, 100.0, "1/s"))
     kind: str = setting("tsai_song", OneOf(CONTROLLER_KINDS))
-    # The baselines' gains as `tiltrack.experiments.suite.tune` found them (README: Studies).
+    # The baselines' gains as their shipped tuning specs found them, the least RMS image
+    # error on their Pareto fronts (`tiltrack tune <kind>_tuning`, Studies), to 3 digits.
     # A pure gain of 0 would never move: (0, 100]; a PID term may be off: [0, 100].
-    ibvs_gain: tuple[float, float, float] = setting((20.0, 48.0, 16.0), positive_up_to(100.0))
+    ibvs_gain: tuple[float, float, float] = setting((56.8, 20.1, 18.3), positive_up_to(100.0))
     ibvs_damping: float = setting(50.0, Range(0.0, 1e4))
-    pid_kp: tuple[float, float, float] = setting((4.8, 8.0, 8.0), Range(0.0, 100.0))
-    # ki = kp x 1 [1/s], kd = kp x 0.05 [s] (`tune_pid_terms`)
-    pid_ki: tuple[float, float, float] = setting((4.8, 8.0, 8.0), Range(0.0, 100.0))
-    pid_kd: tuple[float, float, float] = setting((0.24, 0.4, 0.4), Range(0.0, 100.0))
-    pbvs_gain: tuple[float, float, float] = setting((9.6, 25.6, 25.6), positive_up_to(100.0))
+    pid_kp: tuple[float, float, float] = setting((2.90, 4.83, 4.83), Range(0.0, 100.0))
+    pid_ki: tuple[float, float, float] = setting((4.87, 8.11, 8.11), Range(0.0, 100.0))
+    pid_kd: tuple[float, float, float] = setting((0.125, 0.208, 0.208), Range(0.0, 100.0))
+    pbvs_gain: tuple[float, float, float] = setting((0.223, 0.666, 28.3), positive_up_to(100.0))
 
     def __post_init__(self) -> None:
         check_settings(self, "controller")

@@ -81,27 +81,10 @@ def test_the_loop_tallies_the_metrics_of_its_trace(kind: str) -> None:
         assert tallied["converged"] + tallied["lost"] <= 1.0
 
 
-@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
-def test_every_controller_s_defaults_are_its_tuned_gains(kind: str) -> None:
-    # The one procedure for all: the scale on the default gains that minimises the RMS image
-    # error on the tuning scenario without a failure is 1 (the defaults are the optimum).
-    best, errors = suite.tune(kind)
-    assert best == 1.0, errors
+def test_the_controllers_are_tuned_on_a_scenario_apart_from_the_suite() -> None:
+    # (The tuning itself, and the defaults it gave: tests/regression/test_tuning.py.)
     assert suite.tuning_scenario().name not in suite.SUITE
-
-
-def test_the_pid_s_integral_and_derivative_terms_are_tuned() -> None:
-    # The PID's second stage (its ki and kd as ratios to kp, at the kp the first keeps): the
-    # defaults' ratios are the optimum, inside the grid, and the terms matter.
-    ctl = suite.tuning_scenario().controller
-    ratios = (ctl.pid_ki[0] / ctl.pid_kp[0], ctl.pid_kd[0] / ctl.pid_kp[0])
-    assert all(np.allclose(np.array(gain) / np.array(ctl.pid_kp), r)
-               for gain, r in ((ctl.pid_ki, ratios[0]), (ctl.pid_kd, ratios[1])))
-    best, errors = suite.tune_pid_terms()
-    assert best == pytest.approx(ratios), errors
-    assert 0 < ratios[0] < max(suite.PID_INTEGRAL_RATIOS)
-    assert 0 < ratios[1] < max(suite.PID_DERIVATIVE_RATIOS)
-    assert errors[(0.0, 0.0)] > 2 * errors[best]  # proportional alone: much worse
+    assert all(s.name != "tuning" for s in (suite.suite_scenario(n, "pid") for n in suite.SUITE))
 
 
 def test_suite_command_writes_its_table_report_and_figures(tmp_path: Path) -> None:

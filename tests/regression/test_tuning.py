@@ -88,18 +88,18 @@ def test_a_study_stopped_or_killed_resumes_to_the_same_trials(
     # Killed inside the third batch, after its candidates were asked for: they are scored
     # again from their stored values.
     calls = {"n": 0}
-    real = tuning._scored
+    real = tuning._Scoring.results
 
-    def dies(*args: object) -> object:
+    def dies(self: object) -> object:
         calls["n"] += 1
         if calls["n"] == 3:
             raise KeyboardInterrupt
-        return real(*args)  # type: ignore[arg-type]
+        return real(self)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(tuning, "_scored", dies)
+    monkeypatch.setattr(tuning._Scoring, "results", dies)
     with pytest.raises(KeyboardInterrupt):
         tuning.run_tuning(spec, tmp_path / "killed", in_process=True)
-    monkeypatch.setattr(tuning, "_scored", real)
+    monkeypatch.undo()
     assert _trials(tuning.run_tuning(spec, tmp_path / "killed", in_process=True)) == straight
     # And a resume with another spec is refused.
     with pytest.raises(tuning.ParameterError, match="holds the study of another spec"):
@@ -204,9 +204,28 @@ def test_the_shipped_specs_load_and_give_each_controller_the_same_budget() -> No
                  s.start_spread, s.start_seed) for s in specs}) == 1
 
 
-def test_the_shipped_specs_score_as_the_suites_tuning_measures() -> None:
-    # The suite's starts and faults: the default gains' mean RMS error is the one the suite's
-    # own tuning measure gives (the same trials, computed apart).
+def _default_trials(spec: tuning.TuneSpec) -> np.ndarray:
+    """The default gains' objectives in each trial of the search's seeds, then the held-out
+    ones: the suite's starts and faults, run apart from `tuning.score`."""
+    import dataclasses
+
+    from tiltrack.experiments import suite
+    from tiltrack.sim.batch import random_trials
+    from tiltrack.sim.engine import simulate_batch
+
+    (scenario,) = spec.scenarios
+    ours = suite.tuning_scenario()
+    assert scenario == dataclasses.replace(ours, controller=dataclasses.replace(ours.controller,
+                                                                               kind=spec.kind))
+    count = spec.seeds + spec.held_out
+    batch = simulate_batch(random_trials(scenario, count, suite.SUITE_SEED, *suite.START_SPREAD),
+                           record_stride=None)
+    return np.array([[batch.metrics(i)[m] for m in spec.objectives] for i in range(count)])
+
+
+def test_the_shipped_specs_score_as_the_suite_runs_its_trials() -> None:
+    # The suite's starts and faults: the default gains' score is the mean of the suite's
+    # own trials of the tuning scenario (the same trials, computed apart).
     from tiltrack.cli import _tuning_resolve
     from tiltrack.experiments import suite
 
@@ -214,8 +233,44 @@ def test_the_shipped_specs_score_as_the_suites_tuning_measures() -> None:
     assert (spec.start_spread, spec.start_seed) == (suite.START_SPREAD, suite.SUITE_SEED)
     defaults = tuning.default_values(spec)
     assert defaults is not None
-    ours = tuning.score(spec, [defaults])[0, METRIC_COLUMNS.index("rms_error_px")]
-    assert ours == suite._tuning_error({"kind": "pbvs"}, spec.seeds)
+    ours = tuning.score(spec, [defaults])[0]
+    theirs = _default_trials(spec)[:spec.seeds].mean(axis=0)
+    assert [ours[METRIC_COLUMNS.index(m)] for m in spec.objectives] == list(theirs)
+
+
+# The baselines' defaults before this tuner (the suite's common-scale grid and its PID ratios).
+GRID_DEFAULTS = {"ibvs": {"ibvs_gain": (20.0, 48.0, 16.0)},
+                 "pbvs": {"pbvs_gain": (9.6, 25.6, 25.6)}}
+
+
+@pytest.mark.parametrize("kind", ["ibvs", "pid", "pbvs"])
+def test_the_baselines_defaults_are_not_dominated_on_the_tuning_scenario(
+        kind: str, tmp_path: Path) -> None:
+    # The shipped defaults are the tuned gains: the shipped study, a search around them, finds
+    # no candidate better in both objectives by more than the seeds' spread (the standard
+    # deviation of the default's trials over the search's and the held-out seeds).
+    import dataclasses
+
+    from tiltrack.cli import _tuning_resolve
+
+    spec = tuning.load_spec(tuning.shipped_spec(f"{kind}_tuning"), _tuning_resolve)
+    trials = _default_trials(spec)
+    default, spread = trials[:spec.seeds].mean(axis=0), trials.std(axis=0)
+    table = tuning.trial_table(spec, tuning.run_tuning(spec, tmp_path / "study", in_process=True))
+    feasible = np.array(table["feasible"], bool)
+    found = np.column_stack([np.array(table[m], float)[feasible] for m in spec.objectives])
+    assert len(found) > spec.trials // 2
+    beats = np.all(found < default - spread, axis=1)
+    assert not beats.any(), found[beats]
+    # The gains they replaced are beaten so by the same study (the check can fail).
+    if kind in GRID_DEFAULTS:
+        (scenario,) = spec.scenarios
+        old = dataclasses.replace(scenario, controller=dataclasses.replace(
+            scenario.controller, **GRID_DEFAULTS[kind]))
+        before = tuning.score(dataclasses.replace(spec, scenarios=(old,)),
+                              [tuning.default_values(spec) or {}])[0]
+        before = np.array([before[METRIC_COLUMNS.index(m)] for m in spec.objectives])
+        assert np.all(found < before - spread, axis=1).any(), (before, default)
 
 
 def test_a_candidate_with_no_score_is_told_as_the_worst(
