@@ -25,7 +25,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed $(VENV)/.installed-chromium $(VENV)/.installed-egl
-	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console,physics,docs,recording]'
+	$(BIN)/python -m pip install -e '.[test,vision,ros,studies,console,physics,docs,recording,gym]'
 	touch $@
 
 # The console's page is tested in Debian's chromium under its chromium-driver (Selenium is

@@ -69,4 +69,5 @@ nav:
       - ROS 2: reference/ros.md
       - The remote console: reference/console.md
       - Recordings: reference/recording.md
+      - Gymnasium environment: reference/gym.md
       - Outputs and tools: reference/io.md

@@ -75,6 +75,12 @@ try:  # the recording extra; installed by `make test`
                 "tiltrack.recording.images"]
 except ImportError:
     pass
+try:  # the gym extra; installed by `make test`
+    import gymnasium  # noqa: F401
+
+    MODULES += ["tiltrack.gym.env", "tiltrack.gym.policy"]
+except ImportError:
+    pass
 try:  # the ros extra; installed by `make test`
     import rclpy  # noqa: F401
 

@@ -565,6 +565,35 @@ def _pose_trig_batch(a: LoopArrays) -> None:
         ws.sin_phi, ws.cos_phi = math.sin(ws.phi), math.cos(ws.phi)
 
 
+# The halves of a step with each trial at its own step k (an environment's trials end and
+# start again apart: `tiltrack.gym`), over the trials in parallel; the commands come from
+# outside, between the two.
+
+@_parallel
+def _observe_at(ks: Any, tm: Timing, a: LoopArrays) -> None:
+    """Steps 1-3 of trial i's step ks[i]: the truth, the sensing, the delivery (at the step
+    after the last, an episode's final observation, the last step's draws)."""
+    for i in prange(a.world.shape[0]):
+        k = ks[i]
+        j = min(_draw_row(k, a), a.dropped.shape[1] - 1)
+        wp, ws = a.world[i], a.state[i]
+        _kinematic_truth(k * tm.dt, wp, ws, _waypoints(a, i))
+        _sense(wp, ws, a.noise[i], a.outlier[i], a.offset[i], j)
+        _deliver(k, k * tm.dt, tm.dt, wp, ws, a.dropped[i, j], a.hidden[i, j])
+
+
+@_parallel
+def _act_at(ks: Any, active: Any, tm: Timing, a: LoopArrays) -> None:
+    """Steps 4-5 of trial i's step ks[i] with its `output` command, where `active[i]`."""
+    for i in prange(a.world.shape[0]):
+        if active[i]:
+            k = ks[i]
+            _apply(k, k * tm.dt, tm, a.world[i], a.state[i], a.output[i], a.traces[i],
+                   a.summary[i])
+            _kinematic_advance(k * tm.dt, tm, a.world[i], a.state[i], a.ctrl_params[i],
+                               a.output[i], _waypoints(a, i))
+
+
 def kernels_cached(phases: bool) -> bool:
     """Whether the loop's kernels are compiled already (`_jit.is_cached`): where not, the
     first run waits for the compiler (`tiltrack.cli` says so first).
@@ -580,7 +609,8 @@ def kernels_cached(phases: bool) -> bool:
     bool
     """
     kernels = ((_truth_batch, _sense_batch, _deliver_batch, _control_batch, _apply_batch,
-                _advance_batch, _odometry_batch, _pose_trig_batch) if phases else (_run_steps,))
+                _advance_batch, _odometry_batch, _pose_trig_batch, _observe_at, _act_at)
+               if phases else (_run_steps,))
     return all(is_cached(k) for k in kernels)
 
 
@@ -628,16 +658,34 @@ def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
         out = BatchDraws(np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                            np.zeros((n, n_steps), bool), np.zeros((n, n_steps, 3)),
                            np.zeros((n, n_steps), bool))
-    times = np.arange(n_steps, dtype=np.float64) * sim.dt
+    draw_rows(out, scenarios, range(n), range(first_trial, first_trial + n))
+    return out
 
-    def draw(i: int) -> None:
-        s = scenarios[i]
+
+def draw_rows(out: BatchDraws, scenarios: Sequence[Scenario], rows: Sequence[int],
+              numbers: Sequence[int]) -> None:
+    """Trial `numbers[j]`'s faults (the seed sequence (seed, numbers[j])) into row `rows[j]`
+    of `out`, for scenario `scenarios[j]` (`sensing_draws` for a batch; an environment's
+    trials starting again).
+
+    Parameters
+    ----------
+    out : BatchDraws
+        Arrays of a row per trial and a column per step.
+    scenarios : sequence of Scenario
+    rows, numbers : sequence of int
+    """
+    sim = scenarios[0].simulation
+    times = np.arange(out.dropped.shape[1], dtype=np.float64) * sim.dt
+
+    def draw(j: int) -> None:
+        s, i = scenarios[j], rows[j]
         if s.sensing.is_ideal:
             for a in out:
                 a[i] = 0
             return
         out.hidden[i] = False
-        rng = np.random.default_rng(np.random.SeedSequence([sim.seed, first_trial + i]))
+        rng = np.random.default_rng(np.random.SeedSequence([sim.seed, numbers[j]]))
         draw_sensing_into(s.sensing, rng, sensing.SensingDraws(out.dropped[i], out.noise[i],
                                                                 out.outlier[i], out.offset[i]))
         if s.sensing.occlusions:
@@ -645,14 +693,14 @@ def sensing_draws(scenarios: Sequence[Scenario], first_trial: int = 0,
 
     # Each trial draws from its own generator into its own rows, so the trials can draw side by
     # side: the compiled draws release the GIL (numba's threads, one per core, are idle now).
+    n = len(rows)
     workers = min(numba.get_num_threads(), max(1, n // _DRAWS_PER_WORKER))
     if workers == 1:
-        for i in range(n):
-            draw(i)
+        for j in range(n):
+            draw(j)
     else:
         with ThreadPoolExecutor(workers) as pool:
             list(pool.map(draw, range(n)))
-    return out
 
 
 class ClosedLoop:
@@ -810,6 +858,48 @@ class ClosedLoop:
                                                             len(L.SUMMARY_COLUMNS))
             return traces, summary.copy()
         return traces, _partial_summary(traces, self.world, self.world_state)
+
+    def observe_at(self, ks: NDArray[np.int64]) -> None:
+        """The first half of each trial's step ks[i] in the kinematic world (its truth, its
+        sensing and the delivery to the controller): what an outside policy sees before it
+        commands (`tiltrack.gym`). Each trial is at its own step.
+
+        Parameters
+        ----------
+        ks : ndarray of int, shape (n_trials,)
+        """
+        _observe_at(ks, self.timing, self.arrays)
+
+    def act_at(self, ks: NDArray[np.int64], active: NDArray[np.bool_]) -> None:
+        """The second half of step ks[i] for the `active` trials, with the commands in
+        `output` (the limits, quantization, the tally and the plant over the period).
+
+        Parameters
+        ----------
+        ks : ndarray of int, shape (n_trials,)
+        active : ndarray of bool, shape (n_trials,)
+        """
+        _act_at(ks, active, self.timing, self.arrays)
+
+    def restart(self, rows: Sequence[int], scenario: Scenario, numbers: Sequence[int]) -> None:
+        """Trials `rows` from their start again, trial rows[j] drawing its faults as trial
+        numbers[j] of the seed (an environment's new episodes).
+
+        Parameters
+        ----------
+        rows : sequence of int
+        scenario : Scenario
+            Their scenario.
+        numbers : sequence of int
+            Their faults' draws: the seed sequences (seed, number).
+        """
+        index = np.asarray(rows, np.int64)
+        self.world_state[index] = initial_world_state(self.world[index])
+        self.state[index] = initial_controller_state(len(index))
+        self.output[index] = np.zeros(len(index), STEP_OUTPUT)
+        self.summary[index] = np.zeros(len(index), SUMMARY_ROW)
+        if self.draws.dropped.shape[1] > 1:  # (a batch without faults reads one row of zeros)
+            draw_rows(self.draws, [scenario] * len(index), list(rows), list(numbers))
 
 
 class KinematicWorld:
