@@ -55,6 +55,7 @@ nav:
       - The remote console: console.md
       - Your robot: your-robot.md
       - Studies: studies.md
+      - Learning (Gymnasium): learning.md
       - Reliability: reliability.md
       - Performance: performance.md
   - Design: design.md
