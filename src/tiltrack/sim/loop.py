@@ -609,8 +609,7 @@ def kernels_cached(phases: bool) -> bool:
     bool
     """
     kernels = ((_truth_batch, _sense_batch, _deliver_batch, _control_batch, _apply_batch,
-                _advance_batch, _odometry_batch, _pose_trig_batch, _observe_at, _act_at)
-               if phases else (_run_steps,))
+                _advance_batch, _odometry_batch, _pose_trig_batch) if phases else (_run_steps,))
     return all(is_cached(k) for k in kernels)
 
 
