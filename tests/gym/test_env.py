@@ -160,3 +160,6 @@ def test_no_observation_leaves_its_space_and_actions_are_clipped_or_refused() ->
 def test_bad_arguments_are_refused_in_one_line(kwargs: dict[str, object], says: str) -> None:
     with pytest.raises(ParameterError, match=says.replace("(", r"\(").replace(")", r"\)")):
         TrackEnv(**{"scenario": "noisy", **kwargs})  # type: ignore[arg-type]
+    vector = tiltrack.gym.TrackVectorEnv(3, "noisy")
+    with pytest.raises(ParameterError, match=r"gym.seed: must be one seed a trial, 3 \(got 2\)"):
+        vector.reset(seed=[1, 2])

@@ -113,7 +113,6 @@ class _Trials:
         w_max = 2.0 * v_max / self.base
         self.scale = (np.array([v_max, w_max, tilt_max]) if action == "unicycle"
                       else np.array([v_max, v_max, tilt_max]))
-        self.rates = np.array([v_max, w_max, tilt_max])
         self.desired = np.array(scenario.controller.desired)
         self.half_width = cam.image_width / 2.0
         self.low = np.array([-cam.image_width, -cam.image_height, 0.0, act.tilt_min,
@@ -127,13 +126,12 @@ class _Trials:
         self.ks = np.zeros(n, np.int64)
         self.unseen = np.zeros(n)
         self.last = np.zeros((n, 3))  # the last delivered features
-        self.numbers = np.zeros(n, np.int64)
         self.obs = np.zeros((n, _OBS))
 
     def start(self, rows: list[int], numbers: list[int]) -> None:
         """Trials `rows` from their start, each as trial `numbers[j]` of the seed."""
         self.loop.restart(rows, self.scenario, numbers)
-        self.numbers[rows], self.ks[rows], self.unseen[rows] = numbers, 0, 0.0
+        self.ks[rows], self.unseen[rows] = 0, 0.0
         self.last[rows] = 0.0
 
     def observe(self) -> None:
@@ -328,6 +326,9 @@ class TrackVectorEnv(_vector_base()):  # type: ignore[misc]
             seeds = [seed + i for i in range(n)]
         else:
             seeds = [int(s) for s in seed]
+            if len(seeds) != n:
+                raise ParameterError(f"gym.seed: must be one seed a trial, {n} (got "
+                                     f"{len(seeds)})")
         # Each trial's generator is the one a single environment reset with its seed has:
         # the numbers of its later episodes follow from it alike.
         self._generators = [seeding.np_random(s)[0] for s in seeds]
