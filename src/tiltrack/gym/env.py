@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING, STATUS_OK
+from tiltrack.experiments.suite import ROBOT_LIMITS
 from tiltrack.params import ParameterError, Scenario
 from tiltrack.scenario import builtin_names, load_builtin, load_scenario
 
@@ -52,7 +53,7 @@ __all__ = ["ACTIONS", "DEFAULT_SPEED_LIMITS", "ENV_ID", "TrackEnv", "TrackVector
 ENV_ID = "tiltrack/Track-v0"
 ACTIONS = ("unicycle", "wheels")
 """The action spaces a constructor may choose."""
-DEFAULT_SPEED_LIMITS = (0.5, 2.0)
+DEFAULT_SPEED_LIMITS = (ROBOT_LIMITS["max_wheel_speed"], ROBOT_LIMITS["max_tilt_rate"])
 """(v_max [m/s], tilt_rate_max [rad/s]) that scale the actions where a scenario sets no limit:
 the suite's robot's (`tiltrack.experiments.suite.ROBOT_LIMITS`)."""
 _MODE_NAMES = np.array(MODE_NAMES)
