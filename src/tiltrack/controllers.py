@@ -36,6 +36,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     "pbvs": ControllerEntry(3, ("pbvs_gain",),
                             "position-based: a pursuit of the reconstructed target to the "
                             "standoff range"),
+    "learned": ControllerEntry(4, ("learned_weights",),
+                               "a linear policy from the image errors and the target's "
+                               "velocity, learned by CMA-ES"),
 }
 """The controller kinds by name; the first is the default."""
 

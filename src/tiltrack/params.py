@@ -538,6 +538,12 @@ class Controller:
     pbvs_gain : tuple of 3 float
         'pbvs' gains on the range error, the bearing error and the tilt error [1/s], tuned
         (Studies).
+    learned_weights : tuple of 18 float
+        'learned': the linear policy's weights W, (v, w, w_t) = W s, row by row (v's six, w's,
+        w_t's), on s = (z_c - z_c* [m], x_e / f_x, -y_e / f_y [rad], the target's estimated
+        velocity forward, across and up in the robot's frame [m/s])
+        (`tiltrack.control.baselines.learned_command`); the shipped ones are learned by CMA-ES
+        on the tuning scenario (`make learn`, Learning).
     """
 
     rho: tuple[float, float, float] = setting((1 / 16, 1 / 8, 1 / 16), positive_up_to(MAX_GAIN))
@@ -557,6 +563,11 @@ class Controller:
     pid_ki: tuple[float, float, float] = setting((4.87, 8.11, 8.11), Range(0.0, 100.0))
     pid_kd: tuple[float, float, float] = setting((0.125, 0.208, 0.208), Range(0.0, 100.0))
     pbvs_gain: tuple[float, float, float] = setting((0.223, 0.666, 28.3), positive_up_to(100.0))
+    # As `python -m tiltrack.experiments.learning` learns them (`make learn`), to 3 digits.
+    learned_weights: tuple[float, ...] = setting(
+        (0.456, 0.0, -14.5, 0.969, 0.0, -1.0,
+         0.0, 1.0, 0.0, 0.0, 1.01, 0.0,
+         -0.313, 0.0, 20.9, 0.0452, 0.0, -6.32), Range(-MAX_GAIN, MAX_GAIN))
 
     def __post_init__(self) -> None:
         check_settings(self, "controller")

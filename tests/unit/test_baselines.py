@@ -14,6 +14,7 @@ from tests.strategies import reals
 from tiltrack.control.baselines import (
     ibvs_command,
     interaction_matrix,
+    learned_command,
     pbvs_command,
     pid_advance,
     pid_command,
@@ -123,6 +124,27 @@ def test_pbvs_by_hand() -> None:
     assert w_t == pytest.approx(0.6 * (aim - tilt) - h * rho_rate / (rho**2 + h**2), rel=1e-9)
 
 
+@given(reals(-80, 80), reals(-60, 60), reals(15, 60), reals(-3, 3), reals(-0.5, 0.5),
+       reals(-0.5, 0.5), reals(-0.2, 0.2))
+def test_the_learned_policy_is_its_matrix_on_its_inputs_by_hand(
+        x: float, y: float, d: float, heading: float, vx: float, vz: float, vy: float) -> None:
+    from tiltrack.control.laws import LEARNED_INPUTS, LEARNED_WEIGHTS
+    from tiltrack.params import Controller
+
+    weights = np.array(Controller().learned_weights)
+    assert len(LEARNED_INPUTS) == 6 and weights.shape == (LEARNED_WEIGHTS,)
+    feats, desired = np.array([x, y, d]), np.array([10.0, -5.0, 35.0])
+    fx, fy, width = NOMINAL["fx"], NOMINAL["fy"], NOMINAL["width"]
+    # The robot looks along (sin heading, cos heading) in (x, z); across is to its right.
+    forward = vx * math.sin(heading) + vz * math.cos(heading)
+    across = vx * math.cos(heading) - vz * math.sin(heading)
+    s = np.array([fx * width / d - fx * width / 35.0, (10.0 - x) / fx, -(-5.0 - y) / fy,
+                  forward, across, vy])
+    u = learned_command(feats, desired, math.sin(heading), math.cos(heading),
+                        np.array([vx, vy, vz]), weights, _nominal())
+    np.testing.assert_allclose(u, weights.reshape(3, 6) @ s, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("kind", list(CONTROLLERS))
 def test_each_controller_brings_a_static_target_to_its_set_point(kind: str) -> None:
     s = load_builtin("static")
@@ -153,7 +175,7 @@ def test_every_registered_kind_reaches_a_command_of_its_own() -> None:
 
 def test_a_bad_kind_or_gain_is_one_line() -> None:
     with pytest.raises(ParameterError, match=r"^controller\.kind: must be one of tsai_song, "
-                       r"ibvs, pid, pbvs \(got 'lqr'\)$"):
+                       r"ibvs, pid, pbvs, learned \(got 'lqr'\)$"):
         scenario_from_dict({"controller": {"kind": "lqr"}})
     with pytest.raises(ParameterError, match=r"^controller\.pbvs_gain\[1\]: must be in \(0, 100\]"):
         scenario_from_dict({"controller": {"pbvs_gain": [0.3, 0.0, 0.8]}})

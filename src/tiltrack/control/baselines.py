@@ -14,6 +14,10 @@ Each takes the law's features (the filter's estimate, or the detection) and retu
   inverted) and the odometry, a unicycle pursuit to the standoff range z_c* with the target's
   estimated velocity fed forward, and the tilt pointed at it. It centres the target (it does not
   take the desired x_i, y_i).
+- `learned`: a linear policy u = W s, its 3 x 6 weights W learned by CMA-ES on the tuning
+  scenario (`tiltrack.experiments.learning`), on s = (the PID's three errors, the target's
+  estimated velocity in the robot's frame: forward, across, up). With no error and a still
+  target it commands nothing, so a static target is its equilibrium.
 """
 
 import math
@@ -25,10 +29,10 @@ from tiltrack._jit import Record, Vector
 from tiltrack.controllers import controller_code
 from tiltrack.model.image_model import image_model_entries_rotated
 
-__all__ = ["KIND_IBVS", "KIND_PBVS", "KIND_PID", "KIND_TSAI_SONG"]
+__all__ = ["KIND_IBVS", "KIND_LEARNED", "KIND_PBVS", "KIND_PID", "KIND_TSAI_SONG"]
 
-KIND_TSAI_SONG, KIND_IBVS, KIND_PID, KIND_PBVS = (controller_code(kind) for kind in
-                                                  ("tsai_song", "ibvs", "pid", "pbvs"))
+KIND_TSAI_SONG, KIND_IBVS, KIND_PID, KIND_PBVS, KIND_LEARNED = (
+    controller_code(kind) for kind in ("tsai_song", "ibvs", "pid", "pbvs", "learned"))
 """`[controller] kind` codes, as registered (`tiltrack.controllers`)."""
 
 
@@ -175,6 +179,32 @@ def pbvs_command(feats: Vector, oz: float, ox: float, oth: float, phi: float, si
 
 
 @register_jitable
+def learned_inputs(feats: Vector, desired: Vector, sin_oth: float, cos_oth: float,
+                   v_ff: Vector, nominal: Record) -> Any:
+    """The learned policy's inputs (`tiltrack.control.laws.LEARNED_INPUTS`): the PID's errors
+    (z_c - z_c* [m], x_e / f_x, -y_e / f_y [rad]) and the target's velocity V_t in the frame of
+    the robot's heading (forward, across to its right, up) [m/s]."""
+    e0, e1, e2 = pid_errors(feats, desired, nominal)
+    vx, vy, vz = v_ff[0], v_ff[1], v_ff[2]
+    return e0, e1, e2, vx * sin_oth + vz * cos_oth, vx * cos_oth - vz * sin_oth, vy
+
+
+@register_jitable
+def learned_command(feats: Vector, desired: Vector, sin_oth: float, cos_oth: float,
+                    v_ff: Vector, weights: Vector, nominal: Record) -> Any:
+    """The learned linear policy: (v, w, w_t) = W s, W's rows (v, w, w_t) in `weights` one
+    after another, s = `learned_inputs`."""
+    s = learned_inputs(feats, desired, sin_oth, cos_oth, v_ff, nominal)
+    n = len(s)
+    u0, u1, u2 = 0.0, 0.0, 0.0
+    for j in range(n):
+        u0 += weights[j] * s[j]
+        u1 += weights[n + j] * s[j]
+        u2 += weights[2 * n + j] * s[j]
+    return u0, u1, u2
+
+
+@register_jitable
 def baseline_command(kind: int, feats: Vector, oz: float, ox: float, oth: float, phi: float,
                      sin_oth: float, cos_oth: float, sin_phi: float, cos_phi: float,
                      v_ff: Vector, desired: Vector, si: float, law: Record, prm: Record,
@@ -189,6 +219,9 @@ def baseline_command(kind: int, feats: Vector, oz: float, ox: float, oth: float,
            + l13 * (l21 * l32 - l22 * l31))
     if kind == KIND_PID:
         v, w, w_t = pid_command(feats, desired, law, prm, nominal, dt)
+    elif kind == KIND_LEARNED:
+        v, w, w_t = learned_command(feats, desired, sin_oth, cos_oth, v_ff,
+                                    prm.learned_weights, nominal)
     else:
         v, w, w_t = pbvs_command(feats, oz, ox, oth, phi, sin_oth, cos_oth, sin_phi, cos_phi,
                                  v_ff, desired, prm.pbvs_gain, nominal)

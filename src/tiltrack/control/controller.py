@@ -220,7 +220,7 @@ def controller_params(scenarios: Sequence[Scenario]) -> NDArray[np.void]:
         law["kind"] = controller_code(ctl.kind)
         law["ibvs_gain"], law["ibvs_damping"] = ctl.ibvs_gain, ctl.ibvs_damping
         law["pid_kp"], law["pid_ki"], law["pid_kd"] = ctl.pid_kp, ctl.pid_ki, ctl.pid_kd
-        law["pbvs_gain"] = ctl.pbvs_gain
+        law["pbvs_gain"], law["learned_weights"] = ctl.pbvs_gain, ctl.learned_weights
         limits = p["limits"]
         for name, value in s.nominal.resolve_limits(s.actuators).items():
             limits[name] = value

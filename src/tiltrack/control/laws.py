@@ -22,7 +22,14 @@ from tiltrack._jit import Record, Vector
 from tiltrack.control.tsai_song import tsai_song_law_rotated
 from tiltrack.model.image_model import signed_singularity_index_rotated
 
-__all__ = ["LAW_PARAMS", "LAW_STATE", "initial_law_state"]
+__all__ = ["LAW_PARAMS", "LAW_STATE", "LEARNED_INPUTS", "LEARNED_WEIGHTS", "initial_law_state"]
+
+LEARNED_INPUTS = ("range_error_m", "bearing_error_rad", "elevation_error_rad",
+                  "target_forward_m_s", "target_across_m_s", "target_up_m_s")
+"""The 'learned' policy's inputs, in the order of its weights' columns
+(`tiltrack.control.baselines.learned_inputs`)."""
+LEARNED_WEIGHTS = 3 * len(LEARNED_INPUTS)
+"""Its weights: a row for each of (v, w, w_t), a column for each input, row by row."""
 
 LAW_STATE = np.dtype([
     ("blend", "f8", (3,)),     # the command gap at the last switch
@@ -57,6 +64,7 @@ LAW_PARAMS = np.dtype([
     ("pid_ki", "f8", (3,)),
     ("pid_kd", "f8", (3,)),
     ("pbvs_gain", "f8", (3,)),
+    ("learned_weights", "f8", (LEARNED_WEIGHTS,)),
 ])
 """The laws' settings, one record per trial (`tiltrack.params.Controller`, `Supervisor`)."""
 
