@@ -3,7 +3,8 @@
 # robustness studies, `make docs` the documentation site into site/, `make bench` the benchmarks (bench_ros needs the ros extra: `make test` has it),
 # `make ros-interop` the controller against a robot on ROS 2 Jazzy's wheels,
 # `make fuzz` the scenario, CLI and console-message fuzz tests with FUZZ_EXAMPLES examples (make test runs 300),
-# `make soak` SOAK_TRIALS seeded fault-injection trials of 60 s, checked (make test runs 384).
+# `make soak` SOAK_TRIALS seeded fault-injection trials of 60 s, checked (make test runs 384),
+# `make learn` the learned controller's training by CMA-ES (the shipped weights) into out/learned.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -14,7 +15,7 @@ SOAK_TRIALS ?= 100000
 # as many (two suites side by side); 0 runs them in one process.
 TEST_WORKERS ?= auto
 
-.PHONY: demo robustness test docs fuzz soak ros-soak bench bench-ros bench-console ros-interop clean
+.PHONY: demo robustness test docs fuzz soak learn ros-soak bench bench-ros bench-console ros-interop clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -73,6 +74,9 @@ fuzz: $(VENV)/.installed-test
 
 soak: $(VENV)/.installed
 	$(BIN)/python -m tiltrack.experiments.soak --trials $(SOAK_TRIALS)
+
+learn: $(VENV)/.installed-test
+	$(BIN)/python -m tiltrack.experiments.learning --out out/learned
 
 bench: $(VENV)/.installed
 	$(BIN)/python benchmarks/bench_closed_loop.py

@@ -21,7 +21,7 @@ A spec (TOML, `load_spec`)::
     [gains.rho]                      # a parameter (its name): the controller's key `key`
     key = "rho"                      # (default: the parameter's name)
     scale = true                     # a factor on the default (every channel), else the value
-    channel = 1                      # one channel (0-2) only; default: every channel
+    channel = 1                      # one channel (0-2; 0-17 of learned_weights) only; default: every channel
     low = 0.25
     high = 4.0
     log = true
@@ -144,8 +144,10 @@ def _gain(kind: str, name: str, table: object, scenarios: Sequence[Scenario]) ->
     if key not in gains:
         raise _bad(f"{where}.key", f"a gain of '{kind}' ({', '.join(gains)})", key)
     channel = table.get("channel")
-    if channel is not None and channel not in (0, 1, 2):
-        raise _bad(f"{where}.channel", "0, 1 or 2", channel)
+    size = len(getattr(scenarios[0].controller, key))
+    if channel is not None and (not isinstance(channel, int) or isinstance(channel, bool)
+                                or not 0 <= channel < size):
+        raise _bad(f"{where}.channel", f"an integer in [0, {size - 1}]", channel)
     low, high = (_number(f"{where}.{end}", table.get(end)) for end in ("low", "high"))
     log = table.get("log", False)
     if not isinstance(log, bool) or not isinstance(table.get("scale", False), bool):
@@ -171,7 +173,7 @@ def _controller_with(base: Controller, gains: Sequence[Gain], values: Mapping[st
     for gain in gains:
         current = changes.get(gain.key, list(getattr(base, gain.key)))
         default = getattr(base, gain.key)
-        channels = range(3) if gain.channel is None else (gain.channel,)
+        channels = range(len(default)) if gain.channel is None else (gain.channel,)
         for c in channels:
             current[c] = values[gain.name] * default[c] if gain.scale else values[gain.name]
         changes[gain.key] = current
