@@ -199,7 +199,8 @@ def test_the_shipped_specs_load_and_give_each_controller_the_same_budget() -> No
 
     specs = [tuning.load_spec(tuning.shipped_spec(n), _tuning_resolve)
              for n in tuning.shipped_specs()]
-    assert {s.kind for s in specs} == set(CONTROLLERS)
+    # Every controller but the learned one, whose training is its own budget (test_learning).
+    assert {s.kind for s in specs} == set(CONTROLLERS) - {"learned"}
     assert len({(s.trials, s.seeds, s.held_out, s.objectives, s.sampler, s.constraints,
                  s.start_spread, s.start_seed) for s in specs}) == 1
 

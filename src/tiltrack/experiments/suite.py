@@ -22,9 +22,9 @@ from tiltrack.sim.batch import random_trials
 from tiltrack.sim.engine import simulate_batch
 from tiltrack.sim.result import BatchResult
 
-__all__ = ["METRICS", "SUITE", "Fronts", "TrialRow", "fronts_report", "markdown_report",
-           "rows_columns", "run_suite", "suite_scenario", "summary_table", "tuned_fronts",
-           "tuning_resolve", "tuning_scenario"]
+__all__ = ["METRICS", "REFERENCE_SPEC", "SUITE", "Fronts", "TrialRow", "fronts_report",
+           "markdown_report", "rows_columns", "run_suite", "suite_scenario", "summary_table",
+           "tuned_fronts", "tuning_resolve", "tuning_scenario"]
 
 _CIRCLE = {"width": 0.12, "motion": "diff_drive", "z": 1.40, "x": 0.30, "y": 0.20,
            "heading": math.pi, "wheel_right": 0.12, "wheel_left": 0.09, "wheel_base": 0.40}
@@ -310,7 +310,9 @@ def tuned_fronts(kinds: Sequence[str], resolve: Callable[[str], Scenario],
                  progress: Callable[[int], None] | None = None
                  ) -> tuple[tuple[str, ...], Fronts]:
     """Each controller tuned by its shipped spec (`<kind>_tuning`, in process, the same
-    budget for all): every feasible candidate's (error, effort) and their Pareto front.
+    budget for all): every feasible candidate's (error, effort) and their Pareto front. A
+    controller without a spec (the learned one, trained apart) is its shipped gains' one point,
+    scored as a candidate of `REFERENCE_SPEC` is.
 
     Parameters
     ----------
@@ -334,8 +336,16 @@ def tuned_fronts(kinds: Sequence[str], resolve: Callable[[str], Scenario],
 
     out: Fronts = {}
     objectives: set[tuple[str, ...]] = set()
+    shipped = set(tuning.shipped_specs())
     with tempfile.TemporaryDirectory() as folder:
         for done, kind in enumerate(kinds, 1):
+            if f"{kind}_tuning" not in shipped:  # (trained apart: its shipped gains' point)
+                shared, points = _defaults_point(kind, resolve)
+                objectives.add(shared)
+                out[kind] = (points, tuning.pareto_front(points))
+                if progress is not None:
+                    progress(done)
+                continue
             spec = tuning.load_spec(tuning.shipped_spec(f"{kind}_tuning"), resolve)
             objectives.add(spec.objectives)
             study = tuning.run_tuning(spec, Path(folder) / kind, in_process=True)
@@ -348,6 +358,29 @@ def tuned_fronts(kinds: Sequence[str], resolve: Callable[[str], Scenario],
                 progress(done)
     (shared,) = objectives  # the same two for every controller, or the fronts do not compare
     return shared, out
+
+
+REFERENCE_SPEC = "tsai_song_tuning"
+"""The shipped spec whose scenarios, seeds and objectives score a controller that has no spec of
+its own (the learned one, trained apart: `tiltrack.experiments.learning`)."""
+
+
+def _defaults_point(kind: str, resolve: Callable[[str], Scenario]
+                    ) -> tuple[tuple[str, ...], NDArray[np.float64]]:
+    """A controller's shipped gains scored as the tuner scores a candidate (`REFERENCE_SPEC`'s
+    scenarios, seeds and objectives): the objectives, and one point, shape (1, 2), or (0, 2)
+    where a trial fails."""
+    from tiltrack.experiments import tuning
+    from tiltrack.sim.layout import METRIC_COLUMNS
+
+    spec = tuning.load_spec(tuning.shipped_spec(REFERENCE_SPEC), resolve)
+    spec = dataclasses.replace(spec, kind=kind, gains=(), scenarios=tuple(
+        dataclasses.replace(s, controller=dataclasses.replace(s.controller, kind=kind))
+        for s in spec.scenarios))
+    row = tuning.score(spec, [{}])[0]
+    feasible = all(row[len(METRIC_COLUMNS) + k] <= 0 for k in range(len(spec.constraints)))
+    point = np.array([[row[METRIC_COLUMNS.index(m)] for m in spec.objectives]])
+    return spec.objectives, (point if feasible else point[:0])
 
 
 def fronts_report(objectives: Sequence[str], fronts: Fronts) -> str:
