@@ -102,14 +102,21 @@ def test_the_vector_environments_trial_i_is_a_single_one_seeded_as_trial_i() -> 
 COMPARED = ("robot_z", "robot_x", "robot_theta", "tilt", "x_i", "y_i", "d_x", "v", "w", "w_t")
 
 
-@pytest.mark.parametrize("name", ["paper", "noisy", "lost"])
-def test_the_papers_law_through_the_environment_is_tiltrack_run(name: str) -> None:
+@pytest.mark.parametrize(("name", "kind"), [("paper", None), ("noisy", None), ("lost", None),
+                                            ("noisy", "learned")])
+def test_the_papers_law_through_the_environment_is_tiltrack_run(name: str,
+                                                                 kind: str | None) -> None:
     # PaperPolicy runs the onboard controller's own step on what the step's info carries; the
     # environment is the simulator: the same trace as `simulate` (what `tiltrack run` runs),
-    # trial 0, to 1e-9.
+    # trial 0, to 1e-9. The learned controller runs through it alike.
+    import dataclasses
+
     scenario = load_builtin(name)
     env = TrackEnv(scenario, speed_limits=(50.0, 50.0))  # (no command of the law is clipped)
-    policy = PaperPolicy(env)
+    policy = PaperPolicy(env, kind)
+    if kind is not None:
+        scenario = dataclasses.replace(scenario, controller=dataclasses.replace(
+            scenario.controller, kind=kind))
     obs, info = env.reset(seed=0)
     rows, state = [], env.trials.loop.world_state
     while True:
@@ -152,10 +159,41 @@ def test_no_observation_leaves_its_space_and_actions_are_clipped_or_refused() ->
         env.step(np.array([np.nan, 0.0, 0.0]))
 
 
+def test_it_renders_its_camera_and_the_target_is_where_the_truth_projects_it() -> None:
+    # Gymnasium's checker with the render check, then an oracle: the blob detector on the
+    # rendered frame finds the ball at the true features (the scene a run through pixels
+    # renders, `tiltrack.vision`), step after step under the paper's law.
+    require_extra("cv2")
+    from gymnasium.utils.env_checker import check_env
+
+    from tiltrack.vision.detect import features_from_detection, make_detector
+
+    env = gymnasium.make("tiltrack/Track-v0", scenario="paper", render_mode="rgb_array").unwrapped
+    check_env(env)
+    assert env.metadata["render_fps"] == 30
+    scenario = env.trials.scenario
+    cam = scenario.camera
+    detector = make_detector("blob", cam, scenario.vision)
+    policy = PaperPolicy(env)
+    obs, info = env.reset(seed=0)
+    for k in range(90):
+        if k % 30 == 0:
+            frame = env.render()
+            assert frame.shape == (cam.image_height, cam.image_width, 3)
+            assert frame.dtype == np.uint8
+            found = detector.detect(np.ascontiguousarray(frame[:, :, ::-1]))  # (it reads BGR)
+            assert found is not None
+            seen = features_from_detection(found, cam.cx, cam.cy)
+            np.testing.assert_allclose(seen, info["true_features"], atol=1.5)
+        obs, _, _, _, info = env.step(policy(obs, info))
+    assert TrackEnv("paper").render() is None  # (no render mode: nothing)
+
+
 @pytest.mark.parametrize(("kwargs", "says"), [
     ({"action": "joystick"}, "gym.action: must be one of unicycle, wheels (got 'joystick')"),
     ({"effort_weight": -1.0}, "gym.effort_weight: must be a finite number >= 0"),
     ({"scenario": "face"}, "gym.scenario: must run without a camera detector"),
+    ({"render_mode": "human"}, "gym.render_mode: must be None or 'rgb_array' (got 'human')"),
 ])
 def test_bad_arguments_are_refused_in_one_line(kwargs: dict[str, object], says: str) -> None:
     with pytest.raises(ParameterError, match=says.replace("(", r"\(").replace(")", r"\)")):

@@ -37,7 +37,7 @@ and it resets each finished trial on the next step (Gymnasium's next-step autore
 
 import math
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -224,28 +224,34 @@ class TrackEnv(_env_base()):  # type: ignore[misc]
     error_weight, effort_weight : float
         The reward's weights, >= 0.
     render_mode : str, optional
-        None: it renders nothing yet.
+        None, or 'rgb_array': `render` gives the robot's camera frame (the vision extra), the
+        scene a run through pixels renders for the scenario's detector (the ball without one),
+        from the true state of the step.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"]}  # noqa: RUF012 (Env's own field)
 
     def __init__(self, scenario: "str | Path | Scenario" = "paper", action: str = "unicycle",
                  speed_limits: tuple[float, float] | None = None, error_weight: float = 1.0,
                  effort_weight: float = 0.01, render_mode: str | None = None) -> None:
-        if render_mode is not None:
-            raise ParameterError(f"gym.render_mode: must be None: it renders nothing yet "
+        if render_mode not in (None, "rgb_array"):
+            raise ParameterError(f"gym.render_mode: must be None or 'rgb_array' "
                                  f"(got {render_mode!r})")
         self.render_mode = render_mode
         self.trials = _Trials(resolve_scenario(scenario), 1, action, speed_limits,
                               error_weight, effort_weight)
         self.observation_space, self.action_space = _spaces(self.trials)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.trials.dt)}
         self._started = False
+        self._camera: Any = None  # the episode's (its trial's scene), made at the first render
+        self._number, self._reset_once = 0, False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[NDArray[np.float64], dict[str, Any]]:
         super().reset(seed=seed)
         number = seed if seed is not None else int(self.np_random.integers(2**31))
         self.trials.start([0], [number])
+        self._number, self._camera, self._reset_once = number, None, True
         self.trials.observe()
         self._started = True
         return self.trials.obs[0].copy(), _one(self.trials.info())
@@ -261,8 +267,35 @@ class TrackEnv(_env_base()):  # type: ignore[misc]
         return (self.trials.obs[0].copy(), float(reward[0]), bool(terminated[0]),
                 bool(truncated[0]), _one(self.trials.info()))
 
-    def render(self) -> None:
-        return None
+    def render(self) -> NDArray[np.uint8] | None:
+        """The camera's frame at this step (RGB, (height, width, 3), uint8) with render_mode
+        'rgb_array'; None without a render mode.
+
+        Raises
+        ------
+        RuntimeError
+            Before `reset`.
+        """
+        if self.render_mode is None:
+            return None
+        if not self._reset_once:
+            raise RuntimeError("tiltrack/Track-v0: reset() before render()")
+        if self._camera is None:
+            try:
+                from tiltrack.vision.camera import rendered_camera
+            except ImportError as exc:
+                from tiltrack.extras import install_hint
+
+                raise RuntimeError(f"tiltrack/Track-v0: rendering needs the vision extra "
+                                   f"({install_hint('vision')})") from exc
+            self._camera = rendered_camera(self.trials.scenario, self._number)
+        ws = self.trials.loop.world_state[0]
+        k = int(self.trials.ks[0])
+        bgr = self._camera.frame(k * self.trials.dt, k,
+                                 (float(ws["rz"]), float(ws["rx"]), float(ws["th"]),
+                                  float(ws["phi"])), ws["target"])
+        rgb: NDArray[np.uint8] = np.ascontiguousarray(bgr[:, :, ::-1])
+        return rgb
 
 
 def _one(info: dict[str, Any]) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """The paper's law (eq. 12, with the project's tracker, supervisor and limits: the onboard
 controller's step, `tiltrack.control.controller.ControllerStepper`) as a policy of
-``tiltrack/Track-v0``."""
+``tiltrack/Track-v0``; any other controller kind (a baseline, the learned one) alike."""
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -22,21 +23,26 @@ class PaperPolicy:
     ----------
     env : TrackEnv
         The environment it drives (its scenario, its action space's kind and scale).
+    kind : str, optional
+        The controller (`[controller] kind`): the scenario's by default (eq. 12 unless it names
+        another), else a baseline or 'learned', with the scenario's gains.
     """
 
-    def __init__(self, env: Any) -> None:
-        from tiltrack.control.controller import ControllerStepper
-
+    def __init__(self, env: Any, kind: str | None = None) -> None:
         self.trials = env.unwrapped.trials
-        self.stepper = ControllerStepper(self.trials.scenario)
-        self.last: np.void | None = None
+        scenario = self.trials.scenario
+        if kind is not None:
+            scenario = dataclasses.replace(scenario, controller=dataclasses.replace(
+                scenario.controller, kind=kind))  # (checked: a kind not registered is refused)
+        self.scenario = scenario
+        self.reset()
 
     def reset(self) -> None:
         """A new episode: the controller from its initial state."""
         from tiltrack.control.controller import ControllerStepper
 
-        self.stepper = ControllerStepper(self.trials.scenario)
-        self.last = None
+        self.stepper = ControllerStepper(self.scenario)
+        self.last: np.void | None = None
 
     def __call__(self, observation: NDArray[np.float64], info: dict[str, Any]
                  ) -> NDArray[np.float64]:

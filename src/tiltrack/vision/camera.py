@@ -100,10 +100,27 @@ class RenderedCamera:
         self.scene = make_scene(scene_of(vis.detector), cam.image_width, cam.image_height, seed,
                                 vis.marker_id, vis.clutter, vis.noise_std, vis.brightness,
                                 vis.brightness_period)
-        self.detector = make_detector(vis.detector, cam, vis)
+        # (no detector: frames only, `frame`; the scene is the ball's, `scene_of`)
+        self.detector = None if vis.detector == "none" else make_detector(vis.detector, cam, vis)
         self.camera, self.width = cam, scenario.target.width
         self.heading = scenario.target.heading
         self.sink, self.buffers = sink, buffers
+
+    def frame(self, t: float, k: int, robot: tuple[float, float, float, float],
+              target: NDArray[np.float64]) -> NDArray[np.uint8]:
+        """The camera's frame (BGR) at step k, without detecting (`see`'s arguments).
+
+        Returns
+        -------
+        ndarray, shape (height, width, 3), uint8
+        """
+        vx, vz = target[3], target[5]
+        if vx * vx + vz * vz > 1e-12:  # the target faces where it goes
+            self.heading = float(np.arctan2(vx, vz))
+        c = self.camera
+        return render_frame(self.scene, c.fx, c.fy, c.cx, c.cy, c.dy, *robot, target[:3],
+                            self.heading, self.width, t, k,
+                            None if self.buffers is None else self.buffers())
 
     def see(self, t: float, k: int, robot: tuple[float, float, float, float],
             target: NDArray[np.float64], mode: int) -> tuple[float, float, float] | None:
@@ -126,13 +143,10 @@ class RenderedCamera:
         -------
         tuple of 3 float or None
         """
-        vx, vz = target[3], target[5]
-        if vx * vx + vz * vz > 1e-12:  # the target faces where it goes
-            self.heading = float(np.arctan2(vx, vz))
+        if self.detector is None:
+            raise ValueError("vision.detector: a camera that detects needs one (got 'none')")
         c = self.camera
-        frame = render_frame(self.scene, c.fx, c.fy, c.cx, c.cy, c.dy, *robot, target[:3],
-                             self.heading, self.width, t, k,
-                             None if self.buffers is None else self.buffers())
+        frame = self.frame(t, k, robot, target)
         captured = time.time()
         found = self.detector.detect(frame)
         if self.sink is not None:
