@@ -189,15 +189,65 @@ def test_it_renders_its_camera_and_the_target_is_where_the_truth_projects_it() -
     assert TrackEnv("paper").render() is None  # (no render mode: nothing)
 
 
+def test_through_a_camera_it_passes_the_checker_and_is_tiltrack_run_through_pixels() -> None:
+    # The face scenario sees through its rendered camera and the face detector: Gymnasium's
+    # checker (render check included) and then the paper's law through the environment, which
+    # is `simulate` through the same camera (trial 0's scene): the same trace to 1e-9 over 5 s.
+    import dataclasses
+
+    require_extra("cv2")
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(gymnasium.make("tiltrack/Track-v0", scenario="face",
+                             render_mode="rgb_array").unwrapped)
+    scenario = load_builtin("face")
+    scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
+        scenario.simulation, duration=5.0))
+    env = TrackEnv(scenario, speed_limits=(50.0, 50.0))
+    policy = PaperPolicy(env)
+    obs, info = env.reset(seed=0)
+    rows, seen, state = [], [], env.trials.loop.world_state
+    while True:
+        action = policy(obs, info)
+        w = state[0]
+        assert policy.last is not None
+        rows.append([w["rz"], w["rx"], w["th"], w["phi"], *info["true_features"],
+                     *policy.last["command"]])
+        seen.append(info["valid"])
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert truncated and not terminated
+    assert np.mean(seen) > 0.9  # (the detector found the face: the trace is not the blind one)
+    trace = simulate(scenario).trace
+    expected = np.stack([trace[:, TRACE_COLUMNS.index(c)] for c in COMPARED], axis=1)
+    assert len(rows) == len(expected) == scenario.simulation.n_steps
+    np.testing.assert_allclose(np.array(rows), expected, rtol=0, atol=1e-9)
+
+
+def _in_mujoco() -> object:
+    import dataclasses
+
+    from tiltrack.params import World
+
+    return dataclasses.replace(load_builtin("noisy"), world=World(engine="mujoco"))
+
+
 @pytest.mark.parametrize(("kwargs", "says"), [
     ({"action": "joystick"}, "gym.action: must be one of unicycle, wheels (got 'joystick')"),
     ({"effort_weight": -1.0}, "gym.effort_weight: must be a finite number >= 0"),
-    ({"scenario": "face"}, "gym.scenario: must run without a camera detector"),
+    ({"scenario": _in_mujoco()}, "gym.scenario: world.engine must be 'kinematic' (got 'mujoco')"),
     ({"render_mode": "human"}, "gym.render_mode: must be None or 'rgb_array' (got 'human')"),
 ])
 def test_bad_arguments_are_refused_in_one_line(kwargs: dict[str, object], says: str) -> None:
     with pytest.raises(ParameterError, match=says.replace("(", r"\(").replace(")", r"\)")):
         TrackEnv(**{"scenario": "noisy", **kwargs})  # type: ignore[arg-type]
+
+
+def test_the_vector_environment_refuses_a_camera_and_a_wrong_seed_list_in_one_line() -> None:
+    with pytest.raises(ParameterError, match=r"gym\.scenario: the vector environment runs "
+                                             r"without a camera detector"):
+        gymnasium.make_vec("tiltrack/Track-v0", num_envs=2, scenario="face")
     vector = tiltrack.gym.TrackVectorEnv(3, "noisy")
     with pytest.raises(ParameterError, match=r"gym.seed: must be one seed a trial, 3 \(got 2\)"):
         vector.reset(seed=[1, 2])

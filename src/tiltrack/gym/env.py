@@ -7,10 +7,11 @@ Spaces (float64 `Box`es, every bound finite):
 
 - **observation** (8,): the features the controller is delivered, (x_i, y_i, d_x) [px] (the last
   delivered detection, zeros before the first; clipped to +-the image's width and height, d_x to
-  [0, width]); the tilt phi [rad] (within the tilt joint's range); the odometry's rates over the
-  last period, v [m/s] and w [rad/s] from the wheel speeds applied through the nominal wheel
-  base, and the tilt rate commanded [rad/s] (each within the action's scale); and 1.0 where a
-  detection arrived this step, else 0.0.
+  [0, width]; with a scenario's [vision] detector, a single environment's are the detections of
+  its rendered camera, as `tiltrack run` sees through pixels); the tilt phi [rad] (within the
+  tilt joint's range); the odometry's rates over the last period, v [m/s] and w [rad/s] from
+  the wheel speeds applied through the nominal wheel base, and the tilt rate commanded [rad/s]
+  (each within the action's scale); and 1.0 where a detection arrived this step, else 0.0.
 - **action** (3,) in [-1, 1]: ``action="unicycle"`` (the default) is (v, w, w_t) over
   (v_max, 2 v_max / b, tilt_rate_max); ``action="wheels"`` is (right, left, w_t) over (v_max,
   v_max, tilt_rate_max), b the nominal wheel base. v_max and tilt_rate_max are the scenario's
@@ -86,7 +87,7 @@ class _Trials:
     def __init__(self, scenario: Scenario, n: int, action: str,
                  speed_limits: tuple[float, float] | None, error_weight: float,
                  effort_weight: float) -> None:
-        from tiltrack.sim.loop import ClosedLoop
+        from tiltrack.sim.loop import ClosedLoop, trial_camera
 
         if action not in ACTIONS:
             raise ParameterError(f"gym.action: must be one of {', '.join(ACTIONS)} "
@@ -94,10 +95,14 @@ class _Trials:
         for name, weight in (("error_weight", error_weight), ("effort_weight", effort_weight)):
             if not (math.isfinite(weight) and weight >= 0.0):
                 raise ParameterError(f"gym.{name}: must be a finite number >= 0 (got {weight!r})")
-        if scenario.vision.detector != "none" or scenario.world.engine != "kinematic":
-            raise ParameterError("gym.scenario: must run without a camera detector and in the "
-                                 "kinematic world ([vision] detector = 'none', [world] engine = "
-                                 "'kinematic')")
+        if scenario.world.engine != "kinematic":
+            raise ParameterError(f"gym.scenario: world.engine must be 'kinematic' (got "
+                                 f"{scenario.world.engine!r})")
+        self.sees = scenario.vision.detector != "none"
+        if self.sees and n > 1:
+            raise ParameterError("gym.scenario: the vector environment runs without a camera "
+                                 "detector ([vision] detector = 'none'); a single one sees "
+                                 "through it")
         if scenario.simulation.hold != "zoh":
             raise ParameterError("gym.scenario: simulation.hold must be 'zoh' (an agent's "
                                  "command is held over the period)")
@@ -128,16 +133,23 @@ class _Trials:
         self.unseen = np.zeros(n)
         self.last = np.zeros((n, 3))  # the last delivered features
         self.obs = np.zeros((n, _OBS))
+        # The trial's camera where the scenario has a detector (its extra checked here).
+        self.cameras: dict[int, Any] = {0: trial_camera(scenario, 0)} if self.sees else {}
 
     def start(self, rows: list[int], numbers: list[int]) -> None:
-        """Trials `rows` from their start, each as trial `numbers[j]` of the seed."""
+        """Trials `rows` from their start, each as trial `numbers[j]` of the seed (a camera
+        too: its scene's seed, as `tiltrack run` draws trial number m's)."""
         self.loop.restart(rows, self.scenario, numbers)
         self.ks[rows], self.unseen[rows] = 0, 0.0
         self.last[rows] = 0.0
+        if self.sees:
+            from tiltrack.sim.loop import trial_camera
+
+            self.cameras = {0: trial_camera(self.scenario, numbers[0])}
 
     def observe(self) -> None:
         """Every trial's first half of its current step, and its observation."""
-        self.loop.observe_at(self.ks)
+        self.loop.observe_at(self.ks, self.cameras)
         ws = self.loop.world_state
         seen = ws["delivered"]
         self.last[seen] = ws["z"][seen]
@@ -215,8 +227,9 @@ class TrackEnv(_env_base()):  # type: ignore[misc]
     Parameters
     ----------
     scenario : str, Path or Scenario
-        A built-in name, a scenario file or a Scenario (no camera detector, the kinematic
-        world, the zero-order hold).
+        A built-in name, a scenario file or a Scenario (the kinematic world, the zero-order
+        hold). With a camera detector ([vision], the vision extra) the trial sees through
+        pixels, as `tiltrack run` runs it: the detections of its rendered camera.
     action : str
         'unicycle' (v, w, w_t) or 'wheels' (right, left, w_t).
     speed_limits : tuple of 2 float, optional
@@ -288,7 +301,8 @@ class TrackEnv(_env_base()):  # type: ignore[misc]
 
                 raise RuntimeError(f"tiltrack/Track-v0: rendering needs the vision extra "
                                    f"({install_hint('vision')})") from exc
-            self._camera = rendered_camera(self.trials.scenario, self._number)
+            self._camera = self.trials.cameras.get(0) or rendered_camera(self.trials.scenario,
+                                                                          self._number)
         ws = self.trials.loop.world_state[0]
         k = int(self.trials.ks[0])
         bgr = self._camera.frame(k * self.trials.dt, k,

@@ -68,7 +68,7 @@ from tiltrack.sim.world import World, WorldStep, physics_world, scene_camera
 
 __all__ = ["SUMMARY_ROW", "TRACE_ROW", "WORLD_PARAMS", "WORLD_STATE", "ClosedLoop", "Delivery",
            "KinematicWorld", "LoopArrays", "LoopController", "Timing", "kernels_cached",
-           "run_loop"]
+           "run_loop", "trial_camera"]
 
 TRACE_ROW = np.dtype([(name, "f8") for name in L.TRACE_COLUMNS])
 """One trace row with its columns named (`layout.TRACE_COLUMNS`); a trace of these rows views
@@ -569,17 +569,30 @@ def _pose_trig_batch(a: LoopArrays) -> None:
 # start again apart: `tiltrack.gym`), over the trials in parallel; the commands come from
 # outside, between the two.
 
+@register_jitable
+def _draw_row_at(k: int, a: Any) -> int:
+    """The draws' row of step k, or the last step's at the step after it (an episode's final
+    observation)."""
+    return min(_draw_row(k, a), a.dropped.shape[1] - 1)
+
+
 @_parallel
-def _observe_at(ks: Any, tm: Timing, a: LoopArrays) -> None:
-    """Steps 1-3 of trial i's step ks[i]: the truth, the sensing, the delivery (at the step
-    after the last, an episode's final observation, the last step's draws)."""
+def _sense_at(ks: Any, tm: Timing, a: LoopArrays) -> None:
+    """Steps 1-2 of trial i's step ks[i]: the truth and the sensing."""
     for i in prange(a.world.shape[0]):
         k = ks[i]
-        j = min(_draw_row(k, a), a.dropped.shape[1] - 1)
         wp, ws = a.world[i], a.state[i]
         _kinematic_truth(k * tm.dt, wp, ws, _waypoints(a, i))
-        _sense(wp, ws, a.noise[i], a.outlier[i], a.offset[i], j)
-        _deliver(k, k * tm.dt, tm.dt, wp, ws, a.dropped[i, j], a.hidden[i, j])
+        _sense(wp, ws, a.noise[i], a.outlier[i], a.offset[i], _draw_row_at(k, a))
+
+
+@_parallel
+def _deliver_at(ks: Any, tm: Timing, a: LoopArrays) -> None:
+    """Step 3 of trial i's step ks[i]: the delivery to the controller."""
+    for i in prange(a.world.shape[0]):
+        k = ks[i]
+        j = _draw_row_at(k, a)
+        _deliver(k, k * tm.dt, tm.dt, a.world[i], a.state[i], a.dropped[i, j], a.hidden[i, j])
 
 
 @_parallel
@@ -780,7 +793,7 @@ class ClosedLoop:
                 bind = getattr(eye, "bind_world", None)
                 if bind is not None and self.physics is not None:
                     bind(self.physics, i)
-        k, dt, tm, a, d = self.done, self.dt, self.timing, self.arrays, self.draws
+        k, dt, tm, a = self.done, self.dt, self.timing, self.arrays
         ws, out = self.world_state, self.output
         if self.physics is None:
             _truth_batch(k, tm, a)
@@ -790,15 +803,7 @@ class ClosedLoop:
             self._take_truth(truth)
         _sense_batch(k, a)
         for i, eye in cameras.items():
-            w = ws[i]
-            box = eye.see(k * dt, k, (float(w["rz"]), float(w["rx"]), float(w["th"]),
-                                      float(w["phi"])), w["target"].copy(), int(out[i]["mode"]))
-            w["detected"] = box is not None
-            if box is not None and not d.outlier[i, min(k, d.outlier.shape[1] - 1)]:
-                shift = self.world[i]["shift"]
-                w["captured"] = (box[0] + shift[0], box[1] + shift[1], box[2])
-            elif box is not None:
-                w["captured"] = w["wrong"]
+            self._see(i, k, eye)
         _deliver_batch(k, tm, a)
         if controller is None:
             _control_batch(k, tm, a)
@@ -819,6 +824,20 @@ class ClosedLoop:
                             np.ascontiguousarray(truth.slip_free, np.bool_),
                             np.ascontiguousarray(truth.pose, np.float64))
         self.done = k + 1
+
+    def _see(self, i: int, k: int, eye: Any) -> None:
+        """Camera `eye`'s detection at step k in place of trial i's exact features: a miss is a
+        dropped frame; a drawn outlier still replaces it."""
+        w, d = self.world_state[i], self.draws
+        box = eye.see(k * self.dt, k, (float(w["rz"]), float(w["rx"]), float(w["th"]),
+                                       float(w["phi"])), w["target"].copy(),
+                      int(self.output[i]["mode"]))
+        w["detected"] = box is not None
+        if box is not None and not d.outlier[i, min(k, d.outlier.shape[1] - 1)]:
+            shift = self.world[i]["shift"]
+            w["captured"] = (box[0] + shift[0], box[1] + shift[1], box[2])
+        elif box is not None:
+            w["captured"] = w["wrong"]
 
     def _take_truth(self, truth: "WorldStep") -> None:
         """A world's truth at this step into the loop's state (what `_kinematic_truth` gives in
@@ -858,7 +877,8 @@ class ClosedLoop:
             return traces, summary.copy()
         return traces, _partial_summary(traces, self.world, self.world_state)
 
-    def observe_at(self, ks: NDArray[np.int64]) -> None:
+    def observe_at(self, ks: NDArray[np.int64], cameras: Mapping[int, Any] | None = None
+                   ) -> None:
         """The first half of each trial's step ks[i] in the kinematic world (its truth, its
         sensing and the delivery to the controller): what an outside policy sees before it
         commands (`tiltrack.gym`). Each trial is at its own step.
@@ -866,8 +886,13 @@ class ClosedLoop:
         Parameters
         ----------
         ks : ndarray of int, shape (n_trials,)
+        cameras : mapping of trial index to camera, optional
+            As `step_around` takes them: their detections in place of the exact features.
         """
-        _observe_at(ks, self.timing, self.arrays)
+        _sense_at(ks, self.timing, self.arrays)
+        for i, eye in (cameras or {}).items():
+            self._see(i, int(ks[i]), eye)
+        _deliver_at(ks, self.timing, self.arrays)
 
     def act_at(self, ks: NDArray[np.int64], active: NDArray[np.bool_]) -> None:
         """The second half of step ks[i] for the `active` trials, with the commands in
@@ -1049,11 +1074,32 @@ def run_loop(scenarios: Sequence[Scenario], record_stride: int | None = 1,
 
 def _cameras(scenarios: Sequence[Scenario]) -> dict[int, Any]:
     """The trials that see through pixels, with their rendering cameras."""
-    if all(s.vision.detector == "none" for s in scenarios):
-        return {}
+    return {i: trial_camera(s, i) for i, s in enumerate(scenarios)
+            if s.vision.detector != "none"}
+
+
+def trial_camera(scenario: Scenario, trial: int) -> Any:
+    """Trial number `trial`'s camera, as a run through pixels makes it
+    (`tiltrack.sim.world.scene_camera`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        With a [vision] detector.
+    trial : int
+        The trial's number (its scene's seed).
+
+    Returns
+    -------
+    RenderedCamera or MujocoCamera
+
+    Raises
+    ------
+    ParameterError
+        Where the vision extra (or the engine's) is not installed.
+    """
     try:
-        return {i: scene_camera(s, i) for i, s in enumerate(scenarios)
-                if s.vision.detector != "none"}
+        return scene_camera(scenario, trial)
     except ImportError as exc:
         raise ParameterError(f"vision.detector: needs the vision extra "
                              f"({install_hint('vision')}): {exc}") from exc
