@@ -1,16 +1,17 @@
-"""Env-steps a second of ``tiltrack/Track-v0`` on `noisy`, random actions, in one run.
+"""Env-steps a second of ``tiltrack/Track-v0``, random actions, in one run.
 
     python benchmarks/bench_gym.py [--envs N] [--steps K] [--sync N] [--json FILE]
 
 - the vector environment (``gymnasium.make_vec(..., num_envs=N)``: every trial in one compiled
-  call a half-step, the next-step autoreset included);
-- the single environment (``gymnasium.make``), one robot;
+  call a half-step, the next-step autoreset included), on `paper` (no sensing faults) and on
+  `noisy` (a new episode draws 120 s of faults: drops, noise, outliers);
+- the single environment (``gymnasium.make``), one robot, on `noisy`;
 - Gymnasium's `SyncVectorEnv` of `--sync` copies of the single environment, stepped alike.
 
 Each is stepped with the same seeded random actions after a few steps of warm-up (the kernels
 loaded); the rates are env-steps (one robot, one control period) a second, and the ratios are
-measured in this run. Random actions lose the target often: the resets (each draws a new
-episode's faults, 120 s of them) are counted and are part of the rate.
+measured in this run. Random actions lose the target often: the resets are counted and are part
+of the rate.
 """
 
 import argparse
@@ -47,10 +48,11 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     figures: dict[str, float] = {}
-    vector = gymnasium.make_vec("tiltrack/Track-v0", num_envs=args.envs, scenario="noisy")
-    figures["vector_per_s"], ended = _rate(vector, rng.uniform(-1, 1, (args.steps, args.envs, 3)),
-                                           20)
-    figures["vector_resets_per_step"] = ended / (args.steps - 20)
+    actions = rng.uniform(-1, 1, (args.steps, args.envs, 3))
+    for name in ("paper", "noisy"):
+        vector = gymnasium.make_vec("tiltrack/Track-v0", num_envs=args.envs, scenario=name)
+        figures[f"vector_{name}_per_s"], ended = _rate(vector, actions, 20)
+        figures[f"vector_{name}_resets_per_step"] = ended / (args.steps - 20)
     single = gymnasium.make("tiltrack/Track-v0", scenario="noisy")
     singles = rng.uniform(-1, 1, (args.steps * 10, 3))
 
@@ -69,11 +71,13 @@ def main() -> None:
     sync = gymnasium.vector.SyncVectorEnv(
         [lambda: gymnasium.make("tiltrack/Track-v0", scenario="noisy")] * args.sync)
     figures["sync_per_s"], _ = _rate(sync, rng.uniform(-1, 1, (60, args.sync, 3)), 10)
-    figures["vector_over_single"] = figures["vector_per_s"] / figures["single_per_s"]
-    figures["vector_over_sync"] = figures["vector_per_s"] / figures["sync_per_s"]
-    print(f"vector, {args.envs} envs: {figures['vector_per_s'] / 1e6:.3f} M env-steps/s "
-          f"({figures['vector_resets_per_step']:.1f} resets a step)")
-    print(f"single: {figures['single_per_s']:.0f} env-steps/s "
+    figures["vector_over_single"] = figures["vector_noisy_per_s"] / figures["single_per_s"]
+    figures["vector_over_sync"] = figures["vector_noisy_per_s"] / figures["sync_per_s"]
+    figures["noisy_over_paper"] = figures["vector_noisy_per_s"] / figures["vector_paper_per_s"]
+    for name in ("paper", "noisy"):
+        print(f"vector, {args.envs} envs, {name}: {figures[f'vector_{name}_per_s'] / 1e6:.3f} "
+              f"M env-steps/s ({figures[f'vector_{name}_resets_per_step']:.1f} resets a step)")
+    print(f"single, noisy: {figures['single_per_s']:.0f} env-steps/s "
           f"(the vector one x{figures['vector_over_single']:.0f})")
     print(f"SyncVectorEnv of {args.sync} singles: {figures['sync_per_s']:.0f} env-steps/s "
           f"(the vector one x{figures['vector_over_sync']:.0f})")
