@@ -40,6 +40,7 @@ MODULES = [
     "tiltrack.controllers",
     "tiltrack.experiments.soak",
     "tiltrack.experiments.tuning",
+    "tiltrack.experiments.learning",
     "tiltrack.experiments.cluster",
     "tiltrack.console.protocol",
     "tiltrack.console.access",
