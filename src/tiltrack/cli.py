@@ -76,27 +76,10 @@ def console_cpus_argument(text: str) -> str | frozenset[int]:
         return text
 
 
-def _scenario_table(spec: str) -> tuple[dict[str, Any], str]:
-    """A built-in name's or a file's table as read, and its default name."""
-    from tiltrack.files import read_toml
-    from tiltrack.params import did_you_mean
-    from tiltrack.scenario import builtin_names, builtin_table
-
-    names = builtin_names()
-    if spec in names and not Path(spec).is_file():  # a folder of its name (its run's out) is no file
-        return builtin_table(spec), spec
-    if not Path(spec).is_file() and not spec.endswith(".toml") and "/" not in spec:
-        raise ParameterError(f"scenario: {spec!r} is neither a built-in scenario"
-                             f"{did_you_mean(spec, names)} nor a file (built-ins: "
-                             f"{', '.join(names)})")
-    return read_toml(Path(spec), "scenario file"), Path(spec).stem
-
-
 def _resolve(spec: str) -> Scenario:
-    from tiltrack.scenario import scenario_from_dict
+    from tiltrack.scenario import resolve_scenario  # (the CLI imports the model when it runs)
 
-    table, name = _scenario_table(spec)
-    return scenario_from_dict(table, default_name=name)
+    return resolve_scenario(spec)
 
 
 def _require_vision(what: str) -> None:
@@ -1056,13 +1039,13 @@ def _ros(args: argparse.Namespace, ros_args: Sequence[str]) -> int:
 
             intrinsics = calibration_intrinsics(args.calibration)
         from tiltrack.control.settings import limits_given
-        from tiltrack.scenario import scenario_from_dict
+        from tiltrack.scenario import scenario_from_dict, scenario_table
 
         if args.record is not None:
             _require_recording("--record")
             if not args.record.resolve().parent.is_dir():
                 raise ParameterError(f"--record: no folder for {str(args.record)!r}")
-        table, name = _scenario_table(args.scenario)
+        table, name = scenario_table(args.scenario)
         ros_main.run_controller(scenario_from_dict(table, default_name=name), args.detector,
                                 args.duration, args.stats, ros_args, intrinsics,
                                 limits_given(table), args.record)

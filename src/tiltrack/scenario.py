@@ -51,7 +51,9 @@ __all__ = [
     "legacy_tracking",
     "load_builtin",
     "load_scenario",
+    "resolve_scenario",
     "scenario_from_dict",
+    "scenario_table",
     "scenario_to_dict",
     "scenario_to_toml",
 ]
@@ -258,6 +260,50 @@ def load_builtin(name: str) -> Scenario:
     Scenario
     """
     return scenario_from_dict(builtin_table(name), default_name=name)
+
+
+def scenario_table(spec: str) -> tuple[dict[str, Any], str]:
+    """A built-in name's or a scenario file's table as read, and its default name.
+
+    Parameters
+    ----------
+    spec : str
+        A built-in scenario's name (`builtin_names`) or a TOML file's path; a name that is both
+        is the built-in unless a file (not a folder: a run's output) has it.
+
+    Returns
+    -------
+    tuple of (dict, str)
+
+    Raises
+    ------
+    ParameterError
+        Where it is neither (one line, with the nearest built-in name).
+    """
+    names = builtin_names()
+    if spec in names and not Path(spec).is_file():  # a folder of its name (its run's out) is no file
+        return builtin_table(spec), spec
+    if not Path(spec).is_file() and not spec.endswith(".toml") and "/" not in spec:
+        raise ParameterError(f"scenario: {spec!r} is neither a built-in scenario"
+                             f"{did_you_mean(spec, names)} nor a file (built-ins: "
+                             f"{', '.join(names)})")
+    return read_toml(Path(spec), "scenario file"), Path(spec).stem
+
+
+def resolve_scenario(spec: str) -> Scenario:
+    """A built-in scenario by name or a scenario file, validated (`scenario_table`).
+
+    Parameters
+    ----------
+    spec : str
+        A built-in name or a TOML file's path.
+
+    Returns
+    -------
+    Scenario
+    """
+    table, name = scenario_table(spec)
+    return scenario_from_dict(table, default_name=name)
 
 
 def builtin_table(name: str) -> dict[str, Any]:

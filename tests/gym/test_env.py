@@ -1,6 +1,8 @@
 """``tiltrack/Track-v0``: Gymnasium's own checker, its seeding, the vector environment against
 single ones, the paper's law through it against `tiltrack run`'s trace, and its spaces."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -238,9 +240,11 @@ def _in_mujoco() -> object:
     ({"effort_weight": -1.0}, "gym.effort_weight: must be a finite number >= 0"),
     ({"scenario": _in_mujoco()}, "gym.scenario: world.engine must be 'kinematic' (got 'mujoco')"),
     ({"render_mode": "human"}, "gym.render_mode: must be None or 'rgb_array' (got 'human')"),
+    ({"scenario": "nosiy"}, "scenario: 'nosiy' is neither a built-in scenario (did you mean "
+                            "'noisy'?) nor a file"),  # (as the command line says it)
 ])
 def test_bad_arguments_are_refused_in_one_line(kwargs: dict[str, object], says: str) -> None:
-    with pytest.raises(ParameterError, match=says.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ParameterError, match=re.escape(says)):
         TrackEnv(**{"scenario": "noisy", **kwargs})  # type: ignore[arg-type]
 
 

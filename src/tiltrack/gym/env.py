@@ -46,10 +46,9 @@ from numpy.typing import NDArray
 from tiltrack.control.modes import MODE_NAMES, MODE_TRACKING, STATUS_OK
 from tiltrack.experiments.suite import ROBOT_LIMITS
 from tiltrack.params import ParameterError, Scenario
-from tiltrack.scenario import builtin_names, load_builtin, load_scenario
+from tiltrack.scenario import resolve_scenario
 
-__all__ = ["ACTIONS", "DEFAULT_SPEED_LIMITS", "ENV_ID", "TrackEnv", "TrackVectorEnv",
-           "resolve_scenario"]
+__all__ = ["ACTIONS", "DEFAULT_SPEED_LIMITS", "ENV_ID", "TrackEnv", "TrackVectorEnv"]
 
 ENV_ID = "tiltrack/Track-v0"
 ACTIONS = ("unicycle", "wheels")
@@ -62,22 +61,10 @@ _BEHIND = 3.0  # the error cost of a step with the target behind the camera
 _OBS = 8
 
 
-def resolve_scenario(scenario: "str | Path | Scenario") -> Scenario:
-    """A built-in name, a scenario file or a Scenario.
-
-    Parameters
-    ----------
-    scenario : str, Path or Scenario
-
-    Returns
-    -------
-    Scenario
-    """
-    if isinstance(scenario, Scenario):
-        return scenario
-    if isinstance(scenario, str) and scenario in builtin_names() and not Path(scenario).is_file():
-        return load_builtin(scenario)
-    return load_scenario(scenario)
+def _scenario(scenario: "str | Path | Scenario") -> Scenario:
+    """A Scenario as it is, else a built-in name or a file (`tiltrack.scenario.resolve_scenario`,
+    as the command line reads one)."""
+    return scenario if isinstance(scenario, Scenario) else resolve_scenario(str(scenario))
 
 
 class _Trials:
@@ -251,7 +238,7 @@ class TrackEnv(_env_base()):  # type: ignore[misc]
             raise ParameterError(f"gym.render_mode: must be None or 'rgb_array' "
                                  f"(got {render_mode!r})")
         self.render_mode = render_mode
-        self.trials = _Trials(resolve_scenario(scenario), 1, action, speed_limits,
+        self.trials = _Trials(_scenario(scenario), 1, action, speed_limits,
                               error_weight, effort_weight)
         self.observation_space, self.action_space = _spaces(self.trials)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.trials.dt)}
@@ -351,7 +338,7 @@ class TrackVectorEnv(_vector_base()):  # type: ignore[misc]
         if render_mode is not None:
             raise ParameterError("gym.render_mode: the vector environment renders nothing")
         self.num_envs = num_envs
-        self.trials = _Trials(resolve_scenario(scenario), num_envs, action, speed_limits,
+        self.trials = _Trials(_scenario(scenario), num_envs, action, speed_limits,
                               error_weight, effort_weight)
         self.single_observation_space, self.single_action_space = _spaces(self.trials)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
