@@ -54,6 +54,41 @@ def test_same_seed_same_draws_other_seed_other_draws() -> None:
     assert not np.array_equal(a.noise, c.noise)
 
 
+def _numpy_draws(s: Sensing, n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """The faults' layout in numpy's own array draws: all the drop chain's uniforms, then four
+    edge normals a step, then the outliers' uniforms, their angles, their width factors."""
+    p_start, p_stay = drop_chain(s.drop_probability, s.drop_burst)
+    u = rng.random(n)
+    dropped, state = np.zeros(n, bool), False
+    for k in range(n):
+        state = bool(u[k] < (p_stay if state else p_start))
+        dropped[k] = state
+    e = rng.standard_normal((n, 4)) * s.noise_px
+    noise = (np.stack([0.5 * (e[:, 0] + e[:, 1]), 0.5 * (e[:, 2] + e[:, 3]), e[:, 1] - e[:, 0]],
+                      axis=1) if s.noise_model == "corners" else e[:, :3])
+    outlier = rng.random(n) < s.outlier_probability
+    angle, factor = rng.uniform(0.0, 2 * np.pi, n), rng.uniform(0.5, 1.5, n)
+    offset = np.stack([s.outlier_px * np.cos(angle), s.outlier_px * np.sin(angle), factor], axis=1)
+    return dropped, noise, outlier, offset
+
+
+@pytest.mark.parametrize("sensing", [
+    Sensing(noise_px=0.5, noise_model="corners", drop_probability=0.1, drop_burst=3.0,
+            outlier_probability=0.02, outlier_px=40.0),
+    Sensing(noise_px=2.0, drop_probability=0.3, drop_burst=1.0, outlier_probability=0.5,
+            outlier_px=3.0),
+])
+def test_the_compiled_draws_are_numpys_streams_bit_for_bit(sensing: Sensing) -> None:
+    # The faults of every run (and so the documented studies) are this layout of the trial's
+    # stream: the compiled draw must not reorder or redraw them.
+    for seed in range(20):
+        drawn = draw_sensing(sensing, 3600, np.random.default_rng(seed))
+        expected = _numpy_draws(sensing, 3600, np.random.default_rng(seed))
+        got = (drawn.dropped, drawn.noise, drawn.outlier, drawn.outlier_offset)
+        for mine, numpys in zip(got, expected, strict=True):
+            np.testing.assert_array_equal(mine, numpys)
+
+
 def test_occlusion_intervals_include_their_ends() -> None:
     times = np.array([0.0, 0.99, 1.0, 1.5, 2.0, 2.01, 5.0])
     hidden = occluded(Sensing(occlusions=((1.0, 2.0), (5.0, 6.0))), times)
