@@ -84,10 +84,11 @@ def test_the_learned_controller_is_placed_on_the_fronts_by_its_shipped_weights()
 
 
 @pytest.mark.parametrize(("change", "message"), [
-    ({"generations": 0}, r"^training\.generations: must be an integer >= 1 \(got 0\)$"),
-    ({"population": 1}, r"^training\.population: must be an integer >= 2 \(got 1\)$"),
-    ({"sigma": math.nan}, r"^training\.sigma: must be a finite number > 0 \(got nan\)$"),
-    ({"bound": 2000.0}, r"^training\.bound: must be a finite number in \(0, 1000\]"),
+    ({"generations": 0}, r"^training\.generations: must be an integer in \[1, 100000\] \(got 0\)$"),
+    ({"population": 1}, r"^training\.population: must be an integer in \[2, 10000\] \(got 1\)$"),
+    ({"sigma": math.nan}, r"^training\.sigma: must be in \(0, 1000\] \(got nan\)$"),
+    ({"bound": 2000.0}, r"^training\.bound: must be in \(0, 1000\] \(got 2000\.0\)$"),
+    ({"seeds": True}, r"^training\.seeds: must be an integer in \[1, 1000\] \(got True\)$"),
 ])
 def test_a_bad_budget_is_one_line(change: dict[str, object], message: str) -> None:
     with pytest.raises(ParameterError, match=message):

@@ -31,7 +31,16 @@ from numpy.typing import NDArray
 from tiltrack.arguments import NumberArgument
 from tiltrack.control.laws import LEARNED_INPUTS
 from tiltrack.experiments.suite import REFERENCE_SPEC, tuning_resolve
-from tiltrack.params import MAX_GAIN, Scenario
+from tiltrack.params import (
+    MAX_GAIN,
+    Range,
+    Scenario,
+    check_settings,
+    integer_in,
+    positive_up_to,
+    rules_of,
+    setting,
+)
 from tiltrack.scenario import load_builtin
 from tiltrack.sim.layout import METRIC_COLUMNS
 
@@ -58,53 +67,36 @@ class Training:
     Attributes
     ----------
     generations : int
-        CMA-ES generations, >= 1.
+        CMA-ES generations, in [1, 100000].
     population : int
-        Candidates a generation, >= 2.
+        Candidates a generation, in [2, 10000].
     seeds : int, optional
-        Trials each candidate is scored on (the search's seeds), >= 1; None: the tuner's
+        Trials each candidate is scored on (the search's seeds), in [1, 1000]; None: the tuner's
         (`suite.REFERENCE_SPEC`'s).
     held_out : int, optional
-        Trials on the seeds after those, for the result only, >= 0; None: the tuner's.
+        Trials on the seeds after those, for the result only, in [0, 1000]; None: the tuner's.
     sigma : float
         CMA-ES's first step size, on every weight (the search starts at W = 0, a robot that
-        does not move), > 0.
+        does not move), in (0, 1000].
     effort_weight : float
         [px/m] The fitness's weight on the forward effort (``effort_v_m``), >= 0.
     bound : float
         Every weight is searched in [-bound, bound], > 0 and at most the key's range.
     seed : int
-        The sampler's seed, >= 0.
+        The sampler's seed, in [0, 2^32 - 1].
     """
 
-    generations: int = 200
-    population: int = 16
-    seeds: int | None = None
-    held_out: int | None = None
-    sigma: float = 2.0
-    effort_weight: float = 0.1
-    bound: float = 50.0
-    seed: int = 0
+    generations: int = setting(200, integer_in(1, 100_000))
+    population: int = setting(16, integer_in(2, 10_000))
+    seeds: int | None = setting(None, integer_in(1, 1000))
+    held_out: int | None = setting(None, integer_in(0, 1000))
+    sigma: float = setting(2.0, positive_up_to(MAX_GAIN))
+    effort_weight: float = setting(0.1, Range(0.0, math.inf, "px/m"))
+    bound: float = setting(50.0, positive_up_to(MAX_GAIN))
+    seed: int = setting(0, integer_in(0, 2**32 - 1))
 
     def __post_init__(self) -> None:
-        from tiltrack.params import ParameterError
-
-        for name, lo in (("generations", 1), ("population", 2), ("seeds", 1), ("held_out", 0),
-                         ("seed", 0)):
-            value = getattr(self, name)
-            if value is None and name in ("seeds", "held_out"):
-                continue
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= lo):
-                raise ParameterError(f"training.{name}: must be an integer >= {lo} "
-                                     f"(got {value!r})")
-        for name, ok, words in (
-                ("sigma", self.sigma > 0, "> 0"),
-                ("effort_weight", self.effort_weight >= 0, ">= 0"),
-                ("bound", 0 < self.bound <= MAX_GAIN, f"in (0, {MAX_GAIN:g}]")):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and ok):
-                raise ParameterError(f"training.{name}: must be a finite number {words} "
-                                     f"(got {value!r})")
+        check_settings(self, "training")
 
     @property
     def candidates(self) -> int:
@@ -317,15 +309,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from tiltrack.io import write_atomically
 
-    count = NumberArgument(1, 100_000, integer=True)
     parser = argparse.ArgumentParser(prog="python -m tiltrack.experiments.learning",
                                      description="Learn the 'learned' controller by CMA-ES.")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--generations", type=count, default=TRAINING.generations)
-    parser.add_argument("--population", type=NumberArgument(2, 10_000, integer=True),
-                        default=TRAINING.population)
-    parser.add_argument("--seed", type=NumberArgument(0, 2**32 - 1, integer=True),
-                        default=TRAINING.seed)
+    rules = rules_of(Training)
+    for name in ("generations", "population", "seed"):  # (their ranges: Training's own)
+        rule = rules[name]
+        assert isinstance(rule, Range)
+        lo, hi = rule.bounds(TRAINING)
+        parser.add_argument(f"--{name}", type=NumberArgument(int(lo), int(hi), integer=True),
+                            default=getattr(TRAINING, name))
     args = parser.parse_args(argv)
     training = dataclasses.replace(TRAINING, generations=args.generations,
                                    population=args.population, seed=args.seed)
