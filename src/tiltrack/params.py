@@ -565,9 +565,9 @@ class Controller:
     pbvs_gain: tuple[float, float, float] = setting((0.223, 0.666, 28.3), positive_up_to(100.0))
     # As `python -m tiltrack.experiments.learning` learns them (`make learn`), to 3 digits.
     learned_weights: tuple[float, ...] = setting(
-        (0.456, 0.0, -14.5, 0.969, 0.0, -1.0,
-         0.0, 1.0, 0.0, 0.0, 1.01, 0.0,
-         -0.313, 0.0, 20.9, 0.0452, 0.0, -6.32), Range(-MAX_GAIN, MAX_GAIN))
+        (0.491, 0.0, -14.4, 0.984, 0.0, -0.261,
+         0.0, 0.556, 0.0, 0.0, 1.01, 0.0,
+         -0.305, 0.0, 20.0, 0.0248, 0.0, -6.92), Range(-MAX_GAIN, MAX_GAIN))
 
     def __post_init__(self) -> None:
         check_settings(self, "controller")
