@@ -22,7 +22,9 @@ from tiltrack.experiments import learning, suite, tuning  # noqa: E402
 
 # The stated score of the small budget: 40 generations of 12 on one seed (480 candidates, about
 # 2 s here) track the tuning scenario's circle on the held-out seeds within 1 px RMS, no trial
-# failing, where the start (W = 0) fails.
+# failing, where the start (W = 0) fails. CMA-ES's outcome moves with a build's rounding
+# (docs/learning.md); the sampler's seeds 0-7 reach 0.31-0.55 px here, so the bound is not a
+# property of one draw.
 SMALL = learning.Training(generations=40, population=12, seeds=1, held_out=2)
 STATED_RMS_PX = 1.0
 
