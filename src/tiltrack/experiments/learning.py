@@ -209,7 +209,9 @@ def learn(training: Training = TRAINING, scenario: Scenario | None = None,
     """Train the 'learned' controller's weights by CMA-ES (`Training`'s budget).
 
     Each generation's candidates are asked together, scored together and told together, so
-    that the run is the same for the same `Training` whatever the machine.
+    that the run is the same for the same `Training` on one installation, whatever the cores
+    (another build of numpy or BLAS rounds CMA-ES's eigendecomposition apart, and may end
+    elsewhere: Learning).
 
     Parameters
     ----------

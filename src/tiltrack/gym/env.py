@@ -74,7 +74,7 @@ class _Trials:
     def __init__(self, scenario: Scenario, n: int, action: str,
                  speed_limits: tuple[float, float] | None, error_weight: float,
                  effort_weight: float) -> None:
-        from tiltrack.sim.loop import ClosedLoop, trial_camera
+        from tiltrack.sim.loop import ClosedLoop
 
         if action not in ACTIONS:
             raise ParameterError(f"gym.action: must be one of {', '.join(ACTIONS)} "
@@ -120,8 +120,9 @@ class _Trials:
         self.unseen = np.zeros(n)
         self.last = np.zeros((n, 3))  # the last delivered features
         self.obs = np.zeros((n, _OBS))
-        # The trial's camera where the scenario has a detector (its extra checked here).
-        self.cameras: dict[int, Any] = {0: trial_camera(scenario, 0)} if self.sees else {}
+        self.cameras: dict[int, Any] = {}  # the trial's, where the scenario has a detector
+        if self.sees:
+            self._camera_for(0)  # (its extra checked here, not at the first reset)
 
     def start(self, rows: list[int], numbers: list[int]) -> None:
         """Trials `rows` from their start, each as trial `numbers[j]` of the seed (a camera
@@ -130,9 +131,14 @@ class _Trials:
         self.ks[rows], self.unseen[rows] = 0, 0.0
         self.last[rows] = 0.0
         if self.sees:
-            from tiltrack.sim.loop import trial_camera
+            self._camera_for(numbers[0])
 
-            self.cameras = {0: trial_camera(self.scenario, numbers[0])}
+    def _camera_for(self, number: int) -> None:
+        """The trial's camera as trial `number` of a run through pixels (its scene's seed),
+        new: its state starts again with the episode."""
+        from tiltrack.sim.loop import trial_camera
+
+        self.cameras = {0: trial_camera(self.scenario, number)}
 
     def observe(self) -> None:
         """Every trial's first half of its current step, and its observation."""

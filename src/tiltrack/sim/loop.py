@@ -828,12 +828,12 @@ class ClosedLoop:
     def _see(self, i: int, k: int, eye: Any) -> None:
         """Camera `eye`'s detection at step k in place of trial i's exact features: a miss is a
         dropped frame; a drawn outlier still replaces it."""
-        w, d = self.world_state[i], self.draws
+        w = self.world_state[i]
         box = eye.see(k * self.dt, k, (float(w["rz"]), float(w["rx"]), float(w["th"]),
                                        float(w["phi"])), w["target"].copy(),
                       int(self.output[i]["mode"]))
         w["detected"] = box is not None
-        if box is not None and not d.outlier[i, min(k, d.outlier.shape[1] - 1)]:
+        if box is not None and not self.draws.outlier[i, _draw_row_at(k, self.arrays)]:
             shift = self.world[i]["shift"]
             w["captured"] = (box[0] + shift[0], box[1] + shift[1], box[2])
         elif box is not None:
